@@ -1,13 +1,14 @@
 """End-to-end analysis of a large synthetic video in bounded memory.
 
-Renders a synthetic avalanche video at 512 x 512 (uint8) in which one avalanche enters and
-leaves the field, tiles it into a multipage TIFF of the requested size in a temporary
-folder (so separate avalanches pass in sequence, one every 1.6 s),
-then, each in its own process so that peak memory is measured separately:
+Renders a synthetic video at 512 x 512 (uint8) frame by frame into a multipage TIFF of the
+requested size in a temporary folder: sand avalanches passing down one lane in sequence,
+one entering every 1.6 s (:func:`synthetic.long.write_passages`). Then, each in its own
+process so that peak memory is measured separately:
 
 - the bare streaming rate: ``open_frames`` and a sum over every chunk;
 - the whole analysis: ``granimg.campaign.analyze_file`` (lateral, space-time, physics,
-  writers), frames/s and peak RSS.
+  writers), frames/s and peak RSS;
+- the table against the rendered passages: one row each, u_f and u_p errors.
 
 Prints medians over ``--repeat`` runs and the ratio analysis / bare (target >= 0.2x,
 peak RSS < 1 GB).
@@ -28,34 +29,21 @@ import time
 from pathlib import Path
 
 
-def make_video(folder: Path, gb: float, *, seed: int = 7) -> tuple[Path, Path, int]:
-    import numpy as np
-    import tifffile
+def make_video(folder: Path, gb: float, *, seed: int = 7) -> tuple[Path, Path, int, list]:
+    from synthetic.long import write_passages
 
-    import synthetic
-    from granimg.demo import case_files
-    from granimg.io import open_frames
-
-    # one avalanche enters at 5 % of the clip and leaves the 10 cm field by ~47 %: tiled
-    # clips are then separate avalanches, each in view for ~0.67 s, as in an experiment
-    case = synthetic.make_case("sand", seed=seed, shape=(512, 512), n_frames=1600, laser=False,
-                               enter=True, m_per_px=2e-4)
-    files = case_files(synthetic.write_case(case, folder / "case", format="tiff"))
-    block = np.asarray(open_frames(files["frames"]).values)
-    frame_bytes = block[0].nbytes
-    n_total = max(len(block), int(gb * 1e9 // frame_bytes))
+    n_total = int(gb * 1e9 // (512 * 512))
     big = folder / "big.tif"
     t0 = time.perf_counter()
-    with tifffile.TiffWriter(big, bigtiff=True) as tw:
-        written = 0
-        while written < n_total:
-            part = block[: n_total - written]
-            for frame in part:
-                tw.write(frame, contiguous=True, photometric="minisblack")
-            written += len(part)
-    print(f"wrote {big.name}: {n_total} frames 512x512 uint8, {big.stat().st_size / 1e9:.2f} GB "
-          f"in {time.perf_counter() - t0:.0f} s")
-    return big, files["experiment"], n_total
+    # sand avalanches down one lane, one entering every 1.6 s and crossing the 10 cm
+    # field in ~0.7 s: separate avalanches in sequence, each running over the layer the
+    # previous one left (rendered frame by frame, never the whole video in memory)
+    info = write_passages("sand", big, n_frames=n_total, period_s=1.6, m_per_px=2e-4, seed=seed)
+    print(f"wrote {big.name}: {n_total} frames 512x512 uint8, {big.stat().st_size / 1e9:.2f} GB, "
+          f"{len(info['passages'])} avalanches, in {time.perf_counter() - t0:.0f} s")
+    exp = folder / "experiment.toml"
+    exp.write_text(info["experiment_toml"])
+    return big, exp, n_total, info["passages"]
 
 
 _CHILD = textwrap.dedent(
@@ -107,7 +95,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         tmp = Path(tmp)
-        video, experiment, n = make_video(tmp, args.gb)
+        video, experiment, n, passages = make_video(tmp, args.gb)
         bare, full = [], []
         for i in range(args.repeat):
             bare.append(run("bare", video, experiment, tmp / f"out{i}"))
@@ -120,9 +108,27 @@ def main() -> None:
         print(f"bare streaming (open_frames + sum): {fps_bare:8.0f} frames/s  peak RSS {rss_bare:6.0f} MiB")
         print(f"whole analysis (analyze_file):      {fps_full:8.0f} frames/s  peak RSS {rss_full:6.0f} MiB")
         print(f"ratio analysis/bare: {fps_full / fps_bare:.3f}  (target >= 0.2; peak RSS target < 1024 MiB)")
-        tab = (tmp / "out0" / "avalanches.csv").read_text()
-        print(f"avalanches found: {len(tab.strip().splitlines()) - 1}")
+        _compare(tmp / "out0" / "avalanches.csv", passages)
 
+
+def _compare(csv: Path, passages: list[dict]) -> None:
+    """Rows found against the passages rendered, and the speeds' errors."""
+    import numpy as np
+    import pandas as pd
+
+    tab = pd.read_csv(csv)
+    print(f"avalanches: {len(tab)} rows for {len(passages)} rendered")
+    for p in passages:
+        near = tab[(tab.t_start - p["t_start"]).abs() < 0.1]
+        if not len(near):
+            print(f"  t = {p['t_start']:.2f} s: not found")
+            continue
+        r = near.iloc[0]
+        e_f = 100 * (r.u_f / p["u_f"] - 1)
+        e_p = 100 * (r.u_p / p["u_p"] - 1)
+        print(f"  t = {p['t_start']:.2f} s: u_f {r.u_f:.4f} m/s ({e_f:+.2f} %), "
+              f"u_p {r.u_p:.4f} m/s ({e_p:+.2f} %)" if np.isfinite(e_f) else
+              f"  t = {p['t_start']:.2f} s: found, no speeds")
 
 if __name__ == "__main__":
     main()

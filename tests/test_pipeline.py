@@ -189,3 +189,24 @@ def test_issue_fragments_during_a_passage_are_not_avalanches():
     # 1 overlaps a measured passage, 2 was never seen robustly; 3 is a separate avalanche
     # too short to measure (kept, NaN speeds); 0 and 4 are measured
     assert kept["avalanche_id"].tolist() == [0, 3, 4]
+
+
+def test_avalanches_in_sequence_down_one_lane(tmp_path):
+    # two sand avalanches down the same lane, the second entering 0.1 s after the first has
+    # left (each runs over the layer the previous one displaced): one row each, with its own
+    # speeds. The 10 cm field at 0.4 mm/px is crossed over ~250 px, so the clean-footage
+    # scatter of u_f and u_p is well under 1 %; a window mixing the two passages, or a
+    # row per fragment, would miss by far more
+    write_passages = pytest.importorskip("synthetic.long").write_passages
+    info = write_passages("sand", tmp_path / "v.tif", n_frames=1600, period_s=0.8,
+                          shape=(96, 256), m_per_px=4e-4, seed=2)
+    (tmp_path / "experiment.toml").write_text(info["experiment_toml"])
+    tab = analyze_file(tmp_path / "v.tif", tmp_path / "experiment.toml", tmp_path / "out",
+                       figures=False)
+    passages = info["passages"]
+    assert len(passages) == 2 and len(tab) == 2
+    for (_, r), p in zip(tab.sort_values("t_start").iterrows(), passages):
+        assert r["t_start"] == pytest.approx(p["t_start"], abs=0.02)  # within 4 px of travel
+        assert r["u_f"] == pytest.approx(p["u_f"], rel=0.01)
+        assert r["u_p"] == pytest.approx(p["u_p"], rel=0.01)
+        assert r["regime_observed"] == "shock"

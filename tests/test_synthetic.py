@@ -483,3 +483,32 @@ def test_avalanches_entering_the_view_start_later():
         first = int(np.argmax(np.any(band != band[0], axis=(1, 2))))
         # changes reach the first columns at most a sprite (7 px) before the footprint
         assert first / fps == pytest.approx(av["t_start"], abs=8 * mpp / av["u_f"] + 2 / fps)
+
+
+def test_passages_stream_one_avalanche_after_another(tmp_path):
+    from granimg.io import open_frames
+    from synthetic.long import write_passages
+
+    path = tmp_path / "long.tif"
+    info = write_passages("sand", path, n_frames=400, period_s=0.7, shape=(48, 128),
+                          m_per_px=4e-4, seed=5)
+    assert not list(tmp_path.glob(".*.part"))  # renamed into place when complete
+    frames = open_frames(path)
+    assert frames.shape == (400, 48, 128) and frames.dtype == np.uint8
+    (p0,) = info["passages"]  # the second would enter at 0.02 + 0.7 s > 0.399 s
+    assert p0["t_start"] == pytest.approx(0.05 * 0.399)
+    f = np.asarray(frames.values, dtype=float)
+    mpp, fps = 4e-4, info["experiment"]["camera"]["fps"]
+    band = f[:, 20:28, :10]
+    first = int(np.argmax(np.any(band != band[0], axis=(1, 2))))
+    # as in make_case(enter=True): changes reach the first columns at most a sprite
+    # (7 px) before the front, and the front is in view within a frame and a grain
+    assert first / fps == pytest.approx(p0["t_start"], abs=8 * mpp / p0["u_f"] + 2 / fps)
+    assert _calibration_of(info["experiment_toml"], tmp_path).fps == fps
+    with pytest.raises(SyntheticError, match="period_s=0.3.*overlap"):
+        write_passages("sand", path, n_frames=400, period_s=0.3, shape=(48, 128), m_per_px=4e-4)
+
+
+def _calibration_of(text: str, folder: Path):
+    (folder / "experiment.toml").write_text(text)
+    return read_experiment(folder / "experiment.toml").calibration
