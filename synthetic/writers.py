@@ -223,7 +223,7 @@ def write_cine(
     black_level: int | None = None,
     white_level: int | None = None,
 ) -> Path:
-    """Write a grey Phantom .cine following the Vision Research file-format layout.
+    """Write a Phantom .cine (grey, or colour) following the Vision Research file layout.
 
     File header (Version 1, 64-bit image offsets), BITMAPINFOHEADER (positive height:
     bottom-up rows for uncompressed data), SETUP with ``Length``, ``FrameRate``,
@@ -235,8 +235,10 @@ def write_cine(
     ----------
     path : str or Path
         Target ``.cine``.
-    frames : array (t, y, x), uint8 or uint16
-        Top-down raw counts. For ``packing="12bit"``: values < 4096. For
+    frames : array (t, y, x) or (t, y, x, 3), uint8 or uint16
+        Top-down raw counts; a last axis of 3 is R, G, B (a colour cine: biBitCount 24 or
+        48, stored B, G, R bottom-up, uncompressed only). For ``packing="12bit"``: values
+        < 4096. For
         ``packing="10bit"``: 12-bit linear counts that are values of
         ``granimg.io.cine.LINEARISE_10BIT`` (so the file round-trips exactly).
     fps : float
@@ -259,11 +261,20 @@ def write_cine(
     -------
     Path
     """
-    a = _as_frames(frames)
+    rgb = np.asarray(getattr(frames, "values", frames))
+    colour = rgb.ndim == 4 and rgb.shape[-1] == 3
+    a = _as_frames(rgb[..., 0] if colour else frames)
     if not (fps > 0 and np.isfinite(fps)):
         raise ValueError(f"fps={fps!r} must be positive")
     n, ny, nx = a.shape
-    if packing is None:
+    if colour:
+        if packing is not None:
+            raise ValueError("colour frames are written uncompressed only (packing=None)")
+        word = a.dtype.itemsize
+        bit_count, comp, default_bits = 24 * word, 0, 8 * word
+        bgr = np.ascontiguousarray(rgb[:, ::-1, :, ::-1]).astype(f"<u{word}")
+        pix = bgr.reshape(n, -1).view(np.uint8)
+    elif packing is None:
         bit_count = 8 if a.dtype == np.uint8 else 16
         comp = 0
         pix = a[:, ::-1, :].astype(f"<u{bit_count // 8}").reshape(n, -1).view(np.uint8)

@@ -218,7 +218,43 @@ def test_unsupported_compression(cine_file):
         gio.open_frames(cine_file)
 
 
-def test_colour_rejected(cine_file):
-    _patch(cine_file, 44 + 14, "<H", 24)  # biBitCount
-    with pytest.raises(FootageError, match=r"biBitCount=24; only 8/16-bit grey"):
+def test_unknown_bit_count_rejected(cine_file):
+    _patch(cine_file, 44 + 14, "<H", 32)  # biBitCount
+    with pytest.raises(FootageError, match=r"biBitCount=32; expected 8/16 \(grey\) or 24/48 \(colour\)"):
         gio.open_frames(cine_file)
+
+
+def test_grey_images_too_small_for_colour_rejected(cine_file):
+    _patch(cine_file, 44 + 14, "<H", 48)  # a 16-bit grey file claiming 48-bit colour
+    with pytest.raises(FootageError, match=r"image 0 holds 192 bytes, a 12x8 image needs 576"):
+        gio.open_frames(cine_file)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_colour_cine_reads_as_luma(tmp_path, rng, dtype):
+    # biBitCount 24/48: B, G, R words bottom-up; read as grey 0.299 R + 0.587 G + 0.114 B
+    # rounded to the word (exact to 0.5 count; float32 weights keep B = G = R exactly)
+    top = 255 if dtype == np.uint8 else 4095
+    rgb = rng.integers(0, top + 1, (3, 5, 7, 3)).astype(dtype)
+    rgb[0, 0, 0] = (top, 0, 0)        # pure red, green, blue, and a grey pixel
+    rgb[0, 0, 1] = (0, top, 0)
+    rgb[0, 0, 2] = (0, 0, top)
+    rgb[0, 0, 3] = (77, 77, 77)
+    p = writers.write_cine(tmp_path / "c.cine", rgb, fps=2000.0, bit_depth=8 if dtype == np.uint8 else 12)
+    assert struct.unpack_from("<H", p.read_bytes(), 44 + 14)[0] == 24 * np.dtype(dtype).itemsize
+    f = gio.open_frames(p)
+    assert f.shape == (3, 5, 7) and f.dtype == dtype
+    assert f.attrs["bit_depth"] == (8 if dtype == np.uint8 else 12)
+    assert "BGR" in f.attrs["cine_colour"]
+    want = rgb.astype(float) @ np.array([0.299, 0.587, 0.114])
+    np.testing.assert_allclose(f.values, want, atol=0.5 + 1e-3)
+    assert list(f.values[0, 0, :4]) == [round(0.299 * top), round(0.587 * top), round(0.114 * top), 77]
+
+
+def test_colour_cine_packed_is_refused(tmp_path):
+    p = writers.write_cine(tmp_path / "c.cine", np.zeros((1, 2, 4, 3), np.uint8), fps=1.0)
+    raw = bytearray(p.read_bytes())
+    struct.pack_into("<I", raw, 44 + 16, 256)  # biCompression: packed 10-bit
+    p.write_bytes(bytes(raw))
+    with pytest.raises(FootageError, match=r"c\.cine: colour \(biBitCount=24\) with biCompression=256"):
+        gio.open_frames(p)

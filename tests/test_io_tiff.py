@@ -108,10 +108,41 @@ def test_zero_byte_tif(tmp_path):
         gio.open_frames(p)
 
 
-def test_colour_tiff_rejected(tmp_path, rng):
-    tifffile.imwrite(tmp_path / "rgb.tif", rng.integers(0, 255, (2, 4, 5, 3), dtype=np.uint8), photometric="rgb")
-    with pytest.raises(FootageError, match=r"rgb\.tif: .*expected grey frames"):
-        gio.open_frames(tmp_path / "rgb.tif")
+@pytest.mark.parametrize("layout", ["interleaved", "planar", "zlib", "rgba"])
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_colour_tiff_read_as_luma(tmp_path, rng, layout, dtype):
+    # RGB(A) stacks, mapped (interleaved) or decoded by tifffile (planar, compressed): grey
+    # = 0.299 R + 0.587 G + 0.114 B rounded to the word (OpenCV's RGB2GRAY weights), so
+    # within half a count of the float formula; alpha ignored
+    spp = 4 if layout == "rgba" else 3
+    rgb = rng.integers(0, np.iinfo(dtype).max, (3, 4, 5, spp)).astype(dtype)
+    rgb[0, 0, 0, :3] = 77  # a grey pixel stays itself
+    kw = {"photometric": "rgb"}
+    data = rgb
+    if layout == "planar":
+        data, kw["planarconfig"] = np.moveaxis(rgb, -1, 1), "separate"
+    elif layout == "zlib":
+        kw["compression"] = "zlib"
+    elif layout == "rgba":
+        kw["extrasamples"] = ["unassalpha"]
+    tifffile.imwrite(tmp_path / "rgb.tif", data, **kw)
+    f = gio.open_frames(tmp_path / "rgb.tif")
+    assert f.shape == (3, 4, 5) and f.dtype == dtype
+    assert f.attrs["tiff_colour"].startswith("RGB")
+    want = rgb[..., :3].astype(float) @ np.array([0.299, 0.587, 0.114])
+    np.testing.assert_allclose(f.values, want, atol=0.5 + 1e-3)
+    assert f.values[0, 0, 0] == 77
+    if dtype == np.uint8 and layout == "interleaved":  # the same grey as OpenCV's
+        import cv2
+
+        np.testing.assert_allclose(f.values[1], cv2.cvtColor(rgb[1], cv2.COLOR_RGB2GRAY), atol=1)
+
+
+def test_two_channel_tiff_rejected(tmp_path, rng):
+    tifffile.imwrite(tmp_path / "ga.tif", rng.integers(0, 255, (2, 4, 5, 2), dtype=np.uint8),
+                     photometric="minisblack", planarconfig="contig", extrasamples=["unassalpha"])
+    with pytest.raises(FootageError, match=r"ga\.tif: .*2 samples per pixel.*expected grey or RGB"):
+        gio.open_frames(tmp_path / "ga.tif")
 
 
 def test_mismatched_pages(tmp_path, rng):

@@ -100,6 +100,34 @@ def decode_plain(raw: np.ndarray, frame_shape: tuple[int, int], *, file_dtype: s
     return np.ascontiguousarray(frames, dtype=dt.newbyteorder("="))
 
 
+#: weights of the R, G, B channels in the grey value of a colour frame (ITU-R BT.601 luma,
+#: as OpenCV's ``COLOR_RGB2GRAY``)
+LUMA_RGB = (0.299, 0.587, 0.114)
+
+
+def luma(pixels: np.ndarray, *, order: str = "rgb") -> np.ndarray:
+    """Grey frames from colour ones: ``pixels`` (..., c >= 3) -> (...) of the same dtype.
+
+    The BT.601 weights :data:`LUMA_RGB` (``order`` "rgb", or "bgr" for B, G, R words) in
+    float32, rounded to the nearest count; a fourth (alpha) channel is ignored. A grey
+    pixel (R = G = B) stays exactly itself.
+    """
+    w = np.asarray(LUMA_RGB if order == "rgb" else LUMA_RGB[::-1], dtype=np.float32)
+    grey = pixels[..., :3].astype(np.float32) @ w
+    return np.rint(grey, out=grey).astype(np.dtype(pixels.dtype).newbyteorder("="))
+
+
+def decode_colour(raw: np.ndarray, frame_shape: tuple[int, int], *, file_dtype: str,
+                  channels: int = 3, order: str = "rgb", bottom_up: bool = False) -> np.ndarray:
+    """Uncompressed interleaved colour pixels ``raw`` (n, nbytes) -> grey (n, ny, nx) (:func:`luma`)."""
+    ny, nx = frame_shape
+    dt = np.dtype(file_dtype)
+    px = raw[:, : ny * nx * channels * dt.itemsize].view(dt).reshape(raw.shape[0], ny, nx, channels)
+    if bottom_up:
+        px = px[:, ::-1]
+    return luma(px, order=order)
+
+
 class MappedFrames(FrameSource):
     """Frames at known byte offsets of one file, read through a :class:`numpy.memmap`.
 

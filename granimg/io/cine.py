@@ -14,7 +14,11 @@ bottom-up and are flipped to top-down; packed images (biCompression 256: 10-bit,
 in 5 bytes, linearised to 12-bit through the manual's table; 1024: 12-bit, 2 pixels in
 3 bytes, most significant bits first) are taken top-down, as the manual's packed formats
 carry no row-order flag (an assumption: no real packed file was available to check it).
-Every size and offset is checked against the file's length before anything is mapped.
+Colour images (biBitCount 24 or 48: B, G, R per pixel, 8 or 16 bits each, as in a Windows
+DIB) are read as grey: the ITU-R BT.601 luma 0.299 R + 0.587 G + 0.114 B, rounded to the
+file's 8/16-bit words (the measurements need intensity only; no real colour file was
+available to check the channel order). Every size and offset is checked against the file's
+length before anything is mapped.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from granimg.errors import FootageError
 from granimg.io._common import (
     MappedFrames,
     check_span,
+    decode_colour,
     decode_plain,
     to_dataarray,
     unpack_10bit,
@@ -58,6 +63,8 @@ SETUP = {
     "dFrameRate": 0x28A0,  # f64, the exact rate
 }
 SETUP_LENGTH = SETUP["dFrameRate"] + 12  # what write_cine writes (room for dFrameRate)
+
+
 
 COMPRESSION_NONE, COMPRESSION_PACKED10, COMPRESSION_PACKED12 = 0, 256, 1024
 TAG_TIME_ONLY, TAG_EXPOSURE_ONLY = 1002, 1003
@@ -173,8 +180,11 @@ def read_cine_header(path: Path) -> CineHeader:
 
     if width <= 0 or height == 0:
         raise FootageError(f"{path}: bitmap header gives an image of {width} x {height} px")
-    if bit_count not in (8, 16):
-        raise FootageError(f"{path}: biBitCount={bit_count}; only 8/16-bit grey cines are supported (not colour)")
+    if bit_count not in (8, 16, 24, 48):
+        raise FootageError(f"{path}: biBitCount={bit_count}; expected 8/16 (grey) or 24/48 (colour)")
+    if bit_count in (24, 48) and bi_comp != COMPRESSION_NONE:
+        raise FootageError(f"{path}: colour (biBitCount={bit_count}) with biCompression={bi_comp}; "
+                           "only uncompressed colour cines are supported")
     if bi_comp not in (COMPRESSION_NONE, COMPRESSION_PACKED10, COMPRESSION_PACKED12):
         raise FootageError(f"{path}: biCompression={bi_comp} is not one of 0, 256 (packed 10-bit), 1024 (packed 12-bit)")
     ny, nx = abs(height), width
@@ -229,7 +239,7 @@ def read_cine_header(path: Path) -> CineHeader:
             bad = int(np.flatnonzero(table + ann > size)[0])
             raise FootageError(f"{path}: image {bad} annotation ends past the end of the file (truncated)")
         img_bytes = np.array([_pread_u32(fd, int(o)) for o in table + ann - 4], dtype=np.int64)
-    word = bit_count // 8
+    word = bit_count // 8  # bytes per pixel (3 or 6 for colour)
     need = {COMPRESSION_NONE: ny * nx * word, COMPRESSION_PACKED10: ny * nx * 10 // 8,
             COMPRESSION_PACKED12: ny * nx * 12 // 8}[bi_comp]
     if bi_comp == COMPRESSION_PACKED10 and (ny * nx) % 4:
@@ -261,7 +271,7 @@ class CineReader:
 
     name = "cine"
     extensions = (".cine",)
-    description = "Phantom cine: 8/16-bit, packed 10/12-bit grey (memory-mapped)"
+    description = "Phantom cine: 8/16-bit, packed 10/12-bit grey; 24/48-bit colour read as grey (memory-mapped)"
 
     def can_read(self, path: Path) -> bool:
         return path.suffix.lower() in self.extensions and path.is_file()
@@ -271,7 +281,16 @@ class CineReader:
         path = Path(path)
         h = read_cine_header(path)
         ny, nx = h["ny"], h["nx"]
-        if h["compression"] == COMPRESSION_NONE:
+        colour = h["bit_count"] in (24, 48)
+        if colour:
+            dtype = np.uint8 if h["bit_count"] == 24 else np.uint16
+            decode = functools.partial(decode_colour, file_dtype=np.dtype(dtype).newbyteorder("<").str,
+                                       order="bgr", bottom_up=h["bottom_up"])
+            per_channel = h["bit_count"] // 3
+            real = h["real_bpp"]  # bits used per channel, or per pixel (x 3) in some files
+            bit_depth = int(real if real and real <= per_channel else
+                            real // 3 if real and real % 3 == 0 and real // 3 <= per_channel else per_channel)
+        elif h["compression"] == COMPRESSION_NONE:
             dtype = np.uint8 if h["bit_count"] == 8 else np.uint16
             decode = functools.partial(decode_plain, file_dtype=np.dtype(dtype).newbyteorder("<").str,
                                        bottom_up=h["bottom_up"])
@@ -306,6 +325,8 @@ class CineReader:
             "white_level": h["white"],
             "cine_version": h["version"],
             "cine_compression": {0: "none", 256: "packed 10-bit", 1024: "packed 12-bit"}[h["compression"]],
+            "cine_colour": ("BGR, read as grey: 0.299 R + 0.587 G + 0.114 B (ITU-R BT.601)"
+                            if colour else "grey"),
             "description": h["description"],
             "sensor_pels_per_m_x": h["pels_per_m"][0] or None,
             "sensor_pels_per_m_y": h["pels_per_m"][1] or None,
