@@ -1040,16 +1040,16 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     xi = np.arange(-pad, n_wx * wx + pad, dtype=float)
     xx = xf[:, None] - sgn * xi[None, :]
     inside = (xx >= 0) & (xx <= nx - 1)
-    jj = np.broadcast_to(np.arange(nb, dtype=float)[:, None], xx.shape)
     coefs = []
     cnt = np.maximum(inside.sum(axis=0), 1)
     for r in range(nr):
-        strip = ndimage.map_coordinates(kb[:, r], [jj.ravel(), xx.ravel()], order=3, mode="nearest")
-        strip = strip.reshape(xx.shape)
+        # each step is one row of the plot: cubic-spline interpolation along x only
+        strip = _spline_rows_at(kb[:, r], xx)
         # remove what moves with the front (the avalanche's brightness profile)
         prof = np.where(inside, strip, 0.0).sum(axis=0) / cnt
         strip = np.where(inside, strip - prof[None, :], 0.0)
-        coefs.append(ndimage.spline_filter(strip, order=3))
+        coefs.append(_spline_coefs(strip, mode="mirror"))
+    ncoef = coefs[0].shape[1]                                # padded row length
     # windows: wt steps x wx px, non-overlapping, every sample inside the frame
     cand = []
     for i in range(nb // wt):
@@ -1074,22 +1074,31 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
         """(n_windows, n_ratios): energy of the streak-aligned mean over total energy,
         for the windows `idx`."""
         v = (b - ratios * b) * f * sgn                         # xi px per step
-        jc_, xc_ = jc[idx], xc[idx]
-        rr = jc_[:, None, None, None] + dj[None, None, :, None]
-        cc = (xc_[:, None, None, None] + pad + dxi[None, None, None, :]
-              + v[None, :, None, None] * dj[None, None, :, None])
-        rr = np.broadcast_to(rr, (jc_.size, v.size, wt, wx))
-        cc = np.broadcast_to(cc, rr.shape)
+        # a window's samples lie on its integer steps (rows) at columns
+        # xc + pad + dxi + v dj = col0 + pad + m + g, m = 0 .. wx - 1, g = 0.5 + v dj: the
+        # spline's fractional position and weights depend on (speed, step) only
+        g = 0.5 + v[:, None] * dj[None, :]                     # (n_ratios, wt)
+        gi = np.floor(g)
+        w4 = _bspline3_weights(g - gi)[:, None, :, :, None]    # (4, 1, n_ratios, wt, 1)
+        col0 = np.rint(xc[idx] - 0.5 * wx).astype(np.intp)   # first xi column of a window
+        row0 = np.rint(jc[idx] - 0.5 * (wt - 1)).astype(np.intp)
+        start = ((row0[:, None, None] + np.arange(wt)[None, None, :]) * ncoef
+                 + (col0 + pad + _SPLINE_PAD - 1)[:, None, None] + gi.astype(np.intp)[None])
         # only material behind the front (xi >= 1 px) counts
-        wgt = (cc >= pad + 1.0).astype(float)
+        wgt = ((col0[:, None, None, None] + np.arange(wx)[None, None, None, :])
+               + g[None, :, :, None] >= 1.0).astype(float)     # (n_win, n_ratios, wt, wx)
         nrow = np.maximum(wgt.sum(axis=3, keepdims=True), 1.0)
         ncol = wgt.sum(axis=2)
-        num = np.zeros((jc_.size, v.size))
-        den = np.zeros((jc_.size, v.size))
+        num = np.zeros((idx.size, v.size))
+        den = np.zeros((idx.size, v.size))
         for coef in coefs:
-            smp = ndimage.map_coordinates(coef, [rr.ravel(), cc.ravel()], order=3,
-                                          prefilter=False, mode="nearest").reshape(rr.shape)
-            smp = (smp - (smp * wgt).sum(axis=3, keepdims=True) / nrow) * wgt
+            # the wx + 3 coefficients under a window row, then the four taps as slices
+            run = np.lib.stride_tricks.sliding_window_view(coef.ravel(), wx + 3)[start]
+            smp = w4[0] * run[..., 0:wx]
+            for q in range(1, 4):
+                smp += w4[q] * run[..., q:q + wx]
+            smp -= (smp * wgt).sum(axis=3, keepdims=True) / nrow
+            smp *= wgt
             m = smp.sum(axis=2) / np.maximum(ncol, 1.0)
             num += (ncol * m * m).sum(axis=2)
             den += (smp * smp).sum(axis=(2, 3))
@@ -1152,6 +1161,57 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     xw = a + b * tw - sgn * xc
     win = np.column_stack([tw, xw, xc, rw * b, sel.astype(float)])
     return ratio * b, lo * b, hi * b, win
+
+
+_SPLINE_PAD = 4
+"""Edge columns added to spline coefficient rows (:func:`_spline_coefs`): the four taps of
+a sample up to 3 px outside the row then read the nearest coefficient, as
+:func:`scipy.ndimage.map_coordinates` with ``mode="nearest"`` does."""
+
+
+def _bspline3_weights(t: np.ndarray) -> np.ndarray:
+    """Weights (4, ...) of the cubic B-spline coefficients i - 1 .. i + 2 at i + t, 0 <= t < 1
+    (the basis of :func:`scipy.ndimage.map_coordinates` with ``order=3``)."""
+    t2 = t * t
+    t3 = t2 * t
+    return np.stack([(1.0 - t) ** 3 / 6.0, (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0,
+                     (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0, t3 / 6.0])
+
+
+def _spline_coefs(a: np.ndarray, *, mode: str) -> np.ndarray:
+    """Cubic B-spline coefficients of every row of `a` (nr, nx) along x, float64, with
+    :data:`_SPLINE_PAD` edge columns either side. Rows are kept apart: samples are only
+    ever taken on a row (an integer step), where a 2-D spline reduces to the row's own 1-D
+    spline exactly."""
+    c = ndimage.spline_filter1d(np.asarray(a, dtype=np.float64), order=3, axis=-1, mode=mode)
+    return np.pad(c, ((0, 0), (_SPLINE_PAD, _SPLINE_PAD)), mode="edge")
+
+
+def _bspline3_take(coef: np.ndarray, flat: np.ndarray, w4: np.ndarray) -> np.ndarray:
+    """Spline values from padded coefficients (:func:`_spline_coefs`): `flat` indexes the
+    first of the four taps in ``coef.ravel()``, `w4` (4, ...) are their weights."""
+    cf = coef.ravel()
+    out = w4[0] * np.take(cf, flat)
+    for q in range(1, 4):
+        out += w4[q] * np.take(cf, flat + q)
+    return out
+
+
+def _spline_rows_at(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Row j of `a` (nr, nx) at the sub-pixel columns x[j, :] by cubic-spline interpolation
+    along the row, as :func:`scipy.ndimage.map_coordinates` (``order=3``,
+    ``mode="nearest"``) gives it at integer rows: the row extended by 12 edge values,
+    prefiltered, and its spline evaluated (x clamped to the extended row)."""
+    nr, nx = a.shape
+    npad = 12
+    p = np.pad(np.asarray(a, dtype=np.float64), ((0, 0), (npad, npad)), mode="edge")
+    coef = _spline_coefs(p, mode="nearest")
+    xx = np.clip(x + npad, 0.0, nx + 2 * npad - 1.0)
+    c0 = np.floor(xx)
+    flat = (np.arange(nr)[:, None] * coef.shape[1] + c0.astype(np.intp)
+            + (_SPLINE_PAD - 1))
+    return _bspline3_take(coef, flat, _bspline3_weights(xx - c0))
+
 
 
 def _particle_dataset(u, lo, hi, u_f, win) -> xr.Dataset:
