@@ -29,13 +29,13 @@ converted to [m s-1] once at the end with the kymograph's uniform spacings.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import xarray as xr
 from scipy import ndimage
 
-from granimg._robust import mad_sigma
+from granimg._robust import MAD_TO_SIGMA, mad_sigma
 from granimg.errors import MeasurementError
 
 __all__ = ["centreline", "front_speed", "kymograph", "measure", "particle_speed"]
@@ -92,13 +92,49 @@ def _check_frames(frames: xr.DataArray) -> None:
         )
 
 
+def _median(a: np.ndarray, axis: int | None = None):
+    """The median (as :func:`numpy.median`, bit for bit, on finite values) by a single
+    partition at n // 2: the lower middle value of an even count is then the largest of
+    the values before it. numpy's two-element partition is ~5x slower here."""
+    a = np.asarray(a)
+    if axis is None:
+        a = a.ravel()
+        axis = 0
+    a = np.moveaxis(a, axis, -1)
+    n = a.shape[-1]
+    h = n // 2
+    part = np.partition(a, h, axis=-1)
+    if n % 2:
+        return part[..., h]
+    return 0.5 * (part[..., h] + part[..., :h].max(axis=-1))
+
+
+def _subsample(a: np.ndarray, n: int = 65536) -> np.ndarray:
+    """An evenly strided subsample of <= ~`n` values of `a` (all of them when fewer)."""
+    a = np.ravel(a)
+    return a[:: a.size // n] if a.size > n else a
+
+
 def _robust_sigma(a: np.ndarray) -> tuple[float, float]:
     """Median and 1.4826 x median absolute deviation (the Gaussian-equivalent sigma);
-    from an evenly strided subsample of <= 65536 values when `a` is larger."""
-    a = np.ravel(a)
-    if a.size > 65536:
-        a = a[:: a.size // 65536]
-    return float(np.median(a)), mad_sigma(a)
+    from an evenly strided subsample of <= 65536 values when `a` is larger (the
+    median's standard error is then < 0.5 % of sigma, far below the 5-sigma margins of
+    the thresholds that use it). Equals :func:`granimg._robust.mad_sigma` exactly."""
+    a = _subsample(a)
+    med = _median(a)
+    return float(med), MAD_TO_SIGMA * float(_median(np.abs(a - med)))
+
+
+def _box(a: np.ndarray, size_t: int, size_x: int) -> np.ndarray:
+    """Mean over a centred box of `size_t` rows x `size_x` columns of a 2-D float array,
+    the edges extended by their nearest values: ``scipy.ndimage.uniform_filter(a,
+    (size_t, size_x), mode="nearest")`` to round-off, by OpenCV's running sums (~15x
+    faster here). Same float type as `a`."""
+    import cv2
+
+    a = np.ascontiguousarray(a)
+    return cv2.boxFilter(a, -1, (max(1, int(size_x)), max(1, int(size_t))),
+                         borderType=cv2.BORDER_REPLICATE)
 
 
 def _rng(rng: int | np.random.Generator | None) -> np.random.Generator:
@@ -220,7 +256,7 @@ def _kymographs(frames: xr.DataArray, ys: list[float], *, band: float | list | N
 # ----------------------------------------------------------------------------- motion
 def _ref_row(k: np.ndarray) -> np.ndarray:
     """Temporal-median row (the static scene) from <= 256 evenly spaced frames."""
-    return np.median(k[:: max(1, k.shape[0] // 256)], axis=0)
+    return _median(k[:: max(1, k.shape[0] // 256)], axis=0)
 
 
 def _gain(k: np.ndarray) -> np.ndarray:
@@ -228,7 +264,7 @@ def _gain(k: np.ndarray) -> np.ndarray:
     median row (robust while moving material covers < half of a row)."""
     ref = _ref_row(k)
     ref = np.where(np.abs(ref) > 1e-12, ref, 1e-12)
-    gain = np.median(k / ref, axis=1)
+    gain = _median(k / ref, axis=1)
     return np.where(np.isfinite(gain) & (np.abs(gain) > 1e-12), gain, 1.0)
 
 
@@ -255,14 +291,15 @@ def _jitter(k: np.ndarray) -> np.ndarray:
         _, sig = _robust_sigma(r)
         w = (np.abs(r) <= 3.0 * max(sig, 1e-12)).astype(float)
         w[:, :2] = w[:, -2:] = 0.0
-        den = (w * dref * dref).sum(axis=1)
-        step = np.where(den > 0, (w * r * dref).sum(axis=1) / np.maximum(den, 1e-300), 0.0)
+        den = w @ (dref * dref)                    # per frame: sums over x (matrix-vector)
+        w *= r
+        step = np.where(den > 0, (w @ dref) / np.maximum(den, 1e-300), 0.0)
         d = d - np.clip(step, -2.0, 2.0)
         # standard error of each frame's shift from the residual noise [px]
-        se = float(np.median(max(sig, 1e-12) / np.sqrt(np.maximum(den, 1e-300))))
-        if it == 0 and np.sqrt(np.mean((d - np.median(d)) ** 2)) < max(0.02, 3.0 * se):
+        se = float(_median(max(sig, 1e-12) / np.sqrt(np.maximum(den, 1e-300))))
+        if it == 0 and np.sqrt(np.mean((d - _median(d)) ** 2)) < max(0.02, 3.0 * se):
             return np.zeros(nt)  # no shake above the estimate's own noise (see _steady)
-    return d - np.median(d)
+    return d - _median(d)
 
 
 def _shift_rows(a: np.ndarray, d: np.ndarray, *, order: int = 3) -> np.ndarray:
@@ -285,24 +322,51 @@ def _shift_rows(a: np.ndarray, d: np.ndarray, *, order: int = 3) -> np.ndarray:
     return np.fft.irfft(spec, n=nx, axis=-1) + mean
 
 
-def _steady(k: np.ndarray, slab: np.ndarray | None):
-    """Flicker and camera shake removed from a plot (nt, nx) and its band rows
-    (nt, n_rows, nx): the gain of :func:`_gain`, then the shift of :func:`_jitter` when
-    its rms exceeds 0.02 px (below, resampling would blur more than it corrects)."""
+class _Rows(NamedTuple):
+    """The band's rows as read, (nt, n_rows, nx) in any dtype, with the per-frame gain
+    (nt,) and shake shift [px] (nt,) or None of their plot (:func:`_steady`). A steady
+    row is made when it is needed (:func:`_steady_row`): the band is never held as
+    floats, only one row of it at a time."""
+
+    raw: np.ndarray
+    gain: np.ndarray
+    shift: np.ndarray | None
+
+
+def _steady(k: np.ndarray):
+    """Flicker and camera shake removed from a plot (nt, nx): the gain of :func:`_gain`,
+    then the shift of :func:`_jitter` when its rms exceeds 0.02 px (below, resampling
+    would blur more than it corrects). Returns the steady plot, the gain (nt,) and the
+    shift (nt,) [px] or None (not applied)."""
     gain = _gain(k)
     k = k / gain[:, None]
-    if slab is not None:  # in the slab's own float type (float32 from measure: half the memory)
-        slab = slab / gain[:, None, None].astype(slab.dtype, copy=False)
     d = _jitter(k)
     if np.sqrt(np.mean(d * d)) > 0.02:
-        k = _shift_rows(k, d)
-        if slab is not None:
-            slab = _shift_rows(slab, d)
-    return k, slab
+        return _shift_rows(k, d), gain, d
+    return k, gain, None
 
 
-def _slab_array(slab: xr.DataArray | None, kymo: xr.DataArray, gain: np.ndarray, name: str):
-    """The band's rows as (nt, n_rows, nx) float64, deflickered with the plot's gain."""
+def _steady_row(rows: _Rows, r: int, t: slice = slice(None)) -> np.ndarray:
+    """Row `r` of the band over frames `t`, deflickered and shake-corrected with its
+    plot's gain and shift (:func:`_steady`): (nt, nx) float32, contiguous."""
+    raw = rows.raw[t, r, :]
+    out = np.empty(raw.shape, dtype=np.float32)
+    np.divide(raw, rows.gain[t, None].astype(np.float32), out=out)
+    if rows.shift is not None:
+        out = _shift_rows(out, rows.shift[t]).astype(np.float32, copy=False)
+    return out
+
+
+def _streak_rows(n_rows: int) -> np.ndarray:
+    """The band rows whose streaks are measured: all of them up to 6, else 6 spread over
+    the band (neighbouring rows share grains of 2-6 px)."""
+    if n_rows <= 6:
+        return np.arange(n_rows)
+    return np.unique(np.linspace(0, n_rows - 1, 6).round().astype(int))
+
+
+def _slab_array(slab: xr.DataArray | None, kymo: xr.DataArray, name: str):
+    """The band's rows as (nt, n_rows, nx), in their own dtype (checked against the plot)."""
     if slab is None:
         return None
     if not isinstance(slab, xr.DataArray) or tuple(slab.dims) != ("t", "y", "x"):
@@ -312,7 +376,7 @@ def _slab_array(slab: xr.DataArray | None, kymo: xr.DataArray, gain: np.ndarray,
             f"{name}: slab is {slab.sizes['t']} x {slab.sizes['x']} (t x x), the plot "
             f"{kymo.sizes['t']} x {kymo.sizes['x']}; they must match"
         )
-    return np.asarray(slab.values, dtype=np.float64)
+    return np.asarray(slab.values)
 
 
 def _windowed_var(k: np.ndarray, w: int) -> np.ndarray:
@@ -338,7 +402,7 @@ def _motion_z(k: np.ndarray, w: int) -> np.ndarray:
     v = _windowed_var(k, w)
     ok = np.isfinite(v)
     v = np.where(ok, v, 0.0)
-    v = ndimage.uniform_filter(v, (max(1, w // 2), 9), mode="nearest")
+    v = _box(v, max(1, w // 2), 9)
     ok = ndimage.minimum_filter1d(ok, max(1, w // 2), axis=0, mode="nearest")
     lv = np.log(v + 1e-12 * (1.0 + float(np.max(v))))
     if not ok.any():
@@ -354,7 +418,7 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
     return k[:nt, :nx].reshape(nt // ft, ft, nx // fx, fx).mean(axis=(1, 3))
 
 
-def _front_edge(k: np.ndarray, slab: np.ndarray | None = None):
+def _front_edge(k: np.ndarray, band_rows: _Rows | None = None):
     """Front points of a deflickered plot, in two passes.
 
     Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (largest over all
@@ -385,35 +449,56 @@ def _front_edge(k: np.ndarray, slab: np.ndarray | None = None):
     length *= fx
     if not abs(b1) > 1e-6:
         return empty
-    return _ridge(k, a1, b1, length, slab)
+    return _ridge(k, a1, b1, length, band_rows)
 
 
 def _indicator(k: np.ndarray, lag: int) -> np.ndarray:
-    """Motion indicator in [0, 1], (nt, nx): the motion energy |K(t + L) - K(t)|,
-    smoothed over L frames and 5 px, as a robust z-score against its median and 1.4826
-    MAD over the plot (the static background is the majority), saturated between 5 and
-    10 sigmas (:func:`_saturate`), and capped by the energy over a quarter of its median
-    where the z-score exceeds 10 (see the comment in the code). A change from each column's earlier static state was
+    """Motion indicator in [0, 1], (nt - L, nx) float32, row t for the frame pair
+    (t, t + L): the motion energy |K(t + L) - K(t)|, smoothed over L frames and 5 px, as
+    a robust z-score against its median and 1.4826 MAD over the plot (the static
+    background is the majority), saturated between 5 and 10 sigmas (:func:`_saturate`),
+    and capped by the energy over a quarter of its median where the z-score exceeds 10
+    (see the comment in the code). A change from each column's earlier static state was
     tried and left out: grains thrown ahead of a sand front land and stay changed.
+    Intensities need no more than float32 (counts of <= 16 bits, deflickered).
     """
-    nx = k.shape[1]
-    k = k - k.mean()
-    m = np.abs(k[lag:] - k[:-lag])
-    m = ndimage.uniform_filter(m, (max(3, lag), 5), mode="nearest")
+    import cv2
+
+    k = np.ascontiguousarray(k, dtype=np.float32)
+    m = _box(cv2.absdiff(k[lag:], k[:-lag]), max(3, lag), 5)
+    np.maximum(m, 0.0, out=m)        # running sums may leave -1e-7 where all is still
     _, texture = _robust_sigma(k)
     med, sig = _robust_sigma(m)
     sig = max(sig, 1e-3 * texture, 1e-12)
-    z = (m - med) / sig
-    ind = _saturate(z)
+    # _saturate((m - med) / sig), in place: (z - 5) / 5 clipped to [0, 1]
+    ind = m - np.float32(med + _Z_THRESHOLD * sig)
+    ind *= np.float32(1.0 / (_Z_THRESHOLD * sig))
+    np.clip(ind, 0.0, 1.0, out=ind)
     # ... and relative to how much the texture changes where it surely moves (z > 10):
     # a quarter of that level counts as moving, so that grains barely creeping ahead of
     # a front (the acceleration zone of beads), which start one by one, do not set the
     # edge while the noise-free z-score would already call them certain
-    strong = m[z > 2 * _Z_THRESHOLD]
+    strong = m[m > med + 2 * _Z_THRESHOLD * sig]
     if strong.size > 16:
-        ind = np.minimum(ind, np.clip(m / (0.25 * float(np.median(strong))), 0.0, 1.0))
-    # frame t of the energy is the pair (t, t + L): its time is t + L / 2
-    ind = np.concatenate([np.zeros((lag // 2, nx)), ind, np.zeros((lag - lag // 2, nx))])
+        m *= np.float32(1.0 / (0.25 * float(_median(strong))))
+        np.minimum(ind, m, out=ind)  # m >= 0 and ind <= 1: the clip to [0, 1] is implied
+    return ind
+
+
+def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None) -> np.ndarray:
+    """The indicator (:func:`_indicator`) of the plot, or the mean of those of the
+    band's rows (steady one at a time), (nt, nx) float64; frame pair (t, t + L) at frame
+    t + L // 2 (its middle), 0 in the L frames at the ends without a pair."""
+    nt, nx = k.shape
+    ind = np.zeros((nt, nx))
+    inner = ind[lag // 2: lag // 2 + nt - lag]
+    if rows is None:
+        inner += _indicator(k, lag)
+        return ind
+    n = rows.raw.shape[1]
+    for r in range(n):
+        inner += _indicator(_steady_row(rows, r), lag)
+    ind /= n
     return ind
 
 
@@ -422,11 +507,11 @@ def _saturate(z: np.ndarray) -> np.ndarray:
     return np.clip((z - _Z_THRESHOLD) / _Z_THRESHOLD, 0.0, 1.0)
 
 
-def _ridge(k: np.ndarray, a1: float, b1: float, length: float, slab=None):
+def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
     The indicator (:func:`_indicator`) is computed on the plot, or on every row of the
-    band (`slab`, (nt, n_rows, nx)) and averaged: then it is the fraction of the band
+    band (`band_rows`, :class:`_Rows`) and averaged: then it is the fraction of the band
     that moves, which grains thrown ahead of the front barely raise. Smoothed over L
     frames and 3 px, its drop down-slope, G = max(0, -dI/dx), is the ridge image. In a
     band of half the avalanche's length around the rough line (a1, b1), each frame's
@@ -439,13 +524,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, slab=None):
     lag = max(1, int(round(3.0 / abs(b1))))
     if nt <= 4 * lag + 16:
         return empty
-    if slab is None:
-        ind = _indicator(k, lag)
-    else:
-        ind = np.mean([_indicator(slab[:, r, :], lag)
-                       for r in range(slab.shape[1])], axis=0)
-    ind = ndimage.uniform_filter(ind, (max(3, lag), 3), mode="nearest")
-    g = np.maximum(-np.sign(b1) * np.gradient(ind, axis=1), 0.0)
+    ind = _box(_indicator_mean(k, lag, band_rows), max(3, lag), 3)
     tt = np.arange(nt, dtype=float)
     cols = np.arange(nx, dtype=float)
     half = max(12.0, 0.5 * length)
@@ -834,13 +913,15 @@ def front_speed(
     k = np.asarray(kymo.values, dtype=np.float64)
     if not np.all(np.isfinite(k)):
         raise MeasurementError("kymograph: contains NaN or inf values")
-    k, sl = _steady(k, _slab_array(slab, kymo, None, "front_speed"))
-    return _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(rng), slab=sl)
+    raw = _slab_array(slab, kymo, "front_speed")
+    k, gain, shift = _steady(k)
+    rows = None if raw is None else _Rows(raw, gain, shift)
+    return _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(rng), band_rows=rows)
 
 
-def _front_kernel(kymo, k, dt, dx, *, method, rng, slab=None) -> xr.Dataset:
+def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None) -> xr.Dataset:
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
-    rows, xp, ridge, length, _ = _front_edge(k, slab)
+    rows, xp, ridge, length, _ = _front_edge(k, band_rows)
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
         return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
@@ -972,14 +1053,15 @@ def particle_speed(
     if not np.isfinite(u_f) or u_f == 0:
         return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)))
     k = np.asarray(kymo.values, dtype=np.float64)
-    k, sl = _steady(k, _slab_array(slab, kymo, None, "particle_speed"))
-    return _particle_from(k if sl is None else sl, kymo, front, dt, dx, depth=depth,
-                          window_px=window_px, window_steps=window_steps, n_boot=n_boot,
-                          rng=_rng(rng))
+    raw = _slab_array(slab, kymo, "particle_speed")
+    k, gain, shift = _steady(k)
+    return _particle_from(k if raw is None else _Rows(raw, gain, shift), kymo, front, dt, dx,
+                          depth=depth, window_px=window_px, window_steps=window_steps,
+                          n_boot=n_boot, rng=_rng(rng))
 
 
 def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_boot, rng):
-    """particle_speed on steady arrays ((nt, nx) or (nt, n_rows, nx))."""
+    """particle_speed on a steady plot (nt, nx) or on the band's rows (:class:`_Rows`)."""
     u_f = float(front["u_f"])
     if not np.isfinite(u_f) or u_f == 0:
         return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)))
@@ -992,8 +1074,13 @@ def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_
     else:
         depth_px = float(depth) / dx
     r0 = max(0, int(round((float(front["front_t_first"]) - t0) / dt)))
-    r1 = min(k.shape[0], int(round((float(front["front_t_last"]) - t0) / dt)) + 1)
-    res = _particle_kernel(k[r0:r1], a + b * r0, b, depth_px=depth_px, wx=window_px,
+    r1 = min(kymo.sizes["t"], int(round((float(front["front_t_last"]) - t0) / dt)) + 1)
+    if isinstance(k, _Rows):  # the streak rows only, made steady over the front's frames
+        sub = np.stack([_steady_row(k, r, slice(r0, r1)) for r in _streak_rows(k.raw.shape[1])],
+                       axis=1)
+    else:
+        sub = k[r0:r1]
+    res = _particle_kernel(sub, a + b * r0, b, depth_px=depth_px, wx=window_px,
                            wt=window_steps, n_boot=n_boot, rng=rng)
     if res is None:
         return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)))
@@ -1016,8 +1103,7 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     """
     if k.ndim == 2:
         k = k[:, None, :]
-    if k.shape[1] > 6:  # neighbouring rows share grains (2-6 px): 6 rows spread over the band
-        k = k[:, np.unique(np.linspace(0, k.shape[1] - 1, 6).round().astype(int))]
+    k = k[:, _streak_rows(k.shape[1])]  # neighbouring rows share grains (2-6 px)
     nt, nr, nx = k.shape
     sgn = 1.0 if b > 0 else -1.0
     f = max(1, int(round(0.5 / abs(b))))                     # front moves ~0.5 px per step
@@ -1437,11 +1523,11 @@ def measure(
         front = part = None
         if kymo.sizes["t"] >= 16:
             dt, dx = _check_kymo(kymo)
-            k, sl = _steady(np.asarray(kymo.values, dtype=np.float64),
-                            np.asarray(slab.values, dtype=np.float32))
-            front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), slab=sl)
+            k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
+            rows = _Rows(np.asarray(slab.values), gain, shift)  # as read: steady row by row
+            front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), band_rows=rows)
             if front.attrs.get("front_found"):
-                part = _particle_from(sl, kymo, front, dt, dx, depth=None, window_px=16,
+                part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
         per.append((kymo, front, part))
     if row is not None and tracks is None and not (per[0][1] is not None
