@@ -212,7 +212,8 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         side = _filtered(f[:, :, lo - margin - w : lo - margin], base, smooth)
     else:  # the band is most of the frame: its own majority is off the line
         side = band
-    pos = _peaks(band, side, k_sigma) + lo
+    pos = _tracked_peaks(band, _peaks(band, side, k_sigma), _column_noise(band, side),
+                         half=math.ceil(2 * max(smooth, 1.0)) + 1) + lo
     if smooth_y > 0 and ny > 2:
         # across columns too (speckle of neighbouring columns averages out), but not where
         # the line is steep (an avalanche's flank): there smoothing across y would bias it
@@ -231,15 +232,86 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
 def _peaks(band: np.ndarray, side: np.ndarray, k_sigma: float) -> np.ndarray:
     """Sub-pixel peak column [px in the band] per row; NaN below k_sigma x the noise (the
     robust sigma of `side`, the same filtering away from the line)."""
-    n, _, w = band.shape
-    sub = side.reshape(n, -1)
-    noise = mad_sigma(sub, axis=1)
-    noise = np.maximum(noise, 1e-6 * (np.abs(band).reshape(n, -1).max(axis=1) + 1e-12))
+    w = band.shape[2]
+    noise = _column_noise(band, side)
     i = np.clip(np.argmax(band, axis=2), 1, w - 2)
     take = lambda k: np.take_along_axis(band, (i + k)[..., None], axis=2)[..., 0]
     left, centre, right = take(-1), take(0), take(1)
     pos = i + subpixel_peak(left, centre, right)
     return np.where(centre > k_sigma * noise[:, None], pos, np.nan)
+
+
+#: threshold [robust noise sigmas] of a column's peak found by following the line from a
+#: neighbouring column (:func:`_tracked_peaks`): the line is known to be near, so this
+#: only decides whether the column's own profile still holds it (~1 % of line-free 9-px
+#: windows of Gaussian noise exceed 3 sigma)
+_K_TRACKED = 3.0
+
+#: fewest columns [fraction] of a frame where the line must be found on its own before it
+#: is followed into the others: the chance peaks of a strongly textured frame without a
+#: line (texture rms 30 % of a line's peak: ~8 % of its columns) must not grow into an
+#: invented line; a frame whose line is mostly seen gets its gaps filled
+_MIN_SEEDED = 0.25
+
+
+def _tracked_peaks(band: np.ndarray, seeds: np.ndarray, noise: np.ndarray, *,
+                   half: int) -> np.ndarray:
+    """Follow the line from its detected columns into the columns where it was missed.
+
+    A textured surface beside the line (grains lit by ambient light) can stand nearly as
+    high as a faint line somewhere in a column, so the search over the whole band misses
+    the line there. The line is continuous along ``y`` and the texture is not: from each
+    column with a centre, the next column's peak is looked for within +-`half` px of it,
+    and accepted at :data:`_K_TRACKED` noise sigmas; one pass in each direction along y.
+    Only frames where the line was found in at least :data:`_MIN_SEEDED` of the columns
+    are followed.
+
+    Parameters
+    ----------
+    band : array (n, ny, w)
+        Filtered profiles.
+    seeds : array (n, ny)
+        Centres [px in the band] found column by column, NaN where missed.
+    noise : array (n,)
+        Robust noise sigma of each frame's profiles.
+    half : int
+        Half-width [px] of the search window: the largest step of the line between
+        neighbouring columns that is followed.
+
+    Returns
+    -------
+    array (n, ny)
+        The seeds, with the followed centres filled in (NaN where still missed).
+    """
+    n, ny, w = band.shape
+    out = seeds.copy()
+    missed = ~np.isfinite(seeds)
+    if not missed.any() or missed.all() or w < 3:
+        return out
+    offsets = np.arange(-half, half + 1)
+    rows = np.arange(n)
+    thr = np.where(np.isfinite(seeds).mean(axis=1) >= _MIN_SEEDED, _K_TRACKED * noise, np.inf)
+    for step, order in ((1, range(1, ny)), (-1, range(ny - 2, -1, -1))):
+        for y in order:
+            prev = out[:, y - step]
+            todo = missed[:, y] & ~np.isfinite(out[:, y]) & np.isfinite(prev) & np.isfinite(thr)
+            if not todo.any():
+                continue
+            r = rows[todo]
+            win = np.clip(np.rint(prev[todo]).astype(np.intp)[:, None] + offsets, 1, w - 2)
+            vals = band[r[:, None], y, win]
+            i = win[np.arange(len(r)), np.argmax(vals, axis=1)]
+            left, centre, right = band[r, y, i - 1], band[r, y, i], band[r, y, i + 1]
+            ok = (centre > thr[r]) & (centre >= left) & (centre >= right)
+            out[r[ok], y] = i[ok] + subpixel_peak(left[ok], centre[ok], right[ok])
+    return out
+
+
+def _column_noise(band: np.ndarray, side: np.ndarray) -> np.ndarray:
+    """Robust noise sigma per frame (n,) of the filtered side strip (floored above 0)."""
+    n = band.shape[0]
+    noise = mad_sigma(side.reshape(n, -1), axis=1)
+    return np.maximum(noise, 1e-6 * (np.abs(band).reshape(n, -1).max(axis=1) + 1e-12))
 
 
 def _filtered(cols: np.ndarray, base: np.ndarray, smooth: float) -> np.ndarray:

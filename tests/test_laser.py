@@ -20,9 +20,11 @@ PHI = 15.0  # [degree]
 
 
 def _line_frames(xc, *, nx=90, amp=180.0, sigma=1.4, bg=12.0, noise=0.0, speckle=0.0,
-                 seed=0, dtype=np.uint16):
+                 texture=0.0, seed=0, dtype=np.uint16):
     """Calibrated frames of a pixel-integrated Gaussian line at true centres `xc` (t, y) [px],
-    with read noise [counts] and multiplicative speckle (gamma, rms `speckle`)."""
+    with read noise [counts], multiplicative speckle (gamma, rms `speckle`) and a static
+    surface texture (grains lit by ambient light: correlated over ~2 px, rms `texture`
+    [counts])."""
     rng = np.random.default_rng(seed)
     edges = np.arange(nx + 1) - 0.5
     c = (edges[None, None, :] - np.asarray(xc)[..., None]) / (math.sqrt(2) * sigma)
@@ -32,6 +34,9 @@ def _line_frames(xc, *, nx=90, amp=180.0, sigma=1.4, bg=12.0, noise=0.0, speckle
         sp = ndimage.gaussian_filter(sp, (0, 0.7, 0.7))
         img = img * sp / sp.mean()
     img = bg + img + noise * rng.standard_normal(img.shape)
+    if texture:
+        tex = ndimage.gaussian_filter(rng.random(img.shape[1:]), 1.0)
+        img = img + 3.0 * texture + texture * (tex - tex.mean()) / tex.std()  # no clipping at 0
     img = np.clip(np.rint(img), 0, np.iinfo(dtype).max).astype(dtype)
     nt, ny = np.shape(xc)
     da = xr.DataArray(img, dims=("t", "y", "x"),
@@ -176,6 +181,23 @@ def test_synthetic_laser_against_truth():
         assert np.sqrt(np.nanmean(err**2)) <= tol_px, noise
         assert abs(float(res.h_s) / case.truth["h_s"] - 1) <= 0.03  # the issue's 3 %
         assert abs(float(res.h_m) / case.truth["h_m"] - 1) <= 0.03
+
+
+def test_line_on_a_textured_surface(rng):
+    # a static grain texture beside the line with an rms of 15 % of the line's peak: in a
+    # single column it stands nearly as high as the line, so the column-wise search alone
+    # lost 12 % of the columns here; following the line from its neighbours finds them.
+    # The texture skews each column's profile by a fixed amount (0.24-0.30 px rms over
+    # seeds 0-5 in a variant), hence 0.35 px, the issue's 0.3 px with some margin
+    xc = _wavy(rng, nt=8, ny=200)
+    f = _line_frames(xc, nx=200, texture=0.15 * 180.0, noise=2.0, seed=3)
+    pos = laser.line_centres(f).values / MPP
+    err = pos - xc
+    assert np.isfinite(err).mean() >= 0.995
+    assert np.sqrt(np.nanmean(err**2)) <= 0.35
+    # the same texture without a line: no line is invented
+    with pytest.raises(NoLaserLineError, match="no laser line found in any of the 8 frames"):
+        laser.line_centres(_line_frames(xc, nx=200, amp=0.0, texture=0.3 * 180.0, noise=2.0, seed=3))
 
 
 def test_no_laser_line_raises(rng):
