@@ -141,6 +141,19 @@ def cine_file(tmp_path, rng):
     return writers.write_cine(tmp_path / "a.cine", rng.integers(0, 4096, (4, 8, 12), dtype=np.uint16), fps=100.0)
 
 
+@pytest.mark.parametrize("packing", ["10bit", "12bit"])
+def test_packed_data_with_bicompression_zero(tmp_path, rng, packing):
+    # packed pixels behind biCompression 0: the annotation's image size (exactly 10 or 12
+    # bits per pixel) tells how they are stored, as the established readers infer it
+    a = (LINEARISE_10BIT[rng.integers(0, 1024, (3, 6, 10))] if packing == "10bit"
+         else rng.integers(0, 4096, (3, 6, 10)).astype(np.uint16))
+    p = writers.write_cine(tmp_path / "a.cine", a, fps=100.0, packing=packing)
+    _patch(p, 44 + 16, "<I", 0)  # biCompression
+    f = gio.open_frames(p)
+    np.testing.assert_array_equal(f.values, a)
+    assert f.attrs["cine_compression"] == ("packed 10-bit" if packing == "10bit" else "packed 12-bit")
+
+
 def _patch(path, offset, fmt, value):
     data = bytearray(path.read_bytes())
     struct.pack_into(fmt, data, offset, value)

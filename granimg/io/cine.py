@@ -240,6 +240,12 @@ def read_cine_header(path: Path) -> CineHeader:
             raise FootageError(f"{path}: image {bad} annotation ends past the end of the file (truncated)")
         img_bytes = np.array([_pread_u32(fd, int(o)) for o in table + ann - 4], dtype=np.int64)
     word = bit_count // 8  # bytes per pixel (3 or 6 for colour)
+    if bi_comp == COMPRESSION_NONE and bit_count == 16 and len(img_bytes) and ny * nx % 4 == 0:
+        # some writers leave biCompression 0 on packed data; the annotation's image size
+        # tells (as established readers infer it): 10 or 12 bits per pixel exactly
+        for bits, comp in ((10, COMPRESSION_PACKED10), (12, COMPRESSION_PACKED12)):
+            if np.all(img_bytes == ny * nx * bits // 8):
+                bi_comp = comp
     need = {COMPRESSION_NONE: ny * nx * word, COMPRESSION_PACKED10: ny * nx * 10 // 8,
             COMPRESSION_PACKED12: ny * nx * 12 // 8}[bi_comp]
     if bi_comp == COMPRESSION_PACKED10 and (ny * nx) % 4:
