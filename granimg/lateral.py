@@ -38,7 +38,12 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import queue
+import threading
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -52,7 +57,8 @@ from granimg.errors import MeasurementError
 
 __all__ = ["measure", "robust_threshold", "texture_scale"]
 
-#: robust-sigma factor of the median absolute deviation of a Gaussian
+#: threads that analyse blocks (OpenCV and large numpy operations release the GIL)
+_WORKERS = min(2, os.cpu_count() or 1)
 
 #: frames of the running median whose maximum is ``area_max`` (and length, width)
 _MAX_WINDOW = 9
@@ -199,11 +205,15 @@ def measure(
                     n_int=int(n_integrate),
                     min_area=max(1, round(min_area_px / b**2)), background=background)
     tracker = _Tracker(max_gap=int(max_gap))
-    i0 = 0
-    for blk, after in _blocks(frames, int(block), int(lag) + int(n_integrate)):
-        for k, stats in enumerate(det.process(blk, after)):
-            tracker.update(i0 + k, stats)
-        i0 += len(blk)
+    ctx = int(lag) + int(n_integrate)  # frames each block's maps need on either side
+    windows = _windows(_binned_pieces(frames, b), n_t, int(block), ctx, ctx)
+    # the blocks are independent but for the rolling background: two at a time without it
+    workers = 1 if background is not None else _WORKERS
+    i = 0
+    for comps in _ordered_map(det.process, windows, workers):
+        for stats in comps:  # the tracker takes the frames in order
+            tracker.update(i, stats)
+            i += 1
     tracks = tracker.finish(min_frames=int(min_frames))
     shape = ((ny // b) * b, (nx // b) * b)
     meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
@@ -289,37 +299,133 @@ def _check_frames(frames: xr.DataArray) -> float:
 
 
 # ---------------------------------------------------------------------------- streaming
-def _blocks(frames: xr.DataArray, block: int, ahead: int
-            ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """Blocks of <= `block` frames, each with the (up to) `ahead` frames that follow it.
+#: frames of an in-memory (numpy-backed) video binned together
+_PIECE = 256
 
-    Each dask chunk is computed once; blocks are views of it, except those that span two
-    chunks (copied); at most one chunk plus ``block + ahead`` frames are held.
-    """
+
+def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[np.ndarray]:
+    """The video binned by `b` (:func:`_bin_block`), dask chunk by dask chunk (pieces of
+    :data:`_PIECE` frames for numpy-backed frames), read one piece ahead in a background
+    thread (:func:`_read_ahead`): the chunk is computed and binned while the previous one
+    is analysed."""
     data = frames.data
     chunks = getattr(data, "chunks", None)
-    bounds = np.cumsum((0,) + tuple(chunks[0])) if chunks is not None else np.array([0, data.shape[0]])
-    span = block + ahead
-    tail: np.ndarray | None = None  # frames of earlier chunks not yet yielded (< span)
-    for a, b in itertools.pairwise(bounds):
-        chunk = np.asarray(data[a:b].compute() if chunks is not None else data[a:b])
-        s = 0
-        if tail is not None and len(tail):
-            joined = np.concatenate([tail, chunk[:span]])
-            while s < len(tail) and s + span <= len(joined):
-                yield joined[s : s + block], joined[s + block : s + span]
-                s += block
-            if s < len(tail):  # the whole chunk is in `joined` and still short of a span
-                tail = joined[s:]
+    n_t = data.shape[0]
+    if chunks is not None:
+        bounds = np.cumsum((0,) + tuple(chunks[0]))
+    else:
+        bounds = np.append(np.arange(0, n_t, _PIECE), n_t)
+
+    def load(a: int, c: int) -> np.ndarray:
+        x = data[a:c]
+        return _bin_block(_compute(x) if chunks is not None else x, b)
+
+    return _read_ahead(load(int(a), int(c)) for a, c in itertools.pairwise(bounds) if c > a)
+
+
+def _compute(x) -> np.ndarray:
+    """The frames of a dask array; one block is read as a delayed object: no defensive
+    copy of the whole block (the frames are only read, never written)."""
+    if x.npartitions == 1:
+        return np.asarray(x.to_delayed().ravel()[0].compute())
+    return np.asarray(x.compute())
+
+
+def _read_ahead(items: Iterator, depth: int = 1) -> Iterator:
+    """`items`, produced up to `depth` ahead of the consumer in a background thread (dask
+    computes, memory copies and OpenCV release the GIL). An exception in the producer is
+    raised in the consumer; closing the consumer stops the producer."""
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    done = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
                 continue
-            s -= len(tail)
-        while s + span <= len(chunk):
-            yield chunk[s : s + block], chunk[s + block : s + span]
-            s += block
-        tail = chunk[s:].copy()
-    while tail is not None and len(tail):
-        yield tail[:block], tail[block:span]
-        tail = tail[block:]
+        return False
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if not put((True, item)):
+                    return
+        except BaseException as e:  # re-raised in the consumer
+            put((False, e))
+            return
+        put((True, done))
+
+    th = threading.Thread(target=produce, name="granimg-lateral-read", daemon=True)
+    th.start()
+    try:
+        while True:
+            ok, item = q.get()
+            if not ok:
+                raise item
+            if item is done:
+                return
+            yield item
+    finally:
+        stop.set()
+        th.join()
+
+
+def _windows(pieces: Iterator[np.ndarray], n_t: int, block: int, before: int, after: int
+             ) -> Iterator[tuple[np.ndarray, int, int]]:
+    """``(seq, p0, n)`` per block of <= `block` frames: `seq` holds the block's frames
+    (``seq[p0:p0 + n]``) with up to `before` frames before them and `after` after them
+    (fewer at the video's ends).
+
+    `pieces` are consecutive runs of the video's frames; a window inside one piece is a
+    view of it, one that spans two is a copy of its frames. At most the pieces that hold
+    the current window are kept. Pieces are never written to, so the windows can be
+    analysed concurrently.
+    """
+    held: list[tuple[int, np.ndarray]] = []  # (first frame, frames)
+    loaded = s = 0
+    for arr in pieces:
+        held.append((loaded, arr))
+        loaded += len(arr)
+        while s < n_t:
+            n = min(block, n_t - s)
+            g0, g1 = max(0, s - before), min(n_t, s + n + after)
+            if g1 > loaded:
+                break
+            yield _gather(held, g0, g1), s - g0, n
+            s += n
+            nxt = max(0, s - before)
+            while held and held[0][0] + len(held[0][1]) <= nxt:
+                held.pop(0)
+
+
+def _gather(held: list[tuple[int, np.ndarray]], g0: int, g1: int) -> np.ndarray:
+    """Frames ``g0 .. g1 - 1`` of the held pieces: a view when one piece holds them all."""
+    parts = [arr[max(g0 - a, 0) : g1 - a] for a, arr in held if a < g1 and a + len(arr) > g0]
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def _ordered_map(fn, items: Iterator[tuple], workers: int) -> Iterator:
+    """``fn(*item)`` for each item, in order, on `workers` threads (at most ``2 workers``
+    items in flight: bounded memory); sequential for one worker."""
+    if workers <= 1:
+        for item in items:
+            yield fn(*item)
+        return
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="granimg-lateral") as ex:
+        pending: deque = deque()
+        try:
+            for item in items:
+                pending.append(ex.submit(fn, *item))
+                if len(pending) >= 2 * workers:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:
+            for fut in pending:
+                fut.cancel()
 
 
 def _bin(frame: np.ndarray, b: int) -> np.ndarray:
@@ -380,42 +486,59 @@ class _Scratch:
 
 @dataclass
 class _Maps:
-    """Box-averaged difference maps of a block's frames and their noise normalisation.
+    """Box sums of a block's difference maps and their noise normalisation.
 
-    ``(c / count - lev) * scale`` is the map in units of its noise threshold: 0 at each
-    frame's static level (median), 1 at ``median + k_sigma`` robust sigmas; `c` is a sum
-    of `count` maps (a temporal mean times its count), so that the mean and the
-    normalised map are only formed where they are needed (:meth:`crop`).
+    `c` is a sum of ``count`` box sums over ``s x s`` pixels (a temporal mean times its
+    count, of box averages times their area), ``div = s**2 count`` per frame; ``c / div``
+    is the (mean) box-averaged map. ``(c / div - lev) / gap`` is the map in units of its
+    noise threshold: 0 at each frame's static level (the median), 1 at ``median +
+    k_sigma`` robust sigmas. Integer maps stay integer sums (exact, and several times
+    faster than float32); the normalised map is only formed where it is needed
+    (:meth:`crop`).
     """
 
-    c: np.ndarray        # (n, ny, nx) float32
-    count: np.ndarray    # (n,) float32
-    st: int              # sampling step of the noise statistics
-    k_sigma: float
-    lev: np.ndarray = field(init=False)     # (n,) float32
-    scale: np.ndarray = field(init=False)   # (n,) float32
+    c: np.ndarray        # (n, ny, nx) uint16 or float32
+    div: np.ndarray      # (n,) float64
+    lev: np.ndarray      # (n,) float64, map units
+    gap: np.ndarray      # (n,) float64, threshold - level, map units
 
-    def __post_init__(self) -> None:
-        samp = _sample(self.c, self.st)
-        if (self.count != 1).any():
-            samp = samp / self.count[:, None]
-        self.lev, self.scale = _noise_scale(samp, self.k_sigma)
+    @classmethod
+    def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float) -> _Maps:
+        """The maps `c` with their levels and thresholds from every `st`-th pixel."""
+        med, mad = _median_mad_rows(_sample(c, st))
+        lev = med / div
+        gap = np.maximum(k_sigma * MAD_TO_SIGMA * mad / div, 0.5)
+        return cls(c, div, lev, gap)
 
     def above(self) -> np.ndarray:
         """(n, ny, nx) bool: above the noise threshold (normalised map > 1)."""
-        return self.c > ((self.lev + 1.0 / self.scale) * self.count)[:, None, None]
+        thr = (self.lev + self.gap) * self.div   # in units of c
+        if self.c.dtype.kind == "u":  # integer sums: c > thr <=> c > floor(thr)
+            thr = np.minimum(np.floor(thr), np.iinfo(self.c.dtype).max).astype(self.c.dtype)
+        else:
+            thr = thr.astype(self.c.dtype)
+        return self.c > thr[:, None, None]
 
-    def crop(self, ys: slice, xs: slice) -> np.ndarray:
-        """The normalised maps over rows `ys` and columns `xs`, (n, ., .) float32."""
-        out = self.c[:, ys, xs] * (self.scale / self.count)[:, None, None]
-        out -= (self.lev * self.scale)[:, None, None]
+    def crop(self, ys: slice, xs: slice, pad: int) -> np.ndarray:
+        """The normalised maps over rows `ys` and columns `xs` as a tall mosaic
+        (:func:`_mosaic`, `pad` rows of zeros before each frame and after the last),
+        float32."""
+        out, tiles = _mosaic_of(len(self.c), ys.stop - ys.start, xs.stop - xs.start, pad)
+        np.multiply(self.c[:, ys, xs], (1.0 / (self.gap * self.div)).astype(np.float32)[:, None, None],
+                    out=tiles)
+        tiles -= (self.lev / self.gap).astype(np.float32)[:, None, None]
         return out
 
 
 @dataclass
 class _Detector:
     """Per-block detection on binned frames: differences -> noise thresholds -> edges ->
-    morphology -> components (in input pixels)."""
+    morphology -> components (in input pixels).
+
+    :meth:`process` depends only on its frames (and, for cue "both", on the background
+    that the blocks before it left), so that without a background the blocks can be
+    analysed concurrently; each thread has its own work arrays.
+    """
 
     bin: int
     smooth: int
@@ -424,12 +547,11 @@ class _Detector:
     n_int: int
     min_area: int
     background: np.ndarray | None = None     # binned rolling background (cue "both")
-    prev: np.ndarray | None = None           # last `lag` binned frames of the previous block
     prev_last: np.ndarray | None = None      # last binned frame of the previous block
     _k_close: np.ndarray = field(init=False)
     _k_open: np.ndarray = field(init=False)
     _k_local: np.ndarray = field(init=False)
-    _work: _Scratch = field(init=False, default_factory=_Scratch)
+    _local: threading.local = field(init=False, default_factory=threading.local)
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -437,51 +559,51 @@ class _Detector:
         self._k_open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (s + 4, s + 4))
         self._k_local = np.ones((2 * s + 1, 2 * s + 1), np.uint8)
 
-    def process(self, blk: np.ndarray, after: np.ndarray) -> list[np.ndarray]:
-        """Component tables of the frames of `blk` (see :func:`_components`).
+    @property
+    def _work(self) -> _Scratch:
+        """This thread's work arrays."""
+        work = getattr(self._local, "work", None)
+        if work is None:
+            work = self._local.work = _Scratch()
+        return work
 
-        `after` holds the frames that follow the block (fewer at the end of the video).
-        The whole frames are differenced, box-averaged and thresholded; the edges,
-        morphology and components (the costly part) only run in the window of the
-        block's frames that holds pixels above threshold (:meth:`_window`: the result is
-        that of the whole frames). The maps are laid out as tall mosaics, frames separated
-        by `pad` rows at the frame's static level, so that every OpenCV call covers the
-        whole block (no per-frame call overhead) and no filter mixes two frames.
+    def process(self, seq: np.ndarray, p0: int, n: int) -> list[np.ndarray]:
+        """Component tables of the frames ``seq[p0:p0 + n]`` (see :func:`_components`).
+
+        `seq` holds binned frames: the block's, with the ``lag + n_int`` frames before and
+        after it (fewer at the video's ends). The whole frames are differenced,
+        box-averaged and thresholded; the edges, morphology and components (the costly
+        part) only run in the window of the block's frames that holds pixels above
+        threshold (:meth:`_window`: the result is that of the whole frames). The window's
+        maps are laid out as tall mosaics, frames separated by `pad` rows of zeros, so
+        that every OpenCV call covers the whole block (no per-frame call overhead) and no
+        filter mixes two frames.
         """
-        p0 = len(self.prev) if self.prev is not None else 0
-        n = len(blk)
-        dtype, (n_y, n_x) = _binned_dtype(blk.dtype), _binned_shape(blk.shape[1:], self.bin)
-        seq = self._work.get("seq", (p0 + n + len(after), n_y, n_x), dtype)
-        if p0:
-            seq[:p0] = self.prev
-        _bin_block(blk, self.bin, out=seq[p0 : p0 + n])
-        if len(after):
-            _bin_block(after, self.bin, out=seq[p0 + n :])
         f = seq[p0 : p0 + n]
+        n_y, n_x = seq.shape[1:]
         pad = self.smooth + 1
         st = max(1, int(math.sqrt(n_y * n_x / 4096)))  # ~4096 noise samples a frame
-        one, mean = self._motion_maps(seq, p0, n, pad, st)
+        one, mean = self._motion_maps(seq, p0, n, st)
         moving = mean.above()
         if not moving.any():  # nothing moves: nothing flows (changed texture is a ghost)
-            self._finish_block(f, seq, p0, n)
+            self._finish_block(f)
             return [_NO_COMPONENTS] * n
         coarse, d_bg = moving, None
         if self.background is not None:
-            d_bg = self._background_maps(f, pad, st)
+            d_bg = self._background_maps(f, st)
             coarse = moving | d_bg.above()
         window = self._window(coarse)
         if window is None:
-            self._finish_block(f, seq, p0, n)
+            self._finish_block(f)
             return [_NO_COMPONENTS] * n
         ys, xs, (bx, by, bw, bh) = window
-        norm = mean.crop(ys, xs)
-        single = one.crop(ys, xs) if one is not mean else norm
+        mosaic = mean.crop(ys, xs, pad)
+        level = one.crop(ys, xs, pad) if one is not mean else mosaic
         if d_bg is not None:
-            bg = d_bg.crop(ys, xs)
-            norm, single = np.maximum(norm, bg), np.maximum(single, bg)
-        period = pad + norm.shape[1]
-        mosaic = _mosaic(norm, pad)
-        level = mosaic if single is norm else _mosaic(single, pad)
+            bg = d_bg.crop(ys, xs, pad)
+            np.maximum(mosaic, bg, out=mosaic)
+            level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
+        period = pad + (ys.stop - ys.start)
         m = _edge_mask(mosaic, self._k_close, self._k_local, level=level)
         # texture patches that happen to match leave dents and holes (closing); grains
         # thrown ahead of a front or rolling beside it are not the avalanche (opening over
@@ -496,42 +618,43 @@ class _Detector:
         mv = _mosaic(moving[:, ys, xs], pad, dtype=np.uint8)
         out = _components(m, self.min_area, mv, self.bin, period=period, offset=pad, n=n,
                           origin=(xs.start, ys.start))
-        self._finish_block(f, seq, p0, n)
+        self._finish_block(f)
         return out
 
-    def _motion_maps(self, seq: np.ndarray, p0: int, n: int, pad: int, st: int
-                     ) -> tuple[_Maps, _Maps]:
-        """Box-averaged motion maps (:func:`_motion_mosaic`) of ``seq[p0:p0 + n]``: the
-        single-frame maps, and their temporal mean over frames ``t - n_int .. t + n_int``
-        (fewer at the ends of `seq`, the video's ends).
+    def _motion_maps(self, seq: np.ndarray, p0: int, n: int, st: int) -> tuple[_Maps, _Maps]:
+        """Box-summed motion maps (:func:`_motion_singles`, :func:`_box_mosaic`) of
+        ``seq[p0:p0 + n]``: the single-frame maps, and their temporal mean over frames
+        ``t - n_int .. t + n_int`` (fewer at the ends of `seq`, the video's ends).
 
         A temporal mean of N nearly independent noise maps has ``1/sqrt(N)`` of their
         noise; a front's map is smeared symmetrically about its position at t. The box
-        average is linear, so the mean of the averaged maps is the averaged mean: one
-        filter serves both (the rows next to the separators are corrected to a mean map's
-        own separators at its median).
+        sum is linear, so the sum of the box-summed maps is the box-summed sum: one filter
+        serves both (the rows next to the separators are corrected to a mean map's own
+        separators at its median).
         """
         lo, hi = max(0, p0 - self.n_int), min(len(seq), p0 + n + self.n_int)
-        m = hi - lo
-        mos, sep, filled, raw = _motion_mosaic(seq, lo, m, self.lag, pad, st, self._work)
-        c = cv2.boxFilter(mos, cv2.CV_32F, (self.smooth, self.smooth),
-                          dst=self._work.get("box", mos.shape))
-        period, n_x = pad + seq.shape[1], seq.shape[2]
-        tall = c[: m * period].reshape(m, period, n_x)
-        if (filled != sep).any():  # the pad rows of integer maps: as if at `sep`
-            _reseparate(tall[:, pad:], sep - filled, _below(sep) - _below(filled), self.smooth)
+        m, s, pad = hi - lo, self.smooth, self.smooth + 1
+        work = self._work
+        d = _motion_singles(seq, lo, m, self.lag, st, work)
+        raw = _sample(d, st)                       # the unaveraged maps' noise samples
+        if raw.dtype.kind in "ui":
+            raw = raw.astype(np.int32)
+        sep = _median_rows(raw)                    # their static levels: the separators
+        tall, unit = _box_mosaic(d, sep, s, pad, 2 * self.n_int + 1, work)
         i0 = p0 - lo
-        here = tall[i0 : i0 + n, pad:]
-        one = _Maps(here, np.ones(n, np.float32), st, self.k_sigma)
+        area = unit * s * s                        # a box sum per unit of the mean map
+        one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma)
         if self.n_int == 0:
             return one, one
-        total = self._work.get("total", (n, period, n_x))
+        period, n_x = tall.shape[1:]
+        c = tall.reshape(-1, n_x)
+        total = work.get(f"total-{c.dtype.name}", (n, period, n_x), c.dtype.type)
         flat = total.reshape(-1, n_x)
         fresh = True  # `total` not yet written: the first full term writes it
         samp = raw[i0 : i0 + n].copy()           # the unaveraged mean's noise samples
         sep_below = _below(sep)                  # level of the pad rows under each frame
         top, bottom = sep[i0 : i0 + n].copy(), sep_below[i0 : i0 + n].copy()
-        count = np.ones(n, np.float32)
+        count = np.ones(n)
         t = np.arange(i0, i0 + n)
         for k in range(1, self.n_int + 1):
             for j in (t - k, t + k):
@@ -543,7 +666,7 @@ class _Detector:
                     if fresh:
                         np.copyto(total, tall[i0 : i0 + n])
                     for q in np.flatnonzero(ok):
-                        total[q] += tall[j[q]]
+                        cv2.add(total[q], tall[j[q]], dst=total[q])
                 fresh = False
                 samp[ok] += raw[j[ok]]
                 top[ok] += sep[j[ok]]
@@ -551,22 +674,20 @@ class _Detector:
                 count += ok
         if fresh:
             np.copyto(total, tall[i0 : i0 + n])
-        level = _median_rows(samp / count[:, None]) * count  # the mean map's medians
-        s = total[:, pad:]
-        _reseparate(s, level - top, _below(level) - bottom, self.smooth)
-        return one, _Maps(s, count, st, self.k_sigma)
+        level = _median_rows(samp)               # the summed maps' medians
+        _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
+        return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma)
 
-    def _background_maps(self, f: np.ndarray, pad: int, st: int) -> _Maps:
-        """Box-averaged differences from the rolling background (cue "both"), each less
-        its median (global flicker)."""
+    def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
+        """Box-summed differences from the rolling background (cue "both"), each less its
+        median (global flicker)."""
         f = f.astype(np.float32, copy=False)
-        n = len(f)
-        offset = _median_rows(_sample(f - self.background, st))
+        offset = _median_rows(_sample(f - self.background, st)).astype(np.float32)
         d = np.abs(f - offset[:, None, None] - self.background)
-        mos = _separated(d, pad, st)
-        c = cv2.boxFilter(mos, -1, (self.smooth, self.smooth))
-        here = c[: n * (pad + f.shape[1])].reshape(n, pad + f.shape[1], -1)[:, pad:]
-        return _Maps(here, np.ones(n, np.float32), st, self.k_sigma)
+        pad = self.smooth + 1
+        tall, unit = _box_mosaic(d, _median_rows(_sample(d, st)), self.smooth, pad, 1,
+                                 self._work, name="bg")
+        return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st, self.k_sigma)
 
     def _window(self, coarse: np.ndarray
                 ) -> tuple[slice, slice, tuple[int, int, int, int]] | None:
@@ -593,10 +714,9 @@ class _Detector:
         h_c = min(h_c + (n_y - h_c) % 4, n_y - y0)  # period = the whole frame's, mod 4
         return slice(y0, y0 + h_c), slice(x0, min(x + w + r, n_x)), (x - x0, y - y0, w, h)
 
-    def _finish_block(self, f: np.ndarray, seq: np.ndarray, p0: int, n: int) -> None:
+    def _finish_block(self, f: np.ndarray) -> None:
         if self.background is not None:
             self._update_background(f)
-        self.prev = seq[: p0 + n][-(self.lag + self.n_int):].copy()
 
     def _update_background(self, f: np.ndarray) -> None:
         """Still pixels join the background.
@@ -616,9 +736,9 @@ class _Detector:
         self.prev_last = last
 
 
-def _motion_mosaic(seq: np.ndarray, lo: int, m: int, lag: int, pad: int, st: int,
-                   work: _Scratch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Three-frame motion maps of frames ``seq[lo:lo + m]`` as one tall mosaic.
+def _motion_singles(seq: np.ndarray, lo: int, m: int, lag: int, st: int,
+                    work: _Scratch) -> np.ndarray:
+    """Three-frame motion maps of frames ``seq[lo:lo + m]``, (m, ny, nx).
 
     Frame i's map is ``min(|F_i - F_{i-l}|, |F_i - F_{i+l}|)``, each difference less its
     median (a global flicker or gain step is not motion). Material moving at frame i
@@ -626,63 +746,46 @@ def _motion_mosaic(seq: np.ndarray, lo: int, m: int, lag: int, pad: int, st: int
     differs from one of them only, so the minimum locates the moving region at frame i
     itself, with no smear. ``l = lag``, or less near the ends of `seq` (the video's ends);
     at its first and last frame the difference is one-sided, with the next (previous)
-    frame, so that the smear is one frame's motion. The medians come from the noise
-    samples; when they are all 0 (no flicker) the maps are formed in the frames' own
-    dtype (exact, and several times faster), else in float32. `work` holds the arrays.
-
-    Returns
-    -------
-    mosaic : array, (m (pad + ny) + pad, nx)
-        Frame k in rows ``k (pad + ny) + pad ..``; the `pad` rows before each frame (and
-        after the last) at `filled`.
-    level : array, (m,)
-        Each map's static level (median).
-    filled : array, (m,)
-        The pad rows' values: `level`, or its floor for integer maps.
-    samples : array, (m, k) float32
-        The maps' noise samples.
+    frame, so that the smear is one frame's motion. The medians come from every
+    `st`-th pixel; when they are all 0 (no flicker) the maps are formed in the frames'
+    own dtype (exact, and several times faster), else in float32. `work` holds the
+    arrays.
     """
     n_y, n_x = seq.shape[1:]
-    period = pad + n_y
     j = np.arange(lo, lo + m)
     full = np.minimum(j, len(seq) - 1 - j) >= lag
     inner = np.flatnonzero(full)  # a run: both partners `lag` away
-    samp = _sample(seq, st).astype(np.float32)
-    off = np.zeros((m, 2), np.float32)
+    samp = _sample(seq, st)
+    exact = samp.dtype.kind in "ui"
+    samp = samp.astype(np.int32 if exact else np.float32)
+    median = _zero_median_rows if exact else _median_rows
+    off = np.zeros((m, 2))
     if len(inner):
         a, b = lo + inner[0], lo + inner[-1] + 1
-        off[inner, 0] = _median_rows(samp[a:b] - samp[a - lag : b - lag])
-        off[inner, 1] = _median_rows(samp[a:b] - samp[a + lag : b + lag])
+        off[inner, 0] = median(samp[a:b] - samp[a - lag : b - lag])
+        off[inner, 1] = median(samp[a:b] - samp[a + lag : b + lag])
     partners = {q: _motion_partners(len(seq), lo + q, lag) for q in np.flatnonzero(~full)}
     for q, pq in partners.items():
         for k, i in enumerate(pq):
-            off[q, k] = _median_rows((samp[lo + q] - samp[i])[None])[0]
+            off[q, k] = median((samp[lo + q] - samp[i])[None])[0]
     native = not off.any()
     dtype = seq.dtype if native else np.dtype(np.float32)
-    out = work.get(f"mosaic-{dtype.name}", (m * period + pad, n_x), dtype.type)
-    tall = out[: m * period].reshape(m, period, n_x)
+    d = work.get(f"motion-{dtype.name}", (m, n_y, n_x), dtype.type)
     if len(inner):
         here = seq[a:b].reshape(-1, n_x)
-        d = []
-        for k, l in enumerate((-lag, lag)):
-            dk = work.get(f"diff{k}-{dtype.name}", ((b - a) * n_y, n_x), dtype.type)
-            other = seq[a + l : b + l].reshape(-1, n_x)
+        out = d[inner[0] : inner[-1] + 1].reshape(-1, n_x)
+        other = work.get(f"motion2-{dtype.name}", out.shape, dtype.type)
+        for dk, l in ((out, -lag), (other, lag)):
+            partner = seq[a + l : b + l].reshape(-1, n_x)
             if native:
-                cv2.absdiff(here, other, dst=dk)
+                cv2.absdiff(here, partner, dst=dk)
             else:
-                cv2.subtract(here, other, dst=dk, dtype=cv2.CV_32F)
-                _abs_centred(dk.reshape(b - a, n_y, n_x), off[inner, k])
-            d.append(dk.reshape(b - a, n_y, n_x))
-        for k, q in enumerate(inner):
-            cv2.min(d[0][k], d[1][k], dst=tall[q, pad:])
+                cv2.subtract(here, partner, dst=dk, dtype=cv2.CV_32F)
+                _abs_centred(dk.reshape(b - a, n_y, n_x), off[inner, 0 if l < 0 else 1])
+        cv2.min(out, other, dst=out)
     for q, pq in partners.items():
-        tall[q, pad:] = _motion_near_end(seq, lo + q, pq, off[q], native)
-    samples = _sample(tall[:, pad:], st).astype(np.float32)
-    level = _median_rows(samples)
-    filled = level if dtype.kind == "f" else np.floor(level)
-    tall[:, :pad] = filled.astype(dtype)[:, None, None]
-    out[m * period :] = filled[-1]
-    return out, level, filled, samples
+        d[q] = _motion_near_end(seq, lo + q, pq, off[q], native)
+    return d
 
 
 def _motion_partners(n_seq: int, i: int, lag: int) -> list[int]:
@@ -696,8 +799,8 @@ def _motion_partners(n_seq: int, i: int, lag: int) -> list[int]:
 
 def _motion_near_end(seq: np.ndarray, i: int, partners: list[int], off: np.ndarray,
                      native: bool) -> np.ndarray:
-    """The motion map of ``seq[i]`` (:func:`_motion_mosaic`) within `lag` frames of an end
-    of `seq`, against `partners`, the differences less `off`."""
+    """The motion map of ``seq[i]`` (:func:`_motion_singles`) within `lag` frames of an
+    end of `seq`, against `partners`, the differences less `off`."""
     if not partners:
         return np.zeros(seq.shape[1:], seq.dtype if native else np.float32)
     if native:
@@ -708,6 +811,43 @@ def _motion_near_end(seq: np.ndarray, i: int, partners: list[int], off: np.ndarr
     return d.min(axis=0)
 
 
+def _box_mosaic(d: np.ndarray, level: np.ndarray, size: int, pad: int, terms: int,
+                work: _Scratch, *, name: str = "box") -> tuple[np.ndarray, float]:
+    """Sums over `size` x `size` pixels of each map of `d` (m, ny, nx), as if each map
+    were continued by rows at its static `level` (its median) above and at the next map's
+    below, and mirrored at its left and right edges.
+
+    The maps are laid out as one tall mosaic, `pad` rows at each map's `level` before it
+    (and after the last), and filtered by one call; the filter cannot mix two maps. uint8
+    maps are summed as uint16 counts of half units (the medians of integers end in .5),
+    exact and about twice as fast as float32, while `terms` such sums still fit; other
+    maps in float32.
+
+    Returns
+    -------
+    tall : array, (m, pad + ny, nx)
+        Map k's sums in ``tall[k, pad:]`` (the rows before it: its separators').
+    unit : float
+        Units of `tall` per unit of `d` (2 for half units, else 1).
+    """
+    m, n_y, n_x = d.shape
+    period = pad + n_y
+    half = d.dtype == np.uint8 and 2 * size * size * 255 * terms <= np.iinfo(np.uint16).max
+    dtype, depth, unit = (np.uint16, cv2.CV_16U, 2.0) if half else (np.float32, cv2.CV_32F, 1.0)
+    mos = work.get(f"{name}-in-{np.dtype(dtype).name}", (m * period + pad, n_x), dtype)
+    tall = mos[: m * period].reshape(m, period, n_x)
+    sep = (unit * level).astype(dtype)  # exact: `unit` makes the half units whole
+    tall[:, :pad] = sep[:, None, None]
+    mos[m * period :] = sep[-1]
+    if half:
+        np.add(d, d, out=tall[:, pad:], dtype=dtype)
+    else:
+        tall[:, pad:] = d
+    out = work.get(f"{name}-{np.dtype(dtype).name}", mos.shape, dtype)
+    cv2.boxFilter(mos, depth, (size, size), dst=out, normalize=False)
+    return out[: m * period].reshape(m, period, n_x), unit
+
+
 def _below(level: np.ndarray) -> np.ndarray:
     """The level of the pad rows under each frame of a mosaic: the next frame's (the last
     frame's own under the last)."""
@@ -715,13 +855,20 @@ def _below(level: np.ndarray) -> np.ndarray:
 
 
 def _reseparate(c: np.ndarray, d_top: np.ndarray, d_bottom: np.ndarray, size: int) -> None:
-    """Box-averaged (`size`) frames of a mosaic (n, ny, nx) as if the pad rows above
+    """Box sums (`size`) of the frames of a mosaic (n, ny, nx) as if the pad rows above
     (below) each frame had been `d_top` (`d_bottom`) higher, in place: the rows within
-    ``size // 2`` of the frame's edge hold ``size // 2 - i`` pad rows of the window."""
+    ``size // 2`` of the frame's edge hold ``size // 2 - i`` pad rows (of `size` pixels)
+    of the window. Integer sums stay exact (the changes are whole units)."""
     r = size // 2
-    w = (np.arange(r, 0, -1, dtype=np.float32) / size)[None, :, None]
-    c[:, :r] += w * d_top.astype(np.float32)[:, None, None]
-    c[:, c.shape[1] - r :] += w[:, ::-1] * d_bottom.astype(np.float32)[:, None, None]
+    if not r or not (np.any(d_top) or np.any(d_bottom)):
+        return
+    w = (size * np.arange(r, 0, -1, dtype=np.float64))[None, :, None]
+    for rows, delta in ((slice(0, r), w * d_top[:, None, None]),
+                        (slice(c.shape[1] - r, None), w[:, ::-1] * d_bottom[:, None, None])):
+        if c.dtype.kind == "u":
+            c[:, rows] = (c[:, rows] + np.rint(delta)).astype(c.dtype)
+        else:
+            c[:, rows] += delta.astype(c.dtype)
 
 
 def _abs_centred(d: np.ndarray, med: np.ndarray) -> None:
@@ -733,26 +880,20 @@ def _abs_centred(d: np.ndarray, med: np.ndarray) -> None:
         cv2.absdiff(d[k], float(v), dst=d[k])
 
 
-def _separated(d: np.ndarray, pad: int, st: int) -> np.ndarray:
-    """Maps (n, ny, nx) as a tall mosaic (:func:`_motion_mosaic`): `pad` rows at each
-    frame's median before it (and after the last), float32."""
-    n, n_y, n_x = d.shape
-    level = _median_rows(_sample(d, st)).astype(np.float32)
-    out = np.empty((n * (pad + n_y) + pad, n_x), np.float32)
-    tall = out[: n * (pad + n_y)].reshape(n, pad + n_y, n_x)
-    tall[:, :pad] = level[:, None, None]
-    tall[:, pad:] = d
-    out[n * (pad + n_y) :] = level[-1]
-    return out
-
-
 def _mosaic(maps: np.ndarray, pad: int, *, dtype: type = np.float32) -> np.ndarray:
     """Maps (n, ny, nx) as a tall mosaic with `pad` rows of zeros before each frame and
     after the last (frame k in rows ``k (pad + ny) + pad ..``)."""
-    n, n_y, n_x = maps.shape
-    out = np.zeros((n * (pad + n_y) + pad, n_x), dtype)
-    out[: n * (pad + n_y)].reshape(n, pad + n_y, n_x)[:, pad:] = maps
+    out, tiles = _mosaic_of(*maps.shape, pad, dtype=dtype)
+    tiles[...] = maps
     return out
+
+
+def _mosaic_of(n: int, n_y: int, n_x: int, pad: int, *, dtype: type = np.float32
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """A zero mosaic (:func:`_mosaic`) of n frames (n_y, n_x) and the view of its frames
+    (n, n_y, n_x)."""
+    out = np.zeros((n * (pad + n_y) + pad, n_x), dtype)
+    return out, out[: n * (pad + n_y)].reshape(n, pad + n_y, n_x)[:, pad:]
 
 
 def _sample(maps: np.ndarray, st: int) -> np.ndarray:
@@ -761,22 +902,66 @@ def _sample(maps: np.ndarray, st: int) -> np.ndarray:
 
 
 def _median_rows(a: np.ndarray) -> np.ndarray:
-    """:func:`numpy.median` of each row of `a`, from one partition (~10x faster)."""
-    k = a.shape[1] // 2
-    p = np.partition(a, k, axis=1)
-    if a.shape[1] % 2:
-        return p[:, k]
-    return (p[:, :k].max(axis=1) + p[:, k]) / np.asarray(2, p.dtype)
+    """:func:`numpy.median` of each row of `a` (n, k), float64, from one partition of
+    distinct keys.
+
+    Difference maps of clean footage are mostly one value (0 where nothing changes), and
+    numpy's introselect slows ~20x on such ties; keys that order the values and then
+    their position are all distinct, so the partition stays fast, and they give back the
+    values themselves (exact).
+    """
+    n, k = a.shape
+    if not (n and k) or a.dtype.kind not in "uif" or a.dtype.itemsize > 4:
+        return np.median(a, axis=1).astype(np.float64)
+    sh = max(1, (k - 1).bit_length())
+    key = _order_keys(a, 31 - sh)
+    key <<= sh
+    key |= np.arange(k, dtype=key.dtype)
+    h = k // 2
+    p = np.partition(key, h, axis=1)
+    rows, mask = np.arange(n), (1 << sh) - 1
+    upper = a[rows, p[:, h] & mask].astype(np.float64)
+    if k % 2:
+        return upper
+    return (a[rows, p[:, :h].max(axis=1) & mask] + upper) / 2.0
 
 
-def _noise_scale(samp: np.ndarray, k_sigma: float) -> tuple[np.ndarray, np.ndarray]:
-    """Static level (median) and ``1 / (threshold - level)`` of each row of noise samples
-    (n, k) float32; threshold ``median + k_sigma x 1.4826 x MAD``, at least half a count
-    above the median (quantised, noise-free maps)."""
-    lev = _median_rows(samp)
-    mad = _median_rows(np.abs(samp - lev[:, None]))
-    thr = lev + np.maximum(k_sigma * MAD_TO_SIGMA * mad, 0.5)
-    return lev, (1.0 / np.maximum(thr - lev, 1e-6)).astype(np.float32)
+def _order_keys(a: np.ndarray, bits: int) -> np.ndarray:
+    """Integers in the order of `a`'s values (ties equal): int32 when they fit in `bits`
+    bits, else int64."""
+    if a.dtype.kind == "f":  # float32 bits as integers: ordered for >= 0, reversed below
+        i = a.astype(np.float32, copy=False).view(np.int32).astype(np.int64)
+        i = np.where(i < 0, -(i & 0x7FFFFFFF), i)
+        return i - i.min()
+    lo, hi = int(a.min()), int(a.max())
+    key = a.astype(np.int32 if hi - lo < (1 << bits) else np.int64)
+    if lo:
+        key -= lo
+    return key
+
+
+def _median_mad_rows(samp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Median and median absolute deviation of each row of noise samples (n, k), float64;
+    integer samples in integer arithmetic (twice the deviation: the median may end in
+    .5)."""
+    med = _median_rows(samp)
+    if samp.dtype.kind in "ui":
+        twice = samp.astype(np.int32) * 2 - np.rint(2 * med).astype(np.int32)[:, None]
+        return med, _median_rows(np.abs(twice, out=twice)) / 2.0
+    return med, _median_rows(np.abs(samp - med.astype(samp.dtype)[:, None]))
+
+
+def _zero_median_rows(d: np.ndarray) -> np.ndarray:
+    """Medians of the rows of integer differences `d` (n, k), float64, exact; the rows
+    whose middle values are 0 (at most half the values on either side of 0, as in footage
+    without flicker) without sorting."""
+    k = d.shape[1]
+    h = (k - 1) // 2  # the lower middle index; the upper one is k // 2
+    zero = ((d < 0).sum(axis=1) <= h) & ((d > 0).sum(axis=1) <= k - 1 - k // 2)
+    out = np.zeros(len(d))
+    if not zero.all():
+        out[~zero] = _median_rows(d[~zero])
+    return out
 
 
 def _binned_dtype(dtype: np.dtype) -> type:
@@ -788,18 +973,21 @@ def _binned_shape(shape: tuple[int, int], b: int) -> tuple[int, int]:
     return shape[0] // b, shape[1] // b
 
 
-def _bin_block(blk: np.ndarray, b: int, *, out: np.ndarray) -> np.ndarray:
-    """:func:`_bin` of every frame of a block into `out` (n, ny // b, nx // b), of dtype
-    :func:`_binned_dtype` (the means of integers rounded)."""
+def _bin_block(blk: np.ndarray, b: int) -> np.ndarray:
+    """:func:`_bin` of every frame of a block (n, ny // b, nx // b), of dtype
+    :func:`_binned_dtype` (the means of integers rounded); the block itself when there is
+    nothing to do."""
     f = np.asarray(blk)
-    if f.dtype != out.dtype:
-        f = f.astype(out.dtype)
+    dtype = _binned_dtype(f.dtype)
+    if f.dtype != dtype:
+        f = f.astype(dtype)
     if b == 1:
-        out[...] = f
-        return out
+        return f
     n, (n_y, n_x) = len(f), _binned_shape(f.shape[1:], b)
-    f = np.ascontiguousarray(f[:, : n_y * b, : n_x * b]).reshape(n * n_y * b, n_x * b)
-    cv2.resize(f, (n_x, n * n_y), dst=out.reshape(n * n_y, n_x), interpolation=cv2.INTER_AREA)
+    out = np.empty((n, n_y, n_x), dtype)
+    if n:
+        f = np.ascontiguousarray(f[:, : n_y * b, : n_x * b]).reshape(n * n_y * b, n_x * b)
+        cv2.resize(f, (n_x, n * n_y), dst=out.reshape(n * n_y, n_x), interpolation=cv2.INTER_AREA)
     return out
 
 
@@ -823,7 +1011,7 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     lv = norm if level is None else level
     size = local.shape[::-1]
     den = cv2.boxFilter(core, cv2.CV_32F, size, normalize=False)  # core pixels around
-    on_core = cv2.copyTo(lv, core, np.zeros_like(lv))  # lv on the core, 0 elsewhere
+    on_core = np.multiply(lv, core, dtype=np.float32)  # lv on the core, 0 elsewhere
     num = cv2.boxFilter(on_core, cv2.CV_32F, size, normalize=False)  # their summed level
     sub_core = core[::4, ::4] > 0
     if sub_core.any():
@@ -854,13 +1042,14 @@ def _edge_span(counts: np.ndarray) -> tuple[float, float]:
     end: fewer than 2 such lines, or no growth) the end is the outer edge of the mask's
     extreme line. The result is clipped to the mask's extent.
     """
-    c = np.asarray(counts, dtype=float)
-    nz = np.flatnonzero(c)
-    if not len(nz):
+    c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
+    nz = [i for i, v in enumerate(c) if v]
+    if not nz:
         return 0.0, 0.0
-    i0, i1 = int(nz[0]), int(nz[-1])
-    big = np.flatnonzero(c > 0.5 * c[i0 : i1 + 1].max())
-    k0, k1 = int(big[0]), int(big[-1])  # the first and last line above half the largest
+    i0, i1 = nz[0], nz[-1]
+    half = 0.5 * max(c[i0 : i1 + 1])
+    big = [i for i in range(i0, i1 + 1) if c[i] > half]
+    k0, k1 = big[0], big[-1]  # the first and last line above half the largest
     lo, hi = i0 - 0.5, i1 + 0.5
     e = _chord_zero(c[i0:k0], i0)
     if e is not None:
@@ -871,18 +1060,18 @@ def _edge_span(counts: np.ndarray) -> tuple[float, float]:
     return lo, hi
 
 
-def _chord_zero(c: np.ndarray, start: int) -> float | None:
+def _chord_zero(c: list[float], start: int) -> float | None:
     """Where a least-squares line through ``c**2`` (chords of lines ``start ..``) reaches
     0 [index units]; None for fewer than 2 lines or no growth."""
     n = len(c)
     if n < 2:
         return None
-    y = c * c
-    dr = np.arange(n) - 0.5 * (n - 1)   # the lines less their mean
-    slope = float(dr @ y) / (n * (n * n - 1) / 12.0)
+    y = [float(v) * v for v in c]
+    mid = 0.5 * (n - 1)   # the lines less their mean
+    slope = sum((i - mid) * v for i, v in enumerate(y)) / (n * (n * n - 1) / 12.0)
     if slope == 0:
         return None
-    e = start + 0.5 * (n - 1) - float(y.sum()) / n / slope
+    e = start + mid - sum(y) / n / slope
     return e if math.isfinite(e) else None
 
 
@@ -898,35 +1087,43 @@ def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
     footprints, not of the frames.
     """
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    rows: list[list[tuple]] = [[] for _ in range(n)]
+    frame: list[int] = []
+    rows: list[tuple] = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:
             continue
         sub = np.zeros((h, w), np.uint8)
         cv2.drawContours(sub, [c], -1, 1, thickness=cv2.FILLED, offset=(-x, -y))
-        mom = cv2.moments(sub, binaryImage=True)
-        if mom["m00"] < min_area or not cv2.countNonZero(sub & moving[y : y + h, x : x + w]):
+        cols = sub.sum(axis=0, dtype=np.int64)  # the footprint's projections
+        lines = sub.sum(axis=1, dtype=np.int64)
+        m00 = int(cols.sum())
+        if m00 < min_area or not cv2.countNonZero(sub & moving[y : y + h, x : x + w]):
             continue
         k, y0 = divmod(y, period)
         y0 += origin[1] - offset
         x_f = x + origin[0]
         # the box spans pixel centres: ends at e_lo, e_hi -> e_lo + 0.5 .. e_hi - 0.5
-        c0, c1 = _edge_span(sub.sum(axis=0, dtype=np.int32))
-        r0, r1 = _edge_span(sub.sum(axis=1, dtype=np.int32))
-        rows[k].append((mom["m00"], x_f + c0 + 0.5, x_f + c1 - 0.5, y0 + r0 + 0.5,
-                        y0 + r1 - 0.5, x_f + mom["m10"] / mom["m00"],
-                        y0 + mom["m01"] / mom["m00"]))
-    out = []
-    for r in rows:
-        if not r:
-            out.append(_NO_COMPONENTS)
-            continue
-        a = np.asarray(r, dtype=float)
-        # binned pixel i covers input pixels b i .. b i + b - 1 (centre b i + (b - 1) / 2)
-        out.append(np.column_stack([a[:, 0] * b * b, b * a[:, 1], b * a[:, 2] + b - 1,
-                                    b * a[:, 3], b * a[:, 4] + b - 1, b * a[:, 5] + (b - 1) / 2,
-                                    b * a[:, 6] + (b - 1) / 2]))
+        c0, c1 = _edge_span(cols)
+        r0, r1 = _edge_span(lines)
+        frame.append(k)
+        rows.append((m00, x_f + c0 + 0.5, x_f + c1 - 0.5, y0 + r0 + 0.5, y0 + r1 - 0.5,
+                     x_f + float(cols @ np.arange(w)) / m00,
+                     y0 + float(lines @ np.arange(h)) / m00))
+    out = [_NO_COMPONENTS] * n
+    if not rows:
+        return out
+    a = np.asarray(rows, dtype=float)
+    # binned pixel i covers input pixels b i .. b i + b - 1 (centre b i + (b - 1) / 2)
+    a[:, 0] *= b * b
+    a[:, 1:] *= b
+    a[:, [2, 4]] += b - 1
+    a[:, 5:] += (b - 1) / 2
+    frame_a = np.asarray(frame)
+    order = np.argsort(frame_a, kind="stable")
+    ks, starts = np.unique(frame_a[order], return_index=True)
+    for k, part in zip(ks, np.split(a[order], starts[1:])):
+        out[k] = part
     return out
 
 
