@@ -101,3 +101,49 @@ def test_zero_byte_video(tmp_path):
 def test_writer_rejects_16bit_mp4(tmp_path):
     with pytest.raises(ValueError, match="8-bit H.264"):
         writers.write_video(tmp_path / "v.mp4", np.zeros((1, 2, 2), np.uint16), fps=10.0)
+
+
+def _write_intra(path, frames, codec, pix):
+    with av.open(str(path), "w") as c:
+        s = c.add_stream(codec, rate=1000)
+        s.height, s.width = frames.shape[1:]
+        s.pix_fmt = pix
+        for a in frames:
+            for pk in s.encode(av.VideoFrame.from_ndarray(a, format="gray").reformat(format=pix)):
+                c.mux(pk)
+        for pk in s.encode():
+            c.mux(pk)
+    return path
+
+
+@pytest.mark.parametrize(("codec", "pix"), [("rawvideo", "gray"), ("mjpeg", "yuvj420p")])
+def test_intra_only_streams_are_indexed_without_decoding(tmp_path, rng, monkeypatch, codec, pix):
+    # every packet a key frame: the index comes from the packets (one packet, one frame),
+    # and gives the frames and time stamps the full decode gives
+    from granimg.io import video
+
+    a = rng.integers(0, 256, (12, 16, 24), dtype=np.uint8)
+    p = _write_intra(tmp_path / "v.avi", a, codec, pix)
+    with av.open(str(p)) as c:
+        by_decoding = video._decoded_index(c, c.streams.video[0], p)
+        c.seek(0)
+        decoded = np.stack([video.grey(fr) for fr in c.decode(video=0)])
+    monkeypatch.setattr(video, "_decoded_index", lambda *a, **k: pytest.fail("decoded the whole video"))
+    assert video._index(p)["pts"] == by_decoding["pts"]
+    f = gio.open_frames(p, fps=1000.0, chunks=5)
+    assert f.shape == (12, 16, 24)
+    np.testing.assert_array_equal(f["frame"].values, np.arange(12))
+    np.testing.assert_array_equal(f.values, decoded)
+    if codec == "rawvideo":
+        np.testing.assert_array_equal(f.values, a)
+
+
+def test_inter_frame_streams_are_decoded_to_index(tmp_path, rng, monkeypatch):
+    from granimg.io import video
+
+    p = writers.write_video(tmp_path / "v.mp4", rng.integers(0, 256, (9, 6, 10), dtype=np.uint8), fps=25.0)
+    calls = []
+    real = video._decoded_index
+    monkeypatch.setattr(video, "_decoded_index", lambda *a: calls.append(1) or real(*a))
+    assert gio.open_frames(p, fps=1000.0).sizes["t"] == 9
+    assert calls  # H.264 has inter frames: the packets do not tell the frames

@@ -91,31 +91,33 @@ class VideoFrames(FrameSource):
 
 
 def _index(path: Path) -> dict:
-    """Decode the whole video once: time stamps, size, pixel format, rates."""
+    """Time stamps, size, pixel format and rates of every frame of the video.
+
+    Intra-only streams (every packet a key frame: raw video, MJPEG, FFV1 ...) are indexed
+    from their packets without decoding them (one packet, one frame; ~100x faster than
+    decoding MJPEG or FFV1); other codecs are decoded once, so that the index holds
+    exactly the frames the decoder gives.
+    """
     try:
         with av.open(str(path)) as container:
             if not container.streams.video:
                 raise FootageError(f"{path}: no video stream in the container")
             stream = container.streams.video[0]
-            pts, fmt, size = [], None, None
-            for frame in container.decode(stream):
-                if fmt is None:
-                    fmt, size = frame.format, (frame.height, frame.width)
-                elif (frame.height, frame.width) != size:
-                    raise FootageError(f"{path}: frame {len(pts)} is {frame.width}x{frame.height}, "
-                                       f"the first is {size[1]}x{size[0]}")
-                pts.append(frame.pts)
+            info = _packet_index(container, stream)
+        if info is None:
+            with av.open(str(path)) as container:
+                stream = container.streams.video[0]
+                info = _decoded_index(container, stream, path)
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
             rate = stream.average_rate or stream.guessed_rate or stream.base_rate
-            info = {
-                "pts": pts,
-                "format": fmt,
-                "size": size,
-                "rate": float(rate) if rate else None,
-                "time_base": float(stream.time_base) if stream.time_base else None,
-                "claimed": int(stream.frames or 0),
-                "codec": stream.codec_context.name,
-                "container": container.format.name,
-            }
+            info.update(
+                rate=float(rate) if rate else None,
+                time_base=float(stream.time_base) if stream.time_base else None,
+                claimed=int(stream.frames or 0),
+                codec=stream.codec_context.name,
+                container=container.format.name,
+            )
     except FootageError:
         raise
     except _AV_ERRORS as exc:
@@ -127,6 +129,41 @@ def _index(path: Path) -> dict:
     if np.any(np.diff(info["pts"]) <= 0):
         raise FootageError(f"{path}: presentation time stamps are not increasing; cannot index frames")
     return info
+
+
+def _packet_index(container, stream) -> dict | None:
+    """Index from the packets when every one is a key frame with a time stamp, else None.
+
+    The first packet is decoded for the frames' size and pixel format.
+    """
+    pts, first = [], None
+    for packet in container.demux(stream):
+        if packet.size == 0:  # the demuxer's end-of-stream flush
+            continue
+        if packet.pts is None or not packet.is_keyframe:
+            return None
+        if first is None:
+            frames = packet.decode()
+            if not frames:
+                return None
+            first = frames[0]
+        pts.append(int(packet.pts))
+    if first is None:
+        return {"pts": [], "format": None, "size": None}
+    return {"pts": sorted(pts), "format": first.format, "size": (first.height, first.width)}
+
+
+def _decoded_index(container, stream, path: Path) -> dict:
+    """Index from decoding every frame (codecs with inter frames)."""
+    pts, fmt, size = [], None, None
+    for frame in container.decode(stream):
+        if fmt is None:
+            fmt, size = frame.format, (frame.height, frame.width)
+        elif (frame.height, frame.width) != size:
+            raise FootageError(f"{path}: frame {len(pts)} is {frame.width}x{frame.height}, "
+                               f"the first is {size[1]}x{size[0]}")
+        pts.append(frame.pts)
+    return {"pts": pts, "format": fmt, "size": size}
 
 
 def _frame_numbers(pts: np.ndarray, time_base: float | None, rate: float | None) -> np.ndarray:
@@ -144,7 +181,7 @@ class VideoReader:
 
     name = "video"
     extensions = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".webm")
-    description = "AVI/MP4/MOV/MKV via PyAV: decoded sequentially, indexed by time stamp, grey"
+    description = "AVI/MP4/MOV/MKV via PyAV: indexed by time stamp (intra-only streams without decoding), grey"
 
     def can_read(self, path: Path) -> bool:
         return path.suffix.lower() in self.extensions and path.is_file()
