@@ -767,42 +767,91 @@ def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
     1/|b0| frames), so that the front is at 45 degrees and one angle step means the same
     relative slope step for slow and fast fronts, and cropped to the frames with front
     points; the projection's peak height is maximised over a narrow angle range,
-    refined coarse to fine with parabolic interpolation.
+    refined coarse to fine with parabolic interpolation (:func:`_radon_peaks`).
     """
-    from skimage.transform import radon
-
     r0, r1 = int(rows.min()), int(rows.max()) + 1
     img = ridge[r0:r1]
     cols = np.flatnonzero(img.any(axis=0))
     img = img[:, max(0, cols.min() - 4): cols.max() + 5]
     st = abs(b0)
     if st < 1.0:
-        img = ndimage.uniform_filter1d(img, max(1, int(round(1.0 / st))), axis=0, mode="nearest")
+        img = _box(img, max(1, int(round(1.0 / st))), 1)
     n_out = max(8, int(round(img.shape[0] * st)))
     rr = np.linspace(0, img.shape[0] - 1, n_out)
     st_eff = (n_out - 1) / max(img.shape[0] - 1, 1)
-    img = ndimage.map_coordinates(img, np.meshgrid(rr, np.arange(img.shape[1]), indexing="ij"), order=1)
-    # at most 256 px a side (the Radon cost grows as the area times the angles)
+    i0 = np.minimum(np.floor(rr).astype(np.intp), img.shape[0] - 1)
+    fr = (rr - i0)[:, None]                     # linear interpolation between frames
+    img = img[i0] * (1.0 - fr) + img[np.minimum(i0 + 1, img.shape[0] - 1)] * fr
+    # at most 256 px a side (a finer image adds no angle resolution at these steps)
+    sr = sc = 1.0
     sx = min(1.0, 256.0 / max(img.shape))
     if sx < 1.0:
+        shape0 = np.array(img.shape)
         img = ndimage.zoom(img, sx, order=1)
+        # zoom maps corner to corner: each axis is scaled by (n_out - 1) / (n_in - 1),
+        # which differs between the axes by up to 0.5 / n_out (the rounding of n_out)
+        sr, sc = (np.array(img.shape) - 1) / np.maximum(shape0 - 1, 1)
     img = img / max(float(img.max()), 1e-300)
 
     def score(ang: np.ndarray) -> np.ndarray:
-        sino = radon(img, theta=ang, circle=False, preserve_range=True)
-        best = sino.argmax(axis=0)
         out = np.empty(ang.size)
-        for j, i in enumerate(best):  # peak height, sub-bin (parabola)
-            y = sino[:, j]
-            d = _parabolic_peak(y, int(i))
+        for j, y in enumerate(_radon_peaks(img, ang)):   # peak height, sub-bin (parabola)
+            i = int(np.argmax(y))
+            d = _parabolic_peak(y, i)
             out[j] = y[i] - 0.25 * (y[i - 1] - y[i + 1]) * d if 0 < i < y.size - 1 else y[i]
         return out
 
-    # skimage's projection at angle theta integrates along a line col = c + m row with
-    # theta = atan(m) (degrees); in the rescaled frame m = b0 * sx / (st_eff * sx)
-    m0 = b0 / st_eff
+    # the projection at angle theta integrates along lines col = c + m row with
+    # theta = atan(m) (degrees); in the rescaled frame m = b0 sc / (st_eff sr)
+    m0 = b0 * sc / (st_eff * sr)
     theta = _line_angle_search(score, math.degrees(math.atan(m0)), half_deg=6.0, step_deg=1.0)
-    return math.tan(math.radians(theta)) * st_eff
+    return math.tan(math.radians(theta)) * st_eff * sr / sc
+
+
+def _radon_peaks(img: np.ndarray, theta_deg: np.ndarray):
+    """Projections of `img` at the angles `theta_deg`, as
+    ``skimage.transform.radon(img, theta, circle=False, preserve_range=True)`` gives them
+    (to round-off): the image is zero-padded to a square of its diagonal, rotated about
+    the centre with bilinear interpolation (zero outside), and summed over rows. Only
+    the samples that can be non-zero are computed: the rotated grid over the band of
+    output columns and rows within 1.5 px of a non-zero pixel (the bilinear footprint),
+    a fraction of the padded square when the image is a thin line. Yields one
+    projection (n_bins,) per angle."""
+    shape = np.array(img.shape)
+    n_pad = int(math.ceil(math.sqrt(2.0) * max(img.shape)))
+    centre = n_pad // 2
+    before = (shape + (np.ceil(math.sqrt(2.0) * max(img.shape) - shape)).astype(int)) // 2 - shape // 2
+    pr, pc = np.nonzero(img)
+    yp, xp = pr + before[0], pc + before[1]          # non-zero pixels, padded coords
+    padded = np.pad(img, 1)                          # zeros around: bilinear taps outside
+    for a in np.radians(np.asarray(theta_deg, dtype=float)):
+        ca, sa = math.cos(a), math.sin(a)
+        o0, o1 = -centre * (ca + sa - 1.0), -centre * (ca - sa - 1.0)
+        # input (x, y) = (ca xo + sa yo + o0, -sa xo + ca yo + o1); inverted for the
+        # non-zero pixels: the output columns / rows they reach
+        xo = ca * (xp - o0) - sa * (yp - o1)
+        yo = sa * (xp - o0) + ca * (yp - o1)
+        c_lo, c_hi = max(0, int(math.floor(xo.min() - 1.5))), min(n_pad - 1, int(math.ceil(xo.max() + 1.5)))
+        r_lo, r_hi = max(0, int(math.floor(yo.min() - 1.5))), min(n_pad - 1, int(math.ceil(yo.max() + 1.5)))
+        proj = np.zeros(n_pad)
+        if c_hi < c_lo or r_hi < r_lo:
+            yield proj
+            continue
+        xo_g = np.arange(c_lo, c_hi + 1, dtype=float)[None, :]
+        yo_g = np.arange(r_lo, r_hi + 1, dtype=float)[:, None]
+        x = ca * xo_g + sa * yo_g + o0 - before[1] + 1.0   # coords in `padded`
+        y = -sa * xo_g + ca * yo_g + o1 - before[0] + 1.0
+        x0, y0 = np.floor(x), np.floor(y)
+        dx, dy = x - x0, y - y0
+        hi_r, hi_c = padded.shape[0] - 1, padded.shape[1] - 1
+        ix0 = np.clip(x0, 0, hi_c).astype(np.intp)
+        ix1 = np.clip(x0 + 1, 0, hi_c).astype(np.intp)
+        iy0 = np.clip(y0, 0, hi_r).astype(np.intp)
+        iy1 = np.clip(y0 + 1, 0, hi_r).astype(np.intp)
+        top = (1.0 - dx) * padded[iy0, ix0] + dx * padded[iy0, ix1]
+        bot = (1.0 - dx) * padded[iy1, ix0] + dx * padded[iy1, ix1]
+        proj[c_lo:c_hi + 1] = ((1.0 - dy) * top + dy * bot).sum(axis=0)
+        yield proj
 
 
 def _slope_hough(t: np.ndarray, x: np.ndarray, b0: float) -> float:
@@ -869,11 +918,12 @@ def front_speed(
         Space-time plot (:func:`kymograph`); ``t`` [s] and ``x`` [m] uniform, ``x``
         down-slope.
     method : {"radon", "hough", "fit"}, default: "radon"
-        ``"radon"``: :func:`skimage.transform.radon` of the indicator's drop through
-        that level (the edge image) near the front, resampled in time so that the front
-        is at 45 degrees (the same relative angle resolution for slow and fast fronts),
-        over a narrow angle range refined coarse to fine with parabolic interpolation of
-        the projection's peak. ``"hough"``: :func:`skimage.transform.hough_line` of the
+        ``"radon"``: the Radon transform of :func:`skimage.transform.radon` (same
+        projections, computed only where the image is non-zero) of the indicator's drop
+        through that level (the edge image) near the front, resampled in time so that
+        the front is at 45 degrees (the same relative angle resolution for slow and fast
+        fronts), over a narrow angle range refined coarse to fine with parabolic
+        interpolation of the projection's peak. ``"hough"``: :func:`skimage.transform.hough_line` of the
         sub-pixel edge points drawn magnified in the same frame, accumulator smoothed by
         the points' scatter, fine angle grid, parabolic sub-bin refinement. ``"fit"``:
         the robust line fit (Tukey bisquare) of the edge points, always reported as
