@@ -134,8 +134,11 @@ def test_intra_only_streams_are_indexed_without_decoding(tmp_path, rng, monkeypa
     assert f.shape == (12, 16, 24)
     np.testing.assert_array_equal(f["frame"].values, np.arange(12))
     np.testing.assert_array_equal(f.values, decoded)
-    if codec == "rawvideo":
+    if codec == "rawvideo":  # the stored bytes are the frames: memory-mapped, exact
         np.testing.assert_array_equal(f.values, a)
+        assert f.attrs["memory_mapped"] == 1
+    else:
+        assert f.attrs["memory_mapped"] == 0
 
 
 def test_inter_frame_streams_are_decoded_to_index(tmp_path, rng, monkeypatch):

@@ -1,10 +1,13 @@
-"""Compressed videos (AVI, MP4, MOV, MKV) through PyAV (FFmpeg).
+"""Videos (AVI, MP4, MOV, MKV) through PyAV (FFmpeg).
 
-At open, every frame is decoded once (pixels are not converted or kept) to count the
-frames and index them by presentation time: the count a container claims is not trusted,
-and OpenCV-style frame seeking can land on a keyframe. A chunk is read by seeking to the
-keyframe at or before its first frame's time stamp and decoding forward, keeping the frames
-whose time stamps the index holds. Frames are grey: the luma plane as stored for YUV and
+At open the frames are counted and indexed by presentation time (the count a container
+claims is not trusted, and OpenCV-style frame seeking can land on a keyframe): from the
+packets when every packet is a key frame (intra-only streams: one packet, one frame),
+else by decoding every frame once (pixels are not converted or kept). A chunk is read by
+seeking to the keyframe at or before its first frame's time stamp and decoding forward,
+keeping the frames whose time stamps the index holds. Uncompressed grey streams (raw AVI)
+whose stored bytes are the decoded frame (top-down or bottom-up, checked on the first
+frame) are memory-mapped instead, like a TIFF stack. Frames are grey: the luma plane as stored for YUV and
 grey pixel formats (exact, no range conversion), FFmpeg's RGB-to-grey otherwise.
 
 A container's rate is a playback rate, not necessarily the capture rate of a high-speed
@@ -21,7 +24,9 @@ import numpy as np
 import xarray as xr
 
 from granimg.errors import FootageError
-from granimg.io._common import FrameSource, to_dataarray
+import functools
+
+from granimg.io._common import FrameSource, MappedFrames, decode_plain, to_dataarray
 from granimg.io._registry import register
 
 __all__ = ["VideoFrames", "VideoReader", "grey"]
@@ -136,7 +141,7 @@ def _packet_index(container, stream) -> dict | None:
 
     The first packet is decoded for the frames' size and pixel format.
     """
-    pts, first = [], None
+    pts, pos, sizes, first = [], [], [], None
     for packet in container.demux(stream):
         if packet.size == 0:  # the demuxer's end-of-stream flush
             continue
@@ -148,9 +153,40 @@ def _packet_index(container, stream) -> dict | None:
                 return None
             first = frames[0]
         pts.append(int(packet.pts))
+        pos.append(-1 if packet.pos is None else int(packet.pos))
+        sizes.append(int(packet.size))
     if first is None:
         return {"pts": [], "format": None, "size": None}
-    return {"pts": sorted(pts), "format": first.format, "size": (first.height, first.width)}
+    order = np.argsort(pts, kind="stable")
+    return {"pts": sorted(pts), "format": first.format, "size": (first.height, first.width),
+            "pos": np.asarray(pos, np.int64)[order], "sizes": np.asarray(sizes, np.int64)[order],
+            "first": grey(first)}
+
+
+def _mapped(path: Path, info: dict) -> MappedFrames | None:
+    """Frames memory-mapped where the file stores each frame's pixels as decoded, else None.
+
+    The packets of an uncompressed grey stream are the frames' bytes; whether rows run
+    top-down or bottom-up (AVI's DIB convention) is read off the first frame, compared
+    with what the decoder made of it. Anything else (padding, palettes, colour, a first
+    frame that reads the same both ways) is decoded instead.
+    """
+    if info.get("codec") != "rawvideo" or "pos" not in info:
+        return None
+    first = info["first"]
+    ny, nx = first.shape
+    nbytes = ny * nx * first.dtype.itemsize
+    pos, sizes = info["pos"], info["sizes"]
+    if np.any(pos < 0) or np.any(sizes != nbytes) or pos[-1] + nbytes > path.stat().st_size:
+        return None
+    with open(path, "rb") as fh:
+        fh.seek(int(pos[0]))
+        raw = np.frombuffer(fh.read(nbytes), dtype=first.dtype.newbyteorder("<")).reshape(ny, nx)
+    down, up = np.array_equal(raw, first), np.array_equal(raw[::-1], first)
+    if down == up:
+        return None
+    decode = functools.partial(decode_plain, file_dtype=first.dtype.newbyteorder("<").str, bottom_up=up)
+    return MappedFrames(path, pos, nbytes, (ny, nx), first.dtype, decode)
 
 
 def _decoded_index(container, stream, path: Path) -> dict:
@@ -210,8 +246,9 @@ class VideoReader:
                 UserWarning,
                 stacklevel=3,  # the caller of granimg.io.open_frames
             )
+        source = _mapped(path, info) or VideoFrames(path, pts, info["size"], dtype)
         return to_dataarray(
-            VideoFrames(path, pts, info["size"], dtype),
+            source,
             path=path,
             format=self.name,
             fps=fps or rate,
@@ -226,6 +263,7 @@ class VideoReader:
                 "pixel_format": info["format"].name,
                 "container_frame_count": info["claimed"] or None,
                 "fps_is_playback_rate": 0 if fps else 1,
+                "memory_mapped": int(isinstance(source, MappedFrames)),
             },
         )
 
