@@ -519,11 +519,13 @@ class _Maps:
             thr = thr.astype(self.c.dtype)
         return self.c > thr[:, None, None]
 
-    def crop(self, ys: slice, xs: slice, pad: int) -> np.ndarray:
+    def crop(self, ys: slice, xs: slice, pad: int, work: _Scratch | None = None,
+             name: str = "crop") -> np.ndarray:
         """The normalised maps over rows `ys` and columns `xs` as a tall mosaic
         (:func:`_mosaic`, `pad` rows of zeros before each frame and after the last),
-        float32."""
-        out, tiles = _mosaic_of(len(self.c), ys.stop - ys.start, xs.stop - xs.start, pad)
+        float32, in `work`'s array `name` when given."""
+        out, tiles = _mosaic_of(len(self.c), ys.stop - ys.start, xs.stop - xs.start, pad,
+                                work=work, name=name)
         np.multiply(self.c[:, ys, xs], (1.0 / (self.gap * self.div)).astype(np.float32)[:, None, None],
                     out=tiles)
         tiles -= (self.lev / self.gap).astype(np.float32)[:, None, None]
@@ -597,14 +599,15 @@ class _Detector:
             self._finish_block(f)
             return [_NO_COMPONENTS] * n
         ys, xs, (bx, by, bw, bh) = window
-        mosaic = mean.crop(ys, xs, pad)
-        level = one.crop(ys, xs, pad) if one is not mean else mosaic
+        work = self._work
+        mosaic = mean.crop(ys, xs, pad, work, "crop-mean")
+        level = one.crop(ys, xs, pad, work, "crop-one") if one is not mean else mosaic
         if d_bg is not None:
-            bg = d_bg.crop(ys, xs, pad)
+            bg = d_bg.crop(ys, xs, pad, work, "crop-bg")
             np.maximum(mosaic, bg, out=mosaic)
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
-        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level)
+        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work)
         # texture patches that happen to match leave dents and holes (closing); grains
         # thrown ahead of a front or rolling beside it are not the avalanche (opening over
         # two windows: removes what is narrower, keeps convex edges in place)
@@ -708,7 +711,9 @@ class _Detector:
         if w == 0:
             return None
         s = self.smooth
-        r = 4 * s + 8  # > erosion 2 (s // 2) + local window s + closing + opening
+        # > the reach of the edge mask (local window s + erosion 2 (s // 2)), the closing
+        # (2 (s // 2)) and the opening (2 ((s + 4) // 2))
+        r = s + 4 * (s // 2) + 2 * ((s + 4) // 2) + 1
         y0, x0 = max(0, y - r) // 4 * 4, max(0, x - r) // 4 * 4
         h_c = min(y + h + r, n_y) - y0
         h_c = min(h_c + (n_y - h_c) % 4, n_y - y0)  # period = the whole frame's, mod 4
@@ -840,7 +845,8 @@ def _box_mosaic(d: np.ndarray, level: np.ndarray, size: int, pad: int, terms: in
     tall[:, :pad] = sep[:, None, None]
     mos[m * period :] = sep[-1]
     if half:
-        np.add(d, d, out=tall[:, pad:], dtype=dtype)
+        for k in range(m):  # per frame: cv2 writes the rows of a frame, numpy would stride
+            cv2.add(d[k], d[k], dst=tall[k, pad:], dtype=cv2.CV_16U)
     else:
         tall[:, pad:] = d
     out = work.get(f"{name}-{np.dtype(dtype).name}", mos.shape, dtype)
@@ -888,11 +894,19 @@ def _mosaic(maps: np.ndarray, pad: int, *, dtype: type = np.float32) -> np.ndarr
     return out
 
 
-def _mosaic_of(n: int, n_y: int, n_x: int, pad: int, *, dtype: type = np.float32
+def _mosaic_of(n: int, n_y: int, n_x: int, pad: int, *, dtype: type = np.float32,
+               work: _Scratch | None = None, name: str = "mosaic"
                ) -> tuple[np.ndarray, np.ndarray]:
-    """A zero mosaic (:func:`_mosaic`) of n frames (n_y, n_x) and the view of its frames
-    (n, n_y, n_x)."""
-    out = np.zeros((n * (pad + n_y) + pad, n_x), dtype)
+    """A mosaic (:func:`_mosaic`) of n frames (n_y, n_x) and the view of its frames
+    (n, n_y, n_x); zeros, or, in `work`'s array `name`, zero pads and frames to be
+    written."""
+    shape = (n * (pad + n_y) + pad, n_x)
+    if work is None:
+        out = np.zeros(shape, dtype)
+    else:
+        out = work.get(name, shape, dtype)
+        out[n * (pad + n_y) :] = 0
+        out[: n * (pad + n_y)].reshape(n, pad + n_y, n_x)[:, :pad] = 0
     return out, out[: n * (pad + n_y)].reshape(n, pad + n_y, n_x)[:, pad:]
 
 
@@ -992,7 +1006,7 @@ def _bin_block(blk: np.ndarray, b: int) -> np.ndarray:
 
 
 def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
-               level: np.ndarray | None = None) -> np.ndarray:
+               level: np.ndarray | None = None, work: _Scratch | None = None) -> np.ndarray:
     """Footprints at half their local contrast, from a noise-normalised averaged map.
 
     `norm` is a box-averaged difference in units of its noise threshold (0 at the static
@@ -1004,24 +1018,35 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     R), whereas a noise-level threshold would put it half a window outside; the local
     core level follows a footprint whose contrast varies along it. `level`, when given,
     is the map the half-contrast test uses (the single-frame map, when `norm` is its
-    temporal mean: detection from the quieter mean, edges from the unsmeared map).
+    temporal mean: detection from the quieter mean, edges from the unsmeared map). `work`
+    holds the arrays.
     """
-    coarse = (norm > 1.0).view(np.uint8)
-    core = cv2.erode(coarse, kernel, iterations=2)
+    work = _Scratch() if work is None else work
+    shape = norm.shape
+    coarse = np.greater(norm, 1.0, out=work.get("edge-coarse", shape, np.bool_)).view(np.uint8)
+    core = cv2.erode(coarse, kernel, dst=work.get("edge-core", shape, np.uint8), iterations=2)
     lv = norm if level is None else level
     size = local.shape[::-1]
-    den = cv2.boxFilter(core, cv2.CV_32F, size, normalize=False)  # core pixels around
-    on_core = np.multiply(lv, core, dtype=np.float32)  # lv on the core, 0 elsewhere
-    num = cv2.boxFilter(on_core, cv2.CV_32F, size, normalize=False)  # their summed level
+    den = cv2.boxFilter(core, cv2.CV_32F, size, dst=work.get("edge-den", shape),
+                        normalize=False)  # core pixels around
+    on_core = np.multiply(lv, core, out=work.get("edge-on", shape))  # lv on the core, else 0
+    num = cv2.boxFilter(on_core, cv2.CV_32F, size, dst=work.get("edge-num", shape),
+                        normalize=False)  # their summed level
     sub_core = core[::4, ::4] > 0
     if sub_core.any():
         fallback = float(np.median(lv[::4, ::4][sub_core]))
     else:  # footprints too small for a core: their upper values
         fallback = float(np.percentile(lv[coarse > 0], 90)) if coarse.any() else 1.0
-    near = cv2.compare(den, 0.5, cv2.CMP_GT)  # some core nearby: its mean level
-    above = cv2.compare(cv2.multiply(lv, den, scale=2.0), num, cv2.CMP_GT) & near
-    alone = cv2.compare(lv, 0.5 * fallback, cv2.CMP_GT) & ~near
-    return coarse & (((above | alone) > 0).view(np.uint8) | core)
+    # above half the mean core level around (where there is no core, den = num = 0 and the
+    # test fails), or, with no core around, above half the footprints' typical level
+    twice = cv2.multiply(lv, den, dst=on_core, scale=2.0)
+    keep = cv2.compare(twice, num, cv2.CMP_GT, dst=work.get("edge-keep", shape, np.uint8))
+    alone = cv2.compare(lv, 0.5 * fallback, cv2.CMP_GT, dst=work.get("edge-alone", shape, np.uint8))
+    far = cv2.compare(den, 0.5, cv2.CMP_LE, dst=work.get("edge-far", shape, np.uint8))
+    cv2.bitwise_and(alone, far, dst=alone)
+    cv2.bitwise_or(keep, alone, dst=keep)
+    cv2.bitwise_or(keep, core, dst=keep)
+    return cv2.bitwise_and(keep, coarse)  # 0 or 1: coarse is
 
 
 #: columns of a component table: area [px], x0, x1, y0, y1 [px, inclusive], cx, cy [px]
@@ -1043,13 +1068,14 @@ def _edge_span(counts: np.ndarray) -> tuple[float, float]:
     extreme line. The result is clipped to the mask's extent.
     """
     c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
-    nz = [i for i, v in enumerate(c) if v]
-    if not nz:
+    if not any(c):
         return 0.0, 0.0
-    i0, i1 = nz[0], nz[-1]
-    half = 0.5 * max(c[i0 : i1 + 1])
-    big = [i for i in range(i0, i1 + 1) if c[i] > half]
-    k0, k1 = big[0], big[-1]  # the first and last line above half the largest
+    # plain Python: a footprint's ends are found in a few steps from either end
+    n, half = len(c), 0.5 * max(c)
+    i0 = next(i for i, v in enumerate(c) if v)
+    i1 = n - 1 - next(i for i, v in enumerate(reversed(c)) if v)
+    k0 = next(i for i, v in enumerate(c) if v > half)  # the first and last line above
+    k1 = n - 1 - next(i for i, v in enumerate(reversed(c)) if v > half)  # half the largest
     lo, hi = i0 - 0.5, i1 + 0.5
     e = _chord_zero(c[i0:k0], i0)
     if e is not None:
@@ -1068,10 +1094,11 @@ def _chord_zero(c: list[float], start: int) -> float | None:
         return None
     y = [float(v) * v for v in c]
     mid = 0.5 * (n - 1)   # the lines less their mean
-    slope = sum((i - mid) * v for i, v in enumerate(y)) / (n * (n * n - 1) / 12.0)
+    total = sum(y)
+    slope = (sum([i * v for i, v in enumerate(y)]) - mid * total) / (n * (n * n - 1) / 12.0)
     if slope == 0:
         return None
-    e = start + mid - sum(y) / n / slope
+    e = start + mid - total / n / slope
     return e if math.isfinite(e) else None
 
 
