@@ -733,6 +733,17 @@ def _parabolic_peak(y: np.ndarray, i: int) -> float:
     return float(np.clip(0.5 * (y[i - 1] - y[i + 1]) / d, -0.5, 0.5))
 
 
+def _parabolic_peaks(y: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """:func:`_parabolic_peak` of each curve y (..., n) at its index i (...)."""
+    n = y.shape[-1]
+    ic = np.clip(i, 1, max(n - 2, 1))[..., None]
+    ym, y0, yp = (np.take_along_axis(y, np.clip(ic + o, 0, n - 1), axis=-1)[..., 0] for o in (-1, 0, 1))
+    d = ym - 2 * y0 + yp
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = np.clip(0.5 * (ym - yp) / d, -0.5, 0.5)
+    return np.where((i > 0) & (i < n - 1) & (d < 0), off, 0.0)
+
+
 def _scaled_points(t: np.ndarray, x: np.ndarray, b: float, *, size: int = 384):
     """Edge points in a frame where the front is at 45 degrees: t scaled by |b|, both axes
     scaled so that the bounding box is at most `size` pixels. Returns (row, col) floats,
@@ -1179,30 +1190,29 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     coefs = []
     cnt = np.maximum(inside.sum(axis=0), 1)
     for r in range(nr):
-        # each step is one row of the plot: cubic-spline interpolation along x only
-        strip = _spline_rows_at(kb[:, r], xx)
+        # each step is one row of the plot: cubic-spline interpolation along x only, at
+        # xf - sgn xi (xi = -pad, -pad + 1, ...)
+        strip = _spline_rows_at(kb[:, r], xf + sgn * pad, xi.size, step=-int(sgn))
         # remove what moves with the front (the avalanche's brightness profile)
         prof = np.where(inside, strip, 0.0).sum(axis=0) / cnt
         strip = np.where(inside, strip - prof[None, :], 0.0)
         coefs.append(_spline_coefs(strip, mode="mirror"))
     ncoef = coefs[0].shape[1]                                # padded row length
-    # windows: wt steps x wx px, non-overlapping, every sample inside the frame
-    cand = []
-    for i in range(nb // wt):
-        sl_t = slice(i * wt, (i + 1) * wt)
-        # the first wx px behind the detected edge are left out: there the front's own
-        # transition (grains thrown ahead of a sand front, the acceleration zone of beads)
-        # mixes with the body
-        # mixes with the body. Windows overlap by half along xi (a finer speed profile)
-        for j2 in range(1, 2 * n_wx - 1):
-            lo_x = j2 * (wx // 2)
-            if inside[sl_t, lo_x:lo_x + wx + 2 * pad].all():
-                cand.append((i * wt + 0.5 * (wt - 1), lo_x + 0.5 * wx, i))
-    if not cand:
+    # windows: wt steps x wx px, non-overlapping in time, every sample inside the frame.
+    # The first wx px behind the detected edge are left out: there the front's own
+    # transition (grains thrown ahead of a sand front, the acceleration zone of beads)
+    # mixes with the body. Windows overlap by half along xi (a finer speed profile)
+    n_blk = nb // wt
+    col_in = inside[: n_blk * wt].reshape(n_blk, wt, -1).all(axis=1)   # (block, xi column)
+    out_cum = np.concatenate([np.zeros((n_blk, 1), int), np.cumsum(~col_in, axis=1)], axis=1)
+    lo_x = np.arange(1, 2 * n_wx - 1) * (wx // 2)               # j2 = 1 .. 2 n_wx - 2
+    ok = (out_cum[:, lo_x + wx + 2 * pad] - out_cum[:, lo_x]) == 0   # (block, j2)
+    blk_i, j2_i = np.nonzero(ok)                              # block-major, as listed
+    if blk_i.size == 0:
         return None
-    cand = np.asarray(cand)
-    jc, xc = cand[:, 0], cand[:, 1]                            # step, xi of window centres
-    block = cand[:, 2].astype(int)                             # time block of each window
+    jc = blk_i * wt + 0.5 * (wt - 1)                           # step of window centres
+    xc = lo_x[j2_i] + 0.5 * wx                                 # xi of window centres
+    block = blk_i                                              # time block of each window
     dj = np.arange(wt) - 0.5 * (wt - 1)
     dxi = np.arange(wx) - 0.5 * (wx - 1)
 
@@ -1220,24 +1230,38 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
         row0 = np.rint(jc[idx] - 0.5 * (wt - 1)).astype(np.intp)
         start = ((row0[:, None, None] + np.arange(wt)[None, None, :]) * ncoef
                  + (col0 + pad + _SPLINE_PAD - 1)[:, None, None] + gi.astype(np.intp)[None])
-        # only material behind the front (xi >= 1 px) counts
-        wgt = ((col0[:, None, None, None] + np.arange(wx)[None, None, None, :])
-               + g[None, :, :, None] >= 1.0).astype(float)     # (n_win, n_ratios, wt, wx)
-        nrow = np.maximum(wgt.sum(axis=3, keepdims=True), 1.0)
-        ncol = wgt.sum(axis=2)
         num = np.zeros((idx.size, v.size))
         den = np.zeros((idx.size, v.size))
-        for coef in coefs:
-            # the wx + 3 coefficients under a window row, then the four taps as slices
-            run = np.lib.stride_tricks.sliding_window_view(coef.ravel(), wx + 3)[start]
-            smp = w4[0] * run[..., 0:wx]
-            for q in range(1, 4):
-                smp += w4[q] * run[..., q:q + wx]
-            smp -= (smp * wgt).sum(axis=3, keepdims=True) / nrow
-            smp *= wgt
-            m = smp.sum(axis=2) / np.maximum(ncol, 1.0)
-            num += (ncol * m * m).sum(axis=2)
-            den += (smp * smp).sum(axis=(2, 3))
+        # only material behind the front (xi >= 1 px) counts: the windows nearest the front
+        # lose some samples at the fastest and slowest speeds (weights 0), the others none
+        part = col0 + float(g.min()) < 1.0
+        full = np.flatnonzero(~part)
+        for c0 in range(0, full.size, 32):                     # 32 windows: in cache
+            sel = full[c0:c0 + 32]
+            for run in _tap_runs(coefs, start[sel], wx):
+                smp = _taps(run, w4, wx)                       # (n, n_ratios, wt, wx)
+                # energy about each step's mean, and of the mean over steps of those
+                # deviations: sum (s - mu_k)^2 = sum s^2 - sum_k A_k^2 / wx, and the
+                # column mean (T_m - sum_k mu_k) / wt, A_k / T_m the row / column sums
+                rsum = smp.sum(axis=3)
+                csum = smp.sum(axis=2)
+                den[sel] += (np.einsum("nrkm,nrkm->nr", smp, smp)
+                             - np.einsum("nrk,nrk->nr", rsum, rsum) / wx)
+                csum -= rsum.sum(axis=2, keepdims=True) / wx
+                num[sel] += np.einsum("nrm,nrm->nr", csum, csum) / wt
+        sel = np.flatnonzero(part)
+        if sel.size:
+            wgt = ((col0[sel, None, None, None] + np.arange(wx)[None, None, None, :])
+                   + g[None, :, :, None] >= 1.0).astype(float)  # (n, n_ratios, wt, wx)
+            nrow = np.maximum(wgt.sum(axis=3, keepdims=True), 1.0)
+            ncol = wgt.sum(axis=2)
+            for run in _tap_runs(coefs, start[sel], wx):
+                smp = _taps(run, w4, wx)
+                smp -= (smp * wgt).sum(axis=3, keepdims=True) / nrow
+                smp *= wgt
+                m = smp.sum(axis=2) / np.maximum(ncol, 1.0)
+                num[sel] += (ncol * m * m).sum(axis=2)
+                den[sel] += (smp * smp).sum(axis=(2, 3))
         return num / np.maximum(den, 1e-300)
 
     ratios = np.exp(np.linspace(math.log(lo_r), math.log(hi_r), 21))
@@ -1251,9 +1275,11 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     c = c / np.maximum(c.sum(axis=1, keepdims=True), 1e-300)
     xc_c = xc[ic]
 
-    def peak(curve: np.ndarray, grid: np.ndarray, dl: float) -> float:
-        jm = int(np.argmax(curve))
-        return float(grid[jm] * math.exp(_parabolic_peak(curve, jm) * dl))
+    def peak(curve: np.ndarray, grid: np.ndarray, dl: float):
+        """The speed ratio at the peak of each curve (..., n_grid), sub-bin (parabola)."""
+        curve = np.asarray(curve)
+        jm = np.argmax(curve, axis=-1)
+        return grid[jm] * np.exp(_parabolic_peaks(curve, jm) * dl)
 
     # the speed profile behind the front: one speed per xi bin (its windows' summed
     # coherence), with a bootstrap spread over the bin's time windows
@@ -1266,7 +1292,7 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
             continue
         prof[ib] = peak(cb.sum(axis=0), ratios, dlog)
         cnt = rng.multinomial(cb.shape[0], np.full(cb.shape[0], 1.0 / cb.shape[0]), size=64)
-        spread[ib] = np.std([peak(cv, ratios, dlog) for cv in cnt @ cb]) if cb.shape[0] > 1 else np.inf
+        spread[ib] = np.std(peak(cnt @ cb, ratios, dlog)) if cb.shape[0] > 1 else np.inf
     # u_p: the fastest part of the profile ("right behind the front" in the paper: the
     # plateau of surface speed), i.e. the bins within two standard errors of the fastest
     top = int(np.argmax(np.where(np.isfinite(spread), prof, -np.inf))) if np.isfinite(spread).any() else int(np.argmax(prof))
@@ -1279,18 +1305,18 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
         sel[:] = True
     cf = coherence(fine, np.flatnonzero(sel))
     cf = cf / np.maximum(cf.sum(axis=1, keepdims=True), 1e-300)
-    ratio = peak(cf.sum(axis=0), fine, dfl)
+    ratio = float(peak(cf.sum(axis=0), fine, dfl))
     # bootstrap over time blocks (windows of one block overlap along xi: not independent)
     blocks = np.unique(block[sel])
     bsel = block[sel]
     counts = rng.multinomial(blocks.size, np.full(blocks.size, 1.0 / blocks.size), size=n_boot)
     wts = counts[:, np.searchsorted(blocks, bsel)].astype(float)
-    rb = np.array([peak(curve, fine, dfl) for curve in wts @ cf])
+    rb = peak(wts @ cf, fine, dfl)
     lo, hi = np.percentile(rb, [2.5, 97.5])
     # each window's own speed (the distribution): fine where it was searched, else coarse
     rw = np.full(jc.size, np.nan)
-    rw[ic] = [peak(cw, ratios, dlog) for cw in c]
-    rw[np.flatnonzero(sel)] = [peak(cw, fine, dfl) for cw in cf]
+    rw[ic] = peak(c, ratios, dlog)
+    rw[np.flatnonzero(sel)] = peak(cf, fine, dfl)
     keep = np.isfinite(rw)
     jc, xc, rw, sel = jc[keep], xc[keep], rw[keep], sel[keep]
     tw = np.interp(jc, np.arange(nb), tb)
@@ -1303,6 +1329,22 @@ _SPLINE_PAD = 4
 """Edge columns added to spline coefficient rows (:func:`_spline_coefs`): the four taps of
 a sample up to 3 px outside the row then read the nearest coefficient, as
 :func:`scipy.ndimage.map_coordinates` with ``mode="nearest"`` does."""
+
+
+def _tap_runs(coefs: list, start: np.ndarray, wx: int):
+    """For each band row's padded coefficients (:func:`_spline_coefs`), the wx + 3
+    coefficients from each flat index in `start`: (..., wx + 3) copies."""
+    for coef in coefs:
+        yield np.lib.stride_tricks.sliding_window_view(coef.ravel(), wx + 3)[start]
+
+
+def _taps(run: np.ndarray, w4: np.ndarray, wx: int) -> np.ndarray:
+    """Cubic-spline values from runs of coefficients (:func:`_tap_runs`): sample m is
+    sum_q w4[q] run[..., m + q] (the taps of the 4 coefficients around it)."""
+    smp = w4[0] * run[..., 0:wx]
+    for q in range(1, 4):
+        smp += w4[q] * run[..., q:q + wx]
+    return smp
 
 
 def _bspline3_weights(t: np.ndarray) -> np.ndarray:
@@ -1323,30 +1365,26 @@ def _spline_coefs(a: np.ndarray, *, mode: str) -> np.ndarray:
     return np.pad(c, ((0, 0), (_SPLINE_PAD, _SPLINE_PAD)), mode="edge")
 
 
-def _bspline3_take(coef: np.ndarray, flat: np.ndarray, w4: np.ndarray) -> np.ndarray:
-    """Spline values from padded coefficients (:func:`_spline_coefs`): `flat` indexes the
-    first of the four taps in ``coef.ravel()``, `w4` (4, ...) are their weights."""
-    cf = coef.ravel()
-    out = w4[0] * np.take(cf, flat)
-    for q in range(1, 4):
-        out += w4[q] * np.take(cf, flat + q)
-    return out
-
-
-def _spline_rows_at(a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Row j of `a` (nr, nx) at the sub-pixel columns x[j, :] by cubic-spline interpolation
-    along the row, as :func:`scipy.ndimage.map_coordinates` (``order=3``,
-    ``mode="nearest"``) gives it at integer rows: the row extended by 12 edge values,
-    prefiltered, and its spline evaluated (x clamped to the extended row)."""
+def _spline_rows_at(a: np.ndarray, x0: np.ndarray, n: int, *, step: int) -> np.ndarray:
+    """Row j of `a` (nr, nx) at the sub-pixel columns x0[j] + step i, i = 0 .. n - 1
+    (step +-1), by cubic-spline interpolation along the row, as
+    :func:`scipy.ndimage.map_coordinates` (``order=3``, ``mode="nearest"``) gives it at
+    integer rows: the row extended by 12 edge values and prefiltered. The columns of a
+    row share one fractional part, hence one set of tap weights. Values outside
+    [0, nx - 1] are finite but not those of map_coordinates (callers mask them)."""
     nr, nx = a.shape
     npad = 12
     p = np.pad(np.asarray(a, dtype=np.float64), ((0, 0), (npad, npad)), mode="edge")
-    coef = _spline_coefs(p, mode="nearest")
-    xx = np.clip(x + npad, 0.0, nx + 2 * npad - 1.0)
-    c0 = np.floor(xx)
-    flat = (np.arange(nr)[:, None] * coef.shape[1] + c0.astype(np.intp)
-            + (_SPLINE_PAD - 1))
-    return _bspline3_take(coef, flat, _bspline3_weights(xx - c0))
+    coef = ndimage.spline_filter1d(p, order=3, axis=-1, mode="nearest")
+    lo = np.asarray(x0, dtype=float) - (n - 1 if step < 0 else 0)   # first column, ascending
+    c0 = np.floor(lo)
+    w4 = _bspline3_weights(lo - c0)[:, :, None]                   # (4, nr, 1)
+    ext = n + 4                        # runs that start or end outside still gather
+    coef = np.pad(coef, ((0, 0), (ext, ext)), mode="edge")
+    i0 = np.clip(c0 + (npad + ext - 1), 0, coef.shape[1] - (n + 3)).astype(np.intp)
+    run = np.lib.stride_tricks.sliding_window_view(coef, n + 3, axis=1)[np.arange(nr), i0]
+    out = _taps(run, w4, n)
+    return out if step > 0 else out[:, ::-1]
 
 
 
