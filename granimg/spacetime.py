@@ -93,9 +93,10 @@ def _check_frames(frames: xr.DataArray) -> None:
 
 
 def _median(a: np.ndarray, axis: int | None = None):
-    """The median (as :func:`numpy.median`, bit for bit, on finite values) by a single
-    partition at n // 2: the lower middle value of an even count is then the largest of
-    the values before it. numpy's two-element partition is ~5x slower here."""
+    """The median (as :func:`numpy.median`, bit for bit, on finite values): along an axis
+    by a single partition at n // 2 (the lower middle value of an even count is then the
+    largest of the values before it; numpy's two-element partition is ~5x slower), of a
+    1-D array by sorting."""
     a = np.asarray(a)
     if axis is None:
         a = a.ravel()
@@ -103,6 +104,11 @@ def _median(a: np.ndarray, axis: int | None = None):
     a = np.moveaxis(a, axis, -1)
     n = a.shape[-1]
     h = n // 2
+    if a.ndim == 1:
+        # numpy's 1-D partition slows down 20x on many equal values (a still scene of
+        # integer counts: half the motion energies are exactly 0); its sort does not
+        part = np.sort(a)
+        return part[h] if n % 2 else 0.5 * (part[h] + part[h - 1])
     part = np.partition(a, h, axis=-1)
     if n % 2:
         return part[..., h]
@@ -452,52 +458,63 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None):
     return _ridge(k, a1, b1, length, band_rows)
 
 
-def _indicator(k: np.ndarray, lag: int) -> np.ndarray:
-    """Motion indicator in [0, 1], (nt - L, nx) float32, row t for the frame pair
-    (t, t + L): the motion energy |K(t + L) - K(t)|, smoothed over L frames and 5 px, as
-    a robust z-score against its median and 1.4826 MAD over the plot (the static
-    background is the majority), saturated between 5 and 10 sigmas (:func:`_saturate`),
-    and capped by the energy over a quarter of its median where the z-score exceeds 10
-    (see the comment in the code). A change from each column's earlier static state was
-    tried and left out: grains thrown ahead of a sand front land and stay changed.
-    Intensities need no more than float32 (counts of <= 16 bits, deflickered).
+def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarray:
+    """Motion indicator in [0, 1], (n_pairs, nx) float32, row t for the frame pair
+    (t, t + L) (of the pairs `pairs`; all nt - L by default): the motion energy
+    |K(t + L) - K(t)|, smoothed over L frames and 5 px, as a robust z-score against its
+    median and 1.4826 MAD over the whole plot (the static background is the majority),
+    saturated between 5 and 10 sigmas (:func:`_saturate`), and capped by the energy over
+    a quarter of its median where the z-score exceeds 10 (see the comment in the code).
+    A change from each column's earlier static state was tried and left out: grains
+    thrown ahead of a sand front land and stay changed. Intensities need no more than
+    float32 (counts of <= 16 bits, deflickered).
     """
     import cv2
 
     k = np.ascontiguousarray(k, dtype=np.float32)
     m = _box(cv2.absdiff(k[lag:], k[:-lag]), max(3, lag), 5)
     np.maximum(m, 0.0, out=m)        # running sums may leave -1e-7 where all is still
-    _, texture = _robust_sigma(k)
     med, sig = _robust_sigma(m)
-    sig = max(sig, 1e-3 * texture, 1e-12)
-    # _saturate((m - med) / sig), in place: (z - 5) / 5 clipped to [0, 1]
-    ind = m - np.float32(med + _Z_THRESHOLD * sig)
-    ind *= np.float32(1.0 / (_Z_THRESHOLD * sig))
-    np.clip(ind, 0.0, 1.0, out=ind)
+    # at least 1e-3 x the texture's sigma (a noise-free plot): that sigma is at most
+    # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that
+    if sig < 1e-3 * MAD_TO_SIGMA * (float(k.max()) - float(k.min())):
+        sig = max(sig, 1e-3 * _robust_sigma(k)[1])
+    sig = max(sig, 1e-12)
     # ... and relative to how much the texture changes where it surely moves (z > 10):
     # a quarter of that level counts as moving, so that grains barely creeping ahead of
     # a front (the acceleration zone of beads), which start one by one, do not set the
     # edge while the noise-free z-score would already call them certain
     strong = m[m > med + 2 * _Z_THRESHOLD * sig]
+    m = m[pairs]
+    # _saturate((m - med) / sig), in place: (z - 5) / 5, then clipped to [0, 1]
+    ind = m - np.float32(med + _Z_THRESHOLD * sig)
+    ind *= np.float32(1.0 / (_Z_THRESHOLD * sig))
     if strong.size > 16:
-        m *= np.float32(1.0 / (0.25 * float(_median(strong))))
-        np.minimum(ind, m, out=ind)  # m >= 0 and ind <= 1: the clip to [0, 1] is implied
+        # min(clip(y, 0, 1), m / c) = clip(min(y, m / c), 0, 1) as m / c >= 0
+        np.minimum(ind, m * np.float32(1.0 / (0.25 * float(_median(strong)))), out=ind)
+    np.clip(ind, 0.0, 1.0, out=ind)
     return ind
 
 
-def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None) -> np.ndarray:
+def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
+                    frames: slice = slice(None)) -> np.ndarray:
     """The indicator (:func:`_indicator`) of the plot, or the mean of those of the
     band's rows (steady one at a time), (nt, nx) float64; frame pair (t, t + L) at frame
-    t + L // 2 (its middle), 0 in the L frames at the ends without a pair."""
+    t + L // 2 (its middle), 0 in the L frames at the ends without a pair. Only the
+    frames `frames` are filled (0 elsewhere); the noise statistics are the whole plot's."""
     nt, nx = k.shape
+    f0, f1, _ = frames.indices(nt)
+    p0, p1 = max(0, f0 - lag // 2), max(0, min(nt - lag, f1 - lag // 2))
     ind = np.zeros((nt, nx))
-    inner = ind[lag // 2: lag // 2 + nt - lag]
+    if p1 <= p0:
+        return ind
+    inner = ind[p0 + lag // 2: p1 + lag // 2]
     if rows is None:
-        inner += _indicator(k, lag)
+        inner += _indicator(k, lag, slice(p0, p1))
         return ind
     n = rows.raw.shape[1]
     for r in range(n):
-        inner += _indicator(_steady_row(rows, r), lag)
+        inner += _indicator(_steady_row(rows, r), lag, slice(p0, p1))
     ind /= n
     return ind
 
@@ -524,13 +541,20 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     lag = max(1, int(round(3.0 / abs(b1))))
     if nt <= 4 * lag + 16:
         return empty
-    ind = _box(_indicator_mean(k, lag, band_rows), max(3, lag), 3)
     tt = np.arange(nt, dtype=float)
     cols = np.arange(nx, dtype=float)
     half = max(12.0, 0.5 * length)
     band = np.abs(cols[None, :] - (a1 + b1 * tt)[:, None]) <= half
     band[: lag + max(3, lag)] = False                        # edges of the lag pairs
     band[nt - lag - max(3, lag):] = False
+    on = np.flatnonzero(band.any(axis=1))
+    if on.size == 0:
+        return empty
+    # the indicator is only ever read in the band: its frames, and the box's half-size
+    # beyond them (filled there, its values in the band are those of the whole plot)
+    box_t = max(3, lag)
+    fill = slice(max(0, on[0] - box_t), min(nt, on[-1] + box_t + 1))
+    ind = _box(_indicator_mean(k, lag, band_rows, fill), box_t, 3)
     # the dense edge, twice: in the wide band around the rough line (the body's level
     # from behind that line), then in a narrow band around the line fitted to the first
     # edge points. The edge is where the indicator last stays >= 85 % of the body's
