@@ -1220,7 +1220,9 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
         # remove what moves with the front (the avalanche's brightness profile)
         prof = np.where(inside, strip, 0.0).sum(axis=0) / cnt
         strip = np.where(inside, strip - prof[None, :], 0.0)
-        coefs.append(_spline_coefs(strip, mode="mirror"))
+        # float32 coefficients: the coherence is a ratio of sums of squares over a window
+        # (<= 512 samples), good to ~1e-6 in float32, where the speeds searched differ by 2 %
+        coefs.append(_spline_coefs(strip, mode="mirror").astype(np.float32))
     ncoef = coefs[0].shape[1]                                # padded row length
     # windows: wt steps x wx px, non-overlapping in time, every sample inside the frame.
     # The first wx px behind the detected edge are left out: there the front's own
@@ -1237,56 +1239,11 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     jc = blk_i * wt + 0.5 * (wt - 1)                           # step of window centres
     xc = lo_x[j2_i] + 0.5 * wx                                 # xi of window centres
     block = blk_i                                              # time block of each window
-    dj = np.arange(wt) - 0.5 * (wt - 1)
-    dxi = np.arange(wx) - 0.5 * (wx - 1)
 
     def coherence(ratios: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """(n_windows, n_ratios): energy of the streak-aligned mean over total energy,
-        for the windows `idx`."""
-        v = (b - ratios * b) * f * sgn                         # xi px per step
-        # a window's samples lie on its integer steps (rows) at columns
-        # xc + pad + dxi + v dj = col0 + pad + m + g, m = 0 .. wx - 1, g = 0.5 + v dj: the
-        # spline's fractional position and weights depend on (speed, step) only
-        g = 0.5 + v[:, None] * dj[None, :]                     # (n_ratios, wt)
-        gi = np.floor(g)
-        w4 = _bspline3_weights(g - gi)[:, None, :, :, None]    # (4, 1, n_ratios, wt, 1)
-        col0 = np.rint(xc[idx] - 0.5 * wx).astype(np.intp)   # first xi column of a window
-        row0 = np.rint(jc[idx] - 0.5 * (wt - 1)).astype(np.intp)
-        start = ((row0[:, None, None] + np.arange(wt)[None, None, :]) * ncoef
-                 + (col0 + pad + _SPLINE_PAD - 1)[:, None, None] + gi.astype(np.intp)[None])
-        num = np.zeros((idx.size, v.size))
-        den = np.zeros((idx.size, v.size))
-        # only material behind the front (xi >= 1 px) counts: the windows nearest the front
-        # lose some samples at the fastest and slowest speeds (weights 0), the others none
-        part = col0 + float(g.min()) < 1.0
-        full = np.flatnonzero(~part)
-        for c0 in range(0, full.size, 32):                     # 32 windows: in cache
-            sel = full[c0:c0 + 32]
-            for run in _tap_runs(coefs, start[sel], wx):
-                smp = _taps(run, w4, wx)                       # (n, n_ratios, wt, wx)
-                # energy about each step's mean, and of the mean over steps of those
-                # deviations: sum (s - mu_k)^2 = sum s^2 - sum_k A_k^2 / wx, and the
-                # column mean (T_m - sum_k mu_k) / wt, A_k / T_m the row / column sums
-                rsum = smp.sum(axis=3)
-                csum = smp.sum(axis=2)
-                den[sel] += (np.einsum("nrkm,nrkm->nr", smp, smp)
-                             - np.einsum("nrk,nrk->nr", rsum, rsum) / wx)
-                csum -= rsum.sum(axis=2, keepdims=True) / wx
-                num[sel] += np.einsum("nrm,nrm->nr", csum, csum) / wt
-        sel = np.flatnonzero(part)
-        if sel.size:
-            wgt = ((col0[sel, None, None, None] + np.arange(wx)[None, None, None, :])
-                   + g[None, :, :, None] >= 1.0).astype(float)  # (n, n_ratios, wt, wx)
-            nrow = np.maximum(wgt.sum(axis=3, keepdims=True), 1.0)
-            ncol = wgt.sum(axis=2)
-            for run in _tap_runs(coefs, start[sel], wx):
-                smp = _taps(run, w4, wx)
-                smp -= (smp * wgt).sum(axis=3, keepdims=True) / nrow
-                smp *= wgt
-                m = smp.sum(axis=2) / np.maximum(ncol, 1.0)
-                num[sel] += (ncol * m * m).sum(axis=2)
-                den[sel] += (smp * smp).sum(axis=(2, 3))
-        return num / np.maximum(den, 1e-300)
+        """(n_windows, n_ratios) coherences of the windows `idx` for speeds u = ratio u_f."""
+        return _coherence(coefs, ncoef, jc[idx], xc[idx], v=(b - ratios * b) * f * sgn,
+                          pad=pad, wt=wt, wx=wx)
 
     ratios = np.exp(np.linspace(math.log(lo_r), math.log(hi_r), 21))
     dlog = math.log(ratios[1] / ratios[0])
@@ -1353,6 +1310,61 @@ _SPLINE_PAD = 4
 """Edge columns added to spline coefficient rows (:func:`_spline_coefs`): the four taps of
 a sample up to 3 px outside the row then read the nearest coefficient, as
 :func:`scipy.ndimage.map_coordinates` with ``mode="nearest"`` does."""
+
+
+def _coherence(coefs: list, ncoef: int, jc: np.ndarray, xc: np.ndarray, *, v: np.ndarray,
+               pad: int, wt: int, wx: int) -> np.ndarray:
+    """(n_windows, n_speeds): energy of the streak-aligned mean over total energy of the
+    windows centred at steps `jc`, distances `xc` behind the front [px], for streaks
+    moving `v` px per step relative to the front; the coherences of the band rows
+    (`coefs`, padded spline coefficients of their strips, rows of `ncoef`) are added."""
+    dj = np.arange(wt) - 0.5 * (wt - 1)
+    # a window's samples lie on its integer steps (rows) at columns
+    # xc + pad + dxi + v dj = col0 + pad + m + g, m = 0 .. wx - 1, g = 0.5 + v dj: the
+    # spline's fractional position and weights depend on (speed, step) only
+    g = 0.5 + v[:, None] * dj[None, :]                     # (n_speeds, wt)
+    gi = np.floor(g)
+    w4 = _bspline3_weights(g - gi)[:, None, :, :, None].astype(coefs[0].dtype)  # (4, 1, n_speeds, wt, 1)
+    col0 = np.rint(xc - 0.5 * wx).astype(np.intp)          # first xi column of a window
+    row0 = np.rint(jc - 0.5 * (wt - 1)).astype(np.intp)
+    start = ((row0[:, None, None] + np.arange(wt)[None, None, :]) * ncoef
+             + (col0 + pad + _SPLINE_PAD - 1)[:, None, None] + gi.astype(np.intp)[None])
+    num = np.zeros((jc.size, v.size))
+    den = np.zeros((jc.size, v.size))
+    # only material behind the front (xi >= 1 px) counts: the windows nearest the front
+    # lose some samples at the fastest and slowest speeds (weights 0), the others none
+    part = col0 + float(g.min()) < 1.0
+    full = np.flatnonzero(~part)
+    ones_x = np.ones(wx, dtype=w4.dtype)
+    ones_t = np.ones(wt, dtype=w4.dtype)
+    for c0 in range(0, full.size, 32):                     # 32 windows: in cache
+        sel = full[c0:c0 + 32]
+        for run in _tap_runs(coefs, start[sel], wx):
+            smp = _taps(run, w4, wx)                       # (n, n_speeds, wt, wx)
+            # energy about each step's mean, and of the mean over steps of those
+            # deviations: sum (s - mu_k)^2 = sum s^2 - sum_k A_k^2 / wx, and the
+            # column mean (T_m - sum_k mu_k) / wt, A_k / T_m the row / column sums
+            # (sums by matrix products: numpy's reductions over 16 values are slow)
+            rsum = smp @ ones_x                            # (n, n_speeds, wt)
+            csum = ones_t @ smp                            # (n, n_speeds, wx)
+            den[sel] += (np.einsum("nrkm,nrkm->nr", smp, smp)
+                         - np.einsum("nrk,nrk->nr", rsum, rsum) / wx)
+            csum -= (rsum @ ones_t)[..., None] / wx
+            num[sel] += np.einsum("nrm,nrm->nr", csum, csum) / wt
+    sel = np.flatnonzero(part)
+    if sel.size:
+        wgt = ((col0[sel, None, None, None] + np.arange(wx)[None, None, None, :])
+               + g[None, :, :, None] >= 1.0).astype(float)  # (n, n_speeds, wt, wx)
+        nrow = np.maximum(wgt.sum(axis=3, keepdims=True), 1.0)
+        ncol = wgt.sum(axis=2)
+        for run in _tap_runs(coefs, start[sel], wx):
+            smp = _taps(run, w4, wx)
+            smp -= (smp * wgt).sum(axis=3, keepdims=True) / nrow
+            smp *= wgt
+            m = smp.sum(axis=2) / np.maximum(ncol, 1.0)
+            num[sel] += (ncol * m * m).sum(axis=2)
+            den[sel] += (smp * smp).sum(axis=(2, 3))
+    return num / np.maximum(den, 1e-300)
 
 
 def _tap_runs(coefs: list, start: np.ndarray, wx: int):
