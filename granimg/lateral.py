@@ -303,8 +303,9 @@ def _check_frames(frames: xr.DataArray) -> float:
 _PIECE = 256
 
 
-def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[np.ndarray]:
-    """The video binned by `b` (:func:`_bin_block`), dask chunk by dask chunk (pieces of
+def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The video binned by `b` (:func:`_bin_block`) and its frames' noise samples
+    (:func:`_sample`, :func:`_noise_step`), dask chunk by dask chunk (pieces of
     :data:`_PIECE` frames for numpy-backed frames), read one piece ahead in a background
     thread (:func:`_read_ahead`): the chunk is computed and binned while the previous one
     is analysed."""
@@ -316,9 +317,10 @@ def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[np.ndarray]:
     else:
         bounds = np.append(np.arange(0, n_t, _PIECE), n_t)
 
-    def load(a: int, c: int) -> np.ndarray:
+    def load(a: int, c: int) -> tuple[np.ndarray, np.ndarray]:
         x = data[a:c]
-        return _bin_block(_compute(x) if chunks is not None else x, b)
+        binned = _bin_block(_compute(x) if chunks is not None else x, b)
+        return binned, _sample(binned, _noise_step(binned.shape[1:])).copy()
 
     return _read_ahead(load(int(a), int(c)) for a, c in itertools.pairwise(bounds) if c > a)
 
@@ -373,37 +375,41 @@ def _read_ahead(items: Iterator, depth: int = 1) -> Iterator:
         th.join()
 
 
-def _windows(pieces: Iterator[np.ndarray], n_t: int, block: int, before: int, after: int
-             ) -> Iterator[tuple[np.ndarray, int, int]]:
-    """``(seq, p0, n)`` per block of <= `block` frames: `seq` holds the block's frames
-    (``seq[p0:p0 + n]``) with up to `before` frames before them and `after` after them
-    (fewer at the video's ends).
+def _windows(pieces: Iterator[tuple[np.ndarray, ...]], n_t: int, block: int, before: int,
+             after: int) -> Iterator[tuple]:
+    """``(*seq, p0, n)`` per block of <= `block` frames: `seq` holds the block's frames
+    (``seq[0][p0:p0 + n]``) with up to `before` frames before them and `after` after
+    them (fewer at the video's ends), and the same frames of the other arrays of the
+    pieces (their noise samples).
 
     `pieces` are consecutive runs of the video's frames; a window inside one piece is a
     view of it, one that spans two is a copy of its frames. At most the pieces that hold
     the current window are kept. Pieces are never written to, so the windows can be
     analysed concurrently.
     """
-    held: list[tuple[int, np.ndarray]] = []  # (first frame, frames)
+    held: list[tuple[int, tuple[np.ndarray, ...]]] = []  # (first frame, arrays)
     loaded = s = 0
-    for arr in pieces:
-        held.append((loaded, arr))
-        loaded += len(arr)
+    for arrs in pieces:
+        held.append((loaded, arrs))
+        loaded += len(arrs[0])
         while s < n_t:
             n = min(block, n_t - s)
             g0, g1 = max(0, s - before), min(n_t, s + n + after)
             if g1 > loaded:
                 break
-            yield _gather(held, g0, g1), s - g0, n
+            yield *(_gather(held, g0, g1, k) for k in range(len(arrs))), s - g0, n
             s += n
             nxt = max(0, s - before)
-            while held and held[0][0] + len(held[0][1]) <= nxt:
+            while held and held[0][0] + len(held[0][1][0]) <= nxt:
                 held.pop(0)
 
 
-def _gather(held: list[tuple[int, np.ndarray]], g0: int, g1: int) -> np.ndarray:
-    """Frames ``g0 .. g1 - 1`` of the held pieces: a view when one piece holds them all."""
-    parts = [arr[max(g0 - a, 0) : g1 - a] for a, arr in held if a < g1 and a + len(arr) > g0]
+def _gather(held: list[tuple[int, tuple[np.ndarray, ...]]], g0: int, g1: int, k: int
+            ) -> np.ndarray:
+    """Frames ``g0 .. g1 - 1`` of the `k`-th arrays of the held pieces: a view when one
+    piece holds them all."""
+    parts = [arrs[k][max(g0 - a, 0) : g1 - a] for a, arrs in held
+             if a < g1 and a + len(arrs[k]) > g0]
     return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
@@ -569,11 +575,13 @@ class _Detector:
             work = self._local.work = _Scratch()
         return work
 
-    def process(self, seq: np.ndarray, p0: int, n: int) -> list[np.ndarray]:
+    def process(self, seq: np.ndarray, samp: np.ndarray, p0: int, n: int
+                ) -> list[np.ndarray]:
         """Component tables of the frames ``seq[p0:p0 + n]`` (see :func:`_components`).
 
         `seq` holds binned frames: the block's, with the ``lag + n_int`` frames before and
-        after it (fewer at the video's ends). The whole frames are differenced,
+        after it (fewer at the video's ends); `samp` their noise samples (every
+        :func:`_noise_step`-th pixel). The whole frames are differenced,
         box-averaged and thresholded; the edges, morphology and components (the costly
         part) only run in the window of the block's frames that holds pixels above
         threshold (:meth:`_window`: the result is that of the whole frames). The window's
@@ -584,17 +592,18 @@ class _Detector:
         f = seq[p0 : p0 + n]
         n_y, n_x = seq.shape[1:]
         pad = self.smooth + 1
-        st = max(1, int(math.sqrt(n_y * n_x / 4096)))  # ~4096 noise samples a frame
-        one, mean = self._motion_maps(seq, p0, n, st)
+        st = _noise_step((n_y, n_x))
+        one, mean = self._motion_maps(seq, samp, p0, n, st)
         moving = mean.above()
-        if not moving.any():  # nothing moves: nothing flows (changed texture is a ghost)
+        proj = np.logical_or.reduce(moving, axis=0)  # above threshold in some frame
+        if not proj.any():  # nothing moves: nothing flows (changed texture is a ghost)
             self._finish_block(f)
             return [_NO_COMPONENTS] * n
-        coarse, d_bg = moving, None
+        d_bg = None
         if self.background is not None:
             d_bg = self._background_maps(f, st)
-            coarse = moving | d_bg.above()
-        window = self._window(coarse)
+            proj |= np.logical_or.reduce(d_bg.above(), axis=0)
+        window = self._window(proj)
         if window is None:
             self._finish_block(f)
             return [_NO_COMPONENTS] * n
@@ -624,7 +633,8 @@ class _Detector:
         self._finish_block(f)
         return out
 
-    def _motion_maps(self, seq: np.ndarray, p0: int, n: int, st: int) -> tuple[_Maps, _Maps]:
+    def _motion_maps(self, seq: np.ndarray, samp_seq: np.ndarray, p0: int, n: int, st: int
+                     ) -> tuple[_Maps, _Maps]:
         """Box-summed motion maps (:func:`_motion_singles`, :func:`_box_mosaic`) of
         ``seq[p0:p0 + n]``: the single-frame maps, and their temporal mean over frames
         ``t - n_int .. t + n_int`` (fewer at the ends of `seq`, the video's ends).
@@ -638,7 +648,7 @@ class _Detector:
         lo, hi = max(0, p0 - self.n_int), min(len(seq), p0 + n + self.n_int)
         m, s, pad = hi - lo, self.smooth, self.smooth + 1
         work = self._work
-        d = _motion_singles(seq, lo, m, self.lag, st, work)
+        d = _motion_singles(seq, samp_seq, lo, m, self.lag, work)
         raw = _sample(d, st)                       # the unaveraged maps' noise samples
         if raw.dtype.kind in "ui":
             raw = raw.astype(np.int32)
@@ -692,9 +702,11 @@ class _Detector:
                                  self._work, name="bg")
         return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st, self.k_sigma)
 
-    def _window(self, coarse: np.ndarray
+    def _window(self, proj: np.ndarray
                 ) -> tuple[slice, slice, tuple[int, int, int, int]] | None:
         """Rows and columns of the block's frames where footprints can be, or None.
+
+        `proj` (ny, nx) bool marks the pixels above threshold in some frame of the block.
 
         Every footprint lies in the closing-then-opening of the union over the block of
         the pixels above threshold (both filters are increasing, and the edge mask is part
@@ -704,9 +716,8 @@ class _Detector:
         the box is what they would give on the whole frames; its origin and height are
         aligned to 4 px (the edge mask samples every 4th pixel of the mosaic).
         """
-        n_y, n_x = coarse.shape[1:]
-        proj = np.logical_or.reduce(coarse, axis=0).view(np.uint8)
-        proj = cv2.morphologyEx(proj, cv2.MORPH_CLOSE, self._k_close)
+        n_y, n_x = proj.shape
+        proj = cv2.morphologyEx(proj.view(np.uint8), cv2.MORPH_CLOSE, self._k_close)
         x, y, w, h = cv2.boundingRect(cv2.morphologyEx(proj, cv2.MORPH_OPEN, self._k_open))
         if w == 0:
             return None
@@ -741,7 +752,7 @@ class _Detector:
         self.prev_last = last
 
 
-def _motion_singles(seq: np.ndarray, lo: int, m: int, lag: int, st: int,
+def _motion_singles(seq: np.ndarray, samp: np.ndarray, lo: int, m: int, lag: int,
                     work: _Scratch) -> np.ndarray:
     """Three-frame motion maps of frames ``seq[lo:lo + m]``, (m, ny, nx).
 
@@ -751,16 +762,15 @@ def _motion_singles(seq: np.ndarray, lo: int, m: int, lag: int, st: int,
     differs from one of them only, so the minimum locates the moving region at frame i
     itself, with no smear. ``l = lag``, or less near the ends of `seq` (the video's ends);
     at its first and last frame the difference is one-sided, with the next (previous)
-    frame, so that the smear is one frame's motion. The medians come from every
-    `st`-th pixel; when they are all 0 (no flicker) the maps are formed in the frames'
-    own dtype (exact, and several times faster), else in float32. `work` holds the
-    arrays.
+    frame, so that the smear is one frame's motion. The medians come from the frames'
+    noise samples `samp` (n_seq, k); when they are all 0 (no flicker) the maps are formed
+    in the frames' own dtype (exact, and several times faster), else in float32. `work`
+    holds the arrays.
     """
     n_y, n_x = seq.shape[1:]
     j = np.arange(lo, lo + m)
     full = np.minimum(j, len(seq) - 1 - j) >= lag
     inner = np.flatnonzero(full)  # a run: both partners `lag` away
-    samp = _sample(seq, st)
     exact = samp.dtype.kind in "ui"
     samp = samp.astype(np.int32 if exact else np.float32)
     median = _zero_median_rows if exact else _median_rows
@@ -824,9 +834,10 @@ def _box_mosaic(d: np.ndarray, level: np.ndarray, size: int, pad: int, terms: in
 
     The maps are laid out as one tall mosaic, `pad` rows at each map's `level` before it
     (and after the last), and filtered by one call; the filter cannot mix two maps. uint8
-    maps are summed as uint16 counts of half units (the medians of integers end in .5),
-    exact and about twice as fast as float32, while `terms` such sums still fit; other
-    maps in float32.
+    maps are summed as uint16 counts of half units (the medians of integers end in .5):
+    the pad rows at the whole part of `level`, the sums doubled and the rows next to the
+    pads corrected for the half (exact, and about twice as fast as float32), while
+    `terms` such sums still fit; other maps in float32.
 
     Returns
     -------
@@ -838,20 +849,23 @@ def _box_mosaic(d: np.ndarray, level: np.ndarray, size: int, pad: int, terms: in
     m, n_y, n_x = d.shape
     period = pad + n_y
     half = d.dtype == np.uint8 and 2 * size * size * 255 * terms <= np.iinfo(np.uint16).max
-    dtype, depth, unit = (np.uint16, cv2.CV_16U, 2.0) if half else (np.float32, cv2.CV_32F, 1.0)
-    mos = work.get(f"{name}-in-{np.dtype(dtype).name}", (m * period + pad, n_x), dtype)
+    src = np.uint8 if half else np.float32
+    mos = work.get(f"{name}-in-{np.dtype(src).name}", (m * period + pad, n_x), src)
     tall = mos[: m * period].reshape(m, period, n_x)
-    sep = (unit * level).astype(dtype)  # exact: `unit` makes the half units whole
-    tall[:, :pad] = sep[:, None, None]
+    sep = np.floor(level) if half else level
+    tall[:, :pad] = sep.astype(src)[:, None, None]
     mos[m * period :] = sep[-1]
-    if half:
-        for k in range(m):  # per frame: cv2 writes the rows of a frame, numpy would stride
-            cv2.add(d[k], d[k], dst=tall[k, pad:], dtype=cv2.CV_16U)
-    else:
-        tall[:, pad:] = d
+    tall[:, pad:] = d
+    dtype, depth = (np.uint16, cv2.CV_16U) if half else (np.float32, cv2.CV_32F)
     out = work.get(f"{name}-{np.dtype(dtype).name}", mos.shape, dtype)
     cv2.boxFilter(mos, depth, (size, size), dst=out, normalize=False)
-    return out[: m * period].reshape(m, period, n_x), unit
+    out = out[: m * period].reshape(m, period, n_x)
+    if not half:
+        return out, 1.0
+    cv2.add(out.reshape(-1, n_x), out.reshape(-1, n_x), dst=out.reshape(-1, n_x))
+    frac = 2.0 * (level - sep)  # the halves left out of the pads, in half units (0 or 1)
+    _reseparate(out[:, pad:], frac, _below(frac), size)
+    return out, 2.0
 
 
 def _below(level: np.ndarray) -> np.ndarray:
@@ -910,14 +924,20 @@ def _mosaic_of(n: int, n_y: int, n_x: int, pad: int, *, dtype: type = np.float32
     return out, out[: n * (pad + n_y)].reshape(n, pad + n_y, n_x)[:, pad:]
 
 
+def _noise_step(shape: tuple[int, int]) -> int:
+    """Pixel step of the noise samples of a map of `shape`: ~4096 samples a frame."""
+    return max(1, int(math.sqrt(shape[0] * shape[1] / 4096)))
+
+
 def _sample(maps: np.ndarray, st: int) -> np.ndarray:
     """Every `st`-th pixel of each map (n, ny, nx) -> (n, k): the noise samples."""
     return maps[:, ::st, ::st].reshape(len(maps), -1)
 
 
-def _median_rows(a: np.ndarray) -> np.ndarray:
+def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
     """:func:`numpy.median` of each row of `a` (n, k), float64, from one partition of
-    distinct keys.
+    distinct keys; `bits`, when given, says that the values are integers in ``0 ..
+    2**bits - 1``.
 
     Difference maps of clean footage are mostly one value (0 where nothing changes), and
     numpy's introselect slows ~20x on such ties; keys that order the values and then
@@ -928,8 +948,13 @@ def _median_rows(a: np.ndarray) -> np.ndarray:
     if not (n and k) or a.dtype.kind not in "uif" or a.dtype.itemsize > 4:
         return np.median(a, axis=1).astype(np.float64)
     sh = max(1, (k - 1).bit_length())
-    key = _order_keys(a, 31 - sh)
-    key <<= sh
+    if bits is None and a.dtype.kind == "u":
+        bits = a.dtype.itemsize * 8
+    if bits is not None and bits + sh <= 31:  # the common case: no bounds to find
+        key = np.left_shift(a, sh, dtype=np.int32)
+    else:
+        key = _order_keys(a, 31 - sh)
+        key <<= sh
     key |= np.arange(k, dtype=key.dtype)
     h = k // 2
     p = np.partition(key, h, axis=1)
@@ -959,8 +984,12 @@ def _median_mad_rows(samp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     integer samples in integer arithmetic (twice the deviation: the median may end in
     .5)."""
     med = _median_rows(samp)
+    if samp.dtype.kind == "u" and samp.dtype.itemsize <= 2:
+        twice = np.left_shift(samp, 1, dtype=np.int32)
+        twice -= np.rint(2 * med).astype(np.int32)[:, None]
+        return med, _median_rows(np.abs(twice, out=twice), bits=17) / 2.0
     if samp.dtype.kind in "ui":
-        twice = samp.astype(np.int32) * 2 - np.rint(2 * med).astype(np.int32)[:, None]
+        twice = samp.astype(np.int64) * 2 - np.rint(2 * med).astype(np.int64)[:, None]
         return med, _median_rows(np.abs(twice, out=twice)) / 2.0
     return med, _median_rows(np.abs(samp - med.astype(samp.dtype)[:, None]))
 
@@ -971,7 +1000,12 @@ def _zero_median_rows(d: np.ndarray) -> np.ndarray:
     without flicker) without sorting."""
     k = d.shape[1]
     h = (k - 1) // 2  # the lower middle index; the upper one is k // 2
-    zero = ((d < 0).sum(axis=1) <= h) & ((d > 0).sum(axis=1) <= k - 1 - k // 2)
+    few = min(h, k - 1 - k // 2)
+    zero = np.count_nonzero(d, axis=1) <= few  # mostly exact zeros: one pass
+    if not zero.all():
+        rest = d[~zero]
+        zero[~zero] = (np.count_nonzero(rest < 0, axis=1) <= h) & (
+            np.count_nonzero(rest > 0, axis=1) <= k - 1 - k // 2)
     out = np.zeros(len(d))
     if not zero.all():
         out[~zero] = _median_rows(d[~zero])
@@ -1183,8 +1217,9 @@ class _Tracker:
         claims: dict[int, list[int]] = {}
         for j, c in enumerate(comps):
             best, best_ov = None, 0.0
+            box = c[1:5].tolist()
             for tr in self.open:
-                ov = _overlap(c[1:5], _predict(tr, i))
+                ov = _overlap(box, _predict(tr, i))
                 if ov > best_ov:
                     best, best_ov = tr.id, ov
             if best is None:
@@ -1209,16 +1244,16 @@ class _Tracker:
         return [tr for tr in tracks if len(tr.rows) >= min_frames]
 
 
-def _predict(tr: _Track, i: int) -> np.ndarray:
+def _predict(tr: _Track, i: int) -> tuple[float, float, float, float]:
     """The track's box moved by its velocity to frame `i`, padded by the motion + 2 px."""
     dt = i - tr.last
-    vx, vy = tr.vel * dt
+    vx, vy = (float(v) * dt for v in tr.vel)
     pad = 2.0 + abs(vx) + abs(vy)
-    x0, x1, y0, y1 = tr.box
-    return np.array([x0 + vx - pad, x1 + vx + pad, y0 + vy - pad, y1 + vy + pad])
+    x0, x1, y0, y1 = tr.box.tolist()
+    return x0 + vx - pad, x1 + vx + pad, y0 + vy - pad, y1 + vy + pad
 
 
-def _overlap(a: np.ndarray, b: np.ndarray) -> float:
+def _overlap(a, b) -> float:
     """Overlap area of boxes (x0, x1, y0, y1) [px2]; 0 when disjoint."""
     w = min(a[1], b[1]) - max(a[0], b[0]) + 1
     h = min(a[3], b[3]) - max(a[2], b[2]) + 1
