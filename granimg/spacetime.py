@@ -308,10 +308,12 @@ def _jitter(k: np.ndarray) -> np.ndarray:
     return d - _median(d)
 
 
-def _shift_rows(a: np.ndarray, d: np.ndarray, *, order: int = 3) -> np.ndarray:
+def _shift_rows(a: np.ndarray, d: np.ndarray, *, order: int = 3,
+                phase: np.ndarray | None = None) -> np.ndarray:
     """a(t, ..., x + d(t)) along the last axis: linear interpolation (order 1, for the
     iterations of :func:`_jitter`) or an exact Fourier shift of the mean-removed rows
-    (order 3; the few pixels at either end wrap round and are never used)."""
+    (order 3; the few pixels at either end wrap round and are never used), by the
+    factors `phase` (:func:`_shift_phase`) when they are given."""
     nx = a.shape[-1]
     shape = (a.shape[0],) + (1,) * (a.ndim - 1)
     if order == 1:
@@ -323,9 +325,15 @@ def _shift_rows(a: np.ndarray, d: np.ndarray, *, order: int = 3) -> np.ndarray:
                 + np.take_along_axis(a, i0 + 1, axis=-1) * f)
     mean = a.mean(axis=-1, keepdims=True)
     spec = np.fft.rfft(a - mean, axis=-1)
-    q = np.fft.rfftfreq(nx)
-    spec *= np.exp(2j * np.pi * q * d.reshape(shape))
+    if phase is None:
+        phase = _shift_phase(d, nx)
+    spec *= phase.reshape(shape[:-1] + phase.shape[-1:]) if a.ndim > 2 else phase
     return np.fft.irfft(spec, n=nx, axis=-1) + mean
+
+
+def _shift_phase(d: np.ndarray, nx: int) -> np.ndarray:
+    """Fourier factors (nt, nx // 2 + 1) of the shifts `d` [px] of :func:`_shift_rows`."""
+    return np.exp(2j * np.pi * np.fft.rfftfreq(nx) * d[:, None])
 
 
 class _Rows(NamedTuple):
@@ -337,6 +345,7 @@ class _Rows(NamedTuple):
     raw: np.ndarray
     gain: np.ndarray
     shift: np.ndarray | None
+    phase: np.ndarray | None = None     # Fourier factors of `shift` (:func:`_shift_phase`)
 
 
 def _steady(k: np.ndarray):
@@ -352,6 +361,13 @@ def _steady(k: np.ndarray):
     return k, gain, None
 
 
+def _steady_band(raw: np.ndarray, gain: np.ndarray, shift: np.ndarray | None) -> _Rows:
+    """:class:`_Rows` of the band's rows `raw` (nt, n_rows, nx) with their plot's gain and
+    shift (:func:`_steady`); the shift's Fourier factors computed once for all rows."""
+    phase = None if shift is None else _shift_phase(shift, raw.shape[-1])
+    return _Rows(raw, gain, shift, phase)
+
+
 def _steady_row(rows: _Rows, r: int, t: slice = slice(None)) -> np.ndarray:
     """Row `r` of the band over frames `t`, deflickered and shake-corrected with its
     plot's gain and shift (:func:`_steady`): (nt, nx) float32, contiguous."""
@@ -359,7 +375,8 @@ def _steady_row(rows: _Rows, r: int, t: slice = slice(None)) -> np.ndarray:
     out = np.empty(raw.shape, dtype=np.float32)
     np.divide(raw, rows.gain[t, None].astype(np.float32), out=out)
     if rows.shift is not None:
-        out = _shift_rows(out, rows.shift[t]).astype(np.float32, copy=False)
+        phase = None if rows.phase is None else rows.phase[t]
+        out = _shift_rows(out, rows.shift[t], phase=phase).astype(np.float32, copy=False)
     return out
 
 
@@ -1000,7 +1017,7 @@ def front_speed(
         raise MeasurementError("kymograph: contains NaN or inf values")
     raw = _slab_array(slab, kymo, "front_speed")
     k, gain, shift = _steady(k)
-    rows = None if raw is None else _Rows(raw, gain, shift)
+    rows = None if raw is None else _steady_band(raw, gain, shift)
     return _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(rng), band_rows=rows)
 
 
@@ -1140,7 +1157,7 @@ def particle_speed(
     k = np.asarray(kymo.values, dtype=np.float64)
     raw = _slab_array(slab, kymo, "particle_speed")
     k, gain, shift = _steady(k)
-    return _particle_from(k if raw is None else _Rows(raw, gain, shift), kymo, front, dt, dx,
+    return _particle_from(k if raw is None else _steady_band(raw, gain, shift), kymo, front, dt, dx,
                           depth=depth, window_px=window_px, window_steps=window_steps,
                           n_boot=n_boot, rng=_rng(rng))
 
@@ -1648,7 +1665,7 @@ def measure(
         if kymo.sizes["t"] >= 16:
             dt, dx = _check_kymo(kymo)
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
-            rows = _Rows(np.asarray(slab.values), gain, shift)  # as read: steady row by row
+            rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
             front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), band_rows=rows)
             if front.attrs.get("front_found"):
                 part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
