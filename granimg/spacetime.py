@@ -223,15 +223,15 @@ def _kymographs(frames: xr.DataArray, ys: list[float], *, band: float | list | N
     lazy = isinstance(data, da.Array)
     subs = [data[i0:i1, rows[0]:rows[-1] + 1, :] for (rows, _), (i0, i1) in zip(picks, spans)]
     t_all = frames["t"].values
-    if lazy:
-        means = [sub.astype(np.float32).mean(axis=1, dtype=np.float32) for sub in subs]
-        if slabs:
-            out = dask.compute(*means, *subs)
-            means, subs = list(out[: len(means)]), list(out[len(means):])
-        else:
-            means = list(dask.compute(*means))
+    if lazy and not slabs:
+        means = list(dask.compute(*[sub.astype(np.float32).mean(axis=1, dtype=np.float32)
+                                    for sub in subs]))
     else:
-        means = [np.asarray(sub, dtype=np.float32).mean(axis=1) for sub in subs]
+        if lazy:
+            subs = list(dask.compute(*subs))
+        # the mean of the rows read (in float32, as dask's per-chunk mean gives it)
+        means = [np.divide(np.sum(sub, axis=1, dtype=np.float32), sub.shape[1],
+                           dtype=np.float32) for sub in subs]
     kymos, rows_out = [], []
     for (rows, width), y, m, sub, (i0, i1) in zip(picks, ys, means, subs, spans):
         k = xr.DataArray(
@@ -402,27 +402,35 @@ def _slab_array(slab: xr.DataArray | None, kymo: xr.DataArray, name: str):
     return np.asarray(slab.values)
 
 
-def _windowed_var(k: np.ndarray, w: int) -> np.ndarray:
-    """Variance over a centred window of `w` frames (cumulative sums); NaN within w/2 of
-    either end, where the window would not be centred."""
+def _cumsums(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cumulative sums of k and k^2 along t, (nt + 1, nx), starting from a row of 0."""
+    c1 = np.zeros((k.shape[0] + 1, k.shape[1]))
+    c2 = np.zeros_like(c1)
+    np.cumsum(k, axis=0, out=c1[1:])
+    np.cumsum(k * k, axis=0, out=c2[1:])
+    return c1, c2
+
+
+def _windowed_var(k: np.ndarray, w: int, cums: tuple | None = None) -> np.ndarray:
+    """Variance over a centred window of `w` frames (cumulative sums, :func:`_cumsums`,
+    computed when not given); NaN within w/2 of either end, where the window would not
+    be centred."""
     nt = k.shape[0]
-    c1 = np.concatenate([np.zeros((1, k.shape[1])), np.cumsum(k, axis=0)])
-    c2 = np.concatenate([np.zeros((1, k.shape[1])), np.cumsum(k * k, axis=0)])
     out = np.full(k.shape, np.nan)
     if nt < w:
         return out
-    lo = np.arange(nt - w + 1)
-    m1 = (c1[lo + w] - c1[lo]) / w
-    m2 = (c2[lo + w] - c2[lo]) / w
-    out[w // 2: w // 2 + lo.size] = np.maximum(m2 - m1 * m1, 0.0)
+    c1, c2 = _cumsums(k) if cums is None else cums
+    m1 = (c1[w:] - c1[:-w]) / w
+    m2 = (c2[w:] - c2[:-w]) / w
+    out[w // 2: w // 2 + m1.shape[0]] = np.maximum(m2 - m1 * m1, 0.0)
     return out
 
 
-def _motion_z(k: np.ndarray, w: int) -> np.ndarray:
+def _motion_z(k: np.ndarray, w: int, cums: tuple | None = None) -> np.ndarray:
     """Robust z-score of motion, (nt, nx): the log temporal variance over `w` frames,
     smoothed over w/2 frames and 9 pixels, against the median and 1.4826 MAD of the whole plot
     (the static background is the majority of a space-time plot). -inf where undefined."""
-    v = _windowed_var(k, w)
+    v = _windowed_var(k, w, cums)
     ok = np.isfinite(v)
     v = np.where(ok, v, 0.0)
     v = _box(v, max(1, w // 2), 9)
@@ -437,8 +445,10 @@ def _motion_z(k: np.ndarray, w: int) -> np.ndarray:
 
 
 def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
+    """Means of ft x fx blocks (the incomplete ones at the ends left out)."""
     nt, nx = (k.shape[0] // ft) * ft, (k.shape[1] // fx) * fx
-    return k[:nt, :nx].reshape(nt // ft, ft, nx // fx, fx).mean(axis=(1, 3))
+    a = k[:nt, :nx].reshape(nt, nx // fx, fx).sum(axis=2)          # contiguous reductions
+    return a.reshape(nt // ft, ft, nx // fx).sum(axis=1) / (ft * fx)
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None):
@@ -458,11 +468,12 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None):
     ft, fx = (4, 2) if nt >= 256 and nx >= 64 else (1, 1)
     kc = _bin(k, ft, fx)
     z = np.full(kc.shape, -np.inf)
+    cums = _cumsums(kc)                      # shared by the window lengths
     for w in _VAR_WINDOWS:
         wc = max(2, w // ft)
         if wc > max(2, kc.shape[0] // 4):
             break
-        np.maximum(z, _motion_z(kc, wc), out=z)
+        np.maximum(z, _motion_z(kc, wc, cums), out=z)
     rows, xp, length = _front_points(z, _Z_THRESHOLD)
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan
     if rows.size == 0:
@@ -490,8 +501,9 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarra
 
     k = np.ascontiguousarray(k, dtype=np.float32)
     m = _box(cv2.absdiff(k[lag:], k[:-lag]), max(3, lag), 5)
-    np.maximum(m, 0.0, out=m)        # running sums may leave -1e-7 where all is still
-    med, sig = _robust_sigma(m)
+    # the box's running sums may leave -1e-7 where all is still: 0 for the statistics
+    # (below, a negative m only ever gives an indicator of 0, as 0 does)
+    med, sig = _robust_sigma(np.maximum(_subsample(m), 0.0))
     # at least 1e-3 x the texture's sigma (a noise-free plot): that sigma is at most
     # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that
     if sig < 1e-3 * MAD_TO_SIGMA * (float(k.max()) - float(k.min())):
@@ -596,8 +608,14 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     # the ridge image for the Radon transform: the drop of the indicator through the level
-    hard = np.clip((ind - level) / 0.3 + 0.5, 0.0, 1.0)
-    ridge = np.where(region, np.maximum(-sgn * np.gradient(hard, axis=1), 0.0), 0.0)
+    hard = np.subtract(ind, level, out=ind)       # ind is not needed any more
+    hard /= 0.3
+    hard += 0.5
+    np.clip(hard, 0.0, 1.0, out=hard)
+    ridge = np.gradient(hard, axis=1)
+    ridge *= -sgn
+    np.maximum(ridge, 0.0, out=ridge)
+    ridge *= region
     return rows.astype(float), xp, ridge, length, b
 
 
