@@ -893,7 +893,11 @@ def _radon_peaks(img: np.ndarray, theta_deg: np.ndarray):
     before = (shape + (np.ceil(math.sqrt(2.0) * max(img.shape) - shape)).astype(int)) // 2 - shape // 2
     pr, pc = np.nonzero(img)
     yp, xp = pr + before[0], pc + before[1]          # non-zero pixels, padded coords
-    padded = np.pad(img, 1)                          # zeros around: bilinear taps outside
+    padded = np.pad(img, 2)                          # zeros around: bilinear taps outside
+    flat = padded.ravel()
+    w_row = padded.shape[1]
+    hi_r, hi_c = padded.shape[0] - 2, padded.shape[1] - 2
+    before = before.astype(float)
     for a in np.radians(np.asarray(theta_deg, dtype=float)):
         ca, sa = math.cos(a), math.sin(a)
         o0, o1 = -centre * (ca + sa - 1.0), -centre * (ca - sa - 1.0)
@@ -909,17 +913,22 @@ def _radon_peaks(img: np.ndarray, theta_deg: np.ndarray):
             continue
         xo_g = np.arange(c_lo, c_hi + 1, dtype=float)[None, :]
         yo_g = np.arange(r_lo, r_hi + 1, dtype=float)[:, None]
-        x = ca * xo_g + sa * yo_g + o0 - before[1] + 1.0   # coords in `padded`
-        y = -sa * xo_g + ca * yo_g + o1 - before[0] + 1.0
+        x = ca * xo_g + sa * yo_g + o0                   # input coords, as skimage's warp
+        y = -sa * xo_g + ca * yo_g + o1
         x0, y0 = np.floor(x), np.floor(y)
         dx, dy = x - x0, y - y0
-        hi_r, hi_c = padded.shape[0] - 1, padded.shape[1] - 1
-        ix0 = np.clip(x0, 0, hi_c).astype(np.intp)
-        ix1 = np.clip(x0 + 1, 0, hi_c).astype(np.intp)
-        iy0 = np.clip(y0, 0, hi_r).astype(np.intp)
-        iy1 = np.clip(y0 + 1, 0, hi_r).astype(np.intp)
-        top = (1.0 - dx) * padded[iy0, ix0] + dx * padded[iy0, ix1]
-        bot = (1.0 - dx) * padded[iy1, ix0] + dx * padded[iy1, ix1]
+        # taps (y0, x0) .. (y0 + 1, x0 + 1) of the zero-padded image (2 px more around):
+        # clamping a corner that is outside keeps all four taps in that zero border
+        # (value 0, as skimage's constant mode gives)
+        x0 += 2 - before[1]
+        y0 += 2 - before[0]
+        np.clip(x0, 0, hi_c, out=x0)
+        np.clip(y0, 0, hi_r, out=y0)
+        i00 = (y0 * w_row + x0).astype(np.intp)
+        v00, v01 = flat[i00], flat[i00 + 1]
+        v10, v11 = flat[i00 + w_row], flat[i00 + (w_row + 1)]
+        top = (1.0 - dx) * v00 + dx * v01
+        bot = (1.0 - dx) * v10 + dx * v11
         proj[c_lo:c_hi + 1] = ((1.0 - dy) * top + dy * bot).sum(axis=0)
         yield proj
 
