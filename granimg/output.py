@@ -187,6 +187,8 @@ def write_results(
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "inputs": _jsonable(dict(inputs or {})),
         "versions": versions(),
+        "footage": _jsonable({k: result.attrs[k] for k in ("n_frames", "shake_rms_px", "steadied")
+                              if k in result.attrs}),
         "n_avalanches": int(len(tab)),
         "table": _jsonable(tab.to_dict(orient="records")),
         "files": sorted(written),

@@ -1,6 +1,7 @@
 """``analyze``: footage to one table of avalanches, chaining the stages.
 
-load → calibrate → lateral (regions, tracks) → centreline → space-time velocities →
+load → calibrate → steady (camera shake taken out when there is any) → lateral (regions,
+tracks) → centreline → space-time velocities →
 laser heights → physics (Fr_f, Fr_p, u_p/u_f, h_m/h_s, A_max) → theory beside it
 (a/c+ at the measured h_m, predicted vs observed regime).
 
@@ -18,7 +19,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granimg import lateral, laser as laser_stage, physics, spacetime
+from granimg import lateral, laser as laser_stage, physics, spacetime, stabilize
 from granimg.calibration import Calibration, Experiment, LaserSetup
 from granimg.errors import MeasurementError
 
@@ -107,7 +108,7 @@ def analyze(
     calibration = experiment.calibration if experiment else cal
     if not isinstance(calibration, Calibration):
         raise TypeError(f"cal must be a Calibration or an Experiment, got {type(cal).__name__}")
-    frames = _calibrated(frames, calibration)
+    frames = stabilize.steadied(_calibrated(frames, calibration))
     if rheology is None and experiment is not None:
         rheology = experiment.rheology()
     setup = laser_setup or (experiment.laser if experiment else None)
@@ -271,5 +272,7 @@ def _result_dataset(
         source=str(frames.attrs.get("source", "")),
         format=str(frames.attrs.get("format", "")),
         n_frames=int(frames.sizes["t"]),
+        shake_rms_px=float(frames.attrs.get("shake_rms_px", float("nan"))),
+        steadied=int(frames.attrs.get("steadied", 0)),
     )
     return ds

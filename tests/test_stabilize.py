@@ -1,0 +1,128 @@
+"""granimg.stabilize: camera shake measured and taken out, steady footage left alone."""
+
+from __future__ import annotations
+
+import dask.array as dsa
+import numpy as np
+import pytest
+import xarray as xr
+from scipy import ndimage
+
+from granimg import stabilize
+from granimg.errors import MeasurementError
+
+
+def _texture(rng, shape, corr=1.5):
+    t = ndimage.gaussian_filter(rng.standard_normal(shape), corr)
+    return 100.0 + 30.0 * t / t.std()
+
+
+def _shaken(rng, shifts, *, shape=(96, 160), noise=2.0, moving=True):
+    """Frames of a static texture moved by ``shifts`` (n, 2) [px] (y, x) by an exact
+    band-limited (Fourier) shift, a patch whose texture changes every frame (a moving
+    avalanche covering 15 % of the field) and read noise; uint8, dims (t, y, x)."""
+    base = _texture(rng, shape)
+    spec = np.fft.fft2(base)
+    frames = []
+    for dy, dx in shifts:
+        f = np.real(np.fft.ifft2(ndimage.fourier_shift(spec, (dy, dx))))
+        if moving:
+            f[30:66, 40:100] = _texture(rng, (36, 60))
+        frames.append(f + noise * rng.standard_normal(shape))
+    a = np.clip(np.rint(frames), 0, 255).astype(np.uint8)
+    n = len(a)
+    return xr.DataArray(a, dims=("t", "y", "x"),
+                        coords={"t": np.arange(n) / 1000.0, "y": np.arange(shape[0]) * 1e-4,
+                                "x": np.arange(shape[1]) * 1e-4})
+
+
+def test_known_shifts_are_recovered(rng):
+    # a shift moves the scene by +shift; phase correlation plus one Lucas-Kanade step find
+    # it to the noise floor: 0.05 px rms is ~2x what the generator's heavy noise gives
+    true = np.vstack([[0.0, 0.0], rng.uniform(-1.5, 1.5, (19, 2))])
+    got = stabilize.frame_shifts(_shaken(rng, true))
+    assert got.dims == ("t", "axis") and list(got["axis"].values) == ["y", "x"]
+    assert got.attrs["units"] == "px"
+    err = got.values - true
+    assert np.sqrt(np.mean(err**2)) <= 0.05
+    assert np.abs(err).max() <= 0.15
+
+
+def test_steady_footage_is_left_alone(rng):
+    frames = _shaken(rng, np.zeros((12, 2)))
+    out = stabilize.steadied(frames)
+    assert out.attrs["steadied"] == 0 and out.attrs["shake_rms_px"] < 0.05
+    np.testing.assert_array_equal(out.values, frames.values)
+
+
+def test_a_slow_avalanche_over_most_of_the_field_is_not_shake(rng):
+    # 70 % of the field creeps down-slope at 0.1 px per frame (a glass-bead avalanche):
+    # relative to the first frame the estimate may be dragged along, but smoothly, and
+    # shake is judged from the frame-to-frame steps
+    n, shape = 40, (96, 160)
+    base = _texture(rng, shape)
+    spec = np.fft.fft2(base)
+    frames = []
+    for k in range(n):
+        moved = np.real(np.fft.ifft2(ndimage.fourier_shift(spec, (0.0, 0.1 * k))))
+        f = base.copy()
+        f[:, :112] = moved[:, :112]
+        frames.append(f + 2.0 * rng.standard_normal(shape))
+    da = _shaken(rng, np.zeros((n, 2)), shape=shape).copy(
+        data=np.clip(np.rint(frames), 0, 255).astype(np.uint8))
+    out = stabilize.steadied(da)
+    assert out.attrs["steadied"] == 0 and out.attrs["shake_rms_px"] < 0.05
+    np.testing.assert_array_equal(out.values, da.values)
+
+
+@pytest.mark.parametrize("lazy", [False, True])
+def test_shaken_footage_is_steadied(rng, lazy):
+    shifts = rng.normal(0.0, 0.4, (16, 2))
+    shifts[0] = 0.0
+    frames = _shaken(rng, shifts)
+    if lazy:
+        frames = frames.copy(data=dsa.from_array(frames.values, chunks=(5, -1, -1)))
+    out = stabilize.steadied(frames)
+    assert out.attrs["steadied"] == 1 and out.attrs["shake_rms_px"] > 0.3
+    assert isinstance(out.data, dsa.Array) == lazy
+    assert out.dtype == np.uint8 and out.dims == frames.dims
+    static = (slice(8, 24), slice(8, -8))  # away from the moving patch and the borders
+    before = np.diff(frames.values.astype(float), axis=0)[(slice(None),) + static].std()
+    after = np.diff(out.values.astype(float), axis=0)[(slice(None),) + static].std()
+    # the shake's change (~0.4 px x gradients of ~10 counts/px) dominates before; after,
+    # what is left is the read noise of two frames, sqrt(2) x 2 counts, and rounding
+    assert before > 3.0 * after
+    assert after < 3.5
+
+
+def test_generator_shake_end_to_end(tmp_path):
+    # the synthetic camera shakes 0.3 px rms: the lateral stage used to break the
+    # avalanche into pieces (area -34 %, three tracks); steadied, one avalanche and the
+    # issue's speeds under noise and jitter (u_f 2 %, u_p 3 %)
+    synthetic = pytest.importorskip("synthetic")
+    from granimg.campaign import analyze_file
+    from granimg.demo import case_files
+
+    case = synthetic.make_case("sand", seed=100, laser=False, noise="realistic", jitter=True,
+                               n_frames=600)
+    files = case_files(synthetic.write_case(case, tmp_path / "case", format="tiff"))
+    tab = analyze_file(files["frames"], files["experiment"], tmp_path / "out", figures=False)
+    assert len(tab) == 1
+    r = tab.iloc[0]
+    assert r["u_f"] == pytest.approx(case.truth["u_f"], rel=0.02)
+    assert r["u_p"] == pytest.approx(case.truth["u_p"], rel=0.03)
+    assert r["regime_observed"] == "shock"
+    summary = (tmp_path / "out" / "summary.json").read_text()
+    assert '"steadied": 1' in summary
+
+
+def test_bad_input(rng):
+    frames = _shaken(rng, np.zeros((3, 2)))
+    with pytest.raises(MeasurementError, match="stabilize: expected frames with dims"):
+        stabilize.steadied(frames.transpose("y", "t", "x"))
+    with pytest.raises(MeasurementError, match="too small to align"):
+        stabilize.frame_shifts(frames.isel(y=slice(0, 20)))
+    with pytest.raises(MeasurementError, match="min_shake_px"):
+        stabilize.steadied(frames, min_shake_px=float("nan"))
+    with pytest.raises(MeasurementError, match="no frames"):
+        stabilize.steadied(frames.isel(t=slice(0, 0)))
