@@ -23,15 +23,20 @@ slow tails and edges; it also keeps deposits, which the motion requirement cuts 
 
 Streaming
 ---------
-Frames are read once, dask chunk by dask chunk; the state carried from one block to the
-next is the last ``lag`` frames, the background and the open tracks, so memory stays
-bounded by one chunk plus ``block + 2 (lag + n_integrate)`` frames. Detection runs on frames binned by
-``bin_px`` (about a grain radius: the averaging window spans a few grains anyway);
-positions and sizes are converted back to pixels of the input. The whole frames are
-differenced, box-averaged and thresholded; the edge placement, morphology and components
-run only in the window of each block that can hold a footprint (see
-``_Detector._window``), which gives what the whole frames would give at a fraction of the
-cost.
+Frames are read once, dask chunk by dask chunk, and binned by ``bin_px`` as they are read
+(about a grain radius: the averaging window spans a few grains anyway); positions and
+sizes are converted back to pixels of the input. The next chunk is read and binned in a
+background thread while the current one is analysed, and the blocks of ``block`` frames
+are analysed two at a time on worker threads (OpenCV and large numpy operations release
+the GIL); the tracker takes their results in frame order. Each block is analysed from its
+own binned frames and the ``lag + n_integrate`` frames on either side (with
+``cue="both"`` the rolling background makes the blocks depend on each other: they are
+analysed in order, one at a time), so memory stays bounded by two binned chunks, a few
+blocks' work arrays and the open tracks. The whole frames are differenced, box-averaged
+and thresholded (in integer arithmetic for 8-bit footage: exact); the edge placement,
+morphology and components run only in the window of each block that can hold a
+footprint (see ``_Detector._window``), which gives what the whole frames would give at a
+fraction of the cost.
 """
 
 from __future__ import annotations
@@ -771,18 +776,15 @@ def _motion_singles(seq: np.ndarray, samp: np.ndarray, lo: int, m: int, lag: int
     j = np.arange(lo, lo + m)
     full = np.minimum(j, len(seq) - 1 - j) >= lag
     inner = np.flatnonzero(full)  # a run: both partners `lag` away
-    exact = samp.dtype.kind in "ui"
-    samp = samp.astype(np.int32 if exact else np.float32)
-    median = _zero_median_rows if exact else _median_rows
     off = np.zeros((m, 2))
     if len(inner):
         a, b = lo + inner[0], lo + inner[-1] + 1
-        off[inner, 0] = median(samp[a:b] - samp[a - lag : b - lag])
-        off[inner, 1] = median(samp[a:b] - samp[a + lag : b + lag])
+        off[inner, 0] = _difference_medians(samp[a:b], samp[a - lag : b - lag])
+        off[inner, 1] = _difference_medians(samp[a:b], samp[a + lag : b + lag])
     partners = {q: _motion_partners(len(seq), lo + q, lag) for q in np.flatnonzero(~full)}
     for q, pq in partners.items():
         for k, i in enumerate(pq):
-            off[q, k] = median((samp[lo + q] - samp[i])[None])[0]
+            off[q, k] = _difference_medians(samp[lo + q : lo + q + 1], samp[i : i + 1])[0]
     native = not off.any()
     dtype = seq.dtype if native else np.dtype(np.float32)
     d = work.get(f"motion-{dtype.name}", (m, n_y, n_x), dtype.type)
@@ -994,21 +996,18 @@ def _median_mad_rows(samp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return med, _median_rows(np.abs(samp - med.astype(samp.dtype)[:, None]))
 
 
-def _zero_median_rows(d: np.ndarray) -> np.ndarray:
-    """Medians of the rows of integer differences `d` (n, k), float64, exact; the rows
+def _difference_medians(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Medians of the rows of ``u - v`` (n, k), float64, exact; for integers, the rows
     whose middle values are 0 (at most half the values on either side of 0, as in footage
-    without flicker) without sorting."""
-    k = d.shape[1]
-    h = (k - 1) // 2  # the lower middle index; the upper one is k // 2
-    few = min(h, k - 1 - k // 2)
-    zero = np.count_nonzero(d, axis=1) <= few  # mostly exact zeros: one pass
+    without flicker) from two comparisons, without forming or sorting the differences."""
+    if u.dtype.kind not in "ui":
+        return _median_rows(u.astype(np.float32) - v)
+    k = u.shape[1]
+    zero = (np.count_nonzero(u < v, axis=1) <= (k - 1) // 2) & (
+        np.count_nonzero(u > v, axis=1) <= k - 1 - k // 2)
+    out = np.zeros(len(u))
     if not zero.all():
-        rest = d[~zero]
-        zero[~zero] = (np.count_nonzero(rest < 0, axis=1) <= h) & (
-            np.count_nonzero(rest > 0, axis=1) <= k - 1 - k // 2)
-    out = np.zeros(len(d))
-    if not zero.all():
-        out[~zero] = _median_rows(d[~zero])
+        out[~zero] = _median_rows(u[~zero].astype(np.int32) - v[~zero])
     return out
 
 
