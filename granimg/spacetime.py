@@ -817,17 +817,50 @@ def _scaled_points(t: np.ndarray, x: np.ndarray, b: float, *, size: int = 384):
 
 
 def _line_angle_search(score_fn, centre_deg: float, *, half_deg: float, step_deg: float):
-    """Coarse-to-fine search of the angle maximising score_fn(angles_deg) -> scores."""
+    """Coarse-to-fine search of the angle maximising score_fn(angles_deg) -> scores.
+
+    Three grids: `step_deg` over +-`half_deg`, then a fifth of the step over +-1 step
+    around the previous level's (parabolic) peak, twice. The first two grids are
+    climbed (:func:`_grid_peak`): only the angles around the peak are scored, the same
+    peak as scoring the whole grid when the score has one maximum on it (a single front
+    line); the finest grid, where the score's small ripples can make more than one,
+    is scored whole."""
     lo, hi = centre_deg - half_deg, centre_deg + half_deg
     best = centre_deg
-    for _ in range(3):
+    for level in range(3):
         ang = np.arange(lo, hi + 0.5 * step_deg, step_deg)
-        sc = score_fn(ang)
-        i = int(np.argmax(sc))
+        if level < 2:
+            i, sc = _grid_peak(score_fn, ang, int(np.argmin(np.abs(ang - best))))
+        else:
+            sc = score_fn(ang)
+            i = int(np.argmax(sc))
         best = float(ang[i] + _parabolic_peak(sc, i) * step_deg)
         lo, hi = best - step_deg, best + step_deg
         step_deg /= 5.0
     return best
+
+
+def _grid_peak(score_fn, grid: np.ndarray, start: int) -> tuple[int, np.ndarray]:
+    """Index of the maximum of score_fn over `grid`, found by scoring +-2 points around
+    `start` and extending the scored range 2 points at a time while the maximum is at
+    its edge. Returns the index and the scores (NaN where not scored; the maximum's
+    neighbours always are)."""
+    n = grid.size
+    sc = np.full(n, np.nan)
+    lo, hi = max(0, start - 2), min(n, start + 3)
+    sc[lo:hi] = score_fn(grid[lo:hi])
+    while True:
+        i = lo + int(np.argmax(sc[lo:hi]))
+        if i == lo and lo > 0:
+            new = max(0, lo - 2)
+            sc[new:lo] = score_fn(grid[new:lo])
+            lo = new
+        elif i == hi - 1 and hi < n:
+            new = min(n, hi + 2)
+            sc[hi:new] = score_fn(grid[hi:new])
+            hi = new
+        else:
+            return i, sc
 
 
 def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
