@@ -199,6 +199,10 @@ def write_results(
     return written
 
 
+_MAX_FIGURES = 50
+"""Space-time figures drawn per result at most (one per avalanche)."""
+
+
 def _write_figures(result: xr.Dataset, out: Path) -> dict[str, Path]:
     import matplotlib
 
@@ -207,8 +211,14 @@ def _write_figures(result: xr.Dataset, out: Path) -> dict[str, Path]:
 
     made: dict[str, Path] = {}
     jobs = []
-    if result.sizes.get("avalanche", 0):
+    n = result.sizes.get("avalanche", 0)
+    if n:
         jobs.append(("spacetime.png", lambda: plots.spacetime_figure(result)))
+        if n > 1:  # and one for each avalanche, named by its id
+            ids = np.asarray(result["avalanche_id"].values).astype(int)
+            for i in range(min(n, _MAX_FIGURES)):
+                jobs.append((f"spacetime_{ids[i]}.png",
+                             lambda i=i: plots.spacetime_figure(result, avalanche=i)))
         jobs.append(("lateral.png", lambda: plots.lateral_figure(result)))
     if "h_xy" in result or "h" in result:
         jobs.append(("height_map.png", lambda: plots.height_map_figure(result)))

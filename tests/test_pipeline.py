@@ -201,9 +201,10 @@ def test_avalanches_in_sequence_down_one_lane(tmp_path):
     info = write_passages("sand", tmp_path / "v.tif", n_frames=1600, period_s=0.8,
                           shape=(96, 256), m_per_px=4e-4, seed=2)
     (tmp_path / "experiment.toml").write_text(info["experiment_toml"])
-    tab = analyze_file(tmp_path / "v.tif", tmp_path / "experiment.toml", tmp_path / "out",
-                       figures=False)
+    tab = analyze_file(tmp_path / "v.tif", tmp_path / "experiment.toml", tmp_path / "out")
     passages = info["passages"]
+    for i in tab["avalanche_id"]:  # a space-time figure for each
+        assert (tmp_path / "out" / f"spacetime_{i}.png").stat().st_size > 10_000
     assert len(passages) == 2 and len(tab) == 2
     for (_, r), p in zip(tab.sort_values("t_start").iterrows(), passages):
         assert r["t_start"] == pytest.approx(p["t_start"], abs=0.02)  # within 4 px of travel
