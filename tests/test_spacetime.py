@@ -110,6 +110,76 @@ def test_front_speed_errors():
         st.particle_speed(kymo, front=xr.Dataset({"u_f": 0.2}))
 
 
+# ------------------------------------------------------------- fast kernels (known answers)
+# The speed-ups replace library calls by cheaper computations of the same numbers; each is
+# checked here against the call it replaces, on non-square arrays with ties and edges.
+def test_median_is_numpys(rng):
+    for a in (rng.normal(size=(37, 64)), rng.integers(0, 3, size=(64, 37)).astype(float),
+              np.zeros(5), rng.normal(size=65536).astype(np.float32)):
+        for axis in (None, 0, -1):
+            np.testing.assert_array_equal(st._median(a, axis=axis), np.median(a, axis=axis))
+
+
+def test_box_is_uniform_filter(rng):
+    a = rng.normal(size=(41, 29))
+    for size in [(3, 5), (4, 5), (16, 9), (1, 3), (60, 2)]:  # even sizes, larger than a
+        np.testing.assert_allclose(st._box(a, *size),
+                                   ndimage.uniform_filter(a, size, mode="nearest"), atol=1e-12)
+
+
+def test_radon_projections_are_skimages(rng):
+    from skimage.transform import radon
+
+    img = np.zeros((70, 95))
+    rr, cc = np.mgrid[:70, :95]
+    line = np.abs(cc - (7 + 1.1 * rr)) < 2.5
+    img[line] = rng.random(line.sum())
+    ang = np.array([40.0, 44.5, 47.9, 53.0])
+    got = np.stack(list(st._radon_peaks(img, ang)), axis=1)
+    # same samples and sums: equal to round-off (bit for bit on this machine)
+    np.testing.assert_allclose(got, radon(img, theta=ang, circle=False, preserve_range=True),
+                               rtol=0, atol=1e-12)
+
+
+def test_radon_slope_with_anisotropic_zoom():
+    # an exact thin line of slope 0.37 px/frame across 420 px (1263 frames): resampled to
+    # 45 degrees it is 467 x 428 px and zoomed to 256 px a side, where the rounded sizes
+    # scale the two axes differently by 0.2 %; that difference is corrected, so the slope
+    # comes back within 0.05 % (measured -0.01 %; +0.19 % without the correction)
+    nt, nx, b, x0 = 1263, 420, 0.37, -40.0
+    xt = x0 + b * np.arange(nt)
+    ridge = np.exp(-0.5 * ((np.arange(nx)[None, :] - xt[:, None]) / 0.8) ** 2)
+    rows = np.flatnonzero((xt > 5) & (xt < nx - 5))
+    ridge[:rows[0]] = ridge[rows[-1] + 1:] = 0.0
+    ridge[ridge < 1e-6] = 0.0
+    assert st._slope_radon(ridge, rows.astype(float), 0.99 * b) == pytest.approx(b, rel=5e-4)
+
+
+def test_grid_peak_is_the_argmax_of_one_maximum():
+    grid = np.linspace(-6, 6, 13)
+    calls = []
+
+    def score(a):
+        calls.append(a.size)
+        return -(a - 3.3) ** 2
+    i, sc = st._grid_peak(score, grid, start=6)
+    assert i == int(np.argmax(score(grid))) == 9
+    assert np.isfinite(sc[i - 1:i + 2]).all() and sum(calls[:-1]) < grid.size
+
+
+def test_spline_rows_are_map_coordinates_at_integer_rows(rng):
+    a = rng.normal(size=(9, 40))
+    x0 = rng.uniform(-3, 30, size=9)
+    for step in (1, -1):
+        n = 12
+        xx = x0[:, None] + step * np.arange(n)[None, :]
+        ref = ndimage.map_coordinates(a, [np.broadcast_to(np.arange(9.0)[:, None], xx.shape), xx],
+                                      order=3, mode="nearest")
+        inside = (xx >= 0) & (xx <= 39)                # outside: callers mask the values
+        got = st._spline_rows_at(a, x0, n, step=step)
+        np.testing.assert_allclose(got[inside], ref[inside], atol=1e-12)
+
+
 # ---------------------------------------------------------------------------- kymograph
 def _calibrated(arr: np.ndarray, *, fps=1000.0, mpp=2e-4) -> xr.DataArray:
     raw = xr.DataArray(arr, dims=("t", "y", "x"), attrs={"fps": fps})
