@@ -1086,10 +1086,12 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
 _NO_COMPONENTS = np.zeros((0, 7))
 
 
-def _edge_span(counts: np.ndarray) -> tuple[float, float]:
-    """Sub-pixel positions [px, index units] of the two ends of a footprint along a line.
+def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel positions [px, index units] of the two ends of each footprint along a
+    line, from its projection (one array of >= 1 line each); the ends (lo, hi) as two
+    arrays.
 
-    `counts` are the footprint's chords across each line (its projection); line i spans
+    Each of `counts` holds a footprint's chords across each line; line i spans
     ``[i - 0.5, i + 0.5]``. Near a smooth extreme (an avalanche's flank or nose, of
     curvature radius R) a chord grows as ``c**2 = 8 R delta`` with the distance delta
     from the extreme; a least-squares line through ``c**2`` over the lines whose chord is
@@ -1099,40 +1101,47 @@ def _edge_span(counts: np.ndarray) -> tuple[float, float]:
     window); the fit averages over the lines near the extreme. Where that fails (a flat
     end: fewer than 2 such lines, or no growth) the end is the outer edge of the mask's
     extreme line. The result is clipped to the mask's extent.
+
+    All projections are done at once, by numpy over their concatenation (prefix sums
+    of exact integer chords): no Python per footprint.
     """
-    c = counts.tolist() if isinstance(counts, np.ndarray) else list(counts)
-    if not any(c):
-        return 0.0, 0.0
-    # plain Python: a footprint's ends are found in a few steps from either end
-    n, half = len(c), 0.5 * max(c)
-    i0 = next(i for i, v in enumerate(c) if v)
-    i1 = n - 1 - next(i for i, v in enumerate(reversed(c)) if v)
-    k0 = next(i for i, v in enumerate(c) if v > half)  # the first and last line above
-    k1 = n - 1 - next(i for i, v in enumerate(reversed(c)) if v > half)  # half the largest
-    lo, hi = i0 - 0.5, i1 + 0.5
-    e = _chord_zero(c[i0:k0], i0)
-    if e is not None:
-        lo = min(max(e, i0 - 0.5), max(k0 - 0.5, i0 - 0.5))
-    e = _chord_zero(c[k1 + 1 : i1 + 1], k1 + 1)
-    if e is not None:
-        hi = min(max(e, min(k1 + 0.5, i1 + 0.5)), i1 + 0.5)
+    lens = np.array([len(c) for c in counts])  # each >= 1
+    start = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    end = start + lens
+    c = np.concatenate(counts).astype(np.int64)
+    lo, hi = np.zeros(len(counts)), np.zeros(len(counts))
+    half = np.repeat(0.5 * np.maximum.reduceat(c, start), lens)
+    some = np.maximum.reduceat(c != 0, start)
+    if not some.any():
+        return lo, hi
+    start, end = start[some], end[some]
+    def first_last(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        idx = np.flatnonzero(flags)
+        return idx[np.searchsorted(idx, start)], idx[np.searchsorted(idx, end) - 1]
+    i0, i1 = first_last(c != 0)
+    k0, k1 = first_last(c > half)
+    y = c * c                                  # exact: chords are counts
+    p0 = np.concatenate([[0], np.cumsum(y)])
+    p1 = np.concatenate([[0], np.cumsum(np.arange(len(c)) * y)])
+    def zero(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Where the line through chords**2 of lines a .. b - 1 reaches 0 (NaN: none)."""
+        n = (b - a).astype(np.float64)
+        total = (p0[b] - p0[a]).astype(np.float64)
+        first = (p1[b] - p1[a] - a * (p0[b] - p0[a])).astype(np.float64)  # sum i y
+        mid = 0.5 * (n - 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            slope = (first - mid * total) / (n * (n * n - 1) / 12.0)
+            e = (a - start) + mid - total / n / slope
+        return np.where((n >= 2) & (slope != 0) & np.isfinite(e), e, np.nan)
+    j0, j1, l0, l1 = i0 - start, i1 - start, k0 - start, k1 - start  # within each
+    e = zero(i0, k0)
+    lo_s = np.where(np.isnan(e), j0 - 0.5,
+                    np.minimum(np.maximum(e, j0 - 0.5), np.maximum(l0 - 0.5, j0 - 0.5)))
+    e = zero(k1 + 1, i1 + 1)
+    hi_s = np.where(np.isnan(e), j1 + 0.5,
+                    np.minimum(np.maximum(e, np.minimum(l1 + 0.5, j1 + 0.5)), j1 + 0.5))
+    lo[some], hi[some] = lo_s, hi_s
     return lo, hi
-
-
-def _chord_zero(c: list[float], start: int) -> float | None:
-    """Where a least-squares line through ``c**2`` (chords of lines ``start ..``) reaches
-    0 [index units]; None for fewer than 2 lines or no growth."""
-    n = len(c)
-    if n < 2:
-        return None
-    y = [float(v) * v for v in c]
-    mid = 0.5 * (n - 1)   # the lines less their mean
-    total = sum(y)
-    slope = (sum([i * v for i, v in enumerate(y)]) - mid * total) / (n * (n * n - 1) / 12.0)
-    if slope == 0:
-        return None
-    e = start + mid - total / n / slope
-    return e if math.isfinite(e) else None
 
 
 def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
@@ -1142,13 +1151,14 @@ def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
 
     Per frame, a (k, 7) table in input pixels (binning factor `b`) of the 8-connected
     footprints, holes filled, of >= `min_area` binned px that hold a moving pixel (their
-    box ends sub-pixel, see :func:`_edge_span`); `origin` (x, y) [binned px] is the
+    box ends sub-pixel, see :func:`_edge_spans`); `origin` (x, y) [binned px] is the
     mosaic's first column and row in the frame. Each outer contour is drawn filled into its bounding box, so the cost is that of the
     footprints, not of the frames.
     """
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     frame: list[int] = []
-    rows: list[tuple] = []
+    corner: list[tuple[int, int, int]] = []  # x, y [frame px], area of each footprint
+    proj: list[np.ndarray] = []              # its column sums, then its row sums
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:
@@ -1156,24 +1166,23 @@ def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
         sub = np.zeros((h, w), np.uint8)
         cv2.drawContours(sub, [c], -1, 1, thickness=cv2.FILLED, offset=(-x, -y))
         cols = sub.sum(axis=0, dtype=np.int64)  # the footprint's projections
-        lines = sub.sum(axis=1, dtype=np.int64)
         m00 = int(cols.sum())
         if m00 < min_area or not cv2.countNonZero(sub & moving[y : y + h, x : x + w]):
             continue
         k, y0 = divmod(y, period)
-        y0 += origin[1] - offset
-        x_f = x + origin[0]
-        # the box spans pixel centres: ends at e_lo, e_hi -> e_lo + 0.5 .. e_hi - 0.5
-        c0, c1 = _edge_span(cols)
-        r0, r1 = _edge_span(lines)
         frame.append(k)
-        rows.append((m00, x_f + c0 + 0.5, x_f + c1 - 0.5, y0 + r0 + 0.5, y0 + r1 - 0.5,
-                     x_f + float(cols @ np.arange(w)) / m00,
-                     y0 + float(lines @ np.arange(h)) / m00))
+        corner.append((x + origin[0], y0 + origin[1] - offset, m00))
+        proj += [cols, sub.sum(axis=1, dtype=np.int64)]
     out = [_NO_COMPONENTS] * n
-    if not rows:
+    if not frame:
         return out
-    a = np.asarray(rows, dtype=float)
+    # the box spans pixel centres: ends at e_lo, e_hi -> e_lo + 0.5 .. e_hi - 0.5
+    e_lo, e_hi = _edge_spans(proj)
+    x_f, y0, m00 = (np.array(v, dtype=float) for v in zip(*corner))
+    moment = np.array([float(q @ np.arange(len(q))) for q in proj]) / np.repeat(m00, 2)
+    a = np.column_stack([m00, x_f + e_lo[0::2] + 0.5, x_f + e_hi[0::2] - 0.5,
+                         y0 + e_lo[1::2] + 0.5, y0 + e_hi[1::2] - 0.5,
+                         x_f + moment[0::2], y0 + moment[1::2]])
     # binned pixel i covers input pixels b i .. b i + b - 1 (centre b i + (b - 1) / 2)
     a[:, 0] *= b * b
     a[:, 1:] *= b
