@@ -55,6 +55,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", choices=("clean", "realistic", "heavy"), default="realistic")
     s.add_argument("--downslope", choices=("+x", "-x", "+y", "-y"), default="+x")
     s.add_argument("--avalanches", type=int, default=1)
+    s.add_argument("--flicker", action="store_true", help="global illumination flicker")
+    s.add_argument("--shake", action="store_true", help="camera shake (sub-pixel jitter)")
 
     s = sub.add_parser("demo", help="the main job on the embedded default: synthetic sand and "
                        "beads avalanches analysed beside their truth")
@@ -136,7 +138,12 @@ def _analyze(args) -> int:
         tab = analyze_file(args.footage, args.experiment, args.out, laser=args.laser,
                            reference=args.reference, method=args.method, figures=not args.no_figures)
     if not args.quiet:
+        from granimg.output import read_summary
+
         print(_format_table(tab))
+        footage = (read_summary(args.out) or {}).get("footage", {})
+        if footage.get("steadied"):
+            print(f"camera shake {footage['shake_rms_px']:.2f} px rms: frames steadied before differencing")
         print(f"results in {args.out}/ (avalanches.csv, results.nc, summary.json)")
     return 0
 
@@ -158,7 +165,8 @@ def _batch(args) -> int:
 def _synth(args) -> int:
     import synthetic
 
-    options = {"noise": args.noise, "downslope": args.downslope, "n_avalanches": args.avalanches}
+    options = {"noise": args.noise, "downslope": args.downslope, "n_avalanches": args.avalanches,
+               "flicker": args.flicker, "jitter": args.shake}
     if args.frames:
         options["n_frames"] = args.frames
     if args.fps:
