@@ -200,6 +200,38 @@ def test_uint16_and_float_frames_agree():
     np.testing.assert_allclose(af, a16, rtol=1e-6)  # the dtype does not matter
 
 
+def test_uint8_integer_maps_equal_the_float_maps():
+    # 8-bit frames are analysed in integer arithmetic (box sums in uint16 half units, the
+    # medians of integers ending in .5); the same frames as float32 take the float path.
+    # Both are exact sums of the same integers, so the result must be identical
+    da, _ = _frames(_TWO, nt=60, ny=100, nx=260, seed=2)
+    a8 = lateral.measure(da, bin_px=1)
+    af = lateral.measure(da.astype(np.float32), bin_px=1)
+    assert a8.sizes["avalanche"] == 2
+    xr.testing.assert_identical(a8, af)
+
+
+def test_threads_and_chunks_do_not_change_the_result(monkeypatch):
+    # blocks analysed two at a time, and dask chunks (13 frames) that cut through the
+    # blocks (32) and their context frames, against one thread on in-memory frames: the
+    # tracker must see the same footprints in the same order
+    da, _ = _frames(_TWO, nt=80, ny=100, nx=260, seed=4)
+    ref = lateral.measure(da, bin_px=1)
+    monkeypatch.setattr(lateral, "_WORKERS", 1)
+    one = lateral.measure(da.chunk(t=13), bin_px=1)
+    assert ref.sizes["avalanche"] == 2
+    xr.testing.assert_identical(ref, one)
+
+
+def test_noise_medians_are_exact_on_ties(rng):
+    # difference maps of clean footage are mostly 0 (numpy's introselect slows ~20x on
+    # such ties); the keyed partition must still give numpy's median exactly, for even
+    # and odd counts, integers and floats
+    a = (rng.integers(1, 50, (6, 4096)) * (rng.random((6, 4096)) < 0.1)).astype(np.uint16)
+    for x in (a, a[:, :4095], a.astype(np.int32) - 7, a.astype(np.float32) - 2.5):
+        np.testing.assert_array_equal(lateral._median_rows(x), np.median(x, axis=1))
+
+
 def test_cue_both_also_finds_the_avalanche():
     da, masks = _frames(((30, 14, 40, 1.0, 60.0, 0),), ny=80, nx=180, nt=40)
     both = lateral.measure(da, cue="both", bin_px=1)
