@@ -13,7 +13,9 @@ the same dask frames:
   the cold figures include; the warm ones are the steady streaming rates.
 
 Each figure is the median of ``--repeats`` runs; each measurement runs in a fresh child
-process, which reports its own peak RSS (so the rendering's memory does not count).
+process, which reports its own peak RSS (so the rendering's memory does not count) and
+its CPU time (all threads: on a shared machine the CPU per frame is steadier than the
+wall-clock rate, which depends on what else runs).
 
 Run::
 
@@ -59,7 +61,7 @@ def _child(kind: str, folder: str, extra: str) -> None:
     if kind.endswith("-warm"):  # dask's first-compute imports before the clock
         kind = kind.removesuffix("-warm")
         raw.data[:1].compute()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if kind == "sum":
         total = 0
         data = raw.data
@@ -72,10 +74,11 @@ def _child(kind: str, folder: str, extra: str) -> None:
     else:
         res = laser.line_centres(frames)
         total = int(np.isfinite(res.values).sum())
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     rss = _peak_rss_mib()
     rss_before = _RSS0
-    print(json.dumps({"s": dt, "n": int(raw.sizes["t"]), "rss_mib": rss,
+    print(json.dumps({"s": dt, "cpu_s": cpu, "n": int(raw.sizes["t"]), "rss_mib": rss,
+                      "workers": lateral._WORKERS,
                       "rss_imports_mib": rss_before, "out": total,
                       "chunk": int(raw.data.chunks[0][0])}))
 
@@ -131,18 +134,21 @@ def main() -> None:
             runs = [_run(kind, folder, extra) for _ in range(args.repeats)]
             fps = statistics.median(r["n"] / r["s"] for r in runs)
             rss = max(r["rss_mib"] for r in runs)
-            results[label] = (fps, rss, runs[0])
+            cpu = statistics.median(1e6 * r["cpu_s"] / r["n"] for r in runs)
+            results[label] = (fps, rss, runs[0], cpu)
             print(f"  {label}: {[round(r['n'] / r['s']) for r in runs]} frames/s, imports "
                   f"{runs[0]['rss_imports_mib']:.0f} MiB of RSS", flush=True)
         base = results["raw streaming (sum per chunk)"][0]
         warm = results["raw streaming, warm"][0]
-        print(f"\nmachine: {os.cpu_count()} cores; median of {args.repeats} runs; "
-              f"dask chunk = {results['raw streaming (sum per chunk)'][2]['chunk']} frames")
-        print(f"{'':34s} {'frames/s':>10s} {'x raw':>7s} {'peak RSS':>10s}  (video: "
-              f"{args.frames * 512 * 512 / 2**20:.0f} MiB)")
-        for label, (fps, rss, first) in results.items():
+        first = results["raw streaming (sum per chunk)"][2]
+        print(f"\nmachine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; "
+              f"median of {args.repeats} runs; dask chunk = {first['chunk']} frames; "
+              f"lateral on {first['workers']} worker thread(s)")
+        print(f"{'':34s} {'frames/s':>10s} {'x raw':>7s} {'CPU us/frame':>13s} {'peak RSS':>10s}"
+              f"  (video: {args.frames * 512 * 512 / 2**20:.0f} MiB)")
+        for label, (fps, rss, first, cpu) in results.items():
             ref = warm if label.endswith("warm") else base
-            print(f"{label:34s} {fps:10.0f} {fps / ref:7.2f} {rss:8.0f} MiB"
+            print(f"{label:34s} {fps:10.0f} {fps / ref:7.2f} {cpu:13.0f} {rss:8.0f} MiB"
                   + (f"   ({first['out']} avalanches)" if label.startswith("lateral") else ""))
         target = results["lateral.measure (defaults)"][0] / base
         print(f"\ntarget: lateral >= 0.3 x raw -> {'met' if target >= 0.3 else 'NOT met'} "

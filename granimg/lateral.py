@@ -505,21 +505,37 @@ class _Maps:
     noise threshold: 0 at each frame's static level (the median), 1 at ``median +
     k_sigma`` robust sigmas. Integer maps stay integer sums (exact, and several times
     faster than float32); the normalised map is only formed where it is needed
-    (:meth:`crop`).
+    (:meth:`crop`), and the levels and thresholds when first asked for (the single-frame
+    maps need them only in blocks that hold a footprint).
     """
 
     c: np.ndarray        # (n, ny, nx) uint16 or float32
     div: np.ndarray      # (n,) float64
-    lev: np.ndarray      # (n,) float64, map units
-    gap: np.ndarray      # (n,) float64, threshold - level, map units
+    st: int              # sampling step of the noise statistics
+    k_sigma: float
+    _noise: tuple[np.ndarray, np.ndarray] | None = field(default=None, init=False)
 
     @classmethod
     def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float) -> _Maps:
-        """The maps `c` with their levels and thresholds from every `st`-th pixel."""
-        med, mad = _median_mad_rows(_sample(c, st))
-        lev = med / div
-        gap = np.maximum(k_sigma * MAD_TO_SIGMA * mad / div, 0.5)
-        return cls(c, div, lev, gap)
+        """The maps `c`, their levels and thresholds from every `st`-th pixel."""
+        return cls(c, div, st, k_sigma)
+
+    @property
+    def lev(self) -> np.ndarray:
+        """(n,) float64: each map's static level (median) [map units]."""
+        return self._levels()[0]
+
+    @property
+    def gap(self) -> np.ndarray:
+        """(n,) float64: threshold - level [map units]."""
+        return self._levels()[1]
+
+    def _levels(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._noise is None:
+            med, mad = _median_mad_rows(_sample(self.c, self.st))
+            gap = np.maximum(self.k_sigma * MAD_TO_SIGMA * mad / self.div, 0.5)
+            self._noise = (med / self.div, gap)
+        return self._noise
 
     def above(self) -> np.ndarray:
         """(n, ny, nx) bool: above the noise threshold (normalised map > 1)."""
@@ -686,7 +702,7 @@ class _Detector:
                     for q in np.flatnonzero(ok):
                         cv2.add(total[q], tall[j[q]], dst=total[q])
                 fresh = False
-                samp[ok] += raw[j[ok]]
+                samp[ok] += raw[j[0] : j[-1] + 1] if ok.all() else raw[j[ok]]
                 top[ok] += sep[j[ok]]
                 bottom[ok] += sep_below[j[ok]]
                 count += ok
