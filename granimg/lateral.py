@@ -53,6 +53,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import cv2
+import dask
+import dask.threaded
 import numpy as np
 import xarray as xr
 from scipy import ndimage
@@ -332,9 +334,13 @@ def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[tuple[np.ndarray, n
 
 def _compute(x) -> np.ndarray:
     """The frames of a dask array; one block is read as a delayed object: no defensive
-    copy of the whole block (the frames are only read, never written)."""
+    copy of the whole block (the frames are only read, never written), and, under dask's
+    default threaded scheduler, in the calling thread (one task: the pool's threads would
+    only add hand-overs; the read-ahead thread is the parallelism)."""
     if x.npartitions == 1:
-        return np.asarray(x.to_delayed().ravel()[0].compute())
+        one = x.to_delayed().ravel()[0]
+        threaded = dask.base.get_scheduler(collections=[one]) is dask.threaded.get
+        return np.asarray(one.compute(scheduler="sync") if threaded else one.compute())
     return np.asarray(x.compute())
 
 
