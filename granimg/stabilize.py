@@ -8,19 +8,24 @@ the avalanche: the lateral stage then breaks an avalanche into pieces and loses 
 its area. This module measures the shift of every frame and moves the frames back.
 
 Measurement: the shift of frame ``F`` relative to a reference frame ``R`` (the first
-frame) is found by phase correlation of the frames binned 2 x 2 (:func:`cv2.phaseCorrelate`, Hanning window: the
-static majority of the field dominates the correlation peak, the moving avalanche does
-not), then refined by a Lucas–Kanade step at full resolution: ``F`` is resampled at the
-estimate (Keys' cubic convolution), and the least-squares translation of the residual
-``F(x + d) - R(x)`` on the reference's gradients is solved over the pixels that agree with
-the reference (residual within 3 robust sigmas: the moving grains are left out). On the
-synthetic generator's shaken footage (0.3 px rms) this recovers the shifts to 0.02-0.04 px
-rms under heavy noise.
+frame) is found by phase correlation of the frames binned 2 x 2 (Hanning window; the peak
+nearest no shift: the static field's, not the one an avalanche over much of the field
+makes at its own displacement), then refined by Lucas–Kanade steps at full resolution:
+``F`` is resampled at the estimate (separable Lanczos-4), and the least-squares
+translation of the residual ``F(x + d) - R(x)`` on the reference's spectral gradients is
+solved with Tukey's biweight at 3 robust sigmas (moving grains weigh nothing). On shaken
+synthetic footage (0.3 px rms) this recovers the shifts to 0.02-0.04 px rms under heavy
+noise; an avalanche that covers most of the field and creeps pulls the estimate (up to a
+few tenths of a pixel on the independent renderer's bead case).
+
+Correction: only the fast part of the shifts is undone (the shifts less their running
+median over 65 frames). Shake is fast; a drift of the camera is harmless to differences
+over a few frames, and the pull of a large avalanche on the estimate is slow.
 
 :func:`steadied` probes a few frames spread over the video first and returns the frames
-unchanged when they do not shake (rms below ``min_shake_px``), so steady footage costs
-nothing; shaken frames are resampled chunk by chunk (lazy, dask), at a few ms per 512 x
-512 frame.
+unchanged when they do not shake (frame-to-frame steps below ``min_shake_px``), so steady
+footage costs 48 alignments; shaken footage costs one pass to measure every frame's shift
+and then a resampling chunk by chunk (lazy, dask), a few ms per 512 x 512 frame in all.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import math
 
 import cv2
 import numpy as np
+import pandas as pd
 import xarray as xr
 
 from granimg._robust import MAD_TO_SIGMA
@@ -36,12 +42,17 @@ from granimg.errors import MeasurementError
 
 __all__ = ["frame_shifts", "steadied"]
 
-_LK_STEPS = 2
-"""Lucas–Kanade refinements after the phase correlation: from its ~0.1 px to the noise
-floor (0.02-0.04 px under heavy noise; a second step gains nothing there)."""
+_LK_STEPS = 3
+"""Lucas–Kanade refinements after the phase correlation (binned: ~0.2 px) down to the
+noise floor (0.02-0.04 px under heavy noise)."""
 
 _MARGIN = 8
 """Border [px] left out of the least squares (the resampling reflects at the edges)."""
+
+_SLOW_FRAMES = 65
+"""Frames of the running median that takes the slow part out of the shifts: it follows a
+drift or an avalanche's pull (linear over the window: exactly), and leaves of a fast shake
+1.25 / sqrt(65) = 0.16 of its rms."""
 
 _MAX_SHIFT_PX = 3.0
 """Largest shift [px] taken for camera shake; a larger estimate is a frame the static
@@ -57,25 +68,44 @@ class _Reference:
             raise MeasurementError(f"stabilize: frames of shape {r.shape} are too small to align "
                                    f"(need >= {4 * _MARGIN} px each way)")
         self.image = r
-        self.coarse = _half(r)
-        self.window = cv2.createHanningWindow(self.coarse.shape[::-1], cv2.CV_32F)
+        coarse = _half(r)
+        self.window = cv2.createHanningWindow(coarse.shape[::-1], cv2.CV_32F)
+        self.spectrum = np.fft.rfft2(coarse * self.window)
         m = _MARGIN
-        self.gx = (cv2.Sobel(r, cv2.CV_32F, 1, 0, ksize=3) / 8.0)[m:-m, m:-m]
-        self.gy = (cv2.Sobel(r, cv2.CV_32F, 0, 1, ksize=3) / 8.0)[m:-m, m:-m]
+        gy, gx = _gradients(r)
+        self.gx, self.gy = gx[m:-m, m:-m], gy[m:-m, m:-m]
 
-    def align(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The shift ``(dy, dx)`` [px] of `frame` and the frame resampled onto the reference."""
+    def _phase_peak(self, coarse: np.ndarray) -> np.ndarray:
+        """``(dx, dy)`` [coarse px] of the phase-correlation peak nearest no shift.
+
+        Only peaks within :data:`_MAX_SHIFT_PX` of zero are searched: the static field's
+        peak sits at the shake, a few tenths of a pixel, while an avalanche that covers
+        much of the field makes a second peak at its own displacement since the
+        reference frame, which grows as it runs.
+        """
+        cross = self.spectrum.conj() * np.fft.rfft2(coarse * self.window)
+        cross /= np.maximum(np.abs(cross), 1e-12)
+        corr = np.fft.irfft2(cross, s=coarse.shape)
+        r = int(math.ceil(_MAX_SHIFT_PX / 2.0)) + 1
+        near = np.roll(corr, (r, r), axis=(0, 1))[: 2 * r + 1, : 2 * r + 1]
+        iy, ix = np.unravel_index(int(np.argmax(near)), near.shape)
+        iy, ix = min(max(iy, 1), 2 * r - 1), min(max(ix, 1), 2 * r - 1)
+        c = near[iy - 1:iy + 2, ix - 1:ix + 2].astype(np.float64)
+        dy = _vertex(c[0, 1], c[1, 1], c[2, 1])
+        dx = _vertex(c[1, 0], c[1, 1], c[1, 2])
+        return np.array([ix - r + dx, iy - r + dy])
+
+    def shift(self, frame: np.ndarray) -> np.ndarray:
+        """The shift ``(dy, dx)`` [px] of `frame` relative to the reference; NaN when the
+        static field does not decide it (larger than :data:`_MAX_SHIFT_PX`)."""
         f = np.asarray(frame, dtype=np.float32)
-        (dx, dy), _ = cv2.phaseCorrelate(self.coarse, _half(f), self.window)
-        d = 2.0 * np.array([dx, dy], dtype=np.float64)
-        if not np.all(np.abs(d) <= _MAX_SHIFT_PX):
-            return np.zeros(2), f
+        d = 2.0 * self._phase_peak(_half(f))
         m = _MARGIN
         for _ in range(_LK_STEPS):
-            warped = _shifted(f, d)
-            r = (warped - self.image)[m:-m, m:-m]
+            r = (_shifted(f, d) - self.image)[m:-m, m:-m]
             s = max(MAD_TO_SIGMA * float(np.median(np.abs(r[::4, ::4]))), 1e-6)
-            w = (np.abs(r) <= 3.0 * s).astype(np.float32)
+            q = np.minimum(np.abs(r) / np.float32(3.0 * s), 1.0)
+            w = (1.0 - q * q) ** 2  # Tukey's biweight: moving grains weigh nothing
             wx, wy = w * self.gx, w * self.gy
             a = np.array([[np.vdot(wx, self.gx), np.vdot(wx, self.gy)],
                           [np.vdot(wx, self.gy), np.vdot(wy, self.gy)]], dtype=np.float64)
@@ -84,9 +114,32 @@ class _Reference:
                 break  # no texture to align on: keep the phase-correlation estimate
             d = d - np.linalg.solve(a, b)
         if not np.all(np.abs(d) <= _MAX_SHIFT_PX):
-            return np.zeros(2), f
-        warped = _shifted(f, d)
-        return d[::-1].copy(), warped
+            return np.full(2, np.nan)
+        return d[::-1].copy()
+
+
+def _gradients(f: np.ndarray, pad: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """d/dy and d/dx of `f` [counts px-1], spectrally (mirror-padded): exact up to the
+    sampling limit, where grain textures have much of their detail and finite
+    differences fall short (a Lucas–Kanade step on them converges slowly)."""
+    big = np.pad(f, pad, mode="reflect")
+    spec = np.fft.rfft2(big)
+    ky = 2j * np.pi * np.fft.fftfreq(big.shape[0])[:, None]
+    kx = 2j * np.pi * np.fft.rfftfreq(big.shape[1])[None, :]
+    if big.shape[1] % 2 == 0:
+        kx[:, -1] = 0.0  # the Nyquist column has no sign: no derivative there
+    if big.shape[0] % 2 == 0:
+        ky[big.shape[0] // 2] = 0.0
+    crop = (slice(pad, -pad), slice(pad, -pad))
+    gy = np.fft.irfft2(spec * ky, s=big.shape)[crop].astype(np.float32)
+    gx = np.fft.irfft2(spec * kx, s=big.shape)[crop].astype(np.float32)
+    return gy, gx
+
+
+def _vertex(left: float, centre: float, right: float) -> float:
+    """Offset of a parabola's vertex through three samples, clipped to half a sample."""
+    den = left - 2.0 * centre + right
+    return float(np.clip(0.5 * (left - right) / den, -0.5, 0.5)) if den < 0 else 0.0
 
 
 def _half(f: np.ndarray) -> np.ndarray:
@@ -96,15 +149,17 @@ def _half(f: np.ndarray) -> np.ndarray:
 
 
 def _shifted(f: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """``f`` (float32) sampled at ``x + d``, ``d = (dx, dy)`` [px]: Keys' cubic convolution.
+    """``f`` (float32) sampled at ``x + d``, ``d = (dx, dy)`` [px]: separable Lanczos-4.
 
-    A translation is separable: the fractional part is a 4-tap filter along each axis
-    (:func:`cv2.sepFilter2D`, reflected at the edges), the whole-pixel part a slice of the
-    reflected border (~5x faster than a bicubic :func:`cv2.warpAffine`).
+    A translation is separable: the fractional part is an 8-tap windowed-sinc filter
+    along each axis (:func:`cv2.sepFilter2D`, reflected at the edges), the whole-pixel part
+    a slice of the reflected border. Grain textures reach the sampling limit, where cubic
+    interpolation damps detail by an amount that depends on the fraction of a pixel (and
+    would itself look like change between frames); Lanczos-4 keeps it to ~1 %.
     """
     n = np.floor(d).astype(int)
     u = d - n
-    tmp = cv2.sepFilter2D(f, cv2.CV_32F, _keys(u[0]), _keys(u[1]), anchor=(1, 1),
+    tmp = cv2.sepFilter2D(f, cv2.CV_32F, _lanczos(u[0]), _lanczos(u[1]), anchor=(3, 3),
                           borderType=cv2.BORDER_REFLECT)
     if not n.any():
         return tmp
@@ -116,12 +171,11 @@ def _shifted(f: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(big[p + n[1]:p + n[1] + ny, p + n[0]:p + n[0] + nx])
 
 
-def _keys(u: float) -> np.ndarray:
-    """Taps at -1, 0, 1, 2 of Keys' cubic convolution kernel (a = -1/2) for sampling at ``u`` in [0, 1)."""
-    x = np.abs(np.array([-1.0, 0.0, 1.0, 2.0]) - u)
-    near = (1.5 * x - 2.5) * x * x + 1.0
-    far = ((-0.5 * x + 2.5) * x - 4.0) * x + 2.0
-    return np.where(x <= 1.0, near, far).astype(np.float32)
+def _lanczos(u: float, a: int = 4) -> np.ndarray:
+    """Taps at ``-a+1 .. a`` of the Lanczos-`a` kernel for sampling at ``u`` in [0, 1), summing to 1."""
+    x = np.arange(-a + 1, a + 1, dtype=np.float64) - u
+    w = np.sinc(x) * np.sinc(x / a)
+    return (w / w.sum()).astype(np.float32)
 
 
 def _check(frames: xr.DataArray) -> None:
@@ -146,7 +200,8 @@ def frame_shifts(frames: xr.DataArray, *, reference: np.ndarray | None = None) -
     -------
     DataArray, dims ("t", "axis")
         Shift [px] along ``y`` and ``x`` (coord ``axis``): frame ``t`` shows the scene
-        moved by this much relative to the reference.
+        moved by this much relative to the reference; NaN where the static field does
+        not decide it (an estimate beyond 3 px).
 
     Raises
     ------
@@ -155,28 +210,27 @@ def frame_shifts(frames: xr.DataArray, *, reference: np.ndarray | None = None) -
     """
     _check(frames)
     ref = _Reference(np.asarray(frames.isel(t=0).values) if reference is None else reference)
-    shifts = np.array([ref.align(np.asarray(frames.isel(t=k).values))[0]
-                       for k in range(frames.sizes["t"])])
+    shifts = np.concatenate([[ref.shift(f) for f in block] for block in _blocks(frames)])
     return xr.DataArray(shifts, dims=("t", "axis"),
                         coords={"t": frames["t"], "axis": ["y", "x"]}, name="shift",
                         attrs={"units": "px", "long_name": "whole-image shift relative to the reference"})
 
 
-def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.1, n_probe: int = 24) -> xr.DataArray:
+def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.05, n_probe: int = 48) -> xr.DataArray:
     """The frames with camera shake taken out, or the frames themselves when steady.
 
     Parameters
     ----------
     frames : DataArray, dims ("t", "y", "x")
         Footage, numpy- or dask-backed.
-    min_shake_px : float, default: 0.1
+    min_shake_px : float, default: 0.05
         Shake below which the frames are left alone: the rms [px] of the frame-to-frame
         steps of the shift (about their median in each run of probed frames) over
         `n_probe` frames spread over the video, over sqrt(2) (robust: 1.4826 MAD per
         axis; a few hundredths of a pixel is what the estimate itself scatters under
         heavy noise). Steps, not the shifts themselves: an avalanche covering most of the
         field can drag the estimate steadily, shake moves it at random.
-    n_probe : int, default: 24
+    n_probe : int, default: 48
         Frames probed for shake: runs of consecutive frames at four places spread over
         the video (four seeks in a compressed video, not one per frame).
 
@@ -202,8 +256,9 @@ def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.1, n_probe: int = 
     ref = _Reference(ref_frame)
     steps = []
     for run in _probe_runs(n, int(n_probe)):
-        shifts = np.array([ref.align(f)[0] for f in np.asarray(frames.isel(t=run).values)])
+        shifts = np.array([ref.shift(f) for f in np.asarray(frames.isel(t=run).values)])
         d = np.diff(shifts, axis=0)
+        d = d[np.isfinite(d).all(axis=1)]
         steps.append(d - np.median(d, axis=0) if len(d) else d)
     steps = np.concatenate(steps)
     # shake moves every frame against its neighbours, by random steps; an avalanche that
@@ -217,15 +272,29 @@ def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.1, n_probe: int = 
         out = frames.copy()
         out.attrs.update(shake_rms_px=rms, steadied=0)
         return out
-    dtype = frames.dtype
+    moves = _fast_part(frame_shifts(frames).values)
     data = frames.data
     if hasattr(data, "map_blocks"):
-        steady = data.map_blocks(_steady_block, ref=ref, dtype=dtype)
+        steady = data.map_blocks(_steady_block, moves=moves, dtype=frames.dtype)
     else:
-        steady = _steady_block(np.asarray(data), ref=ref)
+        steady = _steady_block(np.asarray(data), moves=moves, block_info={0: {"array-location": [(0, n)]}})
     out = frames.copy(data=steady)
     out.attrs.update(shake_rms_px=rms, steadied=1)
     return out
+
+
+def _fast_part(shifts: np.ndarray) -> np.ndarray:
+    """The shifts (n, 2) [px] less their running median over :data:`_SLOW_FRAMES` frames.
+
+    Shake is fast; what changes slowly is left alone: a drift of the camera (harmless to
+    differences over a few frames) and, above all, the pull of an avalanche that covers
+    much of the field on the estimate against the reference (its texture has moved since
+    the reference frame). Frames without an estimate (NaN) are not moved.
+    """
+    df = pd.DataFrame(shifts)
+    slow = df.rolling(_SLOW_FRAMES, center=True, min_periods=1).median().to_numpy()
+    fast = shifts - slow
+    return np.where(np.isfinite(fast), fast, 0.0)
 
 
 def _probe_runs(n: int, n_probe: int, n_runs: int = 4) -> list[slice]:
@@ -235,12 +304,24 @@ def _probe_runs(n: int, n_probe: int, n_runs: int = 4) -> list[slice]:
     return [slice(int(a), int(min(a + per, n))) for a in starts]
 
 
-def _steady_block(block: np.ndarray, *, ref: _Reference) -> np.ndarray:
-    """Every frame of a block resampled onto the reference, in the block's dtype."""
+def _blocks(frames: xr.DataArray):
+    """The frames as numpy blocks along t, dask chunk by dask chunk."""
+    data = frames.data
+    if hasattr(data, "blocks"):
+        for i in range(data.numblocks[0]):
+            yield np.asarray(data.blocks[i].compute())
+    else:
+        yield np.asarray(data)
+
+
+def _steady_block(block: np.ndarray, *, moves: np.ndarray, block_info=None) -> np.ndarray:
+    """Every frame of a block moved back by its shake, in the block's dtype."""
+    start = block_info[0]["array-location"][0][0] if block_info else 0
     out = np.empty(block.shape, dtype=block.dtype)
     info = np.iinfo(block.dtype) if np.issubdtype(block.dtype, np.integer) else None
     for k in range(block.shape[0]):
-        _, w = ref.align(block[k])
+        dy, dx = moves[start + k]
+        w = _shifted(np.asarray(block[k], dtype=np.float32), np.array([dx, dy]))
         if info is not None:
             np.clip(np.rint(w, out=w), info.min, info.max, out=w)
         out[k] = w

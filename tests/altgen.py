@@ -97,6 +97,10 @@ class Look:
         Read-noise sigma as a fraction of the signal range.
     downslope : {"+x", "-x", "+y", "-y"}
         Image axis and sign that point down-slope.
+    shake_px : float
+        Camera shake: every frame's image moved by an independent random shift with this
+        rms [px] along each axis (an exact band-limited shift, as the optics move the
+        image before the sensor samples it); 0 for none.
     """
 
     grain_px: float = 2.5
@@ -111,6 +115,7 @@ class Look:
     black: int = 0
     read_noise: float = 0.01
     downslope: Downslope = "+x"
+    shake_px: float = 0.0
 
 
 #: named looks; each departs from a clean "bright discs on a dark plane" renderer
@@ -128,6 +133,8 @@ LOOKS: dict[str, Look] = {
     # 12-bit counts in uint16 above a black level, down-slope along -y, shot noise
     "raw12": Look(bit_depth=12, black=240, downslope="-y", flow_gain=1.1, read_noise=0.015,
                   gradient=0.25),
+    # a shaking camera: white sub-pixel jitter of the whole image, with flicker
+    "shaken": Look(shake_px=0.3, flicker=0.02, flow_gain=1.05),
 }
 
 
@@ -363,6 +370,7 @@ def render_alt(
     span = (full - lk.black) / 2.2           # mean level ~ 0.45 of the range
     dtype = np.uint8 if lk.bit_depth == 8 else np.uint16
     counts = np.empty((n_frames, n_c, n_s), dtype=dtype)
+    shakes = np.zeros((n_frames, 2))  # (rows, columns) [px] of the rendered (canonical) frame
     for i in range(n_frames):
         acc = np.zeros((n_c, n_s), np.float32)
         for j in range(n_sub):
@@ -375,6 +383,9 @@ def render_alt(
         img = acc * np.float32(flick / n_sub) * illum
         if lk.blur_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), lk.blur_px)
+        if lk.shake_px > 0:
+            shakes[i] = g.normal(0.0, lk.shake_px, 2)
+            img = _shake(img, shakes[i])
         counts[i] = _camera(img, span=span, black=lk.black, full=full,
                             read_noise=lk.read_noise, rng=g)
     raw = _to_raw(counts, lk.downslope)
@@ -403,7 +414,19 @@ def render_alt(
                       downslope=lk.downslope)
     truth = _truth(avalanche, s_c0=s_c0, u_f=u_f, u_p=u_p, a=a, b=b, c0=c0, delta=delta,
                    n_s=n_s, n_c=n_c, n_frames=n_frames, fps=fps, mpp=m_per_px)
+    truth["shake_px"] = shakes  # across-slope, down-slope [px], frame by frame
     return frames, cal, truth
+
+
+def _shake(img: np.ndarray, shift: np.ndarray, pad: int = 16) -> np.ndarray:
+    """`img` moved by `shift` (rows, columns) [px]: Fourier shift of the mirror-padded image."""
+    big = np.pad(img, pad, mode="reflect")
+    spec = np.fft.rfft2(big)
+    ky = np.fft.fftfreq(big.shape[0])[:, None]
+    kx = np.fft.rfftfreq(big.shape[1])[None, :]
+    spec *= np.exp(-2j * np.pi * (ky * shift[0] + kx * shift[1]))
+    out = np.fft.irfft2(spec, s=big.shape)
+    return np.maximum(out[pad:-pad, pad:-pad], 0.0).astype(np.float32)  # no ringing below 0
 
 
 def _camera(img: np.ndarray, *, span: float, black: int, full: int, read_noise: float,

@@ -53,7 +53,7 @@ N_FRAMES = 260          # fronts at ~2.9 px/frame, a realistic 0.29 m/s at 0.1 m
 SEED = 20261213
 
 KINDS = ("sand", "beads")
-LOOK_NAMES = tuple(altgen.LOOKS)
+LOOK_NAMES = tuple(k for k in altgen.LOOKS if k != "shaken")  # stages alone; see the end
 SIZES = ("area_max", "length_max", "width_max")
 
 # --------------------------------------------------------------- known failures (xfail)
@@ -283,3 +283,28 @@ def test_analyze_end_to_end(kind):
     assert (float(one["u_p_over_u_f"]) > 1.0) == (kind == "sand")
     for name in SIZES:
         assert _rel(float(one[name]), truth[name]) < TOL_SIZE, name
+
+
+_SHAKE_XFAIL = (
+    "stabilize: this bead avalanche covers most of the field in the second half of the clip "
+    "and creeps ahead of its front; the creeping texture pulls the shift estimate (error "
+    "0.02-0.03 px rms in the first 120 frames, 0.12-0.28 px after), so the lateral stage "
+    "breaks the avalanche into 4 tracks and the space-time stage finds no front"
+)
+
+
+@pytest.mark.parametrize("kind", [
+    "sand", pytest.param("beads", marks=pytest.mark.xfail(strict=True, reason=_SHAKE_XFAIL))])
+def test_analyze_steadies_a_shaken_camera(kind):
+    # white sub-pixel shake (0.3 px rms each axis) with flicker: the stages alone break the
+    # avalanche into pieces; analyze finds the shake, steadies the frames and measures as
+    # on steady footage, to the same tolerances
+    raw, cal, truth = _render("shaken", kind)
+    res = granimg.analyze(raw, cal)
+    assert res.attrs["steadied"] == 1 and res.attrs["shake_rms_px"] > 0.2
+    assert res.sizes["avalanche"] == 1
+    one = res.isel(avalanche=0)
+    assert _rel(float(one["u_f"]), truth["u_f"]) < TOL_UF
+    assert _rel(float(one["u_p"]), truth["u_p"]) < TOL_UP
+    assert (float(one["u_p_over_u_f"]) > 1.0) == (kind == "sand")
+
