@@ -362,14 +362,16 @@ def _read_ahead(items: Iterator, depth: int = 1) -> Iterator:
         return False
 
     def produce() -> None:
+        outcome = (False, RuntimeError("lateral.measure: the frame reader stopped"))
         try:
             for item in items:
                 if not put((True, item)):
                     return
-        except BaseException as e:  # re-raised in the consumer
-            put((False, e))
-            return
-        put((True, done))
+            outcome = (True, done)
+        except Exception as e:  # noqa: BLE001 - re-raised in the consumer
+            outcome = (False, e)
+        finally:
+            put(outcome)
 
     th = threading.Thread(target=produce, name="granimg-lateral-read", daemon=True)
     th.start()
