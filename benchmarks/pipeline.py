@@ -59,18 +59,20 @@ _CHILD = textwrap.dedent(
             time.sleep(0.01)
     threading.Thread(target=sample, daemon=True).start()
     mode, video, experiment, out = sys.argv[1:5]
+    # the libraries are imported before the clock starts, in both modes (~1 s: as long as
+    # streaming thousands of cached frames)
+    import dask.array, xarray, granimg.io, granimg.campaign, granimg.pipeline  # noqa: F401
+    from granimg.io import open_frames
+    from granimg.campaign import analyze_file
     t0 = time.perf_counter()
     if mode == "bare":
-        from granimg.io import open_frames
         frames = open_frames(video)
         total = 0
         for block in frames.data.to_delayed().ravel():
             total += int(block.compute(scheduler="synchronous").sum(dtype="uint64"))
         n = frames.sizes["t"]
     else:
-        from granimg.campaign import analyze_file
         tab = analyze_file(video, experiment, out, figures=False)
-        from granimg.io import open_frames
         n = open_frames(video).sizes["t"]
     dt = time.perf_counter() - t0
     peak[0] = max(peak[0], me.memory_info().rss)

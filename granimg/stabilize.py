@@ -49,6 +49,9 @@ noise floor (0.02-0.04 px under heavy noise)."""
 _MARGIN = 8
 """Border [px] left out of the least squares (the resampling reflects at the edges)."""
 
+_PROBE_PX = 256
+"""Side [px] of the central crop the shake probe aligns."""
+
 _SLOW_FRAMES = 65
 """Frames of the running median that takes the slow part out of the shifts: it follows a
 drift or an avalanche's pull (linear over the window: exactly), and leaves of a fast shake
@@ -252,11 +255,15 @@ def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.05, n_probe: int =
     if int(n_probe) != n_probe or n_probe < 2:
         raise MeasurementError(f"stabilize: n_probe = {n_probe!r} must be an integer >= 2")
     n = frames.sizes["t"]
-    ref_frame = np.asarray(frames.isel(t=0).values)
-    ref = _Reference(ref_frame)
+    # the probe looks at the centre of the field (shake moves the whole image; 256 x 256
+    # px are plenty to see 0.05 px, at a quarter of a 512 x 512 frame's cost)
+    ny, nx = frames.sizes["y"], frames.sizes["x"]
+    cy, cx = max(0, (ny - _PROBE_PX) // 2), max(0, (nx - _PROBE_PX) // 2)
+    centre = (slice(cy, cy + _PROBE_PX), slice(cx, cx + _PROBE_PX))
+    ref = _Reference(np.asarray(frames.isel(t=0).values)[centre])
     steps = []
     for run in _probe_runs(n, int(n_probe)):
-        shifts = np.array([ref.shift(f) for f in np.asarray(frames.isel(t=run).values)])
+        shifts = np.array([ref.shift(f[centre]) for f in np.asarray(frames.isel(t=run).values)])
         d = np.diff(shifts, axis=0)
         d = d[np.isfinite(d).all(axis=1)]
         steps.append(d - np.median(d, axis=0) if len(d) else d)
