@@ -589,17 +589,24 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     # edge points. The edge is where the indicator last stays >= 85 % of the body's
     # level for 6 px running, scanning down-slope: grains thrown ahead of a sand front
     # make a sparse, fluctuating cloud below that level, streak edges inside the body
-    # are behind it
+    # are behind it. The body's level is its median, unless a higher statistic of the
+    # body gives a clearly straighter edge (:func:`_straightest_level`): a body whose
+    # moving texture is faint behind a dense leading edge (a low median) would otherwise
+    # put the edge in the cloud of thrown grains ahead of it
     sgn = 1.0 if b1 > 0 else -1.0
     a, b = a1, b1
     region = band
+    stat = None
     for _ in range(2):
         xi = sgn * (cols[None, :] - (a + b * tt)[:, None])
         body = region & (xi >= -max(30.0, 0.5 * length)) & (xi <= -5)
         if body.sum() < 16:
             return empty
-        level = 0.85 * float(np.median(ind[body]))
-        rows, xp = _dense_edge(ind, region, level, sgn)
+        if stat is None:
+            stat, level, (rows, xp) = _straightest_level(ind, region, body, sgn)
+        else:
+            level = 0.85 * _body_levels(ind, body)[stat]
+            rows, xp = _dense_edge(ind, region, level, sgn)
         if rows.size < 16:
             return empty
         a, b, _ = _robust_line(rows.astype(float), xp)
@@ -617,6 +624,52 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     np.maximum(ridge, 0.0, out=ridge)
     ridge *= region
     return rows.astype(float), xp, ridge, length, b
+
+
+def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
+    """Statistics of the indicator over the body behind the front (`body`, a mask):
+    its median, upper quartile and 90th percentile, and the median over frames of each
+    frame's largest value (the level of a dense leading edge however thin)."""
+    v = ind[body]
+    has = body.any(axis=1)
+    row_max = np.where(body[has], ind[has], -np.inf).max(axis=1)
+    q50, q75, q90 = np.percentile(v, [50, 75, 90])
+    return {"median": float(q50), "q75": float(q75), "q90": float(q90),
+            "row_max": float(_median(row_max))}
+
+
+def _straightest_level(ind: np.ndarray, region: np.ndarray, body: np.ndarray, sgn: float):
+    """The body statistic (:func:`_body_levels`) whose dense edge (:func:`_dense_edge`,
+    at 85 % of it) is the straightest line: the median unless another one's edge
+    scatters about its robust line by less than half as much (1.4826 MAD of the
+    residuals [px]) in at least half as many frames (a higher level can lose the
+    frames where the rough band around the front misses part of the dense edge; the
+    second pass, around the line of this edge, finds them again).
+
+    A front moves at one speed over a clip: its edge is a straight line in the plot, to
+    the grain-scale wander of a px or two. An edge set below the dense front (in the
+    cloud of grains thrown ahead of a sand front, whose arcs land tens of px ahead
+    and at random) wanders by tens of px; one set above the level of the body's moving
+    texture jumps between streaks inside it. Returns the statistic's name, the level
+    and the edge (rows, x [px])."""
+    levels = _body_levels(ind, body)
+    found = {}
+    for name, lv in levels.items():
+        if name != "median" and lv <= levels["median"] * (1.0 + 1e-6):
+            continue                 # the same edge as the median's
+        rows, xp = _dense_edge(ind, region, 0.85 * lv, sgn)
+        if rows.size < 16:
+            found[name] = (math.inf, rows, xp)
+            continue
+        a, b, _ = _robust_line(rows.astype(float), xp)
+        found[name] = (mad_sigma(xp - a - b * rows), rows, xp)
+    best = "median"
+    n0 = found["median"][1].size
+    for name, (s, rows, xp) in found.items():
+        if (name != "median" and rows.size >= max(16, 0.5 * n0)
+                and s < 0.5 * found[best][0]):
+            best = name
+    return best, 0.85 * levels[best], found[best][1:]
 
 
 def _dense_edge(ind: np.ndarray, region: np.ndarray, level: float, sgn: float):
@@ -1352,8 +1405,12 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
         cnt = rng.multinomial(cb.shape[0], np.full(cb.shape[0], 1.0 / cb.shape[0]), size=64)
         spread[ib] = np.std(peak(cnt @ cb, ratios, dlog)) if cb.shape[0] > 1 else np.inf
     # u_p: the fastest part of the profile ("right behind the front" in the paper: the
-    # plateau of surface speed), i.e. the bins within two standard errors of the fastest
-    top = int(np.argmax(np.where(np.isfinite(spread), prof, -np.inf))) if np.isfinite(spread).any() else int(np.argmax(prof))
+    # plateau of surface speed), i.e. the bins within two standard errors of the fastest.
+    # The fastest is the bin whose speed is highest at two standard errors below it: a
+    # bin of a few disagreeing windows (a large spread) that happens to peak highest
+    # would otherwise widen the tolerance to the whole profile, tail included
+    top = (int(np.argmax(np.where(np.isfinite(spread), prof - 2.0 * spread, -np.inf)))
+           if np.isfinite(spread).any() else int(np.argmax(prof)))
     tol = 2.0 * np.hypot(np.where(np.isfinite(spread), spread, 0.0), spread[top] if np.isfinite(spread[top]) else 0.0)
     plateau = bins[prof >= prof[top] - tol]
     sel = np.isin(xc, plateau)
