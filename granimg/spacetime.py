@@ -573,7 +573,12 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     tt = np.arange(nt, dtype=float)
     cols = np.arange(nx, dtype=float)
     half = max(12.0, 0.5 * length)
-    band = np.abs(cols[None, :] - (a1 + b1 * tt)[:, None]) <= half
+    # the rough line is the leading edge of all that moves, seen through windows up to
+    # 256 frames long: ahead of the dense front by the windows' look-ahead and the cloud
+    # of thrown grains, by up to ~half the avalanche's length; the band reaches a whole
+    # length behind it (half ahead)
+    d1 = (1.0 if b1 > 0 else -1.0) * (cols[None, :] - (a1 + b1 * tt)[:, None])
+    band = (d1 <= half) & (d1 >= -2.0 * half)
     band[: lag + max(3, lag)] = False                        # edges of the lag pairs
     band[nt - lag - max(3, lag):] = False
     on = np.flatnonzero(band.any(axis=1))
@@ -630,10 +635,9 @@ def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
     """Statistics of the indicator over the body behind the front (`body`, a mask):
     its median, upper quartile and 90th percentile, and the median over frames of each
     frame's largest value (the level of a dense leading edge however thin)."""
-    v = ind[body]
     has = body.any(axis=1)
     row_max = np.where(body[has], ind[has], -np.inf).max(axis=1)
-    q50, q75, q90 = np.percentile(v, [50, 75, 90])
+    q50, q75, q90 = np.percentile(ind[body], [50, 75, 90])
     return {"median": float(q50), "q75": float(q75), "q90": float(q90),
             "row_max": float(_median(row_max))}
 
