@@ -1632,33 +1632,63 @@ def _track_centrelines(tracks: xr.Dataset, frames: xr.DataArray) -> xr.Dataset:
     cy = np.asarray(tracks["centroid_y"].transpose("avalanche", "t").values, dtype=float).reshape(n, -1)
     width = (np.asarray(tracks["width"].transpose("avalanche", "t").values, dtype=float).reshape(n, -1)
              if "width" in tracks else np.full_like(area, np.nan))
-    rows = []
+    lead = _track_array(tracks, "x_max", n)
+    length = _track_array(tracks, "length", n)
+    rows, ends = [], []
     for i in range(n):
         on = np.isfinite(area[i]) & (area[i] > 0) & np.isfinite(cy[i])
         if not on.any():
             continue
         rows.append((ids[i], float(np.median(cy[i][on])), float(t[on].min()), float(t[on].max()),
                      float(np.nanmax(width[i][on])) if np.isfinite(width[i][on]).any() else math.nan))
-    return _centreline_dataset(_merge_pieces(rows, float(np.median(np.diff(t))) if t.size > 1 else 0.0))
+        first, last = np.flatnonzero(on)[[0, -1]]
+        ends.append((float(lead[i, first]), float(lead[i, last]),
+                     float(np.nanmax(length[i][on])) if np.isfinite(length[i][on]).any() else math.nan))
+    return _centreline_dataset(_merge_pieces(rows, float(np.median(np.diff(t))) if t.size > 1 else 0.0,
+                                             ends=ends))
 
 
-def _merge_pieces(rows: list[tuple], dt: float) -> list[tuple]:
-    """Join track pieces that are one avalanche: overlapping across the slope (centres
-    closer than half the wider footprint) and in time (or < 10 frames apart). A tracker
-    that loses an avalanche for a few frames would otherwise cut it into windows too
-    short to measure. The joined avalanche keeps the first piece's id."""
+def _track_array(tracks: xr.Dataset, name: str, n: int) -> np.ndarray:
+    """A (avalanche, t) variable of the tracks as floats; NaN when the tracks lack it."""
+    if name not in tracks:
+        return np.full((n, tracks.sizes.get("t", 1)), np.nan)
+    return np.asarray(tracks[name].transpose("avalanche", "t").values, dtype=float).reshape(n, -1)
+
+
+def _merge_pieces(rows: list[tuple], dt: float, *, ends: list[tuple] | None = None) -> list[tuple]:
+    """Join track pieces that are one avalanche. Pieces in the same lane (centres across
+    the slope closer than half the wider footprint) are joined when they overlap in time
+    or are < 10 frames apart, or, whatever the gap, when the later piece continues the
+    earlier one's front: its leading (down-slope) end when it appears is no more than
+    half the earlier piece's largest length behind where the earlier one's was when it
+    was lost (`ends`: per piece the leading end x_max [m] in its first and last frame and
+    its largest length [m]). A front only moves down-slope; the next avalanche down the
+    same lane enters the view from up-slope, far behind where the previous one left it.
+    A tracker that loses an avalanche under heavy noise would otherwise cut it into
+    windows too short to measure. The joined avalanche keeps the first piece's id."""
+    ends = ends if ends is not None else [(math.nan, math.nan, math.nan)] * len(rows)
     out: list[list] = []
-    for r in sorted(rows, key=lambda r: r[2]):
-        for g in out:
-            wmax = np.nanmax([g[4], r[4], 0.0])
-            if wmax > 0 and abs(g[1] - r[1]) < 0.5 * wmax and r[2] <= g[3] + 10 * dt:
-                span_g, span_r = g[3] - g[2], r[3] - r[2]
-                g[1] = (g[1] * span_g + r[1] * span_r) / max(span_g + span_r, 1e-300)
-                g[0], g[3], g[4] = min(g[0], r[0]), max(g[3], r[3]), wmax
-                break
+    for r, (lead0, lead1, ln) in sorted(zip(rows, ends), key=lambda p: p[0][2]):
+        lane = [g for g in out if np.nanmax([g[4], r[4], 0.0]) > 0
+                and abs(g[1] - r[1]) < 0.5 * np.nanmax([g[4], r[4], 0.0])]
+        # a piece near in time joins that avalanche; otherwise only the lane's latest
+        # avalanche can be continued (a later one down the lane supersedes it)
+        near = [g for g in lane if r[2] <= g[3] + 10 * dt]
+        if not near and lane:
+            g = max(lane, key=lambda g: g[3])
+            if all(np.isfinite([g[6], lead0, g[7]])) and lead0 >= g[6] - 0.5 * g[7]:
+                near = [g]                                 # the same front, further down
+        if near:
+            g = near[0]
+            span_g, span_r = g[3] - g[2], r[3] - r[2]
+            g[1] = (g[1] * span_g + r[1] * span_r) / max(span_g + span_r, 1e-300)
+            if r[3] > g[3] and np.isfinite(lead1):
+                g[6] = lead1
+            g[7] = np.nanmax([g[7], ln])
+            g[0], g[3], g[4] = min(g[0], r[0]), max(g[3], r[3]), np.nanmax([g[4], r[4], 0.0])
         else:
-            out.append(list(r))
-    return [tuple(g) for g in sorted(out, key=lambda g: g[0])]
+            out.append(list(r) + [lead0, lead1, ln])
+    return [tuple(g[:5]) for g in sorted(out, key=lambda g: g[0])]
 
 
 def _centreline_dataset(rows: list[tuple]) -> xr.Dataset:
@@ -1740,7 +1770,9 @@ def measure(
         [m], ``t_start``, ``t_end`` [s], the fitted front line ``front_x0`` [m] (at
         ``t = 0``) with slope ``u_f``; ``kymograph`` (avalanche, t, x) [counts], NaN
         outside each avalanche's time window; ``front_x`` (avalanche, t) [m], the
-        detected front points; the streak windows (avalanche, window): ``window_t`` [s],
+        detected front points; ``front_status`` (avalanche): ``"ok"``, or why u_f is
+        NaN (``"no front found"``, ``"window shorter than 16 frames"``); the streak
+        windows (avalanche, window): ``window_t`` [s],
         ``window_x`` [m], ``window_xi`` [m], ``window_u`` [m s-1], ``window_used``.
         With no avalanche the dim ``avalanche`` has length 0 and
         ``attrs["status"] == "no avalanche"``; no velocity is invented.
@@ -1874,9 +1906,12 @@ def _result(frames, lines, kymos, ys, windows, per) -> xr.Dataset:
     nwin = max([p.sizes["window"] for _, _, p in per if p is not None] + [0])
     win = {k: np.full((n, nwin), np.nan) for k in ("window_t", "window_x", "window_xi", "window_u")}
     used = np.zeros((n, nwin), bool)
+    status = []
     for i, (kymo, front, part) in enumerate(per):
         i0, i1 = windows[i]
         kym_rows.append((i0, i1, np.asarray(kymo.values, dtype=np.float32)))
+        status.append("window shorter than 16 frames" if front is None else
+                      "ok" if front.attrs.get("front_found") else "no front found")
         if front is not None and front.attrs.get("front_found"):
             for k in ("u_f", "u_f_low", "u_f_high", "u_f_fit", "front_x0"):
                 data[k][i] = float(front[k])
@@ -1898,6 +1933,8 @@ def _result(frames, lines, kymos, ys, windows, per) -> xr.Dataset:
     ds["kymograph"] = (("avalanche", "t", "x"), _padded(kym_rows, n, t.size, x.size),
                        _attrs(str(frames.attrs.get("units", "counts")), "space-time plot along the centreline"))
     ds["front_x"] = (("avalanche", "t"), front_x, _attrs("m", "detected front position"))
+    ds["front_status"] = ("avalanche", np.array(status, dtype=str).reshape(n),
+                          _attrs("1", "why u_f is or is not measured"))
     long = {"window_t": ("s", "streak window centre time"), "window_x": ("m", "streak window centre position"),
             "window_xi": ("m", "streak window distance behind the front"),
             "window_u": ("m s-1", "streak speed of the window")}

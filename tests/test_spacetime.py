@@ -224,6 +224,7 @@ _CASES = {
     "beads_heavy": ("beads", dict(n_frames=600, fps=500.0, noise="heavy", flicker=True,
                                   jitter=True)),
     "sand_2000fps_-y": ("sand", dict(n_frames=1200, fps=2000.0, downslope="-y")),
+    "beads_heavy_noise": ("beads", dict(n_frames=600, fps=500.0, noise="heavy")),
 }
 
 
@@ -355,3 +356,84 @@ def test_committed_fixture_cases_short_clips(fixtures_dir, material):
     assert lo - 0.01 * truth["u_f"] <= truth["u_f"] <= hi + 0.01 * truth["u_f"]
     # u_p behind the front averages many streaks: 3 % (measured -2.2 % beads, +0.2 % sand)
     assert float(res.u_p[0]) == pytest.approx(truth["u_p"], rel=0.03)
+
+
+# ------------------------------------------------------ robustness: cut clips, split tracks
+def test_passage_cut_by_the_end_of_the_clip(tmp_path):
+    # two sand avalanches down one lane; the clip ends 0.26 s after the second enters
+    # (its front crosses 130 px of the 256). The edge of its motion indicator must be
+    # the dense front, not the cloud of grains thrown ahead of it, which the body's
+    # median level (faint texture behind the front) let through: +14.6 % before. On 6
+    # seeds of this small, coarse footage (0.4 mm/px) the cut passage reads u_f -0.7 to
+    # +0.7 % (sd 0.4 %), the whole one -0.2 to +0.3 %: 1.5 % (> 3 sd) for both
+    from synthetic.long import write_passages
+
+    import granimg
+
+    info = write_passages("sand", tmp_path / "v.tif", n_frames=1100, period_s=0.8,
+                          m_per_px=4e-4, seed=7, shape=(64, 256))
+    (tmp_path / "e.toml").write_text(info["experiment_toml"])
+    exp = granimg.read_experiment(tmp_path / "e.toml")
+    frames = exp.calibration.apply(granimg.open_frames(tmp_path / "v.tif"))
+    res = st.measure(frames)
+    assert res.sizes["avalanche"] == 2            # one after the other: two avalanches
+    for i, p in enumerate(info["passages"]):
+        assert float(res.t_start[i]) == pytest.approx(p["t_start"], abs=0.03)
+        assert float(res.u_f[i]) == pytest.approx(p["u_f"], rel=0.015)
+        # u_p over the few streak windows of the cut passage: 2 % (measured -0.5 %)
+        assert float(res.u_p[i]) == pytest.approx(p["u_p"], rel=0.02)
+    assert list(res.front_status.values) == ["ok", "ok"]
+
+
+def _split_track(tracks: xr.Dataset, gaps: list[tuple[int, int]]) -> xr.Dataset:
+    """The first avalanche's track cut into pieces (one avalanche entry each) by blanking
+    the frame ranges `gaps`, as a tracker losing it under noise gives it."""
+    one = tracks.isel(avalanche=[0])
+    nt = one.sizes["t"]
+    edges = [0] + [g for gap in gaps for g in gap] + [nt]
+    pieces = []
+    for k, (i0, i1) in enumerate(zip(edges[::2], edges[1::2])):
+        keep = np.zeros(nt, bool)
+        keep[i0:i1] = True
+        piece = one.where(xr.DataArray(keep, dims="t", coords={"t": one.t}))
+        piece["area"] = piece["area"].fillna(0.0)
+        pieces.append(piece.assign_coords(avalanche_id=("avalanche", [k])))
+    return xr.concat(pieces, dim="avalanche")
+
+
+def test_track_split_in_time_is_one_avalanche(cases):
+    # heavy noise: a tracker that loses the avalanche for 20 and 40 frames (at 500 fps)
+    # hands over three pieces; they are one avalanche (same lane,
+    # each piece's front down-slope of where the previous one was lost), measured as one
+    # to the issue's 2 % / 3 % under heavy noise (the first piece alone read +11 %)
+    from granimg import lateral
+
+    case, frames = cases("beads_heavy_noise")
+    tracks = lateral.measure(frames)
+    tracks = tracks.isel(avalanche=[int(np.argmax(tracks["area_max"].values))])
+    on = np.flatnonzero(tracks["area"].isel(avalanche=0).values > 0)
+    a, b = on[0] + (on[-1] - on[0]) // 3, on[0] + 2 * (on[-1] - on[0]) // 3
+    split = _split_track(tracks, [(a, a + 20), (b, b + 40)])
+    lines = st.centreline(frames, tracks=split)
+    assert lines.sizes["avalanche"] == 1
+    res = st.measure(frames, tracks=split)
+    _check(res, 0, case.truth["avalanches"][0], tol_f=0.02, tol_p=0.03)
+
+
+def test_merge_pieces_keeps_passages_apart():
+    # rows (id, centre y, t_start, t_end, width) with the leading end x_max when each
+    # piece appears and was lost, and its largest length [m] (1000 fps)
+    dt = 1e-3
+    same_lane = [(0, 0.026, 0.10, 0.40, 0.03), (1, 0.026, 0.45, 0.70, 0.03)]
+    # continuing: piece 1 appears at 0.060 m, piece 0 was lost at 0.065 m
+    cont = st._merge_pieces(same_lane, dt, ends=[(0.01, 0.065, 0.04), (0.060, 0.10, 0.04)])
+    assert [r[0] for r in cont] == [0] and cont[0][3] == 0.70
+    # the next avalanche down the lane: enters up-slope (0.005 m) after the first left
+    # the view at its lower end (0.10 m)
+    apart = st._merge_pieces(same_lane, dt, ends=[(0.01, 0.10, 0.04), (0.005, 0.10, 0.04)])
+    assert [r[0] for r in apart] == [0, 1]
+    # side by side (centres 2 widths apart) never merge, whatever their fronts
+    side = [(0, 0.02, 0.10, 0.40, 0.01), (1, 0.04, 0.12, 0.42, 0.01)]
+    assert len(st._merge_pieces(side, dt, ends=[(0.01, 0.06, 0.04)] * 2)) == 2
+    # without leading ends (tracks lacking x_max): only pieces < 10 frames apart merge
+    assert len(st._merge_pieces(same_lane, dt)) == 2
