@@ -1076,7 +1076,9 @@ def front_speed(
     L of ~3 px of front travel, as a robust z-score saturated between 5 and 10 sigmas),
     averaged over the band's rows when `slab` is given (the fraction of the band that
     moves), and takes in every frame the dense edge of the moving body: where the
-    indicator last stays >= 85 % of the body's level for 6 px, scanning down-slope.
+    indicator last stays >= 85 % of the body's level for 6 px, scanning down-slope
+    (the level: the body's median, or a higher statistic of it whose edge is clearly
+    straighter, as a front at one speed is; see :func:`_straightest_level`).
     Grains thrown ahead of a sand front, the creeping zone ahead of beads and streak
     edges inside the body do not reach that. The slope of the edge is measured by the
     chosen line detector; the avalanche can move towards +x or -x.
@@ -1425,6 +1427,10 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     cf = coherence(fine, np.flatnonzero(sel))
     cf = cf / np.maximum(cf.sum(axis=1, keepdims=True), 1e-300)
     ratio = float(peak(cf.sum(axis=0), fine, dfl))
+    if not lo_r * math.exp(dlog) < ratio < hi_r * math.exp(-dlog):
+        # the coherence is largest at an end of the speeds searched: no streak peak (a
+        # clip cut before the body's streaks, or a wrong front), not a measurement
+        return None
     # bootstrap over time blocks (windows of one block overlap along xi: not independent)
     blocks = np.unique(block[sel])
     bsel = block[sel]
