@@ -29,6 +29,8 @@ converted to [m s-1] once at the end with the kymograph's uniform spacings.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -41,6 +43,9 @@ from granimg.errors import MeasurementError
 __all__ = ["centreline", "front_speed", "kymograph", "measure", "particle_speed"]
 
 FrontMethod = Literal["radon", "hough", "fit"]
+
+_THREADS = min(2, os.cpu_count() or 1)
+"""Avalanches of one video measured at once (:func:`measure`)."""
 
 _Z_THRESHOLD = 5.0
 """Motion threshold in robust standard deviations (1.4826 MAD) of the log temporal variance
@@ -1812,14 +1817,12 @@ def measure(
     bands = [band if band is not None else _default_band(frames, wd)
              for wd in lines["width"].values]
     windows = _time_windows(lines, t)
-    kymos = {}
-    per = []
-    for i in range(n):
-        # one avalanche's band over its own window at a time: memory is bounded by the
-        # longest avalanche, not by how many a long video holds
+
+    def one(i: int):
+        # one avalanche's band over its own window: memory is bounded by the longest
+        # avalanche (times the threads), not by how many a long video holds
         (kymo,), (slab,) = _kymographs(frames, [ys[i]], band=[bands[i]], slabs=True,
                                        windows=[windows[i]])
-        kymos[i] = kymo
         front = part = None
         if kymo.sizes["t"] >= 16:
             dt, dx = _check_kymo(kymo)
@@ -1829,7 +1832,16 @@ def measure(
             if front.attrs.get("front_found"):
                 part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
-        per.append((kymo, front, part))
+        return kymo, front, part
+
+    # avalanches are independent (each its own seeded bootstrap): measured two at a time
+    # (numpy, OpenCV and the band reads release the GIL), results in their order
+    if n > 1 and _THREADS > 1:
+        with ThreadPoolExecutor(max_workers=min(_THREADS, n)) as pool:
+            per = list(pool.map(one, range(n)))
+    else:
+        per = [one(i) for i in range(n)]
+    kymos = {i: kymo for i, (kymo, _, _) in enumerate(per)}
     if row is not None and tracks is None and not (per[0][1] is not None
                                                     and per[0][1].attrs.get("front_found")):
         return _empty_result(frames)  # a centreline but no front on it: no avalanche
