@@ -95,23 +95,27 @@ def test_shaken_footage_is_steadied(rng, lazy):
     assert after < 3.5
 
 
-def test_generator_shake_end_to_end(tmp_path):
+@pytest.mark.parametrize(("preset", "options"), [
+    ("sand", {"noise": "realistic", "n_frames": 600}),
+    ("beads", {"noise": "heavy", "flicker": True, "fps": 500.0, "n_frames": 600}),
+])
+def test_generator_shake_end_to_end(tmp_path, preset, options):
     # the synthetic camera shakes 0.3 px rms: the lateral stage used to break the
-    # avalanche into pieces (area -34 %, three tracks); steadied, one avalanche and the
-    # issue's speeds under noise and jitter (u_f 2 %, u_p 3 %)
+    # avalanche into pieces (sand area -34 %, three tracks; beads: no speed at all);
+    # steadied, one avalanche and the speeds under heavy noise, flicker and jitter
+    # (u_f 2 %, u_p 3 %; measured 0.0-0.2 % and 0.1-0.3 % over seeds 1-3)
     synthetic = pytest.importorskip("synthetic")
     from granimg.campaign import analyze_file
     from granimg.demo import case_files
 
-    case = synthetic.make_case("sand", seed=100, laser=False, noise="realistic", jitter=True,
-                               n_frames=600)
+    case = synthetic.make_case(preset, seed=100, laser=False, jitter=True, **options)
     files = case_files(synthetic.write_case(case, tmp_path / "case", format="tiff"))
     tab = analyze_file(files["frames"], files["experiment"], tmp_path / "out", figures=False)
     assert len(tab) == 1
     r = tab.iloc[0]
     assert r["u_f"] == pytest.approx(case.truth["u_f"], rel=0.02)
     assert r["u_p"] == pytest.approx(case.truth["u_p"], rel=0.03)
-    assert r["regime_observed"] == "shock"
+    assert r["regime_observed"] == ("shock" if preset == "sand" else "continuous")
     summary = (tmp_path / "out" / "summary.json").read_text()
     assert '"steadied": 1' in summary
 
