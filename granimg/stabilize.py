@@ -242,12 +242,13 @@ def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.05, n_probe: int =
     DataArray
         Same dims, coords and dtype (resampled values rounded to the input's integers),
         lazily computed chunk by chunk when the input is dask-backed. ``attrs`` gain
-        ``shake_rms_px`` (the probe's estimate) and ``steadied`` (1 when resampled).
+        ``shake_rms_px`` (the probe's estimate; NaN for fewer than 4 frames or frames under
+        32 px a side, which are left as they are) and ``steadied`` (1 when resampled).
 
     Raises
     ------
     MeasurementError
-        Not (t, y, x) frames, no frames, frames too small, or bad options.
+        Not (t, y, x) frames, no frames, or bad options.
     """
     _check(frames)
     if not (math.isfinite(min_shake_px) and min_shake_px >= 0):
@@ -255,6 +256,10 @@ def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.05, n_probe: int =
     if int(n_probe) != n_probe or n_probe < 2:
         raise MeasurementError(f"stabilize: n_probe = {n_probe!r} must be an integer >= 2")
     n = frames.sizes["t"]
+    if n < 4 or min(frames.sizes["y"], frames.sizes["x"]) < 4 * _MARGIN:
+        out = frames.copy()  # too few frames, or too small, to tell shake: left as they are
+        out.attrs.update(shake_rms_px=float("nan"), steadied=0)
+        return out
     # the probe looks at the centre of the field (shake moves the whole image; 256 x 256
     # px are plenty to see 0.05 px, at a quarter of a 512 x 512 frame's cost)
     ny, nx = frames.sizes["y"], frames.sizes["x"]

@@ -126,6 +126,11 @@ def test_bad_input(rng):
         stabilize.steadied(frames.transpose("y", "t", "x"))
     with pytest.raises(MeasurementError, match="too small to align"):
         stabilize.frame_shifts(frames.isel(y=slice(0, 20)))
+    # too small or too short to tell shake: left as they are, not an error
+    for few in (frames.isel(y=slice(0, 20)), frames.isel(t=slice(0, 2))):
+        out = stabilize.steadied(few)
+        assert out.attrs["steadied"] == 0 and np.isnan(out.attrs["shake_rms_px"])
+        np.testing.assert_array_equal(out.values, few.values)
     with pytest.raises(MeasurementError, match="min_shake_px"):
         stabilize.steadied(frames, min_shake_px=float("nan"))
     with pytest.raises(MeasurementError, match="no frames"):
