@@ -81,7 +81,8 @@ class _Reference:
     def _phase_peak(self, coarse: np.ndarray) -> np.ndarray:
         """``(dx, dy)`` [coarse px] of the phase-correlation peak nearest no shift.
 
-        Only peaks within :data:`_MAX_SHIFT_PX` of zero are searched: the static field's
+        Only peaks within a few pixels of zero (:data:`_MAX_SHIFT_PX`, rounded up to whole
+        coarse pixels, plus one) are searched: the static field's
         peak sits at the shake, a few tenths of a pixel, while an avalanche that covers
         much of the field makes a second peak at its own displacement since the
         reference frame, which grows as it runs.
