@@ -57,7 +57,9 @@ def run_granimg(n, limiter="mc"):
     return wall, ds.attrs["n_steps"], _l1(ds.h.values[-1], x, dx)
 
 
-def run_pyclaw(n):
+def _pyclaw_dam_break(n: int, h_left: float, h_right: float):
+    """PyClaw (Roe with entropy fix, MC limiter, Fortran) run on the dam break
+    ``h_left | h_right`` over [LO, HI] to T_END: (final q, cell centres, wall [s], steps)."""
     from clawpack import pyclaw, riemann
 
     solver = pyclaw.ClawSolver1D(riemann.shallow_roe_with_efix_1D)
@@ -69,7 +71,7 @@ def run_pyclaw(n):
     state = pyclaw.State(domain, 2)
     state.problem_data["grav"] = G
     xc = state.grid.x.centers
-    state.q[0, :] = np.where(xc < 0, 3.0, 1.0)
+    state.q[0, :] = np.where(xc < 0, h_left, h_right)
     state.q[1, :] = 0.0
     claw = pyclaw.Controller()
     claw.tfinal = T_END
@@ -80,9 +82,14 @@ def run_pyclaw(n):
     claw.keep_copy = True
     claw.verbosity = 0
     t0 = time.perf_counter()
-    claw.run()
-    wall = time.perf_counter() - t0
-    return wall, solver.status["numsteps"], _l1(claw.frames[-1].q[0], xc, (HI - LO) / n)
+    with np.errstate(all="ignore"):  # the dry bed makes Roe's speeds NaN
+        claw.run()
+    return claw.frames[-1].q, xc, time.perf_counter() - t0, solver.status["numsteps"]
+
+
+def run_pyclaw(n):
+    q, xc, wall, steps = _pyclaw_dam_break(n, 3.0, 1.0)
+    return wall, steps, _l1(q[0], xc, (HI - LO) / n)
 
 
 def dry_dam_break(n: int = 500) -> str:
@@ -94,29 +101,10 @@ def dry_dam_break(n: int = 500) -> str:
     ref = exact.ritter(x, T_END, h0=1.0, g=G).h.values
     out = f"  granimg: L1 = {np.abs(ds.h.values[-1] - ref).sum() * dx:.2e}, finite: {bool(np.isfinite(ds.h).all())}"
     try:
-        from clawpack import pyclaw, riemann
+        import clawpack  # noqa: F401
     except ImportError:
         return out + "; pyclaw not installed"
-    solver = pyclaw.ClawSolver1D(riemann.shallow_roe_with_efix_1D)
-    solver.limiters = pyclaw.limiters.tvd.MC
-    solver.bc_lower[0] = pyclaw.BC.extrap
-    solver.bc_upper[0] = pyclaw.BC.extrap
-    domain = pyclaw.Domain(pyclaw.Dimension(LO, HI, n, name="x"))
-    state = pyclaw.State(domain, 2)
-    state.problem_data["grav"] = G
-    state.q[0, :] = np.where(state.grid.x.centers < 0, 1.0, 0.0)
-    state.q[1, :] = 0.0
-    claw = pyclaw.Controller()
-    claw.tfinal = T_END
-    claw.num_output_times = 1
-    claw.solution = pyclaw.Solution(state, domain)
-    claw.solver = solver
-    claw.output_format = None
-    claw.keep_copy = True
-    claw.verbosity = 0
-    with np.errstate(all="ignore"):
-        claw.run()
-    q = claw.frames[-1].q
+    q, _, _, _ = _pyclaw_dam_break(n, 1.0, 0.0)
     return out + f"; pyclaw: {int(np.isnan(q).sum())} NaN values of {q.size}"
 
 
