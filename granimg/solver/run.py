@@ -193,10 +193,7 @@ def _sweep(
         res = _blocked(
             he[..., e], une[..., e], None if ute is None else ute[..., e], re[..., e], d, S
         )
-        dh[..., lo:hi] = res[0]
-        dm[..., lo:hi] = res[1]
-        if dn is not None:
-            dn[..., lo:hi] = res[2]
+        _put((dh, dm, dn), (Ellipsis, slice(lo, hi)), res)
     return dh, dm, dn
 
 
@@ -236,12 +233,15 @@ def _blocked(
             d,
             S,
         )
-        o = out if he.ndim == 1 else (out, slice(None))
-        dh[o] = res[0]
-        dm[o] = res[1]
-        if dn is not None:
-            dn[o] = res[2]
+        _put((dh, dm, dn), out if he.ndim == 1 else (out, slice(None)), res)
     return dh, dm, dn
+
+
+def _put(outs: tuple, where, parts: tuple) -> None:
+    """``out[where] = part`` for each output array that exists (tangential one: None in 1D)."""
+    for out, part in zip(outs, parts):
+        if out is not None:
+            out[where] = part
 
 
 def _sweep_core(
