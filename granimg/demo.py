@@ -147,5 +147,6 @@ def _side_by_side(table: pd.DataFrame) -> str:
             es = f"{e:+.1f}%" if isinstance(e, float) and math.isfinite(e) else ""
             line += f"  {_fmt(q, r['measured']):>{w_m}}{_fmt(q, r['truth']):>{w_t}}{es:>{w_e}}"
         lines.append(line)
-    lines.append("(sizes: truth is the region where grains move, which image differencing sees)")
+    lines.append("(sizes: truth is the region where grains move at all; image differencing misses "
+                 "the slowest, creeping tail, see docs/methods.md)")
     return "\n".join(lines)
