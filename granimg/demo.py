@@ -88,7 +88,8 @@ def run_demo(out: str | Path = "granimg-demo", *, quiet: bool = False, seed: int
     Parameters
     ----------
     out : path
-        Folder for the footage, the results and ``comparison.csv``.
+        Folder for the footage, the results and ``comparison.csv``; an earlier demo's
+        output there is replaced, any other non-empty folder is refused.
     quiet : bool
         Print nothing.
     seed : int
@@ -104,7 +105,7 @@ def run_demo(out: str | Path = "granimg-demo", *, quiet: bool = False, seed: int
     from granimg.campaign import analyze_file
     from granimg.output import atomic_path
 
-    out = Path(out)
+    out = _fresh(Path(out))
     parts = []
     for preset, material in (("sand", "sand"), ("beads", "glass beads")):
         t0 = time.perf_counter()
@@ -118,6 +119,7 @@ def run_demo(out: str | Path = "granimg-demo", *, quiet: bool = False, seed: int
             print(f"{material}: rendered and analysed in {time.perf_counter() - t0:.1f} s "
                   f"-> {out / preset / 'results'}")
     table = pd.concat(parts, ignore_index=True)
+    (out / _MARKER).write_text("written by granimg demo; rerunning the demo replaces this folder\n")
     with atomic_path(out / "comparison.csv") as tmp:
         table.to_csv(tmp, index=False, float_format="%.6g")
     if not quiet:
@@ -125,6 +127,25 @@ def run_demo(out: str | Path = "granimg-demo", *, quiet: bool = False, seed: int
         print(_side_by_side(table))
         print(f"\nfootage, results and figures in {out}/; comparison in {out / 'comparison.csv'}")
     return table
+
+
+_MARKER = ".granimg-demo"
+"""File that marks a folder as a finished demo's output (which a rerun may replace)."""
+
+
+def _fresh(out: Path) -> Path:
+    """`out`, emptied if it holds an earlier demo's output; an error if it holds anything else."""
+    import shutil
+
+    from granimg.errors import GranimgError
+
+    if out.exists() and any(out.iterdir()):
+        if not (out / _MARKER).is_file():
+            raise GranimgError(f"{out}: exists, is not empty and is not an earlier demo's "
+                               "output; choose another folder with --out")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def _side_by_side(table: pd.DataFrame) -> str:

@@ -211,3 +211,22 @@ def test_avalanches_in_sequence_down_one_lane(tmp_path):
         assert r["u_f"] == pytest.approx(p["u_f"], rel=0.01)
         assert r["u_p"] == pytest.approx(p["u_p"], rel=0.01)
         assert r["regime_observed"] == "shock"
+
+
+def test_demo_replaces_only_its_own_earlier_output(tmp_path):
+    # `granimg demo` twice in a row works: an earlier demo's folder (marked) is replaced;
+    # any other non-empty folder is refused with the folder named, and kept
+    from granimg.demo import _MARKER, _fresh
+    from granimg.errors import GranimgError
+
+    old = tmp_path / "granimg-demo"
+    (old / "sand").mkdir(parents=True)
+    (old / "sand" / "frames.tif").write_bytes(b"old")
+    (old / _MARKER).write_text("demo")
+    assert _fresh(old) == old and list(old.iterdir()) == []
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "data.csv").write_text("keep")
+    with pytest.raises(GranimgError, match=r"mine: exists, is not empty and is not an earlier demo"):
+        _fresh(other)
+    assert (other / "data.csv").read_text() == "keep"
