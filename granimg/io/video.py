@@ -109,20 +109,13 @@ def _index(path: Path) -> dict:
                 raise FootageError(f"{path}: no video stream in the container")
             stream = container.streams.video[0]
             info = _packet_index(container, stream)
+            if info is not None:
+                info.update(_stream_info(container, stream))
         if info is None:
             with av.open(str(path)) as container:
                 stream = container.streams.video[0]
                 info = _decoded_index(container, stream, path)
-        with av.open(str(path)) as container:
-            stream = container.streams.video[0]
-            rate = stream.average_rate or stream.guessed_rate or stream.base_rate
-            info.update(
-                rate=float(rate) if rate else None,
-                time_base=float(stream.time_base) if stream.time_base else None,
-                claimed=int(stream.frames or 0),
-                codec=stream.codec_context.name,
-                container=container.format.name,
-            )
+                info.update(_stream_info(container, stream))
     except FootageError:
         raise
     except _AV_ERRORS as exc:
@@ -134,6 +127,18 @@ def _index(path: Path) -> dict:
     if np.any(np.diff(info["pts"]) <= 0):
         raise FootageError(f"{path}: presentation time stamps are not increasing; cannot index frames")
     return info
+
+
+def _stream_info(container, stream) -> dict:
+    """Rates, time base, claimed frame count, codec and container of a read stream."""
+    rate = stream.average_rate or stream.guessed_rate or stream.base_rate
+    return {
+        "rate": float(rate) if rate else None,
+        "time_base": float(stream.time_base) if stream.time_base else None,
+        "claimed": int(stream.frames or 0),
+        "codec": stream.codec_context.name,
+        "container": container.format.name,
+    }
 
 
 def _packet_index(container, stream) -> dict | None:
