@@ -45,7 +45,6 @@ stays on the static layer.
 
 from __future__ import annotations
 
-import itertools
 import math
 import warnings
 
@@ -54,6 +53,7 @@ import xarray as xr
 from scipy import ndimage
 
 from granimg.calibration import LaserSetup
+from granimg._chunks import time_chunks
 from granimg._robust import MAD_TO_SIGMA, mad_sigma
 from granimg.errors import MeasurementError, NoLaserLineError
 
@@ -115,7 +115,7 @@ def line_centres(
     if not (np.isfinite(s) and s >= 0):
         raise MeasurementError(f"laser: smooth_px = {smooth_px!r} must be a finite number >= 0")
     pos = np.concatenate([_centres_block(np.asarray(b), s, float(smooth_y_px), k_sigma)
-                          for b in _chunks(frames)])
+                          for b in time_chunks(frames)])
     n_t = pos.shape[0]
     lost = ~np.isfinite(pos).any(axis=1)
     if n_t and lost.all():
@@ -506,17 +506,6 @@ def _check(frames: xr.DataArray, name: str) -> float:
     if not np.allclose(dx, dx[0], rtol=1e-6) or dx[0] <= 0:
         raise MeasurementError(f"{name}: x must be uniform and increasing (calibrated frames)")
     return float(dx[0])
-
-
-def _chunks(frames: xr.DataArray):
-    data = frames.data
-    chunks = getattr(data, "chunks", None)
-    if chunks is None:
-        yield np.asarray(data)
-        return
-    bounds = np.cumsum((0,) + tuple(chunks[0]))
-    for a, b in itertools.pairwise(bounds):
-        yield np.asarray(data[a:b].compute())
 
 
 def _fill_along(v: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from granimg._chunks import time_chunks
 from granimg._robust import MAD_TO_SIGMA
 from granimg.errors import MeasurementError
 
@@ -214,7 +215,7 @@ def frame_shifts(frames: xr.DataArray, *, reference: np.ndarray | None = None) -
     """
     _check(frames)
     ref = _Reference(np.asarray(frames.isel(t=0).values) if reference is None else reference)
-    shifts = np.concatenate([[ref.shift(f) for f in block] for block in _blocks(frames)])
+    shifts = np.concatenate([[ref.shift(f) for f in block] for block in time_chunks(frames)])
     return xr.DataArray(shifts, dims=("t", "axis"),
                         coords={"t": frames["t"], "axis": ["y", "x"]}, name="shift",
                         attrs={"units": "px", "long_name": "whole-image shift relative to the reference"})
@@ -315,16 +316,6 @@ def _probe_runs(n: int, n_probe: int, n_runs: int = 4) -> list[slice]:
     per = max(2, -(-n_probe // n_runs))
     starts = np.unique(np.linspace(0, max(n - per, 0), n_runs).round().astype(int))
     return [slice(int(a), int(min(a + per, n))) for a in starts]
-
-
-def _blocks(frames: xr.DataArray):
-    """The frames as numpy blocks along t, dask chunk by dask chunk."""
-    data = frames.data
-    if hasattr(data, "blocks"):
-        for i in range(data.numblocks[0]):
-            yield np.asarray(data.blocks[i].compute())
-    else:
-        yield np.asarray(data)
 
 
 def _steady_block(block: np.ndarray, *, moves: np.ndarray, block_info=None) -> np.ndarray:
