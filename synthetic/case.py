@@ -152,39 +152,47 @@ def _avalanches(
     factors = (1.0, 0.85, 1.15, 0.92, 1.08)
     avs = []
     for i in range(n):
-        s = factors[i % len(factors)]
-        hw = min(p.width / 2, 0.45 * lane)
-        edge = min(p.edge, 0.3 * hw)
-        w0, rate = hw, 0.0
-        if widening:
-            w0 = 0.7 * hw
-            rate = (1.0 / 0.7 - 1.0) / max(duration, 1e-9)
         x_f0 = 0.45 * down - 0.12 * down * (i % 3)
         if enter:
-            x_f0 = -p.u_f * s * (0.05 + 0.3 * i) * duration
-        avs.append(
-            Avalanche(
-                id=i,
-                material=p.material,
-                u_f=p.u_f * s,
-                u_p=p.u_p * s,
-                h_s=p.h_s,
-                dh=(p.h_m - p.h_s) * s,
-                x_f0=x_f0,
-                t0=0.0,
-                y_c=(i + 0.5) * lane,
-                half_width=w0,
-                edge=edge,
-                nose_lag=p.nose_lag * w0 / (p.width / 2),
-                length=min(p.length, 0.4 * down),
-                rise=p.rise,
-                window=p.window,
-                accel=p.accel,
-                widen_rate=rate,
-                throw_fraction=p.throw_fraction,
-            )
-        )
+            x_f0 = -p.u_f * factors[i % len(factors)] * (0.05 + 0.3 * i) * duration
+        avs.append(preset_avalanche(p, id=i, x_f0=x_f0, y_c=(i + 0.5) * lane, lane=lane,
+                                    down=down, scale=factors[i % len(factors)],
+                                    widening=widening, duration=duration))
     return avs
+
+
+def preset_avalanche(p: Preset, *, id: int, x_f0: float, y_c: float, lane: float, down: float,
+                     scale: float = 1.0, widening: bool = False,
+                     duration: float = 0.0) -> Avalanche:
+    """The preset's avalanche in a lane `lane` [m] wide centred at `y_c` [m], front at
+    `x_f0` [m] at t = 0, speeds and excess height times `scale`, in a `down` [m] long view;
+    with `widening`, its half-width grows by 1/0.7 over `duration` [s]."""
+    hw = min(p.width / 2, 0.45 * lane)
+    edge = min(p.edge, 0.3 * hw)
+    w0, rate = hw, 0.0
+    if widening:
+        w0 = 0.7 * hw
+        rate = (1.0 / 0.7 - 1.0) / max(duration, 1e-9)
+    return Avalanche(
+        id=id,
+        material=p.material,
+        u_f=p.u_f * scale,
+        u_p=p.u_p * scale,
+        h_s=p.h_s,
+        dh=(p.h_m - p.h_s) * scale,
+        x_f0=x_f0,
+        t0=0.0,
+        y_c=y_c,
+        half_width=w0,
+        edge=edge,
+        nose_lag=p.nose_lag * w0 / (p.width / 2),
+        length=min(p.length, 0.4 * down),
+        rise=p.rise,
+        window=p.window,
+        accel=p.accel,
+        widen_rate=rate,
+        throw_fraction=p.throw_fraction,
+    )
 
 
 def _solver_avalanches(

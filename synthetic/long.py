@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from synthetic.camera import Sensor, camera_model, flicker_series
-from synthetic.case import _toml
+from synthetic.case import _toml, preset_avalanche
 from synthetic.presets import Preset, SyntheticError, get_preset
 from synthetic.render import MARGIN, TopView
 from synthetic.scene import Avalanche
@@ -33,18 +33,8 @@ __all__ = ["write_passages"]
 def _passages(p: Preset, *, n: int, period: float, across: float, down: float,
               lead: float) -> list[Avalanche]:
     """`n` avalanches on the lane's centre; avalanche i's front enters at ``lead + i period``."""
-    hw = min(p.width / 2, 0.45 * across)
-    edge = min(p.edge, 0.3 * hw)
-    return [
-        Avalanche(
-            id=i, material=p.material, u_f=p.u_f, u_p=p.u_p, h_s=p.h_s, dh=p.h_m - p.h_s,
-            x_f0=-p.u_f * (lead + i * period), t0=0.0, y_c=0.5 * across, half_width=hw,
-            edge=edge, nose_lag=p.nose_lag * hw / (p.width / 2),
-            length=min(p.length, 0.4 * down), rise=p.rise, window=p.window, accel=p.accel,
-            widen_rate=0.0, throw_fraction=p.throw_fraction,
-        )
-        for i in range(n)
-    ]
+    return [preset_avalanche(p, id=i, x_f0=-p.u_f * (lead + i * period), y_c=0.5 * across,
+                             lane=across, down=down) for i in range(n)]
 
 
 def write_passages(
