@@ -3,8 +3,11 @@
 1. Wet dam break h = 3 | 1 on [-5, 5] m, g = 1, t = 2 (Stoker's exact solution), N = 500 ..
    16000 cells, side by side with PyClaw (classic Lax-Wendroff-LeVeque, Roe solver with
    entropy fix, MC limiter, Fortran kernels, CFL 0.9) in the same run: wall time, steps,
-   cell-steps per second, and the L1 error of h against the exact solution.  granimg's step
-   is SSP-RK2 (two flux evaluations) at CFL 0.45, so it takes about twice PyClaw's steps.
+   cell-steps per second, and the L1 error of h against the exact solution.  granimg's
+   default step is MUSCL-Hancock (one flux evaluation, Roe/HLL, compiled by numba) at CFL
+   0.9, as many steps as PyClaw; its numpy SSP-RK2 scheme (two flux evaluations at CFL
+   0.45) is shown beside it.  The compiled kernels are built (or loaded from numba's
+   on-disk cache) before the clock starts; that one-off time is printed.
 2. granimg's 2-D solver on 512 x 128 cells (a frictionless column collapse): cell-steps/s.
 3. Wall time of a 2 s sand avalanche on a 0.5 m x 0.1 m plane at 1 mm cells.
 
@@ -40,7 +43,7 @@ def _l1(h, x, dx):
     return float(np.abs(h - ref).sum() * dx)
 
 
-def run_granimg(n, limiter="mc"):
+def run_granimg(n, limiter="mc", scheme="hancock"):
     x, dx = _cells(n)
     t0 = time.perf_counter()
     ds = simulate(
@@ -52,6 +55,7 @@ def run_granimg(n, limiter="mc"):
         t_end=T_END,
         n_out=2,
         limiter=limiter,
+        scheme=scheme,
     )
     wall = time.perf_counter() - t0
     return wall, ds.attrs["n_steps"], _l1(ds.h.values[-1], x, dx)
@@ -125,11 +129,16 @@ def main() -> None:
         base_name, base = "pyclaw", run_pyclaw
     except ImportError:
         base_name, base = "granimg first order", lambda n: run_granimg(n, limiter="none")
+    import numba
+
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
-        f"numpy {np.__version__}"
+        f"numpy {np.__version__}, numba {numba.__version__}"
     )
-    print(f"\n1. wet dam break 3|1, g = 1, t = 2: granimg (MUSCL-HLL, SSP-RK2) vs {base_name}")
+    t0 = time.perf_counter()
+    run_granimg(50)
+    print(f"compiled kernels built or loaded in {time.perf_counter() - t0:.2f} s (once per process)")
+    print(f"\n1. wet dam break 3|1, g = 1, t = 2: granimg (MUSCL-Hancock, Roe/HLL) vs {base_name}")
     print(
         f"{'N':>6} | {'granimg s':>9} {'steps':>6} {'Mcs/s':>6} {'L1':>9} | "
         f"{base_name[:9]:>9} {'steps':>6} {'Mcs/s':>6} {'L1':>9} | {'time ratio':>10} {'L1 ratio':>8}"
@@ -148,6 +157,10 @@ def main() -> None:
         "  time ratio = granimg wall / baseline wall for the whole run (< 1: granimg faster);"
         " Mcs/s = million cell-steps per second"
     )
+    print("\n1a. the same with granimg's numpy SSP-RK2 scheme (scheme='ssp-rk2', CFL 0.45)")
+    for n in sizes[:3]:
+        w1, s1, e1 = median_run(lambda n: run_granimg(n, scheme="ssp-rk2"), n, 3)
+        print(f"{n:>6} | {w1:9.3f} {s1:6d} {n * s1 / w1 / 1e6:6.2f} {e1:9.2e}")
 
     print(f"\n1b. dry dam break 1 | 0 (exactly zero depth), N = 500, t = 2:\n{dry_dam_break()}")
 

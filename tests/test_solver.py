@@ -49,13 +49,18 @@ def _order(ns, errs) -> float:
 # ------------------------------------------------------------------------------------------
 
 
-def test_ritter_dry_dam_break_converges_at_first_order():
+SCHEMES = ["hancock", "ssp-rk2"]
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_ritter_dry_dam_break_converges_at_first_order(scheme):
     ns = [100, 200, 400]
     errs = []
     for n in ns:
         x = _cells(n, -10.0, 10.0)
         ds = simulate(
-            np.where(x < 0, 1.0, 0.0), x=x, theta_deg=0.0, alpha=1.0, g=1.0, t_end=2.0, n_out=2
+            np.where(x < 0, 1.0, 0.0), x=x, theta_deg=0.0, alpha=1.0, g=1.0, t_end=2.0, n_out=2,
+            scheme=scheme,
         )
         ref = exact.ritter(x, 2.0, h0=1.0, g=1.0)
         errs.append(_l1(ds.h.isel(t=-1), ref.h, 20.0 / n))
@@ -70,19 +75,97 @@ def test_ritter_dry_dam_break_converges_at_first_order():
     assert errs[-1] < 0.004 * 10.0
 
 
-def test_stoker_wet_dam_break_converges_at_first_order():
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_stoker_wet_dam_break_converges_at_first_order(scheme):
     ns = [100, 200, 400]
     errs = []
     for n in ns:
         x = _cells(n, -10.0, 10.0)
         ds = simulate(
-            np.where(x < 0, 3.0, 1.0), x=x, theta_deg=0.0, alpha=1.0, g=1.0, t_end=2.0, n_out=2
+            np.where(x < 0, 3.0, 1.0), x=x, theta_deg=0.0, alpha=1.0, g=1.0, t_end=2.0, n_out=2,
+            scheme=scheme,
         )
         ref = exact.stoker(x, 2.0, h_left=3.0, h_right=1.0, g=1.0)
         errs.append(_l1(ds.h.isel(t=-1), ref.h, 20.0 / n))
     p = _order(ns, errs)
     # a shock smeared over a fixed number of cells gives an O(dx) L1 error: expect ~1
     assert 0.85 < p < 1.6, (p, errs)
+
+
+def test_hancock_is_more_accurate_than_ssp_rk2_on_the_wet_dam_break():
+    # Stoker's exact solution, 500 cells (the benchmark's smallest grid): MUSCL-Hancock with
+    # Roe fluxes at CFL 0.9 smears the shock and the rarefaction's corners less than
+    # MUSCL-HLL-SSP-RK2 at CFL 0.45 (measured 1.25e-2 against 1.96e-2; PyClaw's classic
+    # Roe scheme 1.44e-2): demand a 25 % smaller error, and half the steps
+    x = _cells(500, -5.0, 5.0)
+    ref = exact.stoker(x, 2.0, h_left=3.0, h_right=1.0, g=1.0).h
+    runs = {
+        sc: simulate(np.where(x < 0, 3.0, 1.0), x=x, theta_deg=0.0, alpha=1.0, g=1.0, t_end=2.0,
+                     n_out=2, scheme=sc)
+        for sc in SCHEMES
+    }
+    err = {sc: _l1(ds.h.isel(t=-1), ref, 10.0 / 500) for sc, ds in runs.items()}
+    assert err["hancock"] < 0.75 * err["ssp-rk2"], err
+    assert runs["hancock"].attrs["n_steps"] < 0.55 * runs["ssp-rk2"].attrs["n_steps"]
+    assert runs["hancock"].attrs["n_fallback_steps"] == 0
+
+
+def test_hancock_converges_at_second_order_on_a_smooth_wave():
+    # a smooth periodic hump (alpha = 4/3, K = 1) before any shock forms: against a run at
+    # 1600 cells averaged onto each grid, the L1 error falls at ~2nd order (MC clips the
+    # extrema a little: demand > 1.7; a first-order step would give ~1)
+    def run(n):
+        x = _cells(n, 0.0, 1.0)
+        h0 = 1e-2 * (1.0 + 0.2 * np.sin(2 * np.pi * x))
+        u0 = 0.05 * np.cos(2 * np.pi * x)
+        return simulate(h0, x=x, u0=u0, theta_deg=0.0, alpha=4 / 3, t_end=0.1, n_out=2,
+                        boundary="periodic").h.values[-1]
+
+    fine = run(1600)
+    ns = [50, 100, 200]
+    errs = [float(np.abs(run(n) - fine.reshape(n, -1).mean(axis=1)).mean()) for n in ns]
+    assert _order(ns, errs) > 1.7, errs
+
+
+def test_hancock_keeps_depths_positive_where_two_rarefactions_empty_the_middle():
+    # h = 1, u = -/+ 6 (g = 1): the two rarefactions empty the middle (a vacuum forms for
+    # |u| > 2 sqrt(g h)); depths stay >= 0, mass is conserved to round-off and the solution
+    # keeps its mirror symmetry to round-off
+    x = _cells(400, -10.0, 10.0)
+    ds = simulate(np.ones(400), x=x, u0=np.where(x < 0, -6.0, 6.0), theta_deg=0.0, alpha=1.0,
+                  g=1.0, t_end=1.5, n_out=4, boundary="wall")
+    h = ds.h.values
+    assert np.all(h >= 0.0) and np.all(np.isfinite(ds.u.values))
+    assert float(h[-1, 195:205].max()) < 5e-3  # the middle is (nearly) empty
+    v = ds.volume.values
+    assert np.all(np.abs(v - v[0]) < 1e-12 * v[0])
+    np.testing.assert_allclose(h[-1], h[-1, ::-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ds.u.values[-1], -ds.u.values[-1, ::-1], rtol=0, atol=1e-12)
+
+
+def test_a_step_that_would_go_negative_is_redone_with_ssp_rk2(monkeypatch):
+    # the compiled step reports the most negative depth it produced; below -h_dry the step
+    # is thrown away and redone with SSP-RK2 sub-steps (positivity-preserving): force that
+    # report on the 3rd step and check the run stays conservative and counts it
+    from granimg.solver import run
+
+    real = run.hk.step
+    calls = {"n": 0}
+
+    def step(*a, **kw):
+        worst, rate, h_max = real(*a, **kw)
+        calls["n"] += 1
+        return (-1.0 if calls["n"] == 3 else worst), rate, h_max
+
+    monkeypatch.setattr(run.hk, "step", step)
+    x = _cells(200, -5.0, 5.0)
+    ds = simulate(np.where(x < 0, 3.0, 1.0), x=x, theta_deg=0.0, alpha=1.0, g=1.0, t_end=0.5,
+                  n_out=2, boundary="wall")
+    assert ds.attrs["n_fallback_steps"] == 1
+    v = ds.volume.values
+    assert abs(v[-1] - v[0]) < 1e-12 * v[0] and np.all(ds.h.values >= 0.0)
+    ref = exact.stoker(x, 0.5, h_left=3.0, h_right=1.0, g=1.0).h
+    assert _l1(ds.h.isel(t=-1), ref, 10.0 / 200) < 0.05  # still the dam break
 
 
 def test_stoker_middle_state_satisfies_rankine_hugoniot():
@@ -128,8 +211,9 @@ def test_mangeney_frictional_dam_break_front_and_profile():
 # ------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("scheme", SCHEMES)
 @pytest.mark.parametrize("boundary", ["periodic", "wall"])
-def test_mass_conserved_to_round_off_1d(boundary, rng):
+def test_mass_conserved_to_round_off_1d(boundary, scheme, rng):
     x = _cells(150, 0.0, 0.3)
     h0 = 2e-3 + 3e-3 * rng.random(150) * (rng.random(150) > 0.5)
     ds = simulate(
@@ -140,6 +224,7 @@ def test_mass_conserved_to_round_off_1d(boundary, rng):
         t_end=0.3,
         n_out=4,
         boundary=boundary,
+        scheme=scheme,
     )
     v = ds.volume.values
     # round-off: ~1e-16 per cell-step, over ~1e2 steps and 150 cells
@@ -147,7 +232,8 @@ def test_mass_conserved_to_round_off_1d(boundary, rng):
     assert float(ds.u.isel(t=-1).pipe(np.abs).max()) > 0.0  # it did move
 
 
-def test_mass_conserved_and_dry_zero_depth_2d(rng):
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_mass_conserved_and_dry_zero_depth_2d(scheme, rng):
     x = _cells(60, 0.0, 0.3)
     y = _cells(40, 0.0, 0.2)
     X, Y = np.meshgrid(x, y)
@@ -162,6 +248,7 @@ def test_mass_conserved_and_dry_zero_depth_2d(rng):
         n_out=4,
         boundary="wall",
         boundary_y="wall",
+        scheme=scheme,
     )
     v = ds.volume.values
     assert np.all(np.abs(v - v[0]) < 1e-12 * v[0])  # round-off, as in 1D
@@ -172,7 +259,8 @@ def test_mass_conserved_and_dry_zero_depth_2d(rng):
     assert float(ds.x_front.isel(t=-1)) > float(ds.x_front.isel(t=0))  # the pile spread down
 
 
-def test_steady_uniform_flow_stays_steady():
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_steady_uniform_flow_stays_steady(scheme):
     r = Rheology.preset("glass_beads")
     th = 24.3
     Fr = 0.5
@@ -188,6 +276,7 @@ def test_steady_uniform_flow_stays_steady():
         t_end=1.0,
         n_out=3,
         boundary="periodic",
+        scheme=scheme,
     )
     # mu(h, Fr) = tan(theta) is an exact fixed point of the scheme: only round-off remains
     assert np.allclose(ds.h.values, h, rtol=1e-12, atol=0)
@@ -244,6 +333,7 @@ def test_2d_transpose_symmetry_on_flat_plane():
 
 
 def test_blocked_flux_computation_equals_whole_grid(monkeypatch):
+    # the numpy SSP-RK2 scheme's cache-sized blocks (the compiled Hancock step has none)
     from granimg.solver import run
 
     r = Rheology.preset("sand")
@@ -251,7 +341,8 @@ def test_blocked_flux_computation_equals_whole_grid(monkeypatch):
     y = _cells(9, 0.0, 0.018)
     X, Y = np.meshgrid(x, y)
     h2 = 1.5e-3 + 3e-3 * np.exp(-((X - 0.03) ** 2 + (Y - 0.009) ** 2) / 2e-4)
-    kw = {"x": x, "rheology": r, "theta_deg": 36.8, "t_end": 0.1, "n_out": 2, "viscosity": 1e-4}
+    kw = {"x": x, "rheology": r, "theta_deg": 36.8, "t_end": 0.1, "n_out": 2, "viscosity": 1e-4,
+          "scheme": "ssp-rk2"}
     whole1 = simulate(h2[4], **kw)
     whole2 = simulate(h2, y=y, **kw)
     monkeypatch.setattr(run, "_BLOCK", 16)  # 1D: 5 overlapping slices; 2D: 1-row blocks
@@ -264,6 +355,7 @@ def test_blocked_flux_computation_equals_whole_grid(monkeypatch):
 
 @pytest.mark.parametrize("two_d", [False, True])
 def test_moving_window_equals_whole_grid(monkeypatch, two_d):
+    # the numpy SSP-RK2 scheme's window of moving cells (the compiled Hancock step has none)
     from granimg.solver import run
 
     r = Rheology.preset("glass_beads")
@@ -278,6 +370,7 @@ def test_moving_window_equals_whole_grid(monkeypatch, two_d):
         "n_out": 4,
         "hump_length": 0.03,
         "viscosity": 2e-4,
+        "scheme": "ssp-rk2",
     }
     if two_d:
         kw.update(width=0.012, hump_width=0.006)
@@ -659,7 +752,9 @@ def test_avalanche_on_layer_checks_the_layer_and_writes_netcdf(tmp_path):
         ({"K": 0.0}, "K = 0.0: must be > 0"),
         ({"t_end": -1.0}, "t_end = -1.0: must be > 0"),
         ({"n_out": 1}, "n_out = 1: expected an integer >= 2"),
-        ({"cfl": 0.9}, "cfl = 0.9: must be <= 0.5"),
+        ({"cfl": 1.2}, "cfl = 1.2: must be <= 1.0"),
+        ({"cfl": 0.9, "scheme": "ssp-rk2"}, "cfl = 0.9: must be <= 0.5"),
+        ({"scheme": "rk4"}, "scheme = 'rk4': expected 'hancock' or 'ssp-rk2'"),
         ({"boundary": "open"}, "boundary = 'open': expected one of"),
         ({"boundary": ("periodic", "wall")}, "periodic must apply to both ends"),
         ({"friction": 0.3, "rheology": Rheology.preset("sand")}, "give rheology or friction"),
@@ -705,3 +800,47 @@ def test_exact_solutions_reject_bad_input():
         SolverError, match=r"alpha = 2.5: the profile shape factor must be in \[1, 2\)"
     ):
         profile_factor(2.5)
+
+
+def test_face_fluxes_are_consistent_with_the_physical_flux(rng):
+    # equal states on both sides of a face: every numerical flux is the physical flux
+    # (h u, alpha h u^2 + k h^2/2, alpha h u v) to round-off, for HLL and for the Roe flux
+    # of the Hancock step (dry and thin faces included: alpha relaxes below 2 h_alpha)
+    from granimg.solver import _hancock as hk
+    from granimg.solver import fluxes as fx
+
+    h = np.concatenate([rng.uniform(1e-3, 1e-2, 50), [0.0, 1e-5, 2e-5]])
+    u = rng.uniform(-0.5, 0.5, h.size) * (h > 0)
+    v = rng.uniform(-0.5, 0.5, h.size) * (h > 0)
+    alpha, k, h_alpha = 4 / 3, 9.81 * 0.8, 5e-5
+    a = np.array([hk._alpha_eff(x, alpha, h_alpha)[0] for x in h])
+    want = (h * u, a * h * u * u + 0.5 * k * h * h, a * h * u * v)
+    got_hll = fx.hll_flux(h, u, h, u, alpha=alpha, k=k, vL=v, vR=v, h_alpha=h_alpha)
+    got_roe = np.array([hk._face_flux.py_func(*s, *s, alpha, k, h_alpha, 1e-12)
+                        for s in zip(h, u, v)]).T
+    for got in (got_hll, got_roe):
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-18)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 4.0 / 3.0])
+def test_roe_flux_holds_a_stationary_shock_exactly(alpha):
+    # a stationary shock hL < hR with the same mass flux m on both sides, m^2 = k (hL + hR)
+    # hL hR / (2 alpha) (Rankine-Hugoniot with zero speed): Roe's linearisation has the
+    # jump as its single wave, so its flux equals the physical flux of either side (to
+    # round-off), where HLL smears it (HLL's flux differs by percents)
+    from granimg.solver import _hancock as hk
+    from granimg.solver import fluxes as fx
+
+    k = 9.81 * math.cos(math.radians(30.0))
+    hL, hR = 2e-3, 5e-3
+    m = math.sqrt(k * (hL + hR) * hL * hR / (2 * alpha))
+    uL, uR = m / hL, m / hR
+    FL = alpha * m * uL + 0.5 * k * hL**2
+    FR = alpha * m * uR + 0.5 * k * hR**2
+    assert FL == pytest.approx(FR, rel=1e-12)
+    Fh, Fm, _ = hk._face_flux.py_func(hL, uL, 0.0, hR, uR, 0.0, alpha, k, 0.0, 1e-12)
+    assert Fh == pytest.approx(m, rel=1e-12) and Fm == pytest.approx(FL, rel=1e-12)
+    Hh, _, _ = fx.hll_flux(np.array([hL]), np.array([uL]), np.array([hR]), np.array([uR]),
+                            alpha=alpha, k=k)
+    assert abs(Hh[0] - m) > 0.01 * m

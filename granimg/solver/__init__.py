@@ -1,7 +1,8 @@
 """Solvers of the paper's depth-averaged equations.
 
 * :func:`simulate`: the Saint-Venant equations (2)-(3) in 1D or 2D (finite volumes,
-  MUSCL + HLL + SSP-RK2, friction by projection) -> xarray Dataset;
+  MUSCL-Hancock with Roe/HLL fluxes, compiled, or MUSCL + HLL + SSP-RK2; friction by
+  projection) -> xarray Dataset;
 * :func:`avalanche_on_layer`: an avalanche released on a static layer (a ready-made
   :func:`simulate` call);
 * :func:`simulate_reduced`: the reduced equation (4), ``h_t + a(h) h_x = nu h_xx``;

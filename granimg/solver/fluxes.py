@@ -1,4 +1,4 @@
-"""Pure, vectorised kernels of the finite-volume Saint-Venant solver.
+"""Array kernels of the finite-volume Saint-Venant solver's SSP-RK2 scheme, and friction.
 
 The equations (2)-(3) of Börzsönyi, Halsey & Ecke (2005) in slope-aligned coordinates
 (``x`` down-slope, ``y`` across, depth ``h`` normal to the plane), in 2D::
@@ -9,7 +9,9 @@ The equations (2)-(3) of Börzsönyi, Halsey & Ecke (2005) in slope-aligned coor
 
 with ``k = K g cos(theta)``.  Every kernel here works on whole arrays along the LAST axis
 (the sweep direction), so the same code does the x sweep of a ``(ny, nx)`` grid and, on
-swapped axes, its y sweep.  No kernel loops over cells in Python.
+swapped axes, its y sweep.  No kernel loops over cells in Python; the HLL flux of one
+face is written once, compiled, in :mod:`granimg.solver._hancock` (which the
+MUSCL-Hancock scheme also uses at dry and thin faces).
 
 Wave speeds are those of eq. (5): along the sweep, the Jacobian of the flux has the
 eigenvalues ``lambda± = alpha u ± sqrt(alpha (alpha - 1) u^2 + k h)``, i.e.
@@ -23,17 +25,16 @@ from typing import Literal
 
 import numpy as np
 
+from granimg.solver import _hancock as hk
+
 __all__ = [
     "Boundary",
     "Limiter",
-    "alpha_eff",
     "extend",
     "friction_projection",
     "hll_flux",
     "limited_slopes",
-    "max_speed",
     "velocity",
-    "wave_speeds",
 ]
 
 Limiter = Literal["mc", "minmod", "none"]
@@ -119,50 +120,6 @@ def velocity(h: np.ndarray, m: np.ndarray, h_dry: float) -> np.ndarray:
     return np.where(wet, m / np.where(wet, h, 1.0), 0.0)
 
 
-def alpha_eff(
-    h: np.ndarray, alpha: float, h_alpha: float
-) -> tuple[np.ndarray | float, np.ndarray | float]:
-    """Profile factor relaxed to plug flow in thin layers, and ``h d(alpha_eff)/dh``.
-
-    ``alpha_eff = 1 + (alpha - 1) w(h / (2 h_alpha))`` with the smooth step
-    ``w(s) = s^2 (3 - 2 s)`` for ``s < 1`` and 1 beyond: exactly ``alpha`` in layers deeper
-    than ``2 h_alpha``, plug flow (1) as ``h -> 0``.  With a constant ``alpha > 1`` the
-    rarefaction onto a dry bed has an unbounded front speed (the velocity grows like
-    ``h^(1/2 - q)``, ``q = 3/2 - alpha + sqrt(alpha (alpha - 1))``), hence the relaxation.
-    Returns the scalars ``(alpha, 0)`` when ``alpha == 1``, ``h_alpha == 0`` or every depth
-    is at least ``2 h_alpha``.
-    """
-    if alpha == 1.0 or h_alpha <= 0.0 or h.size == 0 or h.min() >= 2.0 * h_alpha:
-        return alpha, 0.0
-    sc = np.minimum(h * (0.5 / h_alpha), 1.0)
-    s2 = sc * sc
-    return 1.0 + (alpha - 1.0) * s2 * (3.0 - 2.0 * sc), (alpha - 1.0) * 6.0 * s2 * (1.0 - sc)
-
-
-def wave_speeds(
-    h: np.ndarray, u: np.ndarray, *, alpha, k: float, dalpha=0.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """The characteristic speeds of eq. (5) along the sweep [m s-1].
-
-    ``lambda± = alpha u ± sqrt(alpha (alpha - 1) u^2 + k h)`` with ``k = K g cos(theta)``,
-    which is ``c± = u (alpha ± sqrt(alpha (alpha - 1) + K/Fr^2))``; at rest ``± sqrt(k h)``.
-    ``alpha`` may be an array (:func:`alpha_eff`); ``dalpha = h d(alpha)/dh`` then adds
-    ``dalpha u^2`` under the root (the flux ``alpha(h) h u^2`` has that Jacobian).
-    """
-    r = np.sqrt((alpha * (alpha - 1.0) + dalpha) * u * u + k * h)
-    au = alpha * u
-    return au - r, au + r
-
-
-def max_speed(h: np.ndarray, u: np.ndarray, *, alpha, k: float, dalpha=0.0) -> float:
-    """The largest ``|lambda±|`` over the grid [m s-1] (for the CFL condition)."""
-    if h.size == 0:
-        return 0.0
-    r = np.sqrt((alpha * (alpha - 1.0) + dalpha) * u * u + k * h)
-    r += np.abs(alpha * u)
-    return float(r.max())
-
-
 def hll_flux(
     hL: np.ndarray,
     uL: np.ndarray,
@@ -187,7 +144,8 @@ def hll_flux(
         Tangential velocity [m s-1] (2D): its momentum is upwinded with the mass flux
         (the HLLC treatment of the shear wave, Toro 2001 §10.4).
     h_alpha : float, default: 0
-        Depth [m] below which ``alpha`` relaxes to 1 (:func:`alpha_eff`); 0: constant.
+        Depth [m] below which ``alpha`` relaxes to 1 (``granimg.solver._hancock._alpha_eff``:
+        ``1 + (alpha - 1) w(h / (2 h_alpha))``, ``w(s) = s^2 (3 - 2 s)`` below 1); 0: constant.
 
     Returns
     -------
@@ -207,48 +165,15 @@ def hll_flux(
     speed (``u ~ h^(1/2 - q)`` with ``q = 3/2 - alpha + sqrt(alpha (alpha-1)) > 1/2``), so no
     finite bound is exact there; positivity does not depend on it.
     """
-    aL, daL = alpha_eff(hL, alpha, h_alpha)
-    aR, daR = alpha_eff(hR, alpha, h_alpha)
-    c2L = k * hL
-    c2R = k * hR
-    if np.ndim(aL) == 0 and np.ndim(aR) == 0 and alpha == 1.0:
-        rL = np.sqrt(c2L)
-        rR = np.sqrt(c2R)
-        auL, auR = uL, uR
-    else:
-        rL = np.sqrt((aL * (aL - 1.0) + daL) * uL * uL + c2L)
-        rR = np.sqrt((aR * (aR - 1.0) + daR) * uR * uR + c2R)
-        auL, auR = aL * uL, aR * uR
-    sL = np.minimum(np.minimum(auL - rL, auR - rR), 0.0)
-    sR = np.maximum(np.maximum(auL + rL, auR + rR), 0.0)
-    dryR = hR <= 0.0
-    if dryR.any():
-        sR = np.where(dryR, np.maximum(sR, uL + 2.0 * np.sqrt(c2L)), sR)
-    dryL = hL <= 0.0
-    if dryL.any():
-        sL = np.where(dryL, np.minimum(sL, uR - 2.0 * np.sqrt(c2R)), sL)
-    mL = hL * uL
-    mR = hR * uR
-    fmL = auL * mL
-    fmL += 0.5 * c2L * hL
-    fmR = auR * mR
-    fmR += 0.5 * c2R * hR
-    inv = sR - sL
-    np.maximum(inv, 1e-300, out=inv)  # both dry: all fluxes vanish anyway
-    np.divide(1.0, inv, out=inv)
-    ss = sL * sR
-    Fh = sR * mL
-    Fh -= sL * mR
-    Fh += ss * (hR - hL)
-    Fh *= inv
-    Fm = sR * fmL
-    Fm -= sL * fmR
-    Fm += ss * (mR - mL)
-    Fm *= inv
-    Fn = None
-    if vL is not None:
-        Fn = Fh * np.where(Fh >= 0.0, aL * vL, aR * vR)
-    return Fh, Fm, Fn
+    shape = np.broadcast_shapes(np.shape(hL), np.shape(uL), np.shape(hR), np.shape(uR))
+    flat = [
+        np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), shape)).ravel()
+        for a in (hL, uL, np.zeros(shape) if vL is None else vL, hR, uR,
+                  np.zeros(shape) if vR is None else vR)
+    ]
+    Fh, Fm, Fn = (np.empty(flat[0].size) for _ in range(3))
+    hk.hll_faces(*flat, float(alpha), float(k), float(h_alpha), Fh, Fm, Fn)
+    return Fh.reshape(shape), Fm.reshape(shape), (None if vL is None else Fn.reshape(shape))
 
 
 def friction_projection(

@@ -2,11 +2,22 @@
 
 :func:`simulate` integrates equations (2)-(3) of Börzsönyi, Halsey & Ecke (2005) in 1D
 (``x`` down-slope) or 2D (``y`` across), with conservative finite volumes: MUSCL
-reconstruction of depth and velocity, HLL fluxes bounded by the characteristic speeds of
-eq. (5) (:mod:`granimg.solver.fluxes`), gravity ``g sin(theta)`` and basal friction as
-sources, SSP-RK2 in time with a CFL-adaptive step.  Friction is applied as a projection
-that stops a flow exactly, so static layers stay at rest and avalanches erode and
-re-deposit them.
+reconstruction of depth and velocity, gravity ``g sin(theta)`` and basal friction as
+sources, a CFL-adaptive step.  Friction is applied as a projection that stops a flow
+exactly, so static layers stay at rest and avalanches erode and re-deposit them.  Two
+time schemes share the reconstruction, boundaries and friction:
+
+* ``scheme="hancock"`` (default): MUSCL-Hancock, one flux evaluation per step at CFL 0.9,
+  Roe fluxes (Harten-Hyman entropy fix) with HLL at dry and thin faces, compiled with
+  numba (:mod:`granimg.solver._hancock`);
+* ``scheme="ssp-rk2"``: HLL fluxes bounded by the characteristic speeds of eq. (5)
+  (:mod:`granimg.solver.fluxes`, numpy) and SSP-RK2 at CFL 0.45, positivity-preserving by
+  construction; Hancock falls back on it for a step that would make a depth negative.
+
+On the wet dam break 3 | 1 (``benchmarks/solver.py``), Hancock's L1 error is 0.6-0.7 x
+SSP-RK2's at half the steps; on Ritter's dry dam break it is ~2 x SSP-RK2's (the first
+full-CFL steps leave an error at the sonic point x = 0, where no wave carries it away):
+pass ``scheme="ssp-rk2"`` or a smaller ``cfl`` for releases onto a dry bed.
 
 What the solver shows for the paper's two scenarios
 ---------------------------------------------------
@@ -48,6 +59,7 @@ import xarray as xr
 from scipy.optimize import brentq
 
 from granimg.errors import SolverError
+from granimg.solver import _hancock as hk
 from granimg.solver import fluxes as fx
 
 __all__ = [
@@ -313,37 +325,53 @@ def _stage(
     if S.law is not None:
         # friction at the stage's starting state (explicit, so a steady uniform flow with
         # mu(h, Fr) = tan(theta) is an exact fixed point of the scheme)
-        at_rest = mx == 0.0
-        if my is not None:
-            at_rest &= my == 0.0
-        moving = ~at_rest
-        n_moving = int(np.count_nonzero(moving))
-        mu_dyn = mu_st = None
-        if n_moving:
-            sel = slice(None) if n_moving == h.size else moving
-            hm = h[sel]
-            mag = np.abs(mx[sel]) if my is None else np.hypot(mx[sel], my[sel])
-            hh = np.maximum(hm, S.h_dry)
-            Fr = mag / (hh * np.sqrt(S.g_cos * hh))
-            md = np.asarray(S.law.mu(hm, Fr), dtype=float)
-            if n_moving == h.size:
-                mu_dyn = md
-            else:
-                mu_dyn = np.zeros(h.shape)
-                mu_dyn[moving] = md
-        if n_moving < h.size:
-            mu_st = np.asarray(S.law.mu_start(h), dtype=float)
-        mu_dyn = mu_st if mu_dyn is None else mu_dyn
-        mu_st = mu_dyn if mu_st is None else mu_st
-        mx1, my1 = fx.friction_projection(
-            h,
-            mx1,
-            my1,
-            at_rest=at_rest,
-            mu_dyn=mu_dyn,
-            mu_static=mu_st,
-            impulse_scale=dt * S.g_cos * h,
-        )
+        mx1, my1 = _project(h, mx1, my1, _friction_state(h, mx, my, S), dt, S)
+    return _dry_out(h1, mx1, my1, S)
+
+
+def _friction_state(h, mx, my, S: _Setup) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(at rest, dynamic friction, static friction) of every cell at a state [1]."""
+    at_rest = mx == 0.0
+    if my is not None:
+        at_rest &= my == 0.0
+    moving = ~at_rest
+    n_moving = int(np.count_nonzero(moving))
+    mu_dyn = mu_st = None
+    if n_moving:
+        sel = slice(None) if n_moving == h.size else moving
+        hm = h[sel]
+        mag = np.abs(mx[sel]) if my is None else np.hypot(mx[sel], my[sel])
+        hh = np.maximum(hm, S.h_dry)
+        Fr = mag / (hh * np.sqrt(S.g_cos * hh))
+        md = np.asarray(S.law.mu(hm, Fr), dtype=float)
+        if n_moving == h.size:
+            mu_dyn = md
+        else:
+            mu_dyn = np.zeros(h.shape)
+            mu_dyn[moving] = md
+    if n_moving < h.size:
+        mu_st = np.asarray(S.law.mu_start(h), dtype=float)
+    mu_dyn = mu_st if mu_dyn is None else mu_dyn
+    mu_st = mu_dyn if mu_st is None else mu_st
+    return at_rest, mu_dyn, mu_st
+
+
+def _project(h, mx1, my1, fr, dt: float, S: _Setup):
+    """Friction (:func:`fluxes.friction_projection`) with the state's coefficients `fr`."""
+    at_rest, mu_dyn, mu_st = fr
+    return fx.friction_projection(
+        h,
+        mx1,
+        my1,
+        at_rest=at_rest,
+        mu_dyn=mu_dyn,
+        mu_static=mu_st,
+        impulse_scale=dt * S.g_cos * h,
+    )
+
+
+def _dry_out(h1, mx1, my1, S: _Setup):
+    """Negative round-off depths to zero; no momentum in dry cells."""
     h1 = np.maximum(h1, 0.0)
     dry = h1 <= S.h_dry
     if dry.any():
@@ -363,17 +391,83 @@ def _step(h, mx, my, dt, S):
     return hn, mxn, myn
 
 
-def _dt_max(h, mx, my, S: _Setup, cfl: float) -> float:
-    """The largest stable step [s] (CFL on eq. (5) speeds, and the viscous limit)."""
-    a, da = fx.alpha_eff(h, S.alpha, S.h_alpha)
-    ux = fx.velocity(h, mx, S.h_dry)
-    rate = fx.max_speed(h, ux, alpha=a, k=S.k, dalpha=da) / S.dx
-    if my is not None:
-        uy = fx.velocity(h, my, S.h_dry)
-        rate += fx.max_speed(h, uy, alpha=a, k=S.k, dalpha=da) / S.dy
+class _Hancock:
+    """State of the compiled MUSCL-Hancock step on one grid (scratch arrays, codes)."""
+
+    def __init__(self, shape: tuple[int, ...], S: _Setup) -> None:
+        self.shape = shape
+        self.grid = shape if len(shape) == 2 else (1, shape[0])
+        self.two_d = S.ndim == 2
+        self.ws = hk.Workspace(self.grid, self.two_d)
+        self.zeros = np.zeros(self.grid)
+        self.rate: float | None = None  # CFL rate of the current state [s-1], if known
+        self.h_max = 0.0
+        self.fallbacks = 0  # steps redone with SSP-RK2 (a depth would have gone negative)
+        self.gravity = np.full(self.grid, S.g_sin)
+        self.shower = self.zeros if S.shower is None else S.shower.reshape(self.grid)
+        self.lim = hk.LIMITER_CODES[S.limiter]
+        self.bx = (hk.BC_CODES[S.bx[0]], hk.BC_CODES[S.bx[1]])
+        self.by = (hk.BC_CODES[S.by[0]], hk.BC_CODES[S.by[1]])
+
+    def grid_view(self, a: np.ndarray | None) -> np.ndarray:
+        return self.zeros if a is None else a.reshape(self.grid)
+
+
+def _hancock_step(h, mx, my, dt, S: _Setup, H: _Hancock):
+    """One MUSCL-Hancock step (:mod:`granimg.solver._hancock`), friction by projection.
+
+    A step that would make a depth negative (beyond round-off) is redone with SSP-RK2
+    sub-steps at the positivity-preserving Courant number 0.45.
+    """
+    fr = None
+    ax, ay = H.gravity, H.zeros
+    if S.law is not None:
+        # the predictor's sources: gravity less the friction of moving cells (none at rest)
+        fr = _friction_state(h, mx, my, S)
+        at_rest, mu_dyn, _ = fr
+        mag = np.abs(mx) if my is None else np.hypot(mx, my)
+        per = np.where(at_rest, 0.0, S.g_cos * mu_dyn / np.where(at_rest, 1.0, mag))
+        ax = H.grid_view(np.where(at_rest, 0.0, S.g_sin - per * mx))
+        ay = H.zeros if my is None else H.grid_view(-per * my)
+    out = (np.empty(H.grid), np.empty(H.grid), np.empty(H.grid))
+    worst, rate, h_max = hk.step(
+        H.grid_view(h), H.grid_view(mx), H.grid_view(my), dt, dx=S.dx, dy=S.dy,
+        two_d=H.two_d, alpha=S.alpha, k=S.k, h_alpha=S.h_alpha, h_dry=S.h_dry,
+        g_sin=S.g_sin, ax=ax, ay=ay, bx=H.bx, by=H.by, lim=H.lim,
+        nu=S.nu, shower=H.shower, use_rest=S.law is not None, ws=H.ws, out=out,
+    )
+    if worst < -S.h_dry:
+        H.rate = None
+        H.fallbacks += 1
+        n = max(1, math.ceil(dt / _dt_max(h, mx, my, S, 0.45)))
+        for _ in range(n):
+            h, mx, my = _step(h, mx, my, dt / n, S)
+        return h, mx, my
+    # the next step's CFL rate, before friction (which only slows the flow)
+    H.rate, H.h_max = rate, h_max
+    h1 = out[0].reshape(H.shape)
+    mx1 = out[1].reshape(H.shape)
+    my1 = None if my is None else out[2].reshape(H.shape)
+    if fr is not None:
+        mx1, my1 = _project(h, mx1, my1, fr, dt, S)
+    return h1, mx1, my1
+
+
+def _dt_max(h, mx, my, S: _Setup, cfl: float, known: _Hancock | None = None) -> float:
+    """The largest stable step [s] (CFL on eq. (5) speeds, and the viscous limit); `known`
+    holds the rate and largest depth of this state when the last step computed them."""
+    if known is not None and known.rate is not None:
+        rate, h_max = known.rate, known.h_max
+    else:
+        grid = h.shape if h.ndim == 2 else (1, h.size)
+        rate = hk.max_rate(
+            h.reshape(grid), mx.reshape(grid), (mx if my is None else my).reshape(grid),
+            S.dx, S.dy, my is not None, S.alpha, S.k, S.h_alpha, S.h_dry,
+        )
+        h_max = float(np.max(h)) if S.nu > 0.0 else 0.0
     dt = cfl / rate if rate > 0.0 else math.inf
     if S.nu > 0.0:
-        D = S.nu * math.sqrt(float(np.max(h)))  # diffusivity of u [m2 s-1]
+        D = S.nu * math.sqrt(h_max)  # diffusivity of u [m2 s-1]
         if D > 0.0:
             inv2 = 1.0 / S.dx**2 + (1.0 / S.dy**2 if my is not None else 0.0)
             dt = min(dt, 0.25 / (D * inv2))
@@ -539,9 +633,10 @@ def simulate(
     shower: float | None = None,
     shower_fraction: float = 0.05,
     viscosity: float | None = None,
-    cfl: float = 0.45,
+    cfl: float | None = None,
     g: float = 9.81,
     limiter: fx.Limiter = "mc",
+    scheme: Literal["hancock", "ssp-rk2"] = "hancock",
     alpha_depth: float | None = None,
     front_base: float | None = None,
     front_tol: float | None = None,
@@ -604,16 +699,25 @@ def simulate(
         ``nu`` of the depth-averaged viscous term ``(nu h^(3/2) u_x)_x`` [m^(3/2) s-1]; Gray &
         Edwards (2014) give ``nu = (2/9) (L/beta) sin(theta)/sqrt(cos(theta)) sqrt(g)
         (tan(theta) - mu1)/(mu2 - tan(theta))``.
-    cfl : float, default: 0.45
-        Courant number in (0, 0.5] (0.5 bounds the positivity-preserving step).
+    cfl : float, optional
+        Courant number (of the sum of both axes' rates in 2D): in (0, 1] for "hancock"
+        (default 0.9), in (0, 0.5] for "ssp-rk2" (default 0.45; 0.5 bounds its
+        positivity-preserving step).
     g : float, default: 9.81
         Gravity [m s-2].
     limiter : {"mc", "minmod", "none"}, default: "mc"
         Slope limiter of the MUSCL reconstruction; "none" is the first-order scheme.
+    scheme : {"hancock", "ssp-rk2"}, default: "hancock"
+        Time stepping. "hancock": MUSCL-Hancock (one flux evaluation per step: a half-step
+        predictor of the face states, then Roe fluxes with an entropy fix, HLL at
+        dry and thin faces; compiled, :mod:`granimg.solver._hancock`); a step that would
+        make a depth negative is redone with SSP-RK2 sub-steps. "ssp-rk2": MUSCL + HLL +
+        SSP-RK2 (two flux evaluations per step, positivity-preserving at CFL <= 1/2;
+        numpy, :mod:`granimg.solver.fluxes`).
     alpha_depth : float, optional
         Depth scale [m] below which the profile factor relaxes to plug flow:
         ``alpha_eff = 1 + (alpha - 1) w(h / (2 alpha_depth))`` with the smooth step
-        ``w(s) = s^2 (3 - 2 s)`` below ``s = 1`` (:func:`granimg.solver.fluxes.alpha_eff`),
+        ``w(s) = s^2 (3 - 2 s)`` below ``s = 1`` (``granimg.solver._hancock._alpha_eff``),
         exactly ``alpha`` in layers deeper than ``2 alpha_depth``.  With a constant
         ``alpha > 1`` the equations give an unbounded speed at a front on a dry bed.
         Default: 1 % of the largest initial depth; 0 keeps alpha constant.
@@ -665,7 +769,11 @@ def simulate(
     K = _finite_scalar("K", K, lo=0.0, lo_open=True)
     g = _finite_scalar("g", g, lo=0.0, lo_open=True)
     t_end = _finite_scalar("t_end", t_end, lo=0.0, lo_open=True)
-    cfl = _finite_scalar("cfl", cfl, lo=0.0, lo_open=True, hi=0.5)
+    if scheme not in ("hancock", "ssp-rk2"):
+        raise SolverError(f"scheme = {scheme!r}: expected 'hancock' or 'ssp-rk2'")
+    if cfl is None:
+        cfl = 0.9 if scheme == "hancock" else 0.45
+    cfl = _finite_scalar("cfl", cfl, lo=0.0, lo_open=True, hi=1.0 if scheme == "hancock" else 0.5)
     if isinstance(n_out, bool) or not isinstance(n_out, (int, np.integer)) or n_out < 2:
         raise SolverError(f"n_out = {n_out!r}: expected an integer >= 2")
     if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
@@ -746,6 +854,7 @@ def simulate(
     if MY is not None:
         MY[0] = my
 
+    hancock = _Hancock(shape, S) if scheme == "hancock" else None
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -758,10 +867,13 @@ def simulate(
             for j in range(1, n_out):
                 t_next = t_out[j]
                 while t < t_next:
-                    dt = _dt_max(h, mx, my, S, cfl)
+                    dt = _dt_max(h, mx, my, S, cfl, hancock)
                     if t + dt >= t_next - 1e-12 * t_end:
                         dt = t_next - t
-                    h, mx, my = _step(h, mx, my, dt, S)
+                    if hancock is None:
+                        h, mx, my = _step(h, mx, my, dt, S)
+                    else:
+                        h, mx, my = _hancock_step(h, mx, my, dt, S, hancock)
                     t = t_next if dt == t_next - t else t + dt
                     n_steps += 1
                     if n_steps > max_steps:
@@ -814,11 +926,17 @@ def simulate(
             "front_tol": tol,
             "profile_factor": factor,
             "n_steps": n_steps,
+            "n_fallback_steps": 0 if hancock is None else hancock.fallbacks,
             "alpha_depth": h_alpha,
             "scheme": "finite volumes: MUSCL ("
             + limiter
-            + ") + HLL with eq. (5) speeds + SSP-RK2; "
-            "friction by projection",
+            + (
+                ")-Hancock + Roe (Harten-Hyman entropy fix; HLL with eq. (5) speeds at dry and thin "
+                "faces); "
+                if scheme == "hancock"
+                else ") + HLL with eq. (5) speeds + SSP-RK2; "
+            )
+            + "friction by projection",
         },
     )
 
@@ -974,9 +1092,10 @@ def avalanche_on_layer(
     K: float = 1.0,
     n_out: int = 100,
     viscosity: float | None = None,
-    cfl: float = 0.45,
+    cfl: float | None = None,
     g: float = 9.81,
     progress: bool = False,
+    scheme: Literal["hancock", "ssp-rk2"] = "hancock",
 ) -> xr.Dataset:
     """An avalanche released on a static layer: a hump at rest on a uniform layer of depth h_s.
 
@@ -1012,7 +1131,7 @@ def avalanche_on_layer(
         Give ``width`` [m] for a 2-D run (cells ``dy``, default ``dx``); the hump is then a
         ``cos^2`` bump of cross-slope extent ``hump_width`` (default ``width/2``) centred
         across the plane, with side walls.
-    alpha, K, n_out, viscosity, cfl, g, progress
+    alpha, K, n_out, viscosity, cfl, g, progress, scheme
         As for :func:`simulate`.
 
     Returns
@@ -1067,6 +1186,7 @@ def avalanche_on_layer(
         "cfl": cfl,
         "g": g,
         "progress": progress,
+        "scheme": scheme,
         "front_base": h_s,
     }
     if width is None:
