@@ -24,7 +24,9 @@ What the solver shows for the paper's two scenarios
 (``tests/test_solver.py::test_two_scenarios_against_the_paper``; presets of
 :mod:`granimg.theory`, alpha = 4/3, K = 1, inviscid, an avalanche of twice the layer's
 thickness released on a static layer 40 % of the way from h_stop to h_start: 1.46 mm of
-sand at 36.8 deg, 3.0 mm of glass beads at 24.3 deg; dx = 0.5 mm, t = 1 s.)
+sand at 36.8 deg, 3.0 mm of glass beads at 24.3 deg; dx = 0.5 mm, t = 1 s; figures of the
+default MUSCL-Hancock scheme, SSP-RK2's within 0.01-0.02 of each, the toe's jump
+fraction within 0.08.)
 
 * Both materials give erosion-deposition waves of near-permanent form: the front speed
   obeys ``c = u h/(h - h_s)`` (to < 2 % once steady), the layer ahead is untouched and is
@@ -32,12 +34,12 @@ sand at 36.8 deg, 3.0 mm of glass beads at 24.3 deg; dx = 0.5 mm, t = 1 s.)
   (sand; paper 2.5 +- 0.2) and 1.35 (beads; paper 1.45 +- 0.1).  Front Froude numbers
   ``u_f/sqrt(g h_s cos theta)``: 2.0 (sand; paper's Fig. 3: 2.12) and 1.3 (beads; paper
   0.55).  The paper's criterion evaluated at the simulated crest gives the paper's regime
-  for both (a/c+ = 1.25 sand, "shock"; 0.39 beads, "continuous").
+  for both (a/c+ = 1.24 sand, "shock"; 0.39 beads, "continuous").
 * Sand: the crest is at the front, a shock carrying > 90 % of the amplitude, as the paper
-  says; but it travels at 0.73 c+(crest), not at c+.  ``u_s/u_f = 2 u/c = 0.94`` (paper:
+  says; but it travels at 0.74 c+(crest), not at c+.  ``u_s/u_f = 2 u/c = 0.93`` (paper:
   ~1.4).
-* Glass beads: a smooth, gently rising body with the crest ~7.5 cm behind the front, as in
-  the paper's continuous picture, but led by a jump at the toe (~75 % of the amplitude):
+* Glass beads: a smooth, gently rising body with the crest ~7.7 cm behind the front, as in
+  the paper's continuous picture, but led by a jump at the toe (~80 % of the amplitude):
   in these equations a front advancing into a layer at rest faster than its own
   ``sqrt(K g cos(theta) h_s)`` must be a shock.  It travels at 1.7 a(h_m), not at a(h),
   and 0.84 c+; ``u_s/u_f = 0.44`` (paper: ~0.7).
