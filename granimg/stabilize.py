@@ -8,15 +8,17 @@ the avalanche: the lateral stage then breaks an avalanche into pieces and loses 
 its area. This module measures the shift of every frame and moves the frames back.
 
 Measurement: the shift of frame ``F`` relative to a reference frame ``R`` (the first
-frame) is found by phase correlation of the frames binned 2 x 2 (Hanning window; the peak
-nearest no shift: the static field's, not the one an avalanche over much of the field
-makes at its own displacement), then refined by Lucas–Kanade steps at full resolution:
+frame) is found by phase correlation of the frames binned 2 x 2, tile by tile (Hanning
+windows), the densest cluster of the tiles' peaks near no shift being the static field's
+and not the one an avalanche over much of the field makes at its own displacement (see
+``_Reference._phase_peak``), then refined by Lucas–Kanade steps at full resolution:
 ``F`` is resampled at the estimate (separable Lanczos-4), and the least-squares
 translation of the residual ``F(x + d) - R(x)`` on the reference's spectral gradients is
 solved with Tukey's biweight at 3 robust sigmas (moving grains weigh nothing). On shaken
 synthetic footage (0.3 px rms) this recovers the shifts to 0.02-0.04 px rms under heavy
-noise; an avalanche that covers most of the field and creeps pulls the estimate (up to a
-few tenths of a pixel on the independent renderer's bead case).
+noise; an avalanche that covers most of the field and creeps pulls the estimate (on the
+independent renderer's bead case 0.04-0.06 px rms, 0.2 px at worst; 0.08-0.10 and 0.45
+when one whole-frame correlation gave the first estimate).
 
 Correction: only the fast part of the shifts is undone (the shifts less their running
 median over 65 frames). Shake is fast; a drift of the camera is harmless to differences
@@ -47,6 +49,11 @@ _LK_STEPS = 3
 """Lucas–Kanade refinements after the phase correlation (binned: ~0.2 px) down to the
 noise floor (0.02-0.04 px under heavy noise)."""
 
+_TILE_PX = 24
+"""Side [binned px] of the tiles whose phase correlations vote for the first estimate
+(48 px of the frame: big enough for a peak on grain textures, small enough that a field
+of 256 px has ~25 of them)."""
+
 _MARGIN = 8
 """Border [px] left out of the least squares (the resampling reflects at the edges)."""
 
@@ -73,32 +80,39 @@ class _Reference:
                                    f"(need >= {4 * _MARGIN} px each way)")
         self.image = r
         coarse = _half(r)
-        self.window = cv2.createHanningWindow(coarse.shape[::-1], cv2.CV_32F)
-        self.spectrum = np.fft.rfft2(coarse * self.window)
+        self.tiles = []
+        for ys, xs in _tiles(coarse.shape, _TILE_PX):
+            window = cv2.createHanningWindow((xs.stop - xs.start, ys.stop - ys.start), cv2.CV_32F)
+            self.tiles.append(((ys, xs), window, np.fft.rfft2(coarse[ys, xs] * window)))
         m = _MARGIN
         gy, gx = _gradients(r)
         self.gx, self.gy = gx[m:-m, m:-m], gy[m:-m, m:-m]
 
     def _phase_peak(self, coarse: np.ndarray) -> np.ndarray:
-        """``(dx, dy)`` [coarse px] of the phase-correlation peak nearest no shift.
+        """``(dx, dy)`` [coarse px] of the static field's phase-correlation peak.
 
-        Only peaks within a few pixels of zero (:data:`_MAX_SHIFT_PX`, rounded up to whole
-        coarse pixels, plus one) are searched: the static field's
-        peak sits at the shake, a few tenths of a pixel, while an avalanche that covers
-        much of the field makes a second peak at its own displacement since the
-        reference frame, which grows as it runs.
+        The binned frame is cut into tiles of about :data:`_TILE_PX` px; each tile's
+        phase correlation with the reference's gives its peak within a few pixels of
+        zero (:data:`_MAX_SHIFT_PX`, rounded up to whole coarse pixels, plus one), and the
+        densest cluster of the tiles' peaks (:func:`_mode`, 0.5 coarse px) is the static
+        field's: tiles of an avalanche peak at its own displacement since the reference,
+        or nowhere in particular, and a whole-frame correlation lets them win when the
+        avalanche is large or contrasted (or simply in the middle, where a window puts
+        the weight).
         """
-        cross = self.spectrum.conj() * np.fft.rfft2(coarse * self.window)
-        cross /= np.maximum(np.abs(cross), 1e-12)
-        corr = np.fft.irfft2(cross, s=coarse.shape)
         r = int(math.ceil(_MAX_SHIFT_PX / 2.0)) + 1
-        near = np.roll(corr, (r, r), axis=(0, 1))[: 2 * r + 1, : 2 * r + 1]
-        iy, ix = np.unravel_index(int(np.argmax(near)), near.shape)
-        iy, ix = min(max(iy, 1), 2 * r - 1), min(max(ix, 1), 2 * r - 1)
-        c = near[iy - 1:iy + 2, ix - 1:ix + 2].astype(np.float64)
-        dy = _vertex(c[0, 1], c[1, 1], c[2, 1])
-        dx = _vertex(c[1, 0], c[1, 1], c[1, 2])
-        return np.array([ix - r + dx, iy - r + dy])
+        peaks = []
+        for (ys, xs), window, spectrum in self.tiles:
+            cross = spectrum.conj() * np.fft.rfft2(coarse[ys, xs] * window)
+            cross /= np.maximum(np.abs(cross), 1e-12)
+            corr = np.fft.irfft2(cross, s=window.shape)
+            near = np.roll(corr, (r, r), axis=(0, 1))[: 2 * r + 1, : 2 * r + 1]
+            iy, ix = np.unravel_index(int(np.argmax(near)), near.shape)
+            iy, ix = min(max(iy, 1), 2 * r - 1), min(max(ix, 1), 2 * r - 1)
+            c = near[iy - 1:iy + 2, ix - 1:ix + 2].astype(np.float64)
+            peaks.append([ix - r + _vertex(c[1, 0], c[1, 1], c[1, 2]),
+                          iy - r + _vertex(c[0, 1], c[1, 1], c[2, 1])])
+        return _mode(np.array(peaks), 0.5) if len(peaks) > 1 else np.array(peaks[0])
 
     def shift(self, frame: np.ndarray) -> np.ndarray:
         """The shift ``(dy, dx)`` [px] of `frame` relative to the reference; NaN when the
@@ -108,7 +122,10 @@ class _Reference:
         m = _MARGIN
         for _ in range(_LK_STEPS):
             r = (_shifted(f, d) - self.image)[m:-m, m:-m]
-            s = max(MAD_TO_SIGMA * float(np.median(np.abs(r[::4, ::4]))), 1e-6)
+            # the biweight's scale from the best-aligned quarter of the residuals (their
+            # 25th percentile is 0.3186 sigma for Gaussian noise), not their median: an
+            # avalanche may cover half of the field
+            s = max(float(np.percentile(np.abs(r[::4, ::4]), 25.0)) / 0.3186, 1e-6)
             q = np.minimum(np.abs(r) / np.float32(3.0 * s), 1.0)
             w = (1.0 - q * q) ** 2  # Tukey's biweight: moving grains weigh nothing
             wx, wy = w * self.gx, w * self.gy
@@ -121,6 +138,36 @@ class _Reference:
         if not np.all(np.abs(d) <= _MAX_SHIFT_PX):
             return np.full(2, np.nan)
         return d[::-1].copy()
+
+
+def _tiles(shape: tuple[int, int], size: int) -> list[tuple[slice, slice]]:
+    """Tiles of about `size` x `size` px covering `shape` (at least one per axis; a side
+    under 2 `size` is one tile)."""
+    out = []
+    ny, nx = max(1, shape[0] // size), max(1, shape[1] // size)
+    ey = np.linspace(0, shape[0], ny + 1).round().astype(int)
+    ex = np.linspace(0, shape[1], nx + 1).round().astype(int)
+    for i in range(ny):
+        for j in range(nx):
+            out.append((slice(int(ey[i]), int(ey[i + 1])), slice(int(ex[j]), int(ex[j + 1]))))
+    return out
+
+
+def _mode(v: np.ndarray, h: float, steps: int = 30) -> np.ndarray:
+    """The densest cluster of 2-D points `v` (n, 2): the point with the most neighbours
+    under a Gaussian kernel of width `h` (of at most 512 points, evenly taken), then mean
+    shift with that kernel from it."""
+    sub = v[:: max(1, len(v) // 512)]
+    d2 = np.sum((sub[:, None, :] - sub[None, :, :]) ** 2, axis=-1)
+    c = sub[int(np.argmax(np.exp(-0.5 * d2 / (h * h)).sum(axis=1)))]
+    for _ in range(steps):
+        w = np.exp(-0.5 * np.sum((v - c) ** 2, axis=1) / (h * h))
+        c_new = (w[:, None] * v).sum(axis=0) / w.sum()
+        done = np.all(np.abs(c_new - c) < 1e-4 * h)
+        c = c_new
+        if done:
+            break
+    return c
 
 
 def _gradients(f: np.ndarray, pad: int = 16) -> tuple[np.ndarray, np.ndarray]:

@@ -286,10 +286,9 @@ def test_analyze_end_to_end(kind):
 
 
 _SHAKE_XFAIL = (
-    "stabilize: this bead avalanche covers most of the field in the second half of the clip "
-    "and creeps ahead of its front; the creeping texture pulls the shift estimate (error "
-    "0.02-0.03 px rms in the first 120 frames, 0.12-0.28 px after), so the lateral stage "
-    "breaks the avalanche into 4 tracks and the space-time stage finds no front"
+    "space-time (not stabilize): steadied to 0.04-0.06 px rms (0.2 px at worst), this bead "
+    "avalanche's front is lost; with the true shake taken out and 0.02 px rms of random "
+    "jitter added back u_f reads -30 %, with 0.04 px no front is found (0 px: +0.02 %)"
 )
 
 

@@ -95,6 +95,59 @@ def test_shaken_footage_is_steadied(rng, lazy):
     assert after < 3.5
 
 
+def test_a_fast_avalanche_does_not_win_the_phase_correlation(rng):
+    # the middle 40 % of the field moves 4 px (a fast sand avalanche's texture, 3x the
+    # contrast of the rest) while the camera shakes by (0.3, -0.2) px: a whole-frame phase
+    # correlation (whose window weighs the middle most) peaked at the avalanche and ended
+    # as "no estimate"; the tiles' peaks vote, and the static field, seen through more of
+    # them, wins. 0.1 px: the avalanche's contrasted borders still pull the least squares
+    # by ~0.05 px (measured 0.011, 0.053), twice the noise floor of the test above
+    shape = (96, 160)
+    base = _texture(rng, shape)
+    av = 3.0 * (_texture(rng, shape) - 100.0) + 100.0
+    spec, spec_av = np.fft.fft2(base), np.fft.fft2(av)
+
+    def frame(dy, dx, shift_av):
+        f = np.real(np.fft.ifft2(ndimage.fourier_shift(spec, (dy, dx))))
+        a = np.real(np.fft.ifft2(ndimage.fourier_shift(spec_av, (dy, dx + shift_av))))
+        f[:, 48:112] = a[:, 48:112]
+        return f + 2.0 * rng.standard_normal(shape)
+
+    ref = stabilize._Reference(frame(0.0, 0.0, 0.0).astype(np.float32))
+    got = ref.shift(frame(0.3, -0.2, 4.0))
+    np.testing.assert_allclose(got, [0.3, -0.2], atol=0.1)
+
+
+def test_shifts_stay_off_an_avalanche_that_grows_over_the_field(rng):
+    # a region creeping down-slope at 0.05-0.2 px per frame spreads from 10 % to 60 % of
+    # the field over 120 frames while the camera shakes 0.3 px rms: the shake's fast part
+    # (what steadied undoes) is recovered to 0.05 px rms and 0.15 px at worst (measured
+    # 0.025 and 0.036: the biweight leaves the displaced texture out)
+    n, shape = 120, (96, 192)
+    base = _texture(rng, shape)
+    spec = np.fft.fft2(base)
+    shake = rng.normal(0.0, 0.3, (n, 2))
+    shake[0] = 0.0
+    speed = np.linspace(0.05, 0.2, shape[1])[None, :]          # px per frame, by column
+    frames = []
+    for k in range(n):
+        dy, dx = shake[k]
+        f = np.real(np.fft.ifft2(ndimage.fourier_shift(spec, (dy, dx))))
+        edge = int(shape[1] * (0.1 + 0.5 * k / (n - 1)))      # the region grows down-slope
+        for j0 in range(0, edge, 16):                           # strips, each at its speed
+            j1 = min(j0 + 16, edge)
+            s = float(speed[0, j0]) * k
+            m = np.real(np.fft.ifft2(ndimage.fourier_shift(spec, (dy, dx + s))))
+            f[:, j0:j1] = m[:, j0:j1]
+        frames.append(f + 2.0 * rng.standard_normal(shape))
+    da = _shaken(rng, np.zeros((n, 2)), shape=shape).copy(
+        data=np.clip(np.rint(frames), 0, 255).astype(np.uint8))
+    got = stabilize.frame_shifts(da).values
+    err = stabilize._fast_part(got) - stabilize._fast_part(shake)
+    assert np.sqrt(np.mean(err**2)) <= 0.05 and np.abs(err).max() <= 0.15, (
+        np.sqrt(np.mean(err**2)), np.abs(err).max())
+
+
 @pytest.mark.parametrize(("preset", "options"), [
     ("sand", {"noise": "realistic", "n_frames": 600}),
     ("beads", {"noise": "heavy", "flicker": True, "fps": 500.0, "n_frames": 600}),
