@@ -100,7 +100,7 @@ class _Reference:
         avalanche is large or contrasted (or simply in the middle, where a window puts
         the weight).
         """
-        r = int(math.ceil(_MAX_SHIFT_PX / 2.0)) + 1
+        r = math.ceil(_MAX_SHIFT_PX / 2.0) + 1
         peaks = []
         for (ys, xs), window, spectrum in self.tiles:
             cross = spectrum.conj() * np.fft.rfft2(coarse[ys, xs] * window)
