@@ -456,7 +456,8 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
     return a.reshape(nt // ft, ft, nx // fx).sum(axis=1) / (ft * fx)
 
 
-def _front_edge(k: np.ndarray, band_rows: _Rows | None = None):
+def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
+                front_rows: _Rows | None = None):
     """Front points of a deflickered plot, in two passes.
 
     Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (largest over all
@@ -488,7 +489,7 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None):
     length *= fx
     if not abs(b1) > 1e-6:
         return empty
-    return _ridge(k, a1, b1, length, band_rows)
+    return _ridge(k, a1, b1, length, band_rows, front_rows)
 
 
 def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarray:
@@ -558,7 +559,8 @@ def _saturate(z: np.ndarray) -> np.ndarray:
     return np.clip((z - _Z_THRESHOLD) / _Z_THRESHOLD, 0.0, 1.0)
 
 
-def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None):
+def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
+           front_rows: _Rows | None = None):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
     The indicator (:func:`_indicator`) is computed on the plot, or on every row of the
@@ -584,8 +586,9 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     # length behind it (half ahead)
     d1 = (1.0 if b1 > 0 else -1.0) * (cols[None, :] - (a1 + b1 * tt)[:, None])
     band = (d1 <= half) & (d1 >= -2.0 * half)
-    band[: lag + max(3, lag)] = False                        # edges of the lag pairs
-    band[nt - lag - max(3, lag):] = False
+    edge = _pair_margin(lag)                               # edges of the lag pairs
+    band[:edge] = False
+    band[nt - edge:] = False
     on = np.flatnonzero(band.any(axis=1))
     if on.size == 0:
         return empty
@@ -624,8 +627,31 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         region = band.any(axis=1)[:, None] & (np.abs(xi) <= max(12.0, 0.25 * length))
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
-    # the ridge image for the Radon transform: the drop of the indicator through the level
-    hard = np.subtract(ind, level, out=ind)       # ind is not needed any more
+    rows = rows.astype(float)
+    if front_rows is not None and front_rows.raw.shape[1] >= 2 * _GROUP_ROWS:
+        pooled = _pooled_edges(k, front_rows, lag, fill, band, a, b, stat, length, sgn)
+        if pooled is not None:
+            return (*pooled, length, b)
+    return rows, xp, _edge_ridge(ind, level, region, sgn), length, b
+
+
+_GROUP_ROWS = 5
+"""Rows of a sub-band whose front edge is found on its own (:func:`_pooled_edges`): the
+narrowest default band of :func:`kymograph`, a few grains of 2-6 px across, so that the
+fraction of it that moves is not one grain's."""
+
+
+def _pair_margin(lag: int) -> int:
+    """Frames at either end of a plot where the box-smoothed indicator of lag-`lag`
+    pairs (:func:`_indicator_mean`, then a box of max(3, lag) frames) reaches the frames
+    without a pair: its first and last complete frames are this far from the ends."""
+    return lag // 2 + max(3, lag) // 2 + 1
+
+
+def _edge_ridge(ind: np.ndarray, level: float, region: np.ndarray, sgn: float) -> np.ndarray:
+    """The ridge image for the Radon transform: the down-slope drop of the indicator
+    through `level` (ramped over +-0.15 about it), inside `region`. Overwrites `ind`."""
+    hard = np.subtract(ind, level, out=ind)
     hard /= 0.3
     hard += 0.5
     np.clip(hard, 0.0, 1.0, out=hard)
@@ -633,7 +659,83 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     ridge *= -sgn
     np.maximum(ridge, 0.0, out=ridge)
     ridge *= region
-    return rows.astype(float), xp, ridge, length, b
+    return ridge
+
+
+def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str,
+                length: float, sgn: float):
+    """Dense edge of one sub-band's indicator (:func:`_dense_edge` at 85 % of the body
+    statistic `stat` chosen on the centre band): first in the wide band around the
+    front, which gives the sub-band's offset from the centre's line (a, b) (a curved
+    front: the nose leads the sides), then in the narrow band around the offset line.
+    Returns rows, x [px], the offset [px], the level and the narrow region; None when
+    fewer than 16 frames have an edge."""
+    nt, nx = ind.shape
+    tt = np.arange(nt, dtype=float)[:, None]
+    cols = np.arange(nx, dtype=float)[None, :]
+    region, off = band, 0.0
+    on = band.any(axis=1)[:, None]
+    for _ in range(2):
+        xi = sgn * (cols - (a + off + b * tt))
+        body = region & (xi >= -max(30.0, 0.5 * length)) & (xi <= -5)
+        if body.sum() < 16:
+            return None
+        level = 0.85 * _body_levels(ind, body)[stat]
+        rows, xp = _dense_edge(ind, region, level, sgn)
+        if rows.size < 16:
+            return None
+        off = float(_median(xp - a - b * rows))
+        region = on & (np.abs(sgn * (cols - (a + off + b * tt))) <= max(12.0, 0.25 * length))
+    return rows, xp, off, level, region
+
+
+def _pooled_edges(k, front_rows: _Rows, lag: int, fill: slice, band: np.ndarray, a: float,
+                  b: float, stat: str, length: float, sgn: float):
+    """Front edge pooled over the sub-bands of `front_rows`, each aligned on the centre's
+    line.
+
+    The edge of one band wanders with the grains it holds (they start moving one by one,
+    each seen when its own contrast lets it): that wander decorrelates over a few grains
+    across the slope, so each sub-band of :data:`_GROUP_ROWS` rows gives nearly
+    independent edge points. Every sub-band's edge is found on its own
+    (:func:`_group_edge`) and shifted by its offset from the centre's line (a curved
+    front keeps its shape: every row's edge moves at u_f); the front points are the
+    per-frame means of the aligned edges, in the frames where at least half of the
+    sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
+    images. Returns (rows, x [px], ridge) or None when fewer than two sub-bands give an
+    edge."""
+    nt, nx = k.shape
+    n = front_rows.raw.shape[1]
+    groups = np.array_split(np.arange(n), n // _GROUP_ROWS)
+    box_t = max(3, lag)
+    cols = np.arange(nx, dtype=float)
+    sums, counts = np.zeros(nt), np.zeros(nt)
+    ridge = np.zeros((nt, nx))
+    found = 0
+    for g in groups:
+        sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
+                    front_rows.phase)
+        ind = _box(_indicator_mean(k, lag, sub, fill), box_t, 3)
+        edge = _group_edge(ind, band, a, b, stat, length, sgn)
+        if edge is None:
+            continue
+        rows, xp, off, level, region = edge
+        found += 1
+        np.add.at(sums, rows, xp - off)
+        np.add.at(counts, rows, 1.0)
+        r = _edge_ridge(ind, level, region, sgn)
+        # aligned: the ridge at x + off drawn at x (linear interpolation along x)
+        on = np.flatnonzero(region.any(axis=1))
+        xs = np.clip(cols + off, 0.0, nx - 1.0)
+        i0 = np.minimum(np.floor(xs).astype(np.intp), nx - 2)
+        f = xs - i0
+        ridge[on] += r[on][:, i0] * (1.0 - f) + r[on][:, i0 + 1] * f
+    if found < 2:
+        return None
+    rows = np.flatnonzero(counts >= max(1.0, 0.5 * found))
+    if rows.size < 16:
+        return None
+    return rows.astype(float), sums[rows] / counts[rows], ridge
 
 
 def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
@@ -1107,7 +1209,10 @@ def front_speed(
     slab : DataArray, dims ("t", "y", "x"), optional
         The rows of the band the plot averages (same ``t`` and ``x``). When given, the
         motion indicator is computed row by row and averaged (the fraction of the band
-        that moves), which makes the front edge straighter.
+        that moves), which makes the front edge straighter; with >= 10 rows the edge is
+        also found in sub-bands of 5 rows, each aligned on the centre's edge by its own
+        offset, and pooled (their grain-scale wanders are nearly independent:
+        :func:`_pooled_edges`).
     rng : int, Generator or None, default: 0
         Randomness of the bootstrap interval.
 
@@ -1142,12 +1247,14 @@ def front_speed(
     raw = _slab_array(slab, kymo, "front_speed")
     k, gain, shift = _steady(k)
     rows = None if raw is None else _steady_band(raw, gain, shift)
-    return _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(rng), band_rows=rows)
+    return _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(rng), band_rows=rows,
+                         front_rows=rows)
 
 
-def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None) -> xr.Dataset:
+def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
+                  front_rows: _Rows | None = None) -> xr.Dataset:
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
-    rows, xp, ridge, length, _ = _front_edge(k, band_rows)
+    rows, xp, ridge, length, _ = _front_edge(k, band_rows, front_rows)
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
         return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
@@ -1771,7 +1878,9 @@ def measure(
         Front line detector (:func:`front_speed`).
     band : float, optional
         Width [m] of the band across the centreline; by default a quarter of the
-        avalanche's width from its track (5-41 px), 15 px without tracks.
+        avalanche's width from its track (5-41 px), 15 px without tracks. The front edge
+        is pooled over sub-bands of three quarters of the track's width (at least the
+        band; :func:`_pooled_edges`), each aligned on the centre's edge.
 
     Returns
     -------
@@ -1817,18 +1926,21 @@ def measure(
     bands = [band if band is not None else _default_band(frames, wd)
              for wd in lines["width"].values]
     windows = _time_windows(lines, t)
+    fronts = [_front_band(frames, wd) for wd in lines["width"].values]
 
     def one(i: int):
         # one avalanche's band over its own window: memory is bounded by the longest
         # avalanche (times the threads), not by how many a long video holds
-        (kymo,), (slab,) = _kymographs(frames, [ys[i]], band=[bands[i]], slabs=True,
-                                       windows=[windows[i]])
+        kymo, raw, raw_front = _band_and_front_rows(frames, ys[i], bands[i], fronts[i],
+                                                    windows[i])
         front = part = None
         if kymo.sizes["t"] >= 16:
             dt, dx = _check_kymo(kymo)
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
-            rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
-            front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), band_rows=rows)
+            rows = _steady_band(raw_front, gain, shift)    # as read; steady row by row
+            front_rows, rows = rows, _Rows(raw, gain, shift, rows.phase)
+            front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), band_rows=rows,
+                                  front_rows=front_rows)
             if front.attrs.get("front_found"):
                 part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
@@ -1855,6 +1967,32 @@ def _default_band(frames: xr.DataArray, width: float) -> float:
     dy = float(frames.attrs.get("m_per_px") or abs(float(frames["y"][1] - frames["y"][0])))
     w = 0.25 * width if np.isfinite(width) and width > 0 else 15 * dy
     return float(np.clip(w, 5 * dy, 41 * dy))
+
+
+def _front_band(frames: xr.DataArray, width: float) -> float:
+    """Band [m] whose rows give the front edge: three quarters of the avalanche's width,
+    in sub-bands aligned on the centre's edge (:func:`_pooled_edges`; the front's
+    curvature across it only shifts each sub-band's edge); 0 when the width is unknown
+    (the default band alone)."""
+    return 0.75 * width if np.isfinite(width) and width > 0 else 0.0
+
+
+def _band_and_front_rows(frames: xr.DataArray, y: float, band: float, front_band: float,
+                         window: tuple[int, int]):
+    """One read of the rows of the front band (at least the band): the band's plot
+    (:func:`kymograph`, the mean of the band's rows, as :func:`_kymographs` makes it), the
+    band's rows and the front band's rows (nt, n_rows, nx), as read."""
+    rows, width = _band_rows(frames, y, band)
+    wide_band = max(float(band), float(front_band))
+    wide, _ = _band_rows(frames, y, wide_band)     # contiguous, holds the band's rows
+    (kymo,), (slab,) = _kymographs(frames, [y], band=[wide_band], slabs=True, windows=[window])
+    raw_front = np.asarray(slab.values)
+    got = rows - wide[0]
+    raw = raw_front[:, got[0]:got[-1] + 1]
+    mean = np.divide(np.sum(raw, axis=1, dtype=np.float32), raw.shape[1], dtype=np.float32)
+    kymo = kymo.copy(data=mean)
+    kymo.attrs.update(band=width, n_rows=int(rows.size))
+    return kymo, raw, raw_front
 
 
 def _time_windows(lines: xr.Dataset, t: np.ndarray) -> list[tuple[int, int]]:

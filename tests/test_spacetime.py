@@ -437,3 +437,39 @@ def test_merge_pieces_keeps_passages_apart():
     assert len(st._merge_pieces(side, dt, ends=[(0.01, 0.06, 0.04)] * 2)) == 2
     # without leading ends (tracks lacking x_max): only pieces < 10 frames apart merge
     assert len(st._merge_pieces(same_lane, dt)) == 2
+
+
+# ------------------------------------------------------------ slow, coarse bead fronts
+@pytest.fixture(scope="module")
+def default_beads():
+    """measure() with lateral's tracks on the bead preset's default clip (400 frames at
+    1000 fps: the front moves 0.114 px/frame, ~46 px in all), seeds 0-3."""
+    from granimg import lateral
+
+    out = []
+    for seed in range(4):
+        case = synthetic.make_case("beads", seed=seed, laser=False)
+        frames = case.calibration.apply(case.frames)
+        res = st.measure(frames, tracks=lateral.measure(frames))
+        out.append((case.truth, res))
+    return out
+
+
+def test_slow_bead_front_pooled_over_sub_bands(default_beads):
+    # The edge of a bead front wanders with the grains that start moving one by one ahead
+    # of it (per 5-row sub-band: u_f scatters by ~4.5 % from seed to seed on this clip;
+    # the wanders decorrelate within ~4 px across the slope). Pooling sub-bands over
+    # three quarters of the width and using the frames to within the pair margin of the
+    # ends: over 32 seeds the u_f error's sd falls from 2.2 % (the quarter-width band
+    # alone, seeds 0-3: +2.8, -2.6, +1.3, -1.7 %, rms 2.2 %) to 1.6 %. Tolerances:
+    # rms over these 4 seeds <= 1.8 % and each within 2.5 % (the old method fails both);
+    # 0.5 % is out of reach on a 46 px line (the grain noise alone, ~1.6 % sd)
+    errs = np.array([float(res.u_f[0]) / truth["u_f"] - 1 for truth, res in default_beads])
+    assert np.sqrt(np.mean(errs ** 2)) <= 0.018
+    assert np.all(np.abs(errs) <= 0.025)
+    for truth, res in default_beads:
+        assert res.sizes["avalanche"] == 1 and str(res.front_status.values[0]) == "ok"
+        # the band's plot is still the quarter-width band's (u_p is measured on it)
+        assert float(res.attrs["band"]) < 0.5 * truth["width_max"]
+        assert float(res.u_p_over_u_f[0]) < 1                     # beads lag the front
+        assert float(res.u_p[0]) == pytest.approx(truth["u_p"], rel=0.02)
