@@ -555,8 +555,11 @@ class TopView:
             uniform &= at_up
         # control the cells of the flow (by the fraction of the cell inside it), except
         # where the whole cell is in a u_p window: there the surface neither stretches
-        # nor crowds, so tracked grains live on
-        ctrl = (n_in > 0) & ~uniform
+        # nor crowds, so tracked grains live on. The cells up-slope of the view are always
+        # controlled: grains flow in there from the plane above the canvas (an avalanche
+        # entering the view would otherwise leave a bare strip behind its front)
+        inflow = (cx < _MARGIN)[None, :]
+        ctrl = (n_in > 0) & (~uniform | inflow)
         if not ctrl.any():
             return
         mv = self.moving

@@ -485,6 +485,25 @@ def test_avalanches_entering_the_view_start_later():
         assert first / fps == pytest.approx(av["t_start"], abs=8 * mpp / av["u_f"] + 2 / fps)
 
 
+def test_an_entering_avalanche_brings_its_grains_into_view():
+    # grains flow into the view from the plane up-slope of it: behind the front of an
+    # entering avalanche the surface is as textured as the resting layer (the renderer
+    # used to leave a bare strip there, as wide as the u_p window -- no texture, so no
+    # visible motion: the lateral stage saw nothing for ~80 frames); the sand front is
+    # ~20 px into the view at frame 58. 0.5: between the bare strip's 0.35 (grains at its
+    # edges only) and a textured surface's ~1
+    case = make_case("sand", seed=2, n_frames=80, enter=True, laser=False)
+    f = np.asarray(case.frames.values, dtype=float)
+    av = case.truth["avalanches"][0]
+    mpp = _mpp(case)
+    row = int(round(av["centreline_y"] / mpp))
+    front = int(case.truth_ds.front_position.values[0, 58] / mpp)
+    assert front >= 12
+    inside = f[58, row - 8 : row + 9, 1 : front - 4]
+    bed = f[58, row - 8 : row + 9, front + 40 : front + 80]
+    assert inside.std() > 0.5 * bed.std(), (inside.std(), bed.std())
+
+
 def test_passages_stream_one_avalanche_after_another(tmp_path):
     from granimg.io import open_frames
     from synthetic.long import write_passages
