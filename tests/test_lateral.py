@@ -390,3 +390,22 @@ def test_lateral_figure():
     assert isinstance(lateral_figure(empty), Figure)
     with pytest.raises(MeasurementError, match="lateral_figure: result has no area"):
         lateral_figure(xr.Dataset())
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_generator_avalanche_entering_the_view_is_one_track(seed):
+    # a sand avalanche of the generator enters across the up-slope edge at frame ~14: one
+    # track (the renderer used to leave its body bare while it entered, and the stage
+    # split it into 5), starting when min_area_px of its moving region is in view, to
+    # within the three-frame difference's lag (8 frames: motion is seen up to a lag early
+    # or late at the edge; measured 5 and 6 frames)
+    case = synthetic.make_case("sand", seed=seed, n_frames=200, enter=True, laser=False)
+    frames = case.calibration.apply(case.frames)
+    res = lateral.measure(frames)
+    assert res.sizes["avalanche"] == 1
+    mpp, fps = case.truth["camera"]["m_per_px"], case.truth["camera"]["fps"]
+    area = case.truth_ds["area_moving"].values[0]
+    first = int(np.argmax(area >= res.attrs["min_area_px"] * mpp**2))
+    assert first > 0
+    assert abs(float(res.t_start[0]) * fps - first) <= res.attrs["lag"]
+    assert float(res.t_end[0]) == pytest.approx(float(frames.t[-1]))
