@@ -6,6 +6,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import tifffile
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -90,12 +91,18 @@ def test_glob(tmp_path, rng):
 
 
 def test_colour_images_become_grey(tmp_path, rng):
-    rgb = rng.integers(0, 255, (2, 4, 6, 3), dtype=np.uint8)
-    for i, img in enumerate(rgb):
+    # BT.601 luma rounded to the nearest count, as every reader does: a frame reads the
+    # same from a colour PNG sequence as from a colour TIFF (OpenCV's own conversion
+    # rounds its fixed-point weights differently: by a count on ~0.14 % of pixels)
+    bgr = rng.integers(0, 255, (2, 4, 6, 3), dtype=np.uint8)
+    for i, img in enumerate(bgr):
         cv2.imwrite(str(tmp_path / f"c_{i}.png"), img)
     f = gio.open_frames(tmp_path)
-    expected = np.stack([cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) for img in rgb])
+    b, g, r = (bgr[..., i].astype(float) for i in range(3))
+    expected = np.rint(0.299 * r + 0.587 * g + 0.114 * b).astype(np.uint8)
     np.testing.assert_array_equal(f.values, expected)
+    tifffile.imwrite(tmp_path / "rgb.tif", bgr[..., ::-1], photometric="rgb")
+    np.testing.assert_array_equal(gio.open_frames(tmp_path / "rgb.tif").values, expected)
 
 
 def test_empty_folder(tmp_path):

@@ -5,7 +5,8 @@ is frame 10 and comes after ``run2_frame_9``). Numbers must be consecutive: a ga
 FootageError naming the first missing number unless ``allow_gaps=True``, in which case
 the ``frame`` coordinate holds the numbers and ``t`` follows them. At open time every
 file's header (not its pixels) is read to check that sizes and dtypes agree. Colour images
-are converted to grey (OpenCV's BT.601 luma) when read.
+are converted to grey when read, with the BT.601 luma every reader uses
+(:func:`granimg.io._common.luma`), so that a frame reads the same from any format.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import xarray as xr
 from PIL import Image, UnidentifiedImageError
 
 from granimg.errors import FootageError
-from granimg.io._common import FrameSource, to_dataarray
+from granimg.io._common import FrameSource, luma, to_dataarray
 from granimg.io._registry import is_glob, register
 from granimg.io.tiff import read_tiff_pages, tiff_logged_errors
 
@@ -138,10 +139,9 @@ def _decode(p: Path, colour: bool) -> np.ndarray:
         if img is None:
             raise FootageError(f"{p}: cannot decode image")
     if img.ndim == 3:
-        code = {3: cv2.COLOR_BGR2GRAY, 4: cv2.COLOR_BGRA2GRAY}[img.shape[2]]
-        if _canonical_ext(p) == ".tif":  # tifffile gives RGB(A), OpenCV BGR(A)
-            code = {3: cv2.COLOR_RGB2GRAY, 4: cv2.COLOR_RGBA2GRAY}[img.shape[2]]
-        img = cv2.cvtColor(img, code)
+        # the same luma as every other reader's colour frames (tifffile gives RGB(A),
+        # OpenCV BGR(A)): a frame reads the same from a PNG as from a TIFF
+        img = luma(img, order="rgb" if _canonical_ext(p) == ".tif" else "bgr")
     return img
 
 
