@@ -6,8 +6,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import tifffile
 import pytest
+import tifffile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
