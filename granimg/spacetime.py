@@ -449,6 +449,35 @@ def _motion_z(k: np.ndarray, w: int, cums: tuple | None = None) -> np.ndarray:
     return np.where(ok, (lv - med) / sig, -np.inf)
 
 
+def _change_z(k: np.ndarray) -> np.ndarray:
+    """Robust z-score of change, (nt, nx): the largest over lags L = 1, 2, 4, ... (up to a
+    quarter of the frames) of |K(t + L) - K(t)|, smoothed over max(2, L) frames and 5
+    pixels, against its median and 1.4826 MAD over the whole plot (the static background
+    is the majority), at the pair's middle frame; -inf where no pair reaches.
+
+    A complement of the temporal variance (:func:`_motion_z`): a residual camera shake of
+    a few hundredths of a pixel spreads the log variance of the static texture by its
+    gradients (steep edges vary more), which can hide a moving body whose texture is as
+    bright as the static one; the change between two frames is a difference of intensities,
+    the shake's part of it small and of narrow spread beside the texture moving by a grain.
+    """
+    nt = k.shape[0]
+    z = np.full(k.shape, -np.inf)
+    lag = 1
+    while lag <= max(1, nt // 4):
+        m = _box(np.abs(k[lag:] - k[:-lag]), max(2, lag), 5)
+        # statistics from <= 16384 values: their standard errors (~1 % of sigma) are far
+        # below the 5-sigma margin, at a tenth of the cost of the default subsample
+        med, sig = _robust_sigma(_subsample(m, 16384))
+        if sig > 0:
+            m -= med
+            m /= sig
+            inner = z[lag // 2: lag // 2 + m.shape[0]]
+            np.maximum(inner, m, out=inner)
+        lag *= 2
+    return z
+
+
 def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
     """Means of ft x fx blocks (the incomplete ones at the ends left out)."""
     nt, nx = (k.shape[0] // ft) * ft, (k.shape[1] // fx) * fx
@@ -460,8 +489,10 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
                 front_rows: _Rows | None = None):
     """Front points of a deflickered plot, in two passes.
 
-    Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (largest over all
-    window lengths) and gives the moving region, its length and a rough front line.
+    Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (the largest of the
+    temporal variance's over all window lengths, :func:`_motion_z`, and of the frame
+    difference's over all lags, :func:`_change_z`) and gives the moving region, its
+    length and a rough front line.
     Pass 2 (:func:`_ridge`) finds the front as the ridge of the down-slope decrease of
     the motion energy near that line.
 
@@ -480,6 +511,7 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
         if wc > max(2, kc.shape[0] // 4):
             break
         np.maximum(z, _motion_z(kc, wc, cums), out=z)
+    np.maximum(z, _change_z(kc), out=z)
     rows, xp, length = _front_points(z, _Z_THRESHOLD)
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan
     if rows.size == 0:
@@ -1178,8 +1210,9 @@ def front_speed(
     frame) and camera shake (a shift per frame, when above its own noise) are removed
     first. Pass 1 thresholds a motion z-score (log local temporal variance over 4-256
     frames, against the median and 1.4826 MAD of the plot: the static background is the
-    majority) at 5 sigmas and takes the leading edge of the largest moving region: a
-    rough line. Pass 2 builds a motion indicator in [0, 1] (|K(t + L) - K(t)| with a lag
+    majority; and the same z-score of the change |K(t + L) - K(t)| over lags of 1 to
+    nt/4 frames, which a residual camera shake does not blur) at 5 sigmas and takes the
+    leading edge of the largest moving region: a rough line. Pass 2 builds a motion indicator in [0, 1] (|K(t + L) - K(t)| with a lag
     L of ~3 px of front travel, as a robust z-score saturated between 5 and 10 sigmas),
     averaged over the band's rows when `slab` is given (the fraction of the band that
     moves), and takes in every frame the dense edge of the moving body: where the

@@ -473,3 +473,49 @@ def test_slow_bead_front_pooled_over_sub_bands(default_beads):
         assert float(res.attrs["band"]) < 0.5 * truth["width_max"]
         assert float(res.u_p_over_u_f[0]) < 1                     # beads lag the front
         assert float(res.u_p[0]) == pytest.approx(truth["u_p"], rel=0.02)
+
+
+# ------------------------------------------- steadied footage keeps a residual jitter
+@pytest.fixture(scope="module")
+def steadied_beads():
+    """The independent renderer's shaken bead case (tests/altgen.py, 260 frames of
+    128 x 512 px at 0.1 mm/px, front ~3 px/frame), steadied by its true fast shake
+    (granimg.stabilize's own shift) plus a seeded random residual of 0.02 and 0.04 px rms
+    per axis, as real steadied footage keeps: (truth, {rms: spacetime.measure result})."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import altgen
+
+    from granimg import lateral, stabilize
+
+    raw, cal, truth = altgen.render_alt("beads", seed=20261213, shape=(128, 512),
+                                        n_frames=260, look="shaken")
+    shake = np.asarray(truth["shake_px"])
+    arr = np.asarray(raw.values)
+    rng = np.random.default_rng(0)
+    out = {}
+    for rms in (0.02, 0.04):
+        moves = stabilize._fast_part(shake) + rng.normal(0.0, rms, shake.shape)
+        frames = cal.apply(raw.copy(data=stabilize._steady_block(arr, moves=moves)))
+        out[rms] = st.measure(frames, tracks=lateral.measure(frames))
+    return truth, out
+
+
+@pytest.mark.parametrize("rms", [0.02, 0.04])
+def test_front_found_on_steadied_footage_with_residual_jitter(steadied_beads, rms):
+    # The residual jitter (and the steadying shift's own interpolation, which changes from
+    # frame to frame) spreads the log temporal variance of the static texture: pass 1's
+    # variance score lost the front's lead for ~40 frames (a rough line of 2.0 px/frame
+    # for 3.0) and u_f read -30 % at 0.02 px, no front at 0.04 px. The frame-difference
+    # score keeps the whole moving band. Tolerance: the issue's 2 % for heavy noise and
+    # jitter on u_f (it reads within 0.03 % now). u_p: the side of u_p/u_f, and 4 %: this
+    # renderer's bead u_p reads -2.7 % already without any jitter (a bias of the streak
+    # stage, not of the front's); with the lost front it read -12 %
+    truth, res = steadied_beads
+    r = res[rms]
+    assert r.sizes["avalanche"] == 1 and str(r.front_status.values[0]) == "ok"
+    assert float(r.u_f[0]) == pytest.approx(truth["u_f"], rel=0.02)
+    assert float(r.u_p_over_u_f[0]) < 1                       # beads lag the front
+    assert float(r.u_p[0]) == pytest.approx(truth["u_p"], rel=0.04)
