@@ -285,19 +285,7 @@ def test_analyze_end_to_end(kind):
         assert _rel(float(one[name]), truth[name]) < TOL_SIZE, name
 
 
-_SHAKE_XFAIL = (
-    "space-time (not stabilize): steadied to 0.04-0.06 px rms (0.2 px at worst), this bead "
-    "avalanche's front is lost; with the true shake taken out and 0.02 px rms of random "
-    "jitter added back u_f reads -30 %, with 0.04 px no front is found (0 px: +0.02 %). "
-    "Pass 1's largest moving region loses the front's lead for ~40 frames, its rough line "
-    "tilts to 1.9-2.0 px/frame (front: 3.0) in both cases, and only without jitter does "
-    "pass 2's band still hold the front (the median level; with jitter the row-max level "
-    "wins and follows a streak inside the body)"
-)
-
-
-@pytest.mark.parametrize("kind", [
-    "sand", pytest.param("beads", marks=pytest.mark.xfail(strict=True, reason=_SHAKE_XFAIL))])
+@pytest.mark.parametrize("kind", ["sand", "beads"])
 def test_analyze_steadies_a_shaken_camera(kind):
     # white sub-pixel shake (0.3 px rms each axis) with flicker: the stages alone break the
     # avalanche into pieces; analyze finds the shake, steadies the frames and measures as
