@@ -660,11 +660,32 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     rows = rows.astype(float)
-    if front_rows is not None and front_rows.raw.shape[1] >= 2 * _GROUP_ROWS:
+    if (front_rows is not None and front_rows.raw.shape[1] >= 2 * _GROUP_ROWS
+            and _pooling_pays(rows, xp, b)):
         pooled = _pooled_edges(k, front_rows, lag, fill, band, a, b, stat, length, sgn)
         if pooled is not None:
             return (*pooled, length, b)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, b
+
+
+_POOL_ABOVE = 0.0025
+"""Relative 95 % half-width of the centre band's own front slope above which the
+sub-bands are pooled (:func:`_pooled_edges`): half the issue's 0.5 % on clean footage.
+A front that crosses hundreds of pixels is already known better than that from one
+band, and pooling costs a pass per sub-band (3x the time of the whole space-time stage
+on a 512 px passage video)."""
+
+
+def _pooling_pays(rows: np.ndarray, xp: np.ndarray, b: float) -> bool:
+    """Whether the centre band's edge points leave the slope uncertain by more than
+    :data:`_POOL_ABOVE` of it (:func:`_correlated_slope_halfwidth`, robust weights)."""
+    _, slope, w = _robust_line(rows, xp)
+    keep = w > 0
+    if keep.sum() < 8 or not abs(slope) > 0:
+        return True
+    half = _correlated_slope_halfwidth(rows[keep], xp[keep], w[keep],
+                                       tau_min=_smoothing_tau(b))
+    return bool(half > _POOL_ABOVE * abs(slope))
 
 
 _GROUP_ROWS = 5

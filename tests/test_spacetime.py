@@ -519,3 +519,17 @@ def test_front_found_on_steadied_footage_with_residual_jitter(steadied_beads, rm
     assert float(r.u_f[0]) == pytest.approx(truth["u_f"], rel=0.02)
     assert float(r.u_p_over_u_f[0]) < 1                       # beads lag the front
     assert float(r.u_p[0]) == pytest.approx(truth["u_p"], rel=0.04)
+
+
+def test_sub_bands_are_pooled_only_where_one_band_leaves_the_slope_uncertain(rng):
+    # front points with a 0.34 px rms wander correlated over ~20 frames (the bead edge's
+    # grain texture): a front crossing 500 px in 400 frames has its slope from one band
+    # to ~0.05 % (no pooling: it would cost a pass per sub-band for nothing); one
+    # crossing 40 px leaves ~2 % (pooled). The gate is 0.25 % of the slope.
+    from granimg.spacetime import _pooling_pays
+
+    t = np.arange(400, dtype=float)
+    wander = ndimage.gaussian_filter1d(rng.standard_normal(400), 8.0)
+    wander *= 0.34 / wander.std()
+    assert not _pooling_pays(t, 10.0 + 1.25 * t + wander, 1.25)
+    assert _pooling_pays(t, 10.0 + 0.1 * t + wander, 0.1)
