@@ -524,8 +524,8 @@ def test_front_found_on_steadied_footage_with_residual_jitter(steadied_beads, rm
 def test_sub_bands_are_pooled_only_where_one_band_leaves_the_slope_uncertain(rng):
     # front points with a 0.34 px rms wander correlated over ~20 frames (the bead edge's
     # grain texture): a front crossing 500 px in 400 frames has its slope from one band
-    # to ~0.05 % (no pooling: it would cost a pass per sub-band for nothing); one
-    # crossing 40 px leaves ~2 % (pooled). The gate is 0.25 % of the slope.
+    # to 0.1 % (95 % half-width; no pooling: it would cost a pass per sub-band for
+    # nothing); one crossing 40 px leaves 2.5 % (pooled). The gate is 0.25 % of the slope.
     from granimg.spacetime import _pooling_pays
 
     t = np.arange(400, dtype=float)
