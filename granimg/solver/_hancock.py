@@ -300,94 +300,101 @@ def _prim(hh: float, mn: float, mt: float, h_dry: float) -> tuple[float, float, 
     return max(hh, 0.0), 0.0, 0.0
 
 
-@nb.njit(cache=True, inline="always")
-def _face_state(faces, side, line, pos, axis, h_dry):
-    """(h, normal u, tangential u) of a cell's predicted face state on `side` (0: low, 1:
-    high) along `axis` (1: x, faces (h, h u, h v) at [., side, line, pos]; 0: y, the same
-    at [., side, pos, line], normal and tangential swapped)."""
-    if axis == 1:
-        return _prim(faces[0, side, line, pos], faces[1, side, line, pos],
-                     faces[2, side, line, pos], h_dry)
-    return _prim(faces[0, side, pos, line], faces[2, side, pos, line],
-                 faces[1, side, pos, line], h_dry)
-
-
-@nb.njit(cache=True, inline="always")
-def _cell(a, line, pos, axis):
-    """``a`` at position `pos` of sweep line `line` (axis 1: a row; axis 0: a column)."""
-    return a[line, pos] if axis == 1 else a[pos, line]
-
-
-@nb.njit(cache=True, inline="always")
-def _fluxes(h, un, ut, faces, rest, use_rest, nu, d, alpha, k, h_alpha, h_dry, b0, b1, axis,
-            Fh, Fm, Fn):
-    """Fluxes at the faces along `axis` (1: the nx + 1 x faces of every row; 0: the ny + 1
-    y faces of every column), face f between cells f - 1 and f; `un`, `ut` are the
-    normal and tangential velocities (u, v along x; v, u along y). ``Fm`` is the flux of
-    the normal momentum, ``Fn`` of the tangential one. Outputs are indexed like the
-    faces: [row, face] along x, [face, column] along y."""
-    n = h.shape[axis]
-    n_lines = h.shape[1 - axis]
-    for idx in range(n_lines * (n + 1)):
-        # memory order: along a row for x (line outer), across the rows for y (face outer)
-        if axis == 1:
-            line, f = divmod(idx, n + 1)
-        else:
-            f, line = divmod(idx, n_lines)
-        # left state: cell f-1's high face; right state: cell f's low face
-        if f == 0:
-            if b0 == 1:
-                hL, uL, vL = _face_state(faces, 1, line, n - 1, axis, h_dry)
-            else:  # wall: the mirror image; outflow: transmissive (its own state)
-                hL, uL, vL = _face_state(faces, 0, line, 0, axis, h_dry)
-                if b0 == 2:
-                    uL = -uL
-        else:
-            hL, uL, vL = _face_state(faces, 1, line, f - 1, axis, h_dry)
-        if f == n:
-            if b1 == 1:
-                hR, uR, vR = _face_state(faces, 0, line, 0, axis, h_dry)
+@_jit
+def _x_fluxes(h, u, v, fx, rest, use_rest, nu, dx, alpha, k, h_alpha, h_dry, bx0, bx1, Fh, Fm, Fn):
+    """Fluxes at the nx + 1 x faces of every row (face i: between cells i - 1 and i)."""
+    ny, nx = h.shape
+    for j in range(ny):
+        for f in range(nx + 1):
+            # left state: cell f-1's right face; right state: cell f's left face
+            if f == 0:
+                if bx0 == 1:
+                    hL, uL, vL = _prim(fx[0, 1, j, nx - 1], fx[1, 1, j, nx - 1],
+                                       fx[2, 1, j, nx - 1], h_dry)
+                elif bx0 == 2:
+                    hL, uL, vL = _prim(fx[0, 0, j, 0], -fx[1, 0, j, 0], fx[2, 0, j, 0], h_dry)
+                else:  # transmissive: the boundary cell's own (predicted) face state
+                    hL, uL, vL = _prim(fx[0, 0, j, 0], fx[1, 0, j, 0], fx[2, 0, j, 0], h_dry)
             else:
-                hR, uR, vR = _face_state(faces, 1, line, n - 1, axis, h_dry)
-                if b1 == 2:
-                    uR = -uR
-        else:
-            hR, uR, vR = _face_state(faces, 0, line, f, axis, h_dry)
-        ia, sa = _index(f - 1, n, b0, b1)
-        ib, sb = _index(f, n, b0, b1)
-        ha = _cell(h, line, ia, axis)
-        hb = _cell(h, line, ib, axis)
-        if use_rest and _cell(rest, line, ia, axis) and _cell(rest, line, ib, axis):
-            a = 0.0
-            b = 0.25 * k * (ha * ha + hb * hb)
-            c = 0.0
-        else:
-            a, b, c = _face_flux(hL, uL, vL, hR, uR, vR, alpha, k, h_alpha, h_dry)
-        if nu > 0.0:
-            hf = 0.5 * (ha + hb)
-            coef = nu * hf * math.sqrt(hf) / d
-            b -= coef * (sb * _cell(un, line, ib, axis) - sa * _cell(un, line, ia, axis))
-            c -= coef * (_cell(ut, line, ib, axis) - _cell(ut, line, ia, axis))
-        if axis == 1:
-            Fh[line, f] = a
-            Fm[line, f] = b
-            Fn[line, f] = c
-        else:
-            Fh[f, line] = a
-            Fm[f, line] = b
-            Fn[f, line] = c
+                hL, uL, vL = _prim(fx[0, 1, j, f - 1], fx[1, 1, j, f - 1], fx[2, 1, j, f - 1],
+                                   h_dry)
+            if f == nx:
+                if bx1 == 1:
+                    hR, uR, vR = _prim(fx[0, 0, j, 0], fx[1, 0, j, 0], fx[2, 0, j, 0], h_dry)
+                elif bx1 == 2:
+                    hR, uR, vR = _prim(fx[0, 1, j, nx - 1], -fx[1, 1, j, nx - 1],
+                                       fx[2, 1, j, nx - 1], h_dry)
+                else:
+                    c = nx - 1
+                    hR, uR, vR = _prim(fx[0, 1, j, c], fx[1, 1, j, c], fx[2, 1, j, c], h_dry)
+            else:
+                hR, uR, vR = _prim(fx[0, 0, j, f], fx[1, 0, j, f], fx[2, 0, j, f], h_dry)
+            ia, sa = _index(f - 1, nx, bx0, bx1)
+            ib, sb = _index(f, nx, bx0, bx1)
+            if use_rest and rest[j, ia] and rest[j, ib]:
+                a = 0.0
+                b = 0.25 * k * (h[j, ia] * h[j, ia] + h[j, ib] * h[j, ib])
+                c = 0.0
+            else:
+                a, b, c = _face_flux(hL, uL, vL, hR, uR, vR, alpha, k, h_alpha, h_dry)
+            if nu > 0.0:
+                hf = 0.5 * (h[j, ia] + h[j, ib])
+                coef = nu * hf * math.sqrt(hf) / dx
+                b -= coef * (sb * u[j, ib] - sa * u[j, ia])
+                c -= coef * (v[j, ib] - v[j, ia])
+            Fh[j, f] = a
+            Fm[j, f] = b
+            Fn[j, f] = c
 
 
 @_jit
-def _x_fluxes(h, u, v, fx, rest, use_rest, nu, dx, alpha, k, h_alpha, h_dry, b0, b1, Fh, Fm, Fn):
-    """:func:`_fluxes` along x (compiled with the axis a constant)."""
-    _fluxes(h, u, v, fx, rest, use_rest, nu, dx, alpha, k, h_alpha, h_dry, b0, b1, 1, Fh, Fm, Fn)
+def _y_fluxes(h, u, v, fy, rest, use_rest, nu, dy, alpha, k, h_alpha, h_dry, by0, by1, Gh, Gm, Gn):
+    """Fluxes at the ny + 1 y faces of every column (Gm: of h v, the normal momentum).
 
-
-@_jit
-def _y_fluxes(h, v, u, fy, rest, use_rest, nu, dy, alpha, k, h_alpha, h_dry, b0, b1, Gh, Gm, Gn):
-    """:func:`_fluxes` along y (compiled with the axis a constant)."""
-    _fluxes(h, v, u, fy, rest, use_rest, nu, dy, alpha, k, h_alpha, h_dry, b0, b1, 0, Gh, Gm, Gn)
+    The same steps as :func:`_x_fluxes` along the other axis, written out: one kernel for
+    both axes (the axis a compile-time constant, face loops in memory order) ran the 1-D
+    dam break 25 % slower, and its per-face body inlined into two loops 3x slower."""
+    ny, nx = h.shape
+    for f in range(ny + 1):
+        for i in range(nx):
+            if f == 0:
+                if by0 == 1:
+                    hL, vL, uL = _prim(fy[0, 1, ny - 1, i], fy[2, 1, ny - 1, i],
+                                       fy[1, 1, ny - 1, i], h_dry)
+                elif by0 == 2:
+                    hL, vL, uL = _prim(fy[0, 0, 0, i], -fy[2, 0, 0, i], fy[1, 0, 0, i], h_dry)
+                else:
+                    hL, vL, uL = _prim(fy[0, 0, 0, i], fy[2, 0, 0, i], fy[1, 0, 0, i], h_dry)
+            else:
+                hL, vL, uL = _prim(fy[0, 1, f - 1, i], fy[2, 1, f - 1, i], fy[1, 1, f - 1, i],
+                                   h_dry)
+            if f == ny:
+                if by1 == 1:
+                    hR, vR, uR = _prim(fy[0, 0, 0, i], fy[2, 0, 0, i], fy[1, 0, 0, i], h_dry)
+                elif by1 == 2:
+                    hR, vR, uR = _prim(fy[0, 1, ny - 1, i], -fy[2, 1, ny - 1, i],
+                                       fy[1, 1, ny - 1, i], h_dry)
+                else:
+                    c = ny - 1
+                    hR, vR, uR = _prim(fy[0, 1, c, i], fy[2, 1, c, i], fy[1, 1, c, i], h_dry)
+            else:
+                hR, vR, uR = _prim(fy[0, 0, f, i], fy[2, 0, f, i], fy[1, 0, f, i], h_dry)
+            ja, ta = _index(f - 1, ny, by0, by1)
+            jb, tb = _index(f, ny, by0, by1)
+            if use_rest and rest[ja, i] and rest[jb, i]:
+                a = 0.0
+                b = 0.25 * k * (h[ja, i] * h[ja, i] + h[jb, i] * h[jb, i])
+                c = 0.0
+            else:
+                a, b, c = _face_flux(hL, vL, uL, hR, vR, uR, alpha, k, h_alpha, h_dry)
+            if nu > 0.0:
+                hf = 0.5 * (h[ja, i] + h[jb, i])
+                coef = nu * hf * math.sqrt(hf) / dy
+                b -= coef * (tb * v[jb, i] - ta * v[ja, i])
+                c -= coef * (u[jb, i] - u[ja, i])
+            Gh[f, i] = a
+            Gm[f, i] = b
+            Gn[f, i] = c
 
 
 @_jit
@@ -489,7 +496,7 @@ def step(h, mx, my, dt, *, dx, dy, two_d, alpha, k, h_alpha, h_dry, g_sin, ax, a
     _x_fluxes(h, ws.u, ws.v, ws.fx, ws.rest, use_rest, nu, dx, alpha, k, h_alpha, h_dry,
               bx[0], bx[1], ws.F[0], ws.F[1], ws.F[2])
     if two_d:
-        _y_fluxes(h, ws.v, ws.u, ws.fy, ws.rest, use_rest, nu, dy, alpha, k, h_alpha, h_dry,
+        _y_fluxes(h, ws.u, ws.v, ws.fy, ws.rest, use_rest, nu, dy, alpha, k, h_alpha, h_dry,
                   by[0], by[1], ws.G[0], ws.G[1], ws.G[2])
     return _update(h, mx, my, dt, dx, dy, two_d, g_sin, shower, ws.F[0], ws.F[1], ws.F[2],
                    ws.G[0], ws.G[1], ws.G[2], alpha, k, h_alpha, h_dry, out[0], out[1], out[2])
