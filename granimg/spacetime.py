@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Literal, NamedTuple
 
@@ -486,7 +487,7 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
-                front_rows: _Rows | None = None):
+                front_rows: _Rows | Callable[[], _Rows | None] | None = None):
     """Front points of a deflickered plot, in two passes.
 
     Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (the largest of the
@@ -592,7 +593,7 @@ def _saturate(z: np.ndarray) -> np.ndarray:
 
 
 def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
-           front_rows: _Rows | None = None):
+           front_rows: _Rows | Callable[[], _Rows | None] | None = None):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
     The indicator (:func:`_indicator`) is computed on the plot, or on every row of the
@@ -660,11 +661,12 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     rows = rows.astype(float)
-    if (front_rows is not None and front_rows.raw.shape[1] >= 2 * _GROUP_ROWS
-            and _pooling_pays(rows, xp, b)):
-        pooled = _pooled_edges(k, front_rows, lag, fill, band, a, b, stat, length, sgn)
-        if pooled is not None:
-            return (*pooled, length, b)
+    if front_rows is not None and _pooling_pays(rows, xp, b):
+        wide = front_rows() if callable(front_rows) else front_rows
+        if wide is not None and wide.raw.shape[1] >= 2 * _GROUP_ROWS:
+            pooled = _pooled_edges(k, wide, lag, fill, band, a, b, stat, length, sgn)
+            if pooled is not None:
+                return (*pooled, length, b)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, b
 
 
@@ -1306,7 +1308,7 @@ def front_speed(
 
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                  front_rows: _Rows | None = None) -> xr.Dataset:
+                  front_rows: _Rows | Callable[[], _Rows | None] | None = None) -> xr.Dataset:
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     rows, xp, ridge, length, _ = _front_edge(k, band_rows, front_rows)
     front_x = np.full(k.shape[0], np.nan)
@@ -1985,14 +1987,23 @@ def measure(
     def one(i: int):
         # one avalanche's band over its own window: memory is bounded by the longest
         # avalanche (times the threads), not by how many a long video holds
-        kymo, raw, raw_front = _band_and_front_rows(frames, ys[i], bands[i], fronts[i],
-                                                    windows[i])
+        (kymo,), (slab,) = _kymographs(frames, [ys[i]], band=[bands[i]], slabs=True,
+                                       windows=[windows[i]])
         front = part = None
         if kymo.sizes["t"] >= 16:
             dt, dx = _check_kymo(kymo)
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
-            rows = _steady_band(raw_front, gain, shift)    # as read; steady row by row
-            front_rows, rows = rows, _Rows(raw, gain, shift, rows.phase)
+            rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
+
+            def front_rows() -> _Rows | None:
+                # the front band's rows, read only when the centre band's front is too
+                # uncertain (a slow or short front: see _pooling_pays)
+                if not fronts[i] > bands[i]:
+                    return None
+                (_,), (wide,) = _kymographs(frames, [ys[i]], band=[fronts[i]], slabs=True,
+                                            windows=[windows[i]])
+                return _Rows(np.asarray(wide.values), gain, shift, rows.phase)
+
             front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), band_rows=rows,
                                   front_rows=front_rows)
             if front.attrs.get("front_found"):
@@ -2029,24 +2040,6 @@ def _front_band(frames: xr.DataArray, width: float) -> float:
     curvature across it only shifts each sub-band's edge); 0 when the width is unknown
     (the default band alone)."""
     return 0.75 * width if np.isfinite(width) and width > 0 else 0.0
-
-
-def _band_and_front_rows(frames: xr.DataArray, y: float, band: float, front_band: float,
-                         window: tuple[int, int]):
-    """One read of the rows of the front band (at least the band): the band's plot
-    (:func:`kymograph`, the mean of the band's rows, as :func:`_kymographs` makes it), the
-    band's rows and the front band's rows (nt, n_rows, nx), as read."""
-    rows, width = _band_rows(frames, y, band)
-    wide_band = max(float(band), float(front_band))
-    wide, _ = _band_rows(frames, y, wide_band)     # contiguous, holds the band's rows
-    (kymo,), (slab,) = _kymographs(frames, [y], band=[wide_band], slabs=True, windows=[window])
-    raw_front = np.asarray(slab.values)
-    got = rows - wide[0]
-    raw = raw_front[:, got[0]:got[-1] + 1]
-    mean = np.divide(np.sum(raw, axis=1, dtype=np.float32), raw.shape[1], dtype=np.float32)
-    kymo = kymo.copy(data=mean)
-    kymo.attrs.update(band=width, n_rows=int(rows.size))
-    return kymo, raw, raw_front
 
 
 def _time_windows(lines: xr.Dataset, t: np.ndarray) -> list[tuple[int, int]]:
