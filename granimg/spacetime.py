@@ -661,33 +661,41 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     rows = rows.astype(float)
-    if front_rows is not None and _pooling_pays(rows, xp, b):
+    need = 0 if front_rows is None else _sub_bands_needed(rows, xp, b)
+    if need:
         wide = front_rows() if callable(front_rows) else front_rows
         if wide is not None and wide.raw.shape[1] >= 2 * _GROUP_ROWS:
-            pooled = _pooled_edges(k, wide, lag, fill, band, a, b, stat, length, sgn)
+            pooled = _pooled_edges(k, wide, lag, fill, band, a, b, stat, length, sgn,
+                                   max_groups=need)
             if pooled is not None:
                 return (*pooled, length, b)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, b
 
 
 _POOL_ABOVE = 0.0025
-"""Relative 95 % half-width of the centre band's own front slope above which the
-sub-bands are pooled (:func:`_pooled_edges`): half the issue's 0.5 % on clean footage.
-A front that crosses hundreds of pixels is already known better than that from one
-band, and pooling costs a pass per sub-band (3x the time of the whole space-time stage
-on a 512 px passage video)."""
+"""Relative 95 % half-width of the front's slope that pooling sub-bands aims at
+(:func:`_sub_bands_needed`): half the issue's 0.5 % on clean footage. A front that
+crosses hundreds of pixels is already known better than that from one band, and every
+sub-band pooled costs a pass (all 30 of a 512 px passage video's front band took 3x the
+time of the whole space-time stage)."""
 
 
-def _pooling_pays(rows: np.ndarray, xp: np.ndarray, b: float) -> bool:
-    """Whether the centre band's edge points leave the slope uncertain by more than
-    :data:`_POOL_ABOVE` of it (:func:`_correlated_slope_halfwidth`, robust weights)."""
+def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float) -> int:
+    """Sub-bands to pool (:func:`_pooled_edges`) so that the front's slope is known to
+    :data:`_POOL_ABOVE` of itself: 0 when the centre band's own 95 % half-width
+    (:func:`_correlated_slope_halfwidth`, robust weights) is within that already, else
+    (half-width / target)^2 (nearly independent sub-bands: the half-width falls as one
+    over the square root of their number), at least 2. Pooling costs a pass per
+    sub-band; a front that only just misses the target needs two, a slow bead front all
+    there are."""
     _, slope, w = _robust_line(rows, xp)
     keep = w > 0
     if keep.sum() < 8 or not abs(slope) > 0:
-        return True
+        return 1 << 30
     half = _correlated_slope_halfwidth(rows[keep], xp[keep], w[keep],
                                        tau_min=_smoothing_tau(b))
-    return bool(half > _POOL_ABOVE * abs(slope))
+    ratio = half / (_POOL_ABOVE * abs(slope))
+    return 0 if ratio <= 1.0 else max(2, math.ceil(ratio * ratio))
 
 
 _GROUP_ROWS = 5
@@ -745,7 +753,8 @@ def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str
 
 
 def _pooled_edges(k, front_rows: _Rows, lag: int, fill: slice, band: np.ndarray, a: float,
-                  b: float, stat: str, length: float, sgn: float):
+                  b: float, stat: str, length: float, sgn: float, *,
+                  max_groups: int | None = None):
     """Front edge pooled over the sub-bands of `front_rows`, each aligned on the centre's
     line.
 
@@ -757,11 +766,15 @@ def _pooled_edges(k, front_rows: _Rows, lag: int, fill: slice, band: np.ndarray,
     front keeps its shape: every row's edge moves at u_f); the front points are the
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
-    images. Returns (rows, x [px], ridge) or None when fewer than two sub-bands give an
-    edge."""
+    images; `max_groups` sub-bands at most, spread evenly across the band. Returns
+    (rows, x [px], ridge) or None when fewer than two sub-bands give an edge."""
     nt, nx = k.shape
     n = front_rows.raw.shape[1]
     groups = np.array_split(np.arange(n), n // _GROUP_ROWS)
+    if max_groups is not None and max_groups < len(groups):
+        # as many as needed, spread evenly across the front band
+        pick = np.unique(np.linspace(0, len(groups) - 1, max(2, max_groups)).round().astype(int))
+        groups = [groups[i] for i in pick]
     box_t = max(3, lag)
     cols = np.arange(nx, dtype=float)
     sums, counts = np.zeros(nt), np.zeros(nt)
@@ -1997,7 +2010,7 @@ def measure(
 
             def front_rows() -> _Rows | None:
                 # the front band's rows, read only when the centre band's front is too
-                # uncertain (a slow or short front: see _pooling_pays)
+                # uncertain (a slow or short front: see _sub_bands_needed)
                 if not fronts[i] > bands[i]:
                     return None
                 (_,), (wide,) = _kymographs(frames, [ys[i]], band=[fronts[i]], slabs=True,

@@ -525,11 +525,12 @@ def test_sub_bands_are_pooled_only_where_one_band_leaves_the_slope_uncertain(rng
     # front points with a 0.34 px rms wander correlated over ~20 frames (the bead edge's
     # grain texture): a front crossing 500 px in 400 frames has its slope from one band
     # to 0.1 % (95 % half-width; no pooling: it would cost a pass per sub-band for
-    # nothing); one crossing 40 px leaves 2.5 % (pooled). The gate is 0.25 % of the slope.
-    from granimg.spacetime import _pooling_pays
+    # nothing); one crossing 40 px leaves 2.5 % (pooled: (2.5 / 0.25)^2 = 100 sub-bands
+    # asked for, i.e. all there are). The target is 0.25 % of the slope.
+    from granimg.spacetime import _sub_bands_needed
 
     t = np.arange(400, dtype=float)
     wander = ndimage.gaussian_filter1d(rng.standard_normal(400), 8.0)
     wander *= 0.34 / wander.std()
-    assert not _pooling_pays(t, 10.0 + 1.25 * t + wander, 1.25)
-    assert _pooling_pays(t, 10.0 + 0.1 * t + wander, 0.1)
+    assert _sub_bands_needed(t, 10.0 + 1.25 * t + wander, 1.25) == 0
+    assert _sub_bands_needed(t, 10.0 + 0.1 * t + wander, 0.1) >= 60
