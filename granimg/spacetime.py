@@ -487,7 +487,7 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
-                front_rows: _Rows | Callable[[], _Rows | None] | None = None):
+                front_rows: _Rows | Callable[[int], tuple | None] | None = None):
     """Front points of a deflickered plot, in two passes.
 
     Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (the largest of the
@@ -593,7 +593,7 @@ def _saturate(z: np.ndarray) -> np.ndarray:
 
 
 def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
-           front_rows: _Rows | Callable[[], _Rows | None] | None = None):
+           front_rows: _Rows | Callable[[int], tuple | None] | None = None):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
     The indicator (:func:`_indicator`) is computed on the plot, or on every row of the
@@ -661,12 +661,16 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     rows = rows.astype(float)
-    need = 0 if front_rows is None else _sub_bands_needed(rows, xp, b)
+    need = 0 if front_rows is None else min(_sub_bands_needed(rows, xp, b), _MAX_GROUPS)
     if need:
-        wide = front_rows() if callable(front_rows) else front_rows
-        if wide is not None and wide.raw.shape[1] >= 2 * _GROUP_ROWS:
-            pooled = _pooled_edges(k, wide, lag, fill, band, a, b, stat, length, sgn,
-                                   max_groups=need)
+        if callable(front_rows):
+            got = front_rows(need)                 # only the sub-bands pooled are read
+        elif front_rows.raw.shape[1] >= 2 * _GROUP_ROWS:
+            got = front_rows, _pick_groups(front_rows.raw.shape[1], need)
+        else:
+            got = None
+        if got is not None:
+            pooled = _pooled_edges(k, got[0], got[1], lag, fill, band, a, b, stat, length, sgn)
             if pooled is not None:
                 return (*pooled, length, b)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, b
@@ -678,6 +682,12 @@ _POOL_ABOVE = 0.0025
 crosses hundreds of pixels is already known better than that from one band, and every
 sub-band pooled costs a pass (all 30 of a 512 px passage video's front band took 3x the
 time of the whole space-time stage)."""
+
+
+_MAX_GROUPS = 12
+"""Most sub-bands pooled (60 rows: a wide bead front band has ~13): the gain beyond is
+small (the half-width falls as one over the square root of their number) while memory
+and time grow with every one (the rows of all of them are held at once)."""
 
 
 def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float) -> int:
@@ -752,9 +762,18 @@ def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str
     return rows, xp, off, level, region
 
 
-def _pooled_edges(k, front_rows: _Rows, lag: int, fill: slice, band: np.ndarray, a: float,
-                  b: float, stat: str, length: float, sgn: float, *,
-                  max_groups: int | None = None):
+def _pick_groups(n: int, max_groups: int) -> list[np.ndarray]:
+    """Sub-bands of :data:`_GROUP_ROWS` rows of a band of `n` rows (row indices), at most
+    `max_groups` of them (at least 2), spread evenly across it."""
+    groups = np.array_split(np.arange(n), max(1, n // _GROUP_ROWS))
+    if max_groups < len(groups):
+        pick = np.unique(np.linspace(0, len(groups) - 1, max(2, max_groups)).round().astype(int))
+        groups = [groups[i] for i in pick]
+    return groups
+
+
+def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill: slice,
+                  band: np.ndarray, a: float, b: float, stat: str, length: float, sgn: float):
     """Front edge pooled over the sub-bands of `front_rows`, each aligned on the centre's
     line.
 
@@ -766,15 +785,10 @@ def _pooled_edges(k, front_rows: _Rows, lag: int, fill: slice, band: np.ndarray,
     front keeps its shape: every row's edge moves at u_f); the front points are the
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
-    images; `max_groups` sub-bands at most, spread evenly across the band. Returns
-    (rows, x [px], ridge) or None when fewer than two sub-bands give an edge."""
+    images. `groups` are the sub-bands (row indices into `front_rows.raw`, each a
+    contiguous run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when
+    fewer than two sub-bands give an edge."""
     nt, nx = k.shape
-    n = front_rows.raw.shape[1]
-    groups = np.array_split(np.arange(n), n // _GROUP_ROWS)
-    if max_groups is not None and max_groups < len(groups):
-        # as many as needed, spread evenly across the front band
-        pick = np.unique(np.linspace(0, len(groups) - 1, max(2, max_groups)).round().astype(int))
-        groups = [groups[i] for i in pick]
     box_t = max(3, lag)
     cols = np.arange(nx, dtype=float)
     sums, counts = np.zeros(nt), np.zeros(nt)
@@ -782,7 +796,7 @@ def _pooled_edges(k, front_rows: _Rows, lag: int, fill: slice, band: np.ndarray,
     found = 0
     for g in groups:
         sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
-                    front_rows.phase)
+                    front_rows.phase)      # each group's rows are contiguous
         ind = _box(_indicator_mean(k, lag, sub, fill), box_t, 3)
         edge = _group_edge(ind, band, a, b, stat, length, sgn)
         if edge is None:
@@ -1321,7 +1335,7 @@ def front_speed(
 
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                  front_rows: _Rows | Callable[[], _Rows | None] | None = None) -> xr.Dataset:
+                  front_rows: _Rows | Callable[[int], tuple | None] | None = None) -> xr.Dataset:
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     rows, xp, ridge, length, _ = _front_edge(k, band_rows, front_rows)
     front_x = np.full(k.shape[0], np.nan)
@@ -2008,14 +2022,22 @@ def measure(
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
             rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
 
-            def front_rows() -> _Rows | None:
-                # the front band's rows, read only when the centre band's front is too
-                # uncertain (a slow or short front: see _sub_bands_needed)
+            def front_rows(max_groups: int):
+                # the rows of the front band's sub-bands to pool, read in one pass only
+                # when the centre band's front is too uncertain (a slow or short front:
+                # see _sub_bands_needed): (_Rows, groups) or None
                 if not fronts[i] > bands[i]:
                     return None
-                (_,), (wide,) = _kymographs(frames, [ys[i]], band=[fronts[i]], slabs=True,
-                                            windows=[windows[i]])
-                return _Rows(np.asarray(wide.values), gain, shift, rows.phase)
+                idx, _ = _band_rows(frames, ys[i], fronts[i])
+                if idx.size < 2 * _GROUP_ROWS:
+                    return None
+                groups = _pick_groups(idx.size, max_groups)
+                i0, i1 = windows[i]
+                sub = frames.data[i0:i1][:, idx[np.concatenate(groups)], :]
+                raw = np.asarray(sub.compute() if hasattr(sub, "compute") else sub)
+                ends = np.cumsum([g.size for g in groups])
+                local = [np.arange(e - g.size, e) for g, e in zip(groups, ends)]
+                return _Rows(raw, gain, shift, rows.phase), local
 
             front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), band_rows=rows,
                                   front_rows=front_rows)
