@@ -17,8 +17,9 @@ translation of the residual ``F(x + d) - R(x)`` on the reference's spectral grad
 solved with Tukey's biweight at 3 robust sigmas (moving grains weigh nothing). On shaken
 synthetic footage (0.3 px rms) this recovers the shifts to 0.02-0.04 px rms under heavy
 noise; an avalanche that covers most of the field and creeps pulls the estimate (on the
-independent renderer's bead case 0.04-0.06 px rms, 0.2 px at worst; 0.08-0.10 and 0.45
-when one whole-frame correlation gave the first estimate).
+independent renderer's bead case 0.05-0.06 px rms, 0.2 px at worst; 0.08-0.10 and 0.45
+when one whole-frame correlation gave the first estimate). The tiles are correlated all
+at once (one batched FFT): a 256 x 256 px frame aligns in ~2.5 ms.
 
 Correction: only the fast part of the shifts is undone (the shifts less their running
 median over 65 frames). Shake is fast; a drift of the camera is harmless to differences
@@ -80,10 +81,10 @@ class _Reference:
                                    f"(need >= {4 * _MARGIN} px each way)")
         self.image = r
         coarse = _half(r)
-        self.tiles = []
-        for ys, xs in _tiles(coarse.shape, _TILE_PX):
-            window = cv2.createHanningWindow((xs.stop - xs.start, ys.stop - ys.start), cv2.CV_32F)
-            self.tiles.append(((ys, xs), window, np.fft.rfft2(coarse[ys, xs] * window)))
+        self.tile_shape = _tile_grid(coarse.shape, _TILE_PX)
+        ty, tx = self.tile_shape[2:]
+        self.window = cv2.createHanningWindow((tx, ty), cv2.CV_32F)
+        self.spectra = np.fft.rfft2(_tile_stack(coarse, self.tile_shape) * self.window)
         m = _MARGIN
         gy, gx = _gradients(r)
         self.gx, self.gy = gx[m:-m, m:-m], gy[m:-m, m:-m]
@@ -101,18 +102,21 @@ class _Reference:
         the weight).
         """
         r = math.ceil(_MAX_SHIFT_PX / 2.0) + 1
-        peaks = []
-        for (ys, xs), window, spectrum in self.tiles:
-            cross = spectrum.conj() * np.fft.rfft2(coarse[ys, xs] * window)
-            cross /= np.maximum(np.abs(cross), 1e-12)
-            corr = np.fft.irfft2(cross, s=window.shape)
-            near = np.roll(corr, (r, r), axis=(0, 1))[: 2 * r + 1, : 2 * r + 1]
-            iy, ix = np.unravel_index(int(np.argmax(near)), near.shape)
-            iy, ix = min(max(iy, 1), 2 * r - 1), min(max(ix, 1), 2 * r - 1)
-            c = near[iy - 1:iy + 2, ix - 1:ix + 2].astype(np.float64)
-            peaks.append([ix - r + _vertex(c[1, 0], c[1, 1], c[1, 2]),
-                          iy - r + _vertex(c[0, 1], c[1, 1], c[2, 1])])
-        return _mode(np.array(peaks), 0.5) if len(peaks) > 1 else np.array(peaks[0])
+        ty, tx = self.tile_shape[2:]
+        cross = self.spectra.conj() * np.fft.rfft2(_tile_stack(coarse, self.tile_shape) * self.window)
+        cross /= np.maximum(np.abs(cross), 1e-12)
+        corr = np.fft.irfft2(cross, s=(ty, tx))            # all tiles at once
+        near = np.roll(corr, (r, r), axis=(1, 2))[:, : 2 * r + 1, : 2 * r + 1]
+        n = near.shape[0]
+        flat = np.argmax(near.reshape(n, -1), axis=1)
+        iy = np.clip(flat // (2 * r + 1), 1, 2 * r - 1)
+        ix = np.clip(flat % (2 * r + 1), 1, 2 * r - 1)
+        tile = np.arange(n)
+        c = near[tile, iy, ix].astype(np.float64)
+        dx = _vertices(near[tile, iy, ix - 1], c, near[tile, iy, ix + 1])
+        dy = _vertices(near[tile, iy - 1, ix], c, near[tile, iy + 1, ix])
+        peaks = np.column_stack([ix - r + dx, iy - r + dy])
+        return _mode(peaks, 0.5) if n > 1 else peaks[0]
 
     def shift(self, frame: np.ndarray) -> np.ndarray:
         """The shift ``(dy, dx)`` [px] of `frame` relative to the reference; NaN when the
@@ -140,17 +144,17 @@ class _Reference:
         return d[::-1].copy()
 
 
-def _tiles(shape: tuple[int, int], size: int) -> list[tuple[slice, slice]]:
-    """Tiles of about `size` x `size` px covering `shape` (at least one per axis; a side
-    under 2 `size` is one tile)."""
-    out = []
+def _tile_grid(shape: tuple[int, int], size: int) -> tuple[int, int, int, int]:
+    """(rows, columns, tile height, tile width) of equal tiles of about `size` px covering
+    `shape` (at least one each way; the few px of remainder at the far ends left out)."""
     ny, nx = max(1, shape[0] // size), max(1, shape[1] // size)
-    ey = np.linspace(0, shape[0], ny + 1).round().astype(int)
-    ex = np.linspace(0, shape[1], nx + 1).round().astype(int)
-    for i in range(ny):
-        for j in range(nx):
-            out.append((slice(int(ey[i]), int(ey[i + 1])), slice(int(ex[j]), int(ex[j + 1]))))
-    return out
+    return ny, nx, shape[0] // ny, shape[1] // nx
+
+
+def _tile_stack(img: np.ndarray, grid: tuple[int, int, int, int]) -> np.ndarray:
+    """The tiles of `img` on `grid` (:func:`_tile_grid`) as one (n, ty, tx) array."""
+    ny, nx, ty, tx = grid
+    return img[: ny * ty, : nx * tx].reshape(ny, ty, nx, tx).swapaxes(1, 2).reshape(-1, ty, tx)
 
 
 def _mode(v: np.ndarray, h: float, steps: int = 30) -> np.ndarray:
@@ -188,10 +192,13 @@ def _gradients(f: np.ndarray, pad: int = 16) -> tuple[np.ndarray, np.ndarray]:
     return gy, gx
 
 
-def _vertex(left: float, centre: float, right: float) -> float:
-    """Offset of a parabola's vertex through three samples, clipped to half a sample."""
-    den = left - 2.0 * centre + right
-    return float(np.clip(0.5 * (left - right) / den, -0.5, 0.5)) if den < 0 else 0.0
+def _vertices(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Offsets of the vertices of parabolas through three samples each, clipped to half a
+    sample (0 where the samples do not make a maximum)."""
+    den = np.asarray(left, float) - 2.0 * centre + right
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = np.clip(0.5 * (left - right) / den, -0.5, 0.5)
+    return np.where(den < 0, off, 0.0)
 
 
 def _half(f: np.ndarray) -> np.ndarray:

@@ -101,7 +101,7 @@ def test_a_fast_avalanche_does_not_win_the_phase_correlation(rng):
     # correlation (whose window weighs the middle most) peaked at the avalanche and ended
     # as "no estimate"; the tiles' peaks vote, and the static field, seen through more of
     # them, wins. 0.1 px: the avalanche's contrasted borders still pull the least squares
-    # by ~0.05 px (measured 0.011, 0.053), twice the noise floor of the test above
+    # by ~0.05 px (measured 0.009, 0.060), twice the noise floor of the test above
     shape = (96, 160)
     base = _texture(rng, shape)
     av = 3.0 * (_texture(rng, shape) - 100.0) + 100.0
