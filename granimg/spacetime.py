@@ -499,7 +499,8 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
 
     Returns rows [frames], sub-pixel x [px], the ridge image (nt, nx) masked to the band
     around the front (None when none), the moving region's median length [px] and the
-    slope of the ridge points [px/frame]; empty arrays when no avalanche is found.
+    indicator's means about the edge's line with the band rows' verdict (:func:`_ridge`);
+    empty arrays when no avalanche is found.
     """
     k = k - k.mean()
     nt, nx = k.shape
@@ -603,7 +604,9 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     band of half the avalanche's length around the rough line (a1, b1), each frame's
     sub-pixel maximum of G is a front point.
 
-    Returns (rows, x [px], G masked to the band, length [px], slope [px/frame]).
+    Returns (rows, x [px], G masked to the band, length [px], (the means of the
+    indicator just ahead of and behind the edge's line (:func:`_strip_means`), and
+    whether the band's rows passed the tests of :func:`_front_kernel`)).
     """
     nt, nx = k.shape
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan
@@ -661,7 +664,15 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     rows = rows.astype(float)
-    need = 0 if front_rows is None else min(_sub_bands_needed(rows, xp, b), _MAX_GROUPS)
+    ahead, behind = _strip_means(ind, a, b, length, edge)
+    # the rows' edge is a front when their indicator is static ahead and moving behind
+    # it, and behind it at least half the plot's (see _front_kernel); only then are the
+    # sub-bands, whose rows see no more than the band's, pooled
+    rows_ok = band_rows is None or (
+        ahead < 0.5 * behind and behind >= 0.5 * _plot_strips(k, a, b, length)[1])
+    strips = (ahead, behind, rows_ok)
+    need = (0 if front_rows is None or not rows_ok
+            else min(_sub_bands_needed(rows, xp, b), _MAX_GROUPS))
     if need:
         if callable(front_rows):
             got = front_rows(need)                 # only the sub-bands pooled are read
@@ -672,8 +683,8 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         if got is not None:
             pooled = _pooled_edges(k, got[0], got[1], lag, fill, band, a, b, stat, length, sgn)
             if pooled is not None:
-                return (*pooled, length, b)
-    return rows, xp, _edge_ridge(ind, level, region, sgn), length, b
+                return (*pooled, length, strips)
+    return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips
 
 
 _POOL_ABOVE = 0.0025
@@ -1336,12 +1347,105 @@ def front_speed(
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                   front_rows: _Rows | Callable[[int], tuple | None] | None = None) -> xr.Dataset:
+    """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
+    the sub-bands to pool, `front_rows`: see :func:`_front_edge`).
+
+    The band's rows give a straighter edge when each row sees its grains move (the
+    fraction of the band that moves; grains thrown ahead of a sand front barely raise
+    it). When single rows are too noisy for that (a low-contrast, blurred or shadowed
+    moving texture keeps one row's motion z-score near the noise), that fraction wanders
+    inside the body and can drop at a streak instead of at the front. So the rows' line
+    is kept only if (i) their indicator just ahead of it is below half of what it is
+    just behind (static ahead, moving behind: a front; a streak inside the body has the
+    body on both sides) and (ii) behind it, it is at least half the plot's own
+    indicator (the band average has the best signal-to-noise ratio: most rows do see
+    the body move); see :func:`_strip_means`. Otherwise the plot's own line is used
+    (``attrs["front_from"] == "plot"``) if it passes (i) on the plot's indicator and
+    leads the rows' line (:func:`_leads`): the front is the leading edge of all that
+    moves, and a line along a streak lies behind it. When neither indicator sees the
+    body well (a blurred, featureless moving texture) either one can be the streak.
+    """
+    res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
+                                       band_rows=band_rows, front_rows=front_rows)
+    if band_rows is None or not res.attrs.get("front_found") or rows_ok:
+        return res
+    alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng)
+    if (alt.attrs.get("front_found") and ahead < 0.5 * behind
+            and _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx), k.shape)):
+        alt.attrs["front_from"] = "plot"
+        return alt
+    return res
+
+
+def _leads(line: tuple[float, float], other: tuple[float, float], shape: tuple[int, int]) -> bool:
+    """Is `line` (a [px at row 0], b [px/frame]) down-slope of `other` on average over
+    the frames where both are inside a plot of `shape` (nt, nx)? Down-slope is the
+    direction `line` moves in."""
+    nt, nx = shape
+    tt = np.arange(nt, dtype=float)
+    x1, x2 = line[0] + line[1] * tt, other[0] + other[1] * tt
+    both = (x1 >= 0) & (x1 <= nx - 1) & (x2 >= 0) & (x2 <= nx - 1)
+    if not both.any():
+        return False
+    return float(np.mean(np.sign(line[1]) * (x1 - x2)[both])) > 0.0
+
+
+def _line_px(kymo: xr.DataArray, front: xr.Dataset, dt: float, dx: float) -> tuple[float, float]:
+    """The fitted front line of `front` as (a [px at row 0 of the plot], b [px/frame])."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
-    rows, xp, ridge, length, _ = _front_edge(k, band_rows, front_rows)
+    b = float(front["u_f"]) * dt / dx
+    return (float(front["front_x0"]) - x00) / dx + b * t0 / dt, b
+
+
+def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int = 0):
+    """Means of a motion indicator (nt, nx) over strips 3 .. 3 + w px ahead of and behind
+    the line x = a + b t [px] (w = a tenth of the avalanche's `length` [px], at least 8),
+    in the frames where both lie inside the plot, `margin` frames from either end.
+    Ahead of a front the indicator is low (static material; grains thrown ahead of sand
+    and the slow start of beads ahead of theirs are sparse or weak), behind it high; a
+    line along a streak inside the body has the moving body on both sides. Returns
+    (ahead, behind); (0, 1) when fewer than 8 frames allow the test (no evidence
+    against the line)."""
+    nt, nx = ind.shape
+    w = int(max(8.0, 0.1 * length if np.isfinite(length) else 8.0))
+    sgn = 1.0 if b > 0 else -1.0
+    xf = a + b * np.arange(nt, dtype=float)
+    ok = (xf - w - 3 >= 0) & (xf + w + 3 <= nx - 1)
+    ok[:margin] = False
+    ok[max(0, nt - margin):] = False
+    r = np.flatnonzero(ok)
+    if r.size < 8:
+        return 0.0, 1.0
+    offs = np.arange(3, 3 + w + 1, dtype=float)
+    ahead = ind[r[:, None], np.rint(xf[r, None] + sgn * offs).astype(np.intp)]
+    behind = ind[r[:, None], np.rint(xf[r, None] - sgn * offs).astype(np.intp)]
+    return float(ahead.mean()), float(behind.mean())
+
+
+def _plot_strips(k: np.ndarray, a: float, b: float, length: float) -> tuple[float, float]:
+    """:func:`_strip_means` of the plot's own motion indicator (:func:`_indicator`, lag
+    of ~3 px of front travel, as in :func:`_ridge`) about the line x = a + b t [px]."""
+    nt = k.shape[0]
+    if not abs(b) > 1e-6:
+        return 0.0, 1.0
+    lag = max(1, int(round(3.0 / abs(b))))
+    if nt <= 4 * lag + 16:
+        return 0.0, 1.0
+    ind = _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3)
+    return _strip_means(ind, a, b, length, _pair_margin(lag))
+
+
+def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
+                front_rows: _Rows | Callable[[int], tuple | None] | None = None) -> xr.Dataset:
+    """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
+    (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
+    edge was found on just ahead of and behind it, and the band rows' verdict."""
+    t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
+    rows, xp, ridge, length, strips = _front_edge(k, band_rows, front_rows)
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
         return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
-                              math.nan, math.nan, math.nan, front_x, found=False)
+                              math.nan, math.nan, math.nan, front_x, found=False), (0.0, 1.0, True)
     _, b, w = _robust_line(rows, xp)
     keep = w > 0
     boot = _block_bootstrap_slope(rows[keep], xp[keep], w[keep], rng=rng)
@@ -1370,7 +1474,7 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
         kymo, b_m * scale, (b_m + lo) * scale, (b_m + hi) * scale, b * scale, x0,
         t0 + float(rows[keep].min()) * dt, t0 + float(rows[keep].max()) * dt, length * dx,
         front_x, found=True, method=method,
-    )
+    ), strips
 
 
 def _front_dataset(kymo, u, lo, hi, u_fit, x0, tf, tl, length, front_x, *, found, method=""):

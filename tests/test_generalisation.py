@@ -225,6 +225,23 @@ def test_side_of_u_p_over_u_f(look, kind):
     assert (ratio > 1.0) == (kind == "sand"), f"u_p/u_f = {ratio:.3f} for {kind}"
 
 
+@pytest.mark.parametrize(("look", "seed"), [("dark", 3), ("dark", 4), ("defocus", 4),
+                                            ("defocus", 5)])
+def test_front_speed_where_single_rows_barely_see_the_body(look, seed):
+    # beads under a shadowed (dark) or blurred (defocus) flowing region: one row's motion
+    # z-score stays near the noise in the body (the fraction of the band's rows that
+    # moves is ~0.5 or ~0.01 where the band average saturates), and the rows' edge ran
+    # along a streak at u_p: u_f read -15 to -30 % on these seeds (2026-12-14). The
+    # front must still be the line with static material ahead; same tolerance as above
+    raw, cal, truth = altgen.render_alt("beads", seed=seed, shape=_shape(look),
+                                        n_frames=N_FRAMES, look=look)
+    frames = cal.apply(raw)
+    speeds = spacetime.measure(frames, tracks=lateral.measure(frames))
+    assert speeds.sizes["avalanche"] == 1
+    got = float(speeds["u_f"].isel(avalanche=0))
+    assert _rel(got, truth["u_f"]) < TOL_UF, f"u_f {got:.4g} vs truth {truth['u_f']:.4g}"
+
+
 @pytest.mark.parametrize("kind", [
     pytest.param(k, marks=[pytest.mark.xfail(strict=True, reason=XFAIL[("fast", k, "u_p")])]
                  if ("fast", k, "u_p") in XFAIL else []) for k in KINDS])
