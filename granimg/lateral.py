@@ -1303,6 +1303,15 @@ def _aggregate(rows: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- output
+def _running_median_max(series: np.ndarray) -> np.ndarray:
+    """Per row of `series` (n, t), the largest value of its :data:`_MAX_WINDOW`-frame
+    running median, the series mirrored at its ends (edge frame not repeated: with
+    repeats, the 4 copies of an end frame and itself would be the majority of the last
+    window, and that one frame would set the median there)."""
+    size = min(_MAX_WINDOW, series.shape[1]) or 1
+    return ndimage.median_filter(series, size=(1, size), mode="mirror").max(axis=1)
+
+
 _VARS = {
     "area": ("m2", "footprint area"),
     "length": ("m", "down-slope extent of the footprint"),
@@ -1357,11 +1366,7 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
     inner = slice(1, -1) if n_t > 2 else slice(None)
     for k, long in (("area", "largest footprint area"), ("length", "largest down-slope extent"),
                     ("width", "largest cross-slope extent")):
-        v = np.zeros(0)
-        if n_a:
-            series = ds[k].values[:, inner]
-            size = min(_MAX_WINDOW, series.shape[1]) or 1
-            v = ndimage.median_filter(series, size=(1, size), mode="nearest").max(axis=1)
+        v = _running_median_max(ds[k].values[:, inner]) if n_a else np.zeros(0)
         ds[f"{k}_max"] = ("avalanche", v, {"units": ds[k].attrs["units"],
                                            "long_name": f"{long} (9-frame running median)"})
     first = np.array([t[min(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)

@@ -161,6 +161,19 @@ def test_avalanche_entering_and_leaving_the_view():
     assert abs(float(res.t_end[0]) - big[-1]) <= 1.0 / FPS + 1e-12
 
 
+def test_maxima_are_not_set_by_one_end_frame():
+    # known answer: a plateau of 100 with one frame of 150 at either end. The 9-frame
+    # running median is 100 everywhere, so its maximum is 100; repeating the end frame
+    # (mode "nearest") made the last window's median 150
+    s = np.full((2, 40), 100.0)
+    s[0, -1] = 150.0
+    s[1, 0] = 150.0
+    np.testing.assert_array_equal(lateral._running_median_max(s), [100.0, 100.0])
+    # a real peak of 5 frames (a majority of the window) does set it
+    s[0, 10:15] = 130.0
+    assert lateral._running_median_max(s)[0] == 130.0
+
+
 def test_output_units_and_names():
     da, _ = _frames(((15, 8, 40, 1.0, 30.0, 0),), ny=80, nx=130, nt=30)
     res = lateral.measure(da, h_s=1.2e-3)
