@@ -19,7 +19,14 @@ Tolerances are generalisation targets, not what the code happens to reach today:
   a few px off consistently, but not for locking onto another line.
 * u_p within 5 %: streaks are shorter and noisier than the front (sand texture is overrun
   within ~150 frames; beads streaks cross the body), and the paper's own u_p scatter is
-  several %.
+  several %. For beads the renderer also sets a floor: every grain the front passes
+  stays in the body, so the bed's texture is squeezed 1 / (1 - u_p/u_f) = 3.3x into it
+  and the body's speckle (~2 px) is point-sampled at ~0.6 px, i.e. aliased. The pattern
+  then advances by whole pixels per frame, and any estimator reads u_p pulled towards an
+  integer number of px/frame: the streak stage and a plain frame-to-frame
+  cross-correlation of the body alike read -3.5 % at u_p = 2.07 px/frame (seed
+  20261213), and over seeds 1-7 (u_p 1.97-2.07 px/frame) -3.4 to +1.6 %; with 7 px
+  grains (squeezed to 2.1 px) -0.1 to +0.9 %.
 * the side of u_p/u_f vs 1 always right: 1.4 (sand) and 0.7 (beads) are 30-40 % from 1.
 * area/length/width within 5 %: the footprint is 85 px wide and 200 px long, so one pixel
   at each edge is 1-2.5 %; 5 % allows that plus an edge placed ~1 px off, not a missing
