@@ -665,11 +665,10 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         return empty
     rows = rows.astype(float)
     ahead, behind = _strip_means(ind, a, b, length, edge)
-    # the rows' edge is a front when their indicator is static ahead and moving behind
-    # it, and behind it at least half the plot's (see _front_kernel); only then are the
+    # the rows' edge is taken for the front unless it looks like a streak inside the
+    # body or the rows do not see the body move (see _front_kernel); only then are the
     # sub-bands, whose rows see no more than the band's, pooled
-    rows_ok = band_rows is None or (
-        ahead < 0.5 * behind and behind >= 0.5 * _plot_strips(k, a, b, length)[1])
+    rows_ok = band_rows is None or _rows_line_ok((ahead, behind), _plot_strips(k, a, b, length))
     strips = (ahead, behind, rows_ok)
     need = (0 if front_rows is None or not rows_ok
             else min(_sub_bands_needed(rows, xp, b), _MAX_GROUPS))
@@ -1355,22 +1354,21 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     it). When single rows are too noisy for that (a low-contrast, blurred or shadowed
     moving texture keeps one row's motion z-score near the noise), that fraction wanders
     inside the body and can drop at a streak instead of at the front. So the rows' line
-    is kept only if (i) their indicator just ahead of it is below half of what it is
-    just behind (static ahead, moving behind: a front; a streak inside the body has the
-    body on both sides) and (ii) behind it, it is at least half the plot's own
-    indicator (the band average has the best signal-to-noise ratio: most rows do see
-    the body move); see :func:`_strip_means`. Otherwise the plot's own line is used
-    (``attrs["front_from"] == "plot"``) if it passes (i) on the plot's indicator and
-    leads the rows' line (:func:`_leads`): the front is the leading edge of all that
-    moves, and a line along a streak lies behind it. When neither indicator sees the
-    body well (a blurred, featureless moving texture) either one can be the streak.
+    is dropped when it looks like a streak or the rows do not see the body
+    (:func:`_rows_line_ok`), and then the plot's own line is used (``attrs["front_from"]
+    == "plot"``) if it has static material ahead (its indicator just ahead below
+    :data:`_PLOT_AHEAD` of that just behind, :func:`_strip_means`) and leads the rows'
+    line (:func:`_leads`): the front is the leading edge of all that moves, and a line
+    along a streak lies behind it. The plot's line is not the first choice because grains
+    thrown ahead of a sand front raise the plot's indicator there, and its edge can lie
+    in their cloud (off by 3-19 % on coarse sand passages where the rows' is right).
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                        band_rows=band_rows, front_rows=front_rows)
     if band_rows is None or not res.attrs.get("front_found") or rows_ok:
         return res
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng)
-    if (alt.attrs.get("front_found") and ahead < 0.5 * behind
+    if (alt.attrs.get("front_found") and ahead < _PLOT_AHEAD * behind
             and _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx), k.shape)):
         alt.attrs["front_from"] = "plot"
         return alt
@@ -1388,6 +1386,41 @@ def _leads(line: tuple[float, float], other: tuple[float, float], shape: tuple[i
     if not both.any():
         return False
     return float(np.mean(np.sign(line[1]) * (x1 - x2)[both])) > 0.0
+
+
+def _rows_line_ok(rows: tuple[float, float], plot: tuple[float, float]) -> bool:
+    """Is the band rows' front line a front? `rows` and `plot` are the (ahead, behind)
+    strip means (:func:`_strip_means`) of the rows' and of the plot's motion indicators
+    about it. Not when (i) the rows' indicator ahead is at least :data:`_ROWS_AHEAD` of
+    that behind (a streak inside the body has the body on both sides), (ii) the rows'
+    behind is below :data:`_ROWS_SEE` of the plot's (the rows do not see the body move)
+    or (iii) the plot's indicator is :data:`_PLOT_REVERSED` times higher ahead than
+    behind (the line runs through the body)."""
+    (r_ahead, r_behind), (p_ahead, p_behind) = rows, plot
+    return (r_ahead < _ROWS_AHEAD * r_behind and r_behind >= _ROWS_SEE * p_behind
+            and p_ahead < _PLOT_REVERSED * p_behind)
+
+
+# The thresholds below separate measured ranges on two renderers: the project's own
+# (synthetic/: presets of both materials, clean to heavy noise, and coarse sand passages
+# at 0.4 mm/px with grains thrown ahead) and the independent one of tests/altgen.py
+# (7 seeds x 6 looks x 2 materials), as of 2026-12-14.
+_ROWS_AHEAD = 0.6
+"""Rows' indicator ahead / behind of true fronts: 0.05-0.48 (the upper end: sand passages
+whose thrown grains reach into the strip ahead); of lines along a streak inside a bead
+body: 0.65-0.74 (shadowed) and 0.51-0.52 (defocused, also caught by (ii) or (iii))."""
+
+_ROWS_SEE = 0.1
+"""Rows' indicator behind the line / the plot's: >= 0.24 where the rows see the body;
+0.02-0.05 on a defocused, featureless bead body."""
+
+_PLOT_REVERSED = 1.5
+"""Plot's indicator ahead / behind the rows' line: <= 0.93 for true fronts (thrown
+grains ahead of coarse sand); 10 for a line through a defocused bead body."""
+
+_PLOT_AHEAD = 0.45
+"""The plot's own line replaces the rows' only with its indicator ahead / behind below
+this: 0.02-0.25 where it was the right line (shadowed or defocused beads)."""
 
 
 def _line_px(kymo: xr.DataArray, front: xr.Dataset, dt: float, dx: float) -> tuple[float, float]:
