@@ -183,6 +183,54 @@ def test_synthetic_laser_against_truth():
         assert abs(float(res.h_m) / case.truth["h_m"] - 1) <= 0.03
 
 
+def _profile_frames(profile, xc, *, nx=96, peak=180.0, clip=None):
+    """uint8 calibrated frames of a line of any symmetric `profile` (distance [px] ->
+    [0, 1]), centred at `xc` (t, y) [px], sampled at pixel centres over a 20-count floor;
+    `clip` saturates the counts (a line brighter than the sensor's range)."""
+    d = np.arange(nx)[None, None, :] - np.asarray(xc)[..., None]
+    img = 20.0 + peak * profile(d)
+    if clip is not None:
+        img = np.minimum(img, clip)
+    img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    nt, ny = np.shape(xc)
+    da = xr.DataArray(img, dims=("t", "y", "x"),
+                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
+                              "x": np.arange(nx) * MPP})
+    for k, u in (("t", "s"), ("x", "m"), ("y", "m")):
+        da[k].attrs.update(units=u, long_name=k)
+    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
+    return da
+
+
+def _top_hat(width: float, edge: float):
+    def f(d):
+        s = edge * math.sqrt(2.0)
+        return 0.5 * (erf((d + width / 2) / s) - erf((d - width / 2) / s))
+    return f
+
+
+@pytest.mark.parametrize("name", ["narrow gaussian", "wide gaussian", "top hat", "lorentzian",
+                                  "saturated"])
+def test_line_centre_of_other_line_shapes(rng, name):
+    # other cameras and lasers draw other lines: a line not resolved by the pixels, a
+    # thick one, a flat-topped (top-hat) sheet, long tails, a line clipped by the
+    # sensor. The centre must stay within the issue's 0.1 px on clean frames whatever
+    # the shape (measured 0.016-0.021 px rms on these, 2026-12-14: what is left is the
+    # smoothing across columns of the curved line, see test_line_centre_clean_and_noisy)
+    profile, clip, peak = {
+        "narrow gaussian": (lambda d: np.exp(-0.5 * (d / 0.8) ** 2), None, 180.0),
+        "wide gaussian": (lambda d: np.exp(-0.5 * (d / 3.5) ** 2), None, 180.0),
+        "top hat": (_top_hat(6.0, 0.7), None, 180.0),
+        "lorentzian": (lambda d: 1.0 / (1.0 + (d / 2.0) ** 2), None, 180.0),
+        "saturated": (lambda d: np.exp(-0.5 * (d / 2.0) ** 2), 255.0, 540.0),
+    }[name]
+    xc = _wavy(rng, nt=6, ny=120)
+    pos = laser.line_centres(_profile_frames(profile, xc, peak=peak, clip=clip)).values / MPP
+    err = pos - xc
+    assert np.isfinite(err).all()
+    assert np.sqrt(np.mean(err**2)) <= 0.1
+
+
 def test_line_on_a_textured_surface(rng):
     # a static grain texture beside the line with an rms of 15 % of the line's peak: in a
     # single column it stands nearly as high as the line, so the column-wise search alone
