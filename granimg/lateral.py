@@ -1119,12 +1119,15 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     ``[i - 0.5, i + 0.5]``. Near a smooth extreme (an avalanche's flank or nose, of
     curvature radius R) a chord grows as ``c**2 = 8 R delta`` with the distance delta
     from the extreme; a least-squares line through ``c**2`` over the lines whose chord is
-    under half the largest gives the extreme where it reaches 0. The mask's own extreme
-    line is set by the noise (the boundary jitters by about a pixel along the whole edge
-    and the bounding box takes its worst excursion: ~1 px out per side, more with a wider
+    under half the largest (and over a tenth of it: shorter chords are the boundary's
+    noise) gives the extreme where it reaches 0. The mask's own extreme line is set by
+    the noise (the boundary jitters by about a pixel along the whole edge and the
+    bounding box takes its worst excursion: ~1 px out per side, more with a wider
     window); the fit averages over the lines near the extreme. Where that fails (a flat
-    end: fewer than 2 such lines, or no growth) the end is the outer edge of the mask's
-    extreme line. The result is clipped to the mask's extent.
+    end: fewer than 2 such lines, or no growth) the end is the outer edge of the first
+    line whose chord is over half the largest, moved out by the area of the lines
+    beyond it in units of that chord, so that the bumps out and the dents in of its
+    jittering boundary cancel. The result is clipped to the mask's extent.
 
     All projections are done at once, by numpy over their concatenation (prefix sums
     of exact integer chords): no Python per footprint.
@@ -1144,6 +1147,9 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         return idx[np.searchsorted(idx, start)], idx[np.searchsorted(idx, end) - 1]
     i0, i1 = first_last(c != 0)
     k0, k1 = first_last(c > half)
+    # the fit leaves out the lines of the boundary's noise (chords under a tenth of the
+    # largest): a flat end has only those beyond its first full line
+    f0, f1 = first_last(c >= 0.2 * half)          # half: half the largest chord
     y = c * c                                  # exact: chords are counts
     p0 = np.concatenate([[0], np.cumsum(y)])
     p1 = np.concatenate([[0], np.cumsum(np.arange(len(c)) * y)])
@@ -1158,11 +1164,17 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
             e = (a - start) + mid - total / n / slope
         return np.where((n >= 2) & (slope != 0) & np.isfinite(e), e, np.nan)
     j0, j1, l0, l1 = i0 - start, i1 - start, k0 - start, k1 - start  # within each
-    e = zero(i0, k0)
-    lo_s = np.where(np.isnan(e), j0 - 0.5,
+    # a flat end: the outer edge of the first line whose chord is over half the largest,
+    # moved out by the area of the lines beyond it in units of its chord (the boundary's
+    # bumps out and dents in then cancel, where the extreme line takes the worst bump)
+    q = np.concatenate([[0], np.cumsum(c)])
+    flat_lo = (l0 - 0.5) - (q[k0] - q[i0]) / c[k0]
+    flat_hi = (l1 + 0.5) + (q[i1 + 1] - q[k1 + 1]) / c[k1]
+    e = zero(f0, k0)
+    lo_s = np.where(np.isnan(e), flat_lo,
                     np.minimum(np.maximum(e, j0 - 0.5), np.maximum(l0 - 0.5, j0 - 0.5)))
-    e = zero(k1 + 1, i1 + 1)
-    hi_s = np.where(np.isnan(e), j1 + 0.5,
+    e = zero(k1 + 1, f1 + 1)
+    hi_s = np.where(np.isnan(e), flat_hi,
                     np.minimum(np.maximum(e, np.minimum(l1 + 0.5, j1 + 0.5)), j1 + 0.5))
     lo[some], hi[some] = lo_s, hi_s
     return lo, hi

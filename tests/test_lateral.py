@@ -161,6 +161,45 @@ def test_avalanche_entering_and_leaving_the_view():
     assert abs(float(res.t_end[0]) - big[-1]) <= 1.0 / FPS + 1e-12
 
 
+def _stripe(seed: int, *, ny=120, nx=300, nt=60, rows=(40, 80), cols=(60, 240), v=2.0):
+    """A flat-sided moving region: texture sliding down-slope at `v` px/frame inside the
+    rectangle `rows` x `cols` (half-open, pixel indices), static texture outside, no
+    brightness step. Its width is rows[1] - rows[0] px, its length cols[1] - cols[0]."""
+    rng = np.random.default_rng(seed)
+    bg = 100 + 25 * _texture(rng, (ny, nx))
+    mov = 100 + 25 * _texture(rng, (ny, nx + 400))
+    out = np.empty((nt, ny, nx))
+    (y0, y1), (x0, x1) = rows, cols
+    for k in range(nt):
+        i, fr = divmod(v * k, 1.0)
+        i = int(i)
+        m = (1 - fr) * mov[:, 400 - i: 400 - i + nx] + fr * mov[:, 399 - i: 399 - i + nx]
+        f = bg.copy()
+        f[y0:y1, x0:x1] = m[y0:y1, x0:x1]
+        out[k] = f + 2.0 * rng.standard_normal((ny, nx))
+    da = xr.DataArray(np.clip(np.rint(out), 0, 255).astype(np.uint8), dims=("t", "y", "x"),
+                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
+                              "x": np.arange(nx) * MPP})
+    for c, u in (("t", "s"), ("x", "m"), ("y", "m")):
+        da[c].attrs["units"] = u
+    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
+    return da
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_flat_sides_are_not_widened_by_their_noise(seed):
+    # known answer: a 40 px wide, 180 px long flat-sided region. Its boundary jitters by
+    # about a pixel along each side, and the bounding box of the mask takes the worst
+    # excursion: +2 px in width before (rows 39..80 for 40..79); the flat-end estimate
+    # (the first full line, moved out by the area beyond it) averages the bumps and dents.
+    # The issue's 1 px, at the narrowest window (measured +0.4..+0.8 px over seeds 0-5;
+    # wider windows spread the edge further: +1.2..+3.0 px at smooth_px 7)
+    res = lateral.measure(_stripe(seed), smooth_px=3, bin_px=1)
+    assert res.sizes["avalanche"] == 1
+    assert abs(float(res.width_max[0]) - 40 * MPP) <= 1 * MPP
+    assert abs(float(res.length_max[0]) - 180 * MPP) <= 1 * MPP
+
+
 def test_maxima_are_not_set_by_one_end_frame():
     # known answer: a plateau of 100 with one frame of 150 at either end. The 9-frame
     # running median is 100 everywhere, so its maximum is 100; repeating the end frame

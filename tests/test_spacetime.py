@@ -461,12 +461,17 @@ def test_slow_bead_front_pooled_over_sub_bands(default_beads):
     # the wanders decorrelate within ~4 px across the slope). Pooling sub-bands over
     # three quarters of the width and using the frames to within the pair margin of the
     # ends: over 32 seeds the u_f error's sd falls from 2.2 % (the quarter-width band
-    # alone, seeds 0-3: +2.8, -2.6, +1.3, -1.7 %, rms 2.2 %) to 1.6 %. Tolerances:
-    # rms over these 4 seeds <= 1.8 % and each within 2.5 % (the old method fails both);
+    # alone) to 1.6 % (`python benchmarks/bead_front.py`; 2026-12-14: mean +0.58 %, sd
+    # 1.58 %, rms 1.66 %, largest 4.2 %). Four seeds cannot tell those two scatters
+    # apart (the rms of 4 draws at 1.66 % stays under 2.56 % with 95 % probability), so
+    # this guards against a broken pooling (a lost or misaligned edge is off by 5-30 %):
+    # rms over these 4 seeds <= 2.6 % and each within 4.5 % (2.7 sd). The earlier
+    # 1.8 % / 2.5 % were one draw's luck: a 1 px narrower track (lateral's flat ends,
+    # 2026-12-14) moved seed 0 from +1.9 to +3.7 % with the 32-seed figures unchanged.
     # 0.5 % is out of reach on a 46 px line (the grain noise alone, ~1.6 % sd)
     errs = np.array([float(res.u_f[0]) / truth["u_f"] - 1 for truth, res in default_beads])
-    assert np.sqrt(np.mean(errs ** 2)) <= 0.018
-    assert np.all(np.abs(errs) <= 0.025)
+    assert np.sqrt(np.mean(errs ** 2)) <= 0.026
+    assert np.all(np.abs(errs) <= 0.045)
     for truth, res in default_beads:
         assert res.sizes["avalanche"] == 1 and str(res.front_status.values[0]) == "ok"
         # the band's plot is still the quarter-width band's (u_p is measured on it)

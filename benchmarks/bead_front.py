@@ -1,0 +1,51 @@
+"""Scatter of the bead front speed over seeds of the preset's default clip.
+
+The bead preset's default clip (400 frames at 1000 fps, 0.61 mm/px) is the hard case for
+u_f: the front moves 0.114 px/frame and crosses ~46 px, and its edge wanders with the
+grains that start moving one by one ahead of it. Four seeds (``tests/test_spacetime.py``)
+cannot tell one scatter from another; this prints, for seeds ``--first`` ..
+``--first + --seeds - 1``, the relative error of ``spacetime.measure(frames,
+tracks=lateral.measure(frames))``'s u_f against the truth, then the mean, sd, rms and
+median absolute error over them.
+
+Not a test: it records the figure the tests' tolerances rest on.
+
+    python benchmarks/bead_front.py [--seeds 32] [--first 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import synthetic  # noqa: E402
+from granimg import lateral, spacetime  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=32)
+    ap.add_argument("--first", type=int, default=0)
+    args = ap.parse_args()
+    errs = []
+    t0 = time.perf_counter()
+    for seed in range(args.first, args.first + args.seeds):
+        case = synthetic.make_case("beads", seed=seed, laser=False)
+        frames = case.calibration.apply(case.frames).compute()
+        res = spacetime.measure(frames, tracks=lateral.measure(frames))
+        e = 100.0 * (float(res.u_f[0]) / case.truth["u_f"] - 1.0)
+        errs.append(e)
+        print(f"seed {seed:3d}: u_f error {e:+6.2f} %", flush=True)
+    rms = statistics.fmean(e * e for e in errs) ** 0.5
+    print(f"{len(errs)} seeds in {time.perf_counter() - t0:.0f} s: mean {statistics.fmean(errs):+.2f} %, "
+          f"sd {statistics.stdev(errs):.2f} %, rms {rms:.2f} %, "
+          f"median |error| {statistics.median(abs(e) for e in errs):.2f} %")
+
+
+if __name__ == "__main__":
+    main()
