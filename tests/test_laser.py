@@ -19,6 +19,18 @@ FPS = 1000.0  # [s-1]
 PHI = 15.0  # [degree]
 
 
+def _calibrated(img: np.ndarray) -> xr.DataArray:
+    """Counts (t, y, x) as calibrated laser frames at MPP and FPS."""
+    nt, ny, nx = img.shape
+    da = xr.DataArray(img, dims=("t", "y", "x"),
+                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
+                              "x": np.arange(nx) * MPP})
+    for k, u in (("t", "s"), ("x", "m"), ("y", "m")):
+        da[k].attrs.update(units=u, long_name=k)
+    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
+    return da
+
+
 def _line_frames(xc, *, nx=90, amp=180.0, sigma=1.4, bg=12.0, noise=0.0, speckle=0.0,
                  texture=0.0, seed=0, dtype=np.uint16):
     """Calibrated frames of a pixel-integrated Gaussian line at true centres `xc` (t, y) [px],
@@ -38,14 +50,7 @@ def _line_frames(xc, *, nx=90, amp=180.0, sigma=1.4, bg=12.0, noise=0.0, speckle
         tex = ndimage.gaussian_filter(rng.random(img.shape[1:]), 1.0)
         img = img + 3.0 * texture + texture * (tex - tex.mean()) / tex.std()  # no clipping at 0
     img = np.clip(np.rint(img), 0, np.iinfo(dtype).max).astype(dtype)
-    nt, ny = np.shape(xc)
-    da = xr.DataArray(img, dims=("t", "y", "x"),
-                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
-                              "x": np.arange(nx) * MPP})
-    for k, u in (("t", "s"), ("x", "m"), ("y", "m")):
-        da[k].attrs.update(units=u, long_name=k)
-    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
-    return da
+    return _calibrated(img)
 
 
 def _wavy(rng, nt=40, ny=70):
@@ -192,14 +197,7 @@ def _profile_frames(profile, xc, *, nx=96, peak=180.0, clip=None):
     if clip is not None:
         img = np.minimum(img, clip)
     img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-    nt, ny = np.shape(xc)
-    da = xr.DataArray(img, dims=("t", "y", "x"),
-                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
-                              "x": np.arange(nx) * MPP})
-    for k, u in (("t", "s"), ("x", "m"), ("y", "m")):
-        da[k].attrs.update(units=u, long_name=k)
-    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
-    return da
+    return _calibrated(img)
 
 
 def _top_hat(width: float, edge: float):
