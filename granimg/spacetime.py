@@ -503,6 +503,23 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
     empty arrays when no avalanche is found.
     """
     k = k - k.mean()
+    empty = np.array([], float), np.array([], float), None, math.nan, math.nan
+    tr1, xr1, length = _rough_edge(k)
+    if tr1.size == 0:
+        return empty
+    a1, b1, _ = _robust_line(tr1, xr1)
+    if not abs(b1) > 1e-6:
+        return empty
+    return _ridge(k, a1, b1, length, band_rows, front_rows)
+
+
+def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Pass 1 of :func:`_front_edge` on a plot `k` (nt, nx): the leading edge of the
+    largest region whose motion z-score (temporal variance over several windows, frame
+    differences over several lags) exceeds 5 sigmas, on the plot binned 4 x 2. Returns
+    rows [frames], x [px] and the region's median length [px]; empty arrays (and NaN)
+    when no avalanche is found."""
+    k = k - k.mean()
     nt, nx = k.shape
     ft, fx = (4, 2) if nt >= 256 and nx >= 64 else (1, 1)
     kc = _bin(k, ft, fx)
@@ -515,15 +532,9 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
         np.maximum(z, _motion_z(kc, wc, cums), out=z)
     np.maximum(z, _change_z(kc), out=z)
     rows, xp, length = _front_points(z, _Z_THRESHOLD)
-    empty = np.array([], float), np.array([], float), None, math.nan, math.nan
     if rows.size == 0:
-        return empty
-    tr1, xr1 = rows * float(ft) + 0.5 * (ft - 1), xp * fx + 0.5 * (fx - 1)
-    a1, b1, _ = _robust_line(tr1, xr1)
-    length *= fx
-    if not abs(b1) > 1e-6:
-        return empty
-    return _ridge(k, a1, b1, length, band_rows, front_rows)
+        return np.array([], float), np.array([], float), math.nan
+    return rows * float(ft) + 0.5 * (ft - 1), xp * fx + 0.5 * (fx - 1), length * fx
 
 
 def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarray:
@@ -1362,6 +1373,11 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     along a streak lies behind it. The plot's line is not the first choice because grains
     thrown ahead of a sand front raise the plot's indicator there, and its edge can lie
     in their cloud (off by 3-19 % on coarse sand passages where the rows' is right).
+    When neither is a front (a defocused, featureless bead body where both follow
+    streaks), the robust line through pass 1's leading edge of all that moves
+    (:func:`_rough_edge`) is used if it has static material ahead (``attrs["front_from"]
+    == "rough"``); it is coarse, and ahead of a sand front it lies in the cloud of thrown
+    grains, so it is the last resort.
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                        band_rows=band_rows, front_rows=front_rows)
@@ -1372,6 +1388,16 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
             and _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx), k.shape)):
         alt.attrs["front_from"] = "plot"
         return alt
+    # neither line is a front: the leading edge of all that moves (pass 1 of
+    # _front_edge, coarse but never on a streak behind the front), if it has static
+    # material ahead
+    rough, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=_rough_edge(k))
+    if rough.attrs.get("front_found"):
+        ahead, behind = _plot_strips(k, *_line_px(kymo, rough, dt, dx),
+                                     float(rough["avalanche_length"]) / dx)
+        if ahead < _PLOT_AHEAD * behind:
+            rough.attrs["front_from"] = "rough"
+            return rough
     return res
 
 
@@ -1469,12 +1495,18 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float) -> tuple[floa
 
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                front_rows: _Rows | Callable[[int], tuple | None] | None = None) -> xr.Dataset:
+                front_rows: _Rows | Callable[[int], tuple | None] | None = None,
+                edge: tuple | None = None) -> xr.Dataset:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
     (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
-    edge was found on just ahead of and behind it, and the band rows' verdict."""
+    edge was found on just ahead of and behind it, and the band rows' verdict. With
+    `edge` = (rows, x [px], length [px]) that edge is fitted instead (robust line:
+    `method` must be "fit")."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
-    rows, xp, ridge, length, strips = _front_edge(k, band_rows, front_rows)
+    if edge is None:
+        rows, xp, ridge, length, strips = _front_edge(k, band_rows, front_rows)
+    else:
+        (rows, xp, length), ridge, strips = edge, None, (0.0, 1.0, True)
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
         return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,

@@ -232,14 +232,17 @@ def test_side_of_u_p_over_u_f(look, kind):
     assert (ratio > 1.0) == (kind == "sand"), f"u_p/u_f = {ratio:.3f} for {kind}"
 
 
-@pytest.mark.parametrize(("look", "seed"), [("dark", 3), ("dark", 4), ("defocus", 4),
-                                            ("defocus", 5)])
+@pytest.mark.parametrize(("look", "seed"), [("dark", 3), ("dark", 4), ("defocus", 1),
+                                            ("defocus", 2), ("defocus", 4), ("defocus", 5)])
 def test_front_speed_where_single_rows_barely_see_the_body(look, seed):
     # beads under a shadowed (dark) or blurred (defocus) flowing region: one row's motion
     # z-score stays near the noise in the body (the fraction of the band's rows that
     # moves is ~0.5 or ~0.01 where the band average saturates), and the rows' edge ran
-    # along a streak at u_p: u_f read -15 to -30 % on these seeds (2026-12-14). The
-    # front must still be the line with static material ahead; same tolerance as above
+    # along a streak at u_p: u_f read -15 to -30 % on dark 3, 4 and defocus 4, 5
+    # (2026-12-14). On defocus 1 and 2 the band average's edge follows a streak too
+    # (-30 %), and the rows' reads -10 % / -8 % depending on the sub-bands pooled: there
+    # only the leading edge of all that moves is right. The front must still be the line
+    # with static material ahead; same tolerance as above
     raw, cal, truth = altgen.render_alt("beads", seed=seed, shape=_shape(look),
                                         n_frames=N_FRAMES, look=look)
     frames = cal.apply(raw)
