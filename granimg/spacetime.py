@@ -518,8 +518,7 @@ def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     largest region whose motion z-score (temporal variance over several windows, frame
     differences over several lags) exceeds 5 sigmas, on the plot binned 4 x 2. Returns
     rows [frames], x [px] and the region's median length [px]; empty arrays (and NaN)
-    when no avalanche is found."""
-    k = k - k.mean()
+    when no avalanche is found. `k` has its mean subtracted already."""
     nt, nx = k.shape
     ft, fx = (4, 2) if nt >= 256 and nx >= 64 else (1, 1)
     kc = _bin(k, ft, fx)
@@ -674,6 +673,8 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         region = band.any(axis=1)[:, None] & (np.abs(xi) <= max(12.0, 0.25 * length))
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
+    if not abs(b) * (rows.max() - rows.min()) >= 2.0:
+        return empty        # an edge that moves < 2 px while it is seen is no front
     rows = rows.astype(float)
     ahead, behind = _strip_means(ind, a, b, length, edge)
     # the rows' edge is taken for the front unless it looks like a streak inside the
@@ -1381,17 +1382,19 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                        band_rows=band_rows, front_rows=front_rows)
-    if band_rows is None or not res.attrs.get("front_found") or rows_ok:
+    found = bool(res.attrs.get("front_found"))
+    if band_rows is None or (found and rows_ok):
         return res
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng)
     if (alt.attrs.get("front_found") and ahead < _PLOT_AHEAD * behind
-            and _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx), k.shape)):
+            and (not found or _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx),
+                                     k.shape))):
         alt.attrs["front_from"] = "plot"
         return alt
     # neither line is a front: the leading edge of all that moves (pass 1 of
     # _front_edge, coarse but never on a streak behind the front), if it has static
     # material ahead
-    rough, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=_rough_edge(k))
+    rough, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=_rough_edge(k - k.mean()))
     if rough.attrs.get("front_found"):
         ahead, behind = _plot_strips(k, *_line_px(kymo, rough, dt, dx),
                                      float(rough["avalanche_length"]) / dx)
