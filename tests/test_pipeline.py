@@ -76,8 +76,9 @@ def test_measured_against_truth(analysed, name):
 _SLOW_TAIL = (
     "lateral (issue 6 target missed): grains of the generator's moving region that creep "
     "at < ~0.03 px/frame (the sand tail; much of a bead avalanche, u_p ~ 0.08 px/frame) stay "
-    "under the noise-set threshold: sand area ~ -5 %, beads area ~ -20 %, length ~ -15 %, "
-    "width ~ -5 % on clean footage"
+    "under the noise-set threshold: on this clean clip (seed 3, 2026-12-14) sand area -5.9 %, "
+    "beads area -13.6 %, length -8.6 %, width -4.1 % (against the generator's footprint "
+    "instead: sand +0.9 / +1.3 / +0.7 %, beads +7.9 / +7.9 / +1.3 %)"
 )
 SIZE_XFAIL = {("sand", "area_max"), ("beads", "area_max"), ("beads", "length_max"),
               ("beads", "width_max")}
