@@ -1433,7 +1433,7 @@ def _rows_line_ok(rows: tuple[float, float], plot: tuple[float, float]) -> bool:
 # The thresholds below separate measured ranges on two renderers: the project's own
 # (synthetic/: presets of both materials, clean to heavy noise, and coarse sand passages
 # at 0.4 mm/px with grains thrown ahead) and the independent one of tests/altgen.py
-# (7 seeds x 6 looks x 2 materials), as of 2026-12-14.
+# (8 seeds x 6 looks x 2 materials), as of 2026-12-14.
 _ROWS_AHEAD = 0.6
 """Rows' indicator ahead / behind of true fronts: 0.05-0.48 (the upper end: sand passages
 whose thrown grains reach into the strip ahead); of lines along a streak inside a bead
@@ -1499,7 +1499,7 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float) -> tuple[floa
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[int], tuple | None] | None = None,
-                edge: tuple | None = None) -> xr.Dataset:
+                edge: tuple | None = None) -> tuple[xr.Dataset, tuple[float, float, bool]]:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
     (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
     edge was found on just ahead of and behind it, and the band rows' verdict. With
