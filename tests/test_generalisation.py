@@ -64,13 +64,13 @@ LOOK_NAMES = tuple(k for k in altgen.LOOKS if k != "shaken")  # stages alone; se
 SIZES = ("area_max", "length_max", "width_max")
 
 # --------------------------------------------------------------- known failures (xfail)
-# Measured on this footage (SEED) against the tree of 2026-12-13 ~20:45 UTC; each reason
+# Measured on this footage (SEED) against the tree of 2026-12-14 ~05:00 UTC; each reason
 # says what the stage does wrong and by how much.
 _BLUR_WIDTH = (
     "lateral: the footprint's edge moves out with the averaging window: texture_scale "
-    "picks smooth_px=7 (bin_px=3) on defocused texture and width grows with smooth_px "
-    "(+2.3, +4.5, +6.8 px at smooth_px 3, 5, 7 on the same footage): beads width +6.3 % "
-    "(sand +5.0 %, at the tolerance)"
+    "picks smooth_px=7 (bin_px=2) on defocused texture and width grows with smooth_px "
+    "(~0.1 px per px of it on a flat side; not the blur's amplitude profile, not the "
+    "order of the morphology): beads width +5.85 % (sand +3.4 %)"
 )
 _JPEG_LATERAL = (
     "lateral: JPEG (q75) makes the static noise of the motion maps block-correlated and "
