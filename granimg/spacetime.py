@@ -38,7 +38,7 @@ import numpy as np
 import xarray as xr
 from scipy import ndimage
 
-from granimg._robust import MAD_TO_SIGMA, mad_sigma
+from granimg._robust import MAD_TO_SIGMA, mad_sigma, parabola_vertex
 from granimg.errors import MeasurementError
 
 __all__ = ["centreline", "front_speed", "kymograph", "measure", "particle_speed"]
@@ -1054,10 +1054,7 @@ def _parabolic_peak(y: np.ndarray, i: int) -> float:
     """Sub-sample offset of a peak at index i from the parabola through its neighbours."""
     if i <= 0 or i >= y.size - 1:
         return 0.0
-    d = y[i - 1] - 2 * y[i] + y[i + 1]
-    if d >= 0:
-        return 0.0
-    return float(np.clip(0.5 * (y[i - 1] - y[i + 1]) / d, -0.5, 0.5))
+    return float(parabola_vertex(y[i - 1], y[i], y[i + 1]))
 
 
 def _parabolic_peaks(y: np.ndarray, i: np.ndarray) -> np.ndarray:
@@ -1065,10 +1062,7 @@ def _parabolic_peaks(y: np.ndarray, i: np.ndarray) -> np.ndarray:
     n = y.shape[-1]
     ic = np.clip(i, 1, max(n - 2, 1))[..., None]
     ym, y0, yp = (np.take_along_axis(y, np.clip(ic + o, 0, n - 1), axis=-1)[..., 0] for o in (-1, 0, 1))
-    d = ym - 2 * y0 + yp
-    with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.clip(0.5 * (ym - yp) / d, -0.5, 0.5)
-    return np.where((i > 0) & (i < n - 1) & (d < 0), off, 0.0)
+    return np.where((i > 0) & (i < n - 1), parabola_vertex(ym, y0, yp), 0.0)
 
 
 def _scaled_points(t: np.ndarray, x: np.ndarray, b: float, *, size: int = 384):

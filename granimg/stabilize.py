@@ -41,7 +41,7 @@ import pandas as pd
 import xarray as xr
 
 from granimg._chunks import time_chunks
-from granimg._robust import MAD_TO_SIGMA
+from granimg._robust import MAD_TO_SIGMA, parabola_vertex
 from granimg.errors import MeasurementError
 
 __all__ = ["frame_shifts", "steadied"]
@@ -113,8 +113,8 @@ class _Reference:
         ix = np.clip(flat % (2 * r + 1), 1, 2 * r - 1)
         tile = np.arange(n)
         c = near[tile, iy, ix].astype(np.float64)
-        dx = _vertices(near[tile, iy, ix - 1], c, near[tile, iy, ix + 1])
-        dy = _vertices(near[tile, iy - 1, ix], c, near[tile, iy + 1, ix])
+        dx = parabola_vertex(near[tile, iy, ix - 1], c, near[tile, iy, ix + 1])
+        dy = parabola_vertex(near[tile, iy - 1, ix], c, near[tile, iy + 1, ix])
         peaks = np.column_stack([ix - r + dx, iy - r + dy])
         return _mode(peaks, 0.5) if n > 1 else peaks[0]
 
@@ -190,15 +190,6 @@ def _gradients(f: np.ndarray, pad: int = 16) -> tuple[np.ndarray, np.ndarray]:
     gy = np.fft.irfft2(spec * ky, s=big.shape)[crop].astype(np.float32)
     gx = np.fft.irfft2(spec * kx, s=big.shape)[crop].astype(np.float32)
     return gy, gx
-
-
-def _vertices(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Offsets of the vertices of parabolas through three samples each, clipped to half a
-    sample (0 where the samples do not make a maximum)."""
-    den = np.asarray(left, float) - 2.0 * centre + right
-    with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.clip(0.5 * (left - right) / den, -0.5, 0.5)
-    return np.where(den < 0, off, 0.0)
 
 
 def _half(f: np.ndarray) -> np.ndarray:
