@@ -124,7 +124,12 @@ def measure(
         faster and puts edges to about half a bin; 1 is the most precise.
     smooth_px : int, optional
         Side [px] of the box average of the differences (before binning); default:
-        :func:`texture_scale` (twice the texture's correlation length plus one, odd).
+        :func:`texture_scale` (twice the texture's correlation length plus one, odd),
+        grown while the avalanches' bodies stand less than 2.5 noise thresholds above the
+        static level (``attrs["body_level"]``): the video is then measured again at the
+        next larger window (and binning), up to 15 px. Faint or compressed footage (JPEG,
+        low-contrast flow) would otherwise lose the parts of the body whose map falls
+        under the threshold (areas 7-20 % low); a given `smooth_px` is kept.
     min_area_px : int, optional
         Smallest footprint kept [px]; default ``4 * smooth_px**2`` (a few grains thrown
         ahead of a front are not an avalanche).
@@ -149,7 +154,10 @@ def measure(
         ``t_start``, ``t_end`` [s] (first and last frame seen), and ``A_max`` [1] when
         `h_s` is given. An avalanche-free video gives ``avalanche`` of length 0. The
         maxima are those of a 9-frame running median of the series (one frame's noise
-        cannot set them).
+        cannot set them), over the frames where the footprint is in view when it is for
+        at least 9 frames (a footprint cut by the frame's edge is a cut shape). ``attrs``
+        hold the options used, and ``body_level``: the median detection-map level over
+        the footprints' cores, in noise thresholds (inf with no footprint).
 
     Raises
     ------
@@ -194,26 +202,82 @@ def measure(
         raise MeasurementError(f"lateral.measure: h_s = {h_s!r} must be a finite thickness > 0 [m]")
 
     n_t = frames.sizes["t"]
-    if smooth_px is None:
+    auto = smooth_px is None
+    if auto:
         first = np.asarray(frames.isel(t=0).values, dtype=np.float32) if n_t else None
         smooth_px = texture_scale(first) if first is not None else 5
     smooth_px = int(smooth_px) | 1
-    b = int(bin_px) if bin_px is not None else int(np.clip((smooth_px - 1) // 2, 1, 2))
+    opts = dict(cue=cue, k_sigma=float(k_sigma), lag=int(lag), n_integrate=int(n_integrate),
+                min_frames=int(min_frames), max_gap=int(max_gap), block=int(block),
+                n_background=int(n_background))
+    while True:
+        # the texture's scale first; a larger one while the avalanches' bodies stand
+        # too little above the noise threshold (see _BODY_MIN): the video is measured
+        # again, whole, at the larger scale, so that every frame has the same one
+        tracks, b, used, body = _pass(frames, smooth_px, bin_px, min_area_px, **opts)
+        larger = _next_scale(smooth_px, bin_px, ny=frames.sizes["y"], nx=frames.sizes["x"])
+        if not (auto and body < _BODY_MIN and larger is not None):
+            break
+        smooth_px = larger
     ny, nx = frames.sizes["y"], frames.sizes["x"]
+    shape = ((ny // b) * b, (nx // b) * b)
+    meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
+            "min_area_px": int(used), "lag": int(lag), "n_integrate": int(n_integrate),
+            "body_level": float(body)}
+    return _to_dataset(tracks, frames, mpp, h_s=h_s, shape=shape, meta=meta)
+
+
+#: the avalanches' bodies must stand at least this many noise thresholds above the static
+#: level (the median of the detection map over their cores), else the scale grows. The
+#: edge is put at half the local core level (:func:`_edge_mask`): below 2 that half falls
+#: under the threshold and the noise, not the contrast, sets the edge; the body's own
+#: scatter needs a margin above it. Measured (2026-12-14) on the independent renderer
+#: (tests/altgen.py): JPEG q75 bodies stand at 1.8-1.9 at smooth_px 3 (areas -7 to -13 %)
+#: and at 3.0-3.7 at 5 (within 1.5 %); shadowed flow at 2.2-2.3 (areas -1 to -3 %) and
+#: 2.7-3.4 (within 1.4 %); footage with areas within 2 % at its texture scale reads >= 3.2
+#: (defocus), 3.6-4.7 (speckle, flicker, 12-bit) and 6-50 (the project's presets)
+_BODY_MIN = 2.5
+
+
+def _binning(smooth_px: int, bin_px: int | None, ny: int, nx: int) -> tuple[int, int]:
+    """Binning factor and averaging window on the binned grid [binned px] of a scale."""
+    b = int(bin_px) if bin_px is not None else int(np.clip((smooth_px - 1) // 2, 1, 2))
     b = max(1, min(b, ny // 8, nx // 8))
+    return b, max(3, round(smooth_px / b) | 1)
+
+
+def _next_scale(smooth_px: int, bin_px: int | None, *, ny: int, nx: int,
+                hi: int = 15) -> int | None:
+    """The next odd `smooth_px` <= `hi` whose averaging window (binned, in input pixels)
+    is larger than `smooth_px`'s, or None."""
+    b, s_b = _binning(smooth_px, bin_px, ny, nx)
+    for s in range(smooth_px + 2, hi + 1, 2):
+        b2, s2 = _binning(s, bin_px, ny, nx)
+        if b2 * s2 > b * s_b:
+            return s
+    return None
+
+
+def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px: int | None,
+          *, cue: str, k_sigma: float, lag: int, n_integrate: int, min_frames: int,
+          max_gap: int, block: int, n_background: int
+          ) -> tuple[list[_Track], int, int, float]:
+    """One streaming pass of :func:`measure` at one scale: the tracks, the binning factor,
+    the smallest footprint [px] and the bodies' level (:meth:`_Detector.body_level`)."""
+    n_t = frames.sizes["t"]
+    ny, nx = frames.sizes["y"], frames.sizes["x"]
+    b, s_b = _binning(smooth_px, bin_px, ny, nx)
     if min_area_px is None:
         min_area_px = 4 * smooth_px**2
-    s_b = max(3, round(smooth_px / b) | 1)   # averaging window on the binned grid
     background = None
     if cue == "both" and n_t:
-        background = _bin(_initial_background(frames, n_background, span=int(block),
-                                              smooth=smooth_px, k_sigma=float(k_sigma)), b)
-    det = _Detector(bin=b, smooth=s_b, k_sigma=float(k_sigma), lag=int(lag),
-                    n_int=int(n_integrate),
+        background = _bin(_initial_background(frames, n_background, span=block,
+                                              smooth=smooth_px, k_sigma=k_sigma), b)
+    det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate,
                     min_area=max(1, round(min_area_px / b**2)), background=background)
-    tracker = _Tracker(max_gap=int(max_gap))
-    ctx = int(lag) + int(n_integrate)  # frames each block's maps need on either side
-    windows = _windows(_binned_pieces(frames, b), n_t, int(block), ctx, ctx)
+    tracker = _Tracker(max_gap=max_gap)
+    ctx = lag + n_integrate  # frames each block's maps need on either side
+    windows = _windows(_binned_pieces(frames, b), n_t, block, ctx, ctx)
     # the blocks are independent but for the rolling background: two at a time without it
     workers = 1 if background is not None else _WORKERS
     i = 0
@@ -221,11 +285,7 @@ def measure(
         for stats in comps:  # the tracker takes the frames in order
             tracker.update(i, stats)
             i += 1
-    tracks = tracker.finish(min_frames=int(min_frames))
-    shape = ((ny // b) * b, (nx // b) * b)
-    meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
-            "min_area_px": int(min_area_px), "lag": int(lag), "n_integrate": int(n_integrate)}
-    return _to_dataset(tracks, frames, mpp, h_s=h_s, shape=shape, meta=meta)
+    return tracker.finish(min_frames=min_frames), b, int(min_area_px), det.body_level()
 
 
 def texture_scale(image: np.ndarray, *, lo: int = 3, hi: int = 15) -> int:
@@ -589,6 +649,7 @@ class _Detector:
     _k_open: np.ndarray = field(init=False)
     _k_local: np.ndarray = field(init=False)
     _local: threading.local = field(init=False, default_factory=threading.local)
+    _body: list[tuple[float, int]] = field(init=False, default_factory=list)
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -645,7 +706,8 @@ class _Detector:
             np.maximum(mosaic, bg, out=mosaic)
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
-        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work)
+        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work,
+                       body=self._body)
         # texture patches that happen to match leave dents and holes (closing); grains
         # thrown ahead of a front or rolling beside it are not the avalanche (opening over
         # two windows: removes what is narrower, keeps convex edges in place)
@@ -758,6 +820,18 @@ class _Detector:
         h_c = min(y + h + r, n_y) - y0
         h_c = min(h_c + (n_y - h_c) % 4, n_y - y0)  # period = the whole frame's, mod 4
         return slice(y0, y0 + h_c), slice(x0, min(x + w + r, n_x)), (x - x0, y - y0, w, h)
+
+    def body_level(self) -> float:
+        """The level of the footprints' bodies [noise thresholds], over the blocks so far:
+        the median, over all their core samples, of the blocks' median detection-map
+        levels on the cores of their footprints (see :func:`_edge_mask`); inf when no
+        block held a core."""
+        if not self._body:
+            return math.inf
+        level, count = np.array(self._body).T
+        order = np.argsort(level)
+        cum = np.cumsum(count[order])
+        return float(level[order][np.searchsorted(cum, 0.5 * cum[-1])])
 
     def _finish_block(self, f: np.ndarray) -> None:
         if self.background is not None:
@@ -1063,7 +1137,8 @@ def _bin_block(blk: np.ndarray, b: int) -> np.ndarray:
 
 
 def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
-               level: np.ndarray | None = None, work: _Scratch | None = None) -> np.ndarray:
+               level: np.ndarray | None = None, work: _Scratch | None = None,
+               body: list | None = None) -> np.ndarray:
     """Footprints at half their local contrast, from a noise-normalised averaged map.
 
     `norm` is a box-averaged difference in units of its noise threshold (0 at the static
@@ -1076,7 +1151,8 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     core level follows a footprint whose contrast varies along it. `level`, when given,
     is the map the half-contrast test uses (the single-frame map, when `norm` is its
     temporal mean: detection from the quieter mean, edges from the unsmeared map). `work`
-    holds the arrays.
+    holds the arrays. When `body` is given, ``(median of norm over the core, number of
+    core samples)`` is appended to it (every 4th pixel's; nothing when there is no core).
     """
     work = _Scratch() if work is None else work
     shape = norm.shape
@@ -1092,6 +1168,8 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     sub_core = core[::4, ::4] > 0
     if sub_core.any():
         fallback = float(np.median(lv[::4, ::4][sub_core]))
+        if body is not None:  # list.append is atomic: blocks on two threads may share it
+            body.append((float(np.median(norm[::4, ::4][sub_core])), int(np.count_nonzero(sub_core))))
     else:  # footprints too small for a core: their upper values
         fallback = float(np.percentile(lv[coarse > 0], 90)) if coarse.any() else 1.0
     # above half the mean core level around (where there is no core, den = num = 0 and the
@@ -1315,6 +1393,26 @@ def _aggregate(rows: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- output
+def _maxima(series: np.ndarray, in_view: np.ndarray) -> np.ndarray:
+    """Per row of `series` (n, t), its :func:`_running_median_max` over the frames where
+    the footprint is in view (`in_view`, (n, t) bool), when there are at least
+    :data:`_MAX_WINDOW` of them; else over all frames.
+
+    A footprint cut by the frame's edge is a cut shape: its area and length are those of
+    the part in view (never more than the whole footprint's), and near its cross-slope
+    extremes the cut leaves truncated chords, whose extreme fit (:func:`_edge_spans`)
+    reads its width ~1 px wide (measured: +1 to +2 px on an 80 px ellipse entering and
+    leaving the field). An avalanche seen whole for a running-median window is measured
+    there; one never (or hardly) seen whole -- longer than the field, or always touching
+    its side -- is measured from all the frames it is seen in.
+    """
+    out = np.zeros(len(series))
+    for a, (s, v) in enumerate(zip(series, in_view)):
+        part = s[v] if np.count_nonzero(v) >= _MAX_WINDOW else s
+        out[a] = _running_median_max(part[None])[0]
+    return out
+
+
 def _running_median_max(series: np.ndarray) -> np.ndarray:
     """Per row of `series` (n, t), the largest value of its :data:`_MAX_WINDOW`-frame
     running median, the series mirrored at its ends (edge frame not repeated: with
@@ -1374,11 +1472,12 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
     )
     ds["in_view"] = (dims, in_view, {"units": "1", "long_name": "footprint clear of the frame edges"})
     # maxima of the 9-frame running median (a single frame's noise cannot set them), over
-    # the frames with two-sided motion differences (not the first and last)
+    # the frames with two-sided motion differences (not the first and last), and in view
+    # where the avalanche is in view long enough (see _maxima)
     inner = slice(1, -1) if n_t > 2 else slice(None)
     for k, long in (("area", "largest footprint area"), ("length", "largest down-slope extent"),
                     ("width", "largest cross-slope extent")):
-        v = _running_median_max(ds[k].values[:, inner]) if n_a else np.zeros(0)
+        v = _maxima(ds[k].values[:, inner], in_view[:, inner]) if n_a else np.zeros(0)
         ds[f"{k}_max"] = ("avalanche", v, {"units": ds[k].attrs["units"],
                                            "long_name": f"{long} (9-frame running median)"})
     first = np.array([t[min(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)

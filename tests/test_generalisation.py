@@ -66,23 +66,10 @@ SIZES = ("area_max", "length_max", "width_max")
 # --------------------------------------------------------------- known failures (xfail)
 # Measured on this footage (SEED) against the tree of 2026-12-14 ~05:00 UTC; each reason
 # says what the stage does wrong and by how much.
-_BLUR_WIDTH = (
-    "lateral: the footprint's edge moves out with the averaging window: texture_scale "
-    "picks smooth_px=7 (bin_px=2) on defocused texture and width grows with smooth_px "
-    "(~0.1 px per px of it on a flat side; not the blur's amplitude profile, not the "
-    "order of the morphology): beads width +5.85 % (sand +3.4 %)"
-)
-_JPEG_LATERAL = (
-    "lateral: JPEG (q75) makes the static noise of the motion maps block-correlated and "
-    "2.4x larger (MAD 2.1 vs 0.9 counts); the footprint is one track again (it broke into "
-    "6-43 before the temporal mean of the motion maps) but its interior still falls partly "
-    "under the noise-set threshold: area {a}, length within 2.5 %"
-)
-XFAIL = {
-    ("defocus", "beads", "width_max"): _BLUR_WIDTH,
-    ("jpeg", "sand", "area_max"): _JPEG_LATERAL.format(a="-10 %"),
-    ("jpeg", "beads", "area_max"): _JPEG_LATERAL.format(a="-11 %"),
-}
+XFAIL: dict[tuple[str, ...], str] = {}
+# (none at present: the JPEG areas (-10/-11 %) and the defocused beads' width (+5.9 %)
+# were fixed on 2026-12-14 by the lateral stage's larger scale for faint bodies and its
+# maxima over the frames in view; on this seed every size is now within 1.6 %)
 
 
 def _cases(what: str) -> list:

@@ -21,17 +21,18 @@ def _texture(rng: np.random.Generator, shape: tuple[int, int], sigma: float = 1.
 
 
 def _frames(blobs, *, ny=96, nx=160, nt=60, noise=2.0, seed=0, dtype=np.uint8,
-            contrast=40.0):
+            contrast=40.0, grain=1.5):
     """Calibrated analytic footage: a static texture, and elliptical avalanches whose own
-    texture moves with them and is brighter by `contrast` counts.
+    texture moves with them and is brighter by `contrast` counts; textures of
+    correlation length ~ `grain` px.
 
     blobs: tuples (a_x, b_y, y_c, v_x [px frame-1], x_start, t_start [frame]) [px]
     Returns the frames and the true footprints (blob, t, y, x) (pixel centres inside).
     """
     rng = np.random.default_rng(seed)
-    bg = 100 + 25 * _texture(rng, (ny, nx))
+    bg = 100 + 25 * _texture(rng, (ny, nx), grain)
     pad = 600
-    moving = 100 + 25 * _texture(rng, (ny, nx + pad))
+    moving = 100 + 25 * _texture(rng, (ny, nx + pad), grain)
     yy, xx = np.mgrid[0:ny, 0:nx]
     out = np.empty((nt, ny, nx))
     masks = np.zeros((len(blobs), nt, ny, nx), bool)
@@ -198,6 +199,47 @@ def test_flat_sides_are_not_widened_by_their_noise(seed):
     assert res.sizes["avalanche"] == 1
     assert abs(float(res.width_max[0]) - 40 * MPP) <= 1 * MPP
     assert abs(float(res.length_max[0]) - 180 * MPP) <= 1 * MPP
+
+
+def test_maxima_come_from_the_frames_in_view():
+    # known answer: a width of 80 while the footprint is in view (frames 10-49), and 81-82
+    # while the frame's edge cuts it (as the extreme fit reads a cut shape, see _maxima):
+    # the maximum is the in-view plateau's
+    s = np.full((1, 60), 80.0)
+    s[0, :10] = 82.0
+    s[0, 50:] = 81.0
+    view = np.zeros((1, 60), bool)
+    view[0, 10:50] = True
+    assert lateral._maxima(s, view)[0] == 80.0
+    # fewer in-view frames than the running median's window: all frames count
+    view[0, 18:50] = False
+    assert lateral._maxima(s, view)[0] == 82.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_faint_body_is_measured_at_a_larger_scale(seed):
+    # a fine texture (texture_scale 3) under noise: at smooth_px 3 the body's detection map
+    # stands only ~2.3 thresholds above the static level, its edges fall under the
+    # threshold in patches and the area reads 9-11 % low. measure() then measures the video
+    # again at the next scale (5: binned by 2), where the body stands at ~3.7
+    da, masks = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=6.0,
+                        contrast=0.0, grain=0.8, seed=seed)
+    want = _truth(masks[0])["area"].max()
+    fixed = lateral.measure(da, smooth_px=3)
+    assert fixed.attrs["body_level"] < lateral._BODY_MIN          # the premise
+    assert float(fixed.area_max[0]) < 0.95 * want                  # ... and what it costs
+    res = lateral.measure(da)
+    assert res.sizes["avalanche"] == 1
+    assert res.attrs["smooth_px"] > 3 and res.attrs["body_level"] >= lateral._BODY_MIN
+    # binned by 2, an edge is placed to about half a bin (1 px) all along the ~290 px
+    # perimeter: ~5 % of the 5650 px2 area at worst, ~2.5 % typically; 3 %
+    assert abs(float(res.area_max[0]) / want - 1) <= 0.03
+
+
+def test_a_given_scale_is_kept():
+    da, _ = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=6.0,
+                    contrast=0.0, grain=0.8)
+    assert lateral.measure(da, smooth_px=3).attrs["smooth_px"] == 3
 
 
 def test_maxima_are_not_set_by_one_end_frame():
