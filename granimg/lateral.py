@@ -127,7 +127,7 @@ def measure(
         :func:`texture_scale` (twice the texture's correlation length plus one, odd),
         grown while the avalanches' bodies stand less than 2.5 noise thresholds above the
         static level (``attrs["body_level"]``): the video is then measured again at the
-        next larger window (and binning), up to 15 px. Faint or compressed footage (JPEG,
+        next larger window (and binning), at most twice. Faint or compressed footage (JPEG,
         low-contrast flow) would otherwise lose the parts of the body whose map falls
         under the threshold (areas 7-20 % low); a given `smooth_px` is kept.
     min_area_px : int, optional
@@ -210,13 +210,13 @@ def measure(
     opts = dict(cue=cue, k_sigma=float(k_sigma), lag=int(lag), n_integrate=int(n_integrate),
                 min_frames=int(min_frames), max_gap=int(max_gap), block=int(block),
                 n_background=int(n_background))
-    while True:
+    for attempt in range(1 + _MORE_SCALES):
         # the texture's scale first; a larger one while the avalanches' bodies stand
         # too little above the noise threshold (see _BODY_MIN): the video is measured
         # again, whole, at the larger scale, so that every frame has the same one
         tracks, b, used, body = _pass(frames, smooth_px, bin_px, min_area_px, **opts)
         larger = _next_scale(smooth_px, bin_px, ny=frames.sizes["y"], nx=frames.sizes["x"])
-        if not (auto and body < _BODY_MIN and larger is not None):
+        if not (auto and body < _BODY_MIN and larger is not None and attempt < _MORE_SCALES):
             break
         smooth_px = larger
     ny, nx = frames.sizes["y"], frames.sizes["x"]
@@ -237,6 +237,10 @@ def measure(
 #: 2.7-3.4 (within 1.4 %); footage with areas within 2 % at its texture scale reads >= 3.2
 #: (defocus), 3.6-4.7 (speckle, flicker, 12-bit) and 6-50 (the project's presets)
 _BODY_MIN = 2.5
+
+#: larger scales tried at most (each one more pass over the video): 3 -> 5 -> 7 px from
+#: the finest texture; one step was enough on all the JPEG and shadowed footage measured
+_MORE_SCALES = 2
 
 
 def _binning(smooth_px: int, bin_px: int | None, ny: int, nx: int) -> tuple[int, int]:
