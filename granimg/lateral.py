@@ -127,7 +127,7 @@ def measure(
         :func:`texture_scale` (twice the texture's correlation length plus one, odd),
         grown while the avalanches' bodies stand less than 2.5 noise thresholds above the
         static level (``attrs["body_level"]``): the video is then measured again at the
-        next larger window (and binning), at most twice. Faint or compressed footage (JPEG,
+        next larger window (and binning), once at most. Faint or compressed footage (JPEG,
         low-contrast flow) would otherwise lose the parts of the body whose map falls
         under the threshold (areas 7-20 % low); a given `smooth_px` is kept.
     min_area_px : int, optional
@@ -238,9 +238,11 @@ def measure(
 #: (defocus), 3.6-4.7 (speckle, flicker, 12-bit) and 6-50 (the project's presets)
 _BODY_MIN = 2.5
 
-#: larger scales tried at most (each one more pass over the video): 3 -> 5 -> 7 px from
-#: the finest texture; one step was enough on all the JPEG and shadowed footage measured
-_MORE_SCALES = 2
+#: larger scales tried at most (each one more pass over the video). One: each larger
+#: window moves the edge out (~0.1 px per px of it), and the second step costs more than
+#: it gains: on a low-contrast flow (independent renderer, flow contrast 0.5, 8 cases)
+#: areas read -7.3..-2.0 % at 3 px, -0.7..+2.8 % at 5 px, +1.5..+4.9 % at 7 px
+_MORE_SCALES = 1
 
 
 def _binning(smooth_px: int, bin_px: int | None, ny: int, nx: int) -> tuple[int, int]:
