@@ -54,13 +54,20 @@ def compare(table: pd.DataFrame, truth: dict, *, material: str) -> pd.DataFrame:
     """Measured (first avalanche) beside truth: one row a quantity, with the error in %."""
     row = table.iloc[0] if len(table) else None
     out = []
-    for q in QUANTITIES:
-        # differencing measures where grains move: compare sizes with the moving region
-        t = truth.get(q.replace("_max", "_moving_max"), truth.get(q)) if q in _SIZES else truth.get(q)
+    def add(name: str, q: str, t) -> None:
         m = float(row[q]) if row is not None and q in row and pd.notna(row[q]) else math.nan
         err = 100.0 * (m - t) / t if t not in (None, 0) and math.isfinite(m) else math.nan
-        out.append({"material": material, "quantity": q, "measured": m,
+        out.append({"material": material, "quantity": name, "measured": m,
                     "truth": math.nan if t is None else float(t), "error_pct": err})
+
+    for q in QUANTITIES:
+        add(q, q, truth.get(q))
+    # sizes against both of the generator's truths: its footprint (above, where the
+    # surface stands >= 10 % of the avalanche's height over the static layer) and the
+    # region where grains move at all, creeping tail included
+    for q in _SIZES:
+        if truth.get(q.replace("_max", "_moving_max")) is not None:
+            add(f"{q} (moving)", q, truth[q.replace("_max", "_moving_max")])
     regime_m = str(row["regime_observed"]) if row is not None else "none"
     out.append({"material": material, "quantity": "regime_observed", "measured": regime_m,
                 "truth": _truth_regime(truth), "error_pct": math.nan})
@@ -79,7 +86,7 @@ def _fmt(q: str, v) -> str:
             return v
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "—"
-    return f"{v * _SCALE.get(q, 1.0):.4g}"
+    return f"{v * _SCALE.get(q.split()[0], 1.0):.4g}"
 
 
 def run_demo(out: str | Path = "granimg-demo", *, quiet: bool = False, seed: int = 2005) -> pd.DataFrame:
@@ -151,13 +158,14 @@ def _fresh(out: Path) -> Path:
 def _side_by_side(table: pd.DataFrame) -> str:
     mats = list(dict.fromkeys(table["material"]))
     w_q, w_m, w_t, w_e = 18, 13, 12, 9
-    head1 = f"{'':<{w_q}}" + "".join(f"  {m:^{w_m + w_t + w_e}}" for m in mats)
-    head2 = f"{'quantity':<{w_q}}" + "".join(
+    head1 = f"{'':<{w_q + 8}}" + "".join(f"  {m:^{w_m + w_t + w_e}}" for m in mats)
+    head2 = f"{'quantity':<{w_q + 8}}" + "".join(
         f"  {'measured':>{w_m}}{'truth':>{w_t}}{'error':>{w_e}}" for _ in mats)
     lines = [head1, head2, "-" * len(head2)]
     for q in dict.fromkeys(table["quantity"]):
-        unit = _UNITS.get(q, "")
-        line = f"{(f'{q} [{unit}]' if unit else q):<{w_q}}"
+        unit = _UNITS.get(q.split()[0], "")
+        label = q if not unit else (f"{q.split()[0]} [{unit}]" + q[len(q.split()[0]):])
+        line = f"{label:<{w_q + 8}}"
         for m in mats:
             r = table[(table["material"] == m) & (table["quantity"] == q)]
             if not len(r):
@@ -168,6 +176,8 @@ def _side_by_side(table: pd.DataFrame) -> str:
             es = f"{e:+.1f}%" if isinstance(e, float) and math.isfinite(e) else ""
             line += f"  {_fmt(q, r['measured']):>{w_m}}{_fmt(q, r['truth']):>{w_t}}{es:>{w_e}}"
         lines.append(line)
-    lines.append("(sizes: truth is the region where grains move at all; image differencing misses "
-                 "the slowest, creeping tail, see docs/methods.md)")
+    lines.append("(sizes: truth is the footprint, where the surface stands >= 10 % of the "
+                 "avalanche's height\n above the static layer; (moving): the region where "
+                 "grains move at all, whose slowest, creeping\n tail image differencing misses "
+                 "under noise; see docs/methods.md)")
     return "\n".join(lines)

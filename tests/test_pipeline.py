@@ -214,6 +214,22 @@ def test_avalanches_in_sequence_down_one_lane(tmp_path):
         assert r["regime_observed"] == "shock"
 
 
+def test_demo_compares_sizes_with_both_truths():
+    # known answer: a measured area of 9 against a footprint of 10 and a moving region of
+    # 12 reads -10 % and -25 %; speeds against their truth as they are
+    from granimg.demo import compare
+
+    tab = pd.DataFrame([{"u_f": 0.2, "area_max": 9.0, "regime_observed": "shock",
+                         "regime_predicted": "shock"}])
+    truth = {"u_f": 0.25, "u_p": 0.3, "area_max": 10.0, "area_moving_max": 12.0}
+    out = compare(tab, truth, material="sand").set_index("quantity")
+    assert out.loc["u_f", "error_pct"] == pytest.approx(-20.0)
+    assert out.loc["area_max", "error_pct"] == pytest.approx(-10.0)
+    assert out.loc["area_max (moving)", "error_pct"] == pytest.approx(-25.0)
+    assert "length_max (moving)" not in out.index       # no such truth: no row
+    assert out.loc["regime_observed", "truth"] == "shock"
+
+
 def test_demo_replaces_only_its_own_earlier_output(tmp_path):
     # `granimg demo` twice in a row works: an earlier demo's folder (marked) is replaced;
     # any other non-empty folder is refused with the folder named, and kept
