@@ -1576,7 +1576,8 @@ def particle_speed(
     The plot (or each of the band's rows, `slab`) is resampled in the frame moving with
     the front (distance behind the front ``xi`` [px] against time binned so that the
     front moves ~0.5 px per step; what moves with the front, e.g. the avalanche's
-    brightness profile, is removed) and cut into windows of `window_px` x
+    brightness profile, is removed: the rows' mean over time, common to the rows, while
+    each row's grains are its own) and cut into windows of `window_px` x
     `window_steps` (shorter for fronts faster than 0.5 px/frame), overlapping by half
     along ``xi``, from one window behind the detected edge (the front's own transition:
     thrown grains, the acceleration zone) to `depth`. For every candidate speed u
@@ -1585,10 +1586,13 @@ def particle_speed(
     1 for streaks of exactly that slope, whatever the window's edges (a slope-
     parametrised Radon transform; the rows' coherences are added). The peaks of the
     summed coherence per ``xi`` give the speed profile behind the front; u_p is the
-    dominant slope of its fastest part (the bins within two standard errors of the
-    fastest: the paper's "right behind the front"), refined on a fine grid with
-    parabolic interpolation; a bootstrap over time blocks gives its 95 % interval.
-    Sub-pixel throughout; no threshold is tuned to a renderer.
+    dominant slope of its fastest part (the paper's "right behind the front": the
+    fastest bin and its neighbours, on either side, while they lie within one standard
+    error of their difference from it, so that a surface slowing down behind the front
+    or speeding up through a bead front's acceleration zone is not averaged in, see
+    :func:`_plateau`), refined on a fine grid with parabolic interpolation; a bootstrap
+    over the units (time block, band row) gives its 95 % interval and the standard
+    errors. Sub-pixel throughout; no threshold is tuned to a renderer.
 
     Parameters
     ----------
@@ -1607,7 +1611,7 @@ def particle_speed(
     window_px, window_steps : int
         Window size along ``xi`` [px] and along binned time [steps].
     n_boot : int
-        Bootstrap resamples of the windows.
+        Bootstrap resamples of the units (time block, band row) for the 95 % interval.
     rng : int, Generator or None, default: 0
         Randomness of the bootstrap.
 
@@ -1680,8 +1684,9 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     """Streak speed in px/frame by sheared-window coherence.
 
     `k` is (nt, nx), or (nt, n_rows, nx) for the rows of a band (their coherences are
-    added: each row holds its own grains). Returns (u, lo, hi, windows) or None, with
-    window rows = (t [frames from row 0], x [px], xi [px], u [px/frame], used).
+    added: each row holds its own grains, and each (time block, row) is a unit of the
+    bootstrap). Returns (u, lo, hi, windows) or None, with window rows = (t [frames
+    from row 0], x [px], xi [px], u [px/frame], used).
     """
     if k.ndim == 2:
         k = k[:, None, :]
@@ -1708,18 +1713,27 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     xi = np.arange(-pad, n_wx * wx + pad, dtype=float)
     xx = xf[:, None] - sgn * xi[None, :]
     inside = (xx >= 0) & (xx <= nx - 1)
-    coefs = []
     cnt = np.maximum(inside.sum(axis=0), 1)
-    for r in range(nr):
-        # each step is one row of the plot: cubic-spline interpolation along x only, at
-        # xf - sgn xi (xi = -pad, -pad + 1, ...)
-        strip = _spline_rows_at(kb[:, r], xf + sgn * pad, xi.size, step=-int(sgn))
-        # remove what moves with the front (the avalanche's brightness profile)
-        prof = np.where(inside, strip, 0.0).sum(axis=0) / cnt
+    # each step is one row of the plot: cubic-spline interpolation along x only, at
+    # xf - sgn xi (xi = -pad, -pad + 1, ...)
+    strips = [np.where(inside, _spline_rows_at(kb[:, r], xf + sgn * pad, xi.size, step=-int(sgn)),
+                       0.0) for r in range(nr)]
+    # remove what moves with the front (the avalanche's brightness profile, its shading):
+    # it is common to the band's rows, so its estimate is the rows' mean time-average.
+    # A row's own time-average would also hold its grains, averaged over their travel
+    # relative to the front (a few grain sizes on a short plot: 14 px for 400 frames of
+    # the slow bead preset); subtracting that leaves a stationary copy of the row's own
+    # texture that pulls its streak speed away from u_f (0.6 % low on such a plot, with
+    # every grain at exactly u_p). The rows' mean holds 1/nr of each row's grains, and
+    # stationary features still cancel exactly
+    prof = sum(s.sum(axis=0) for s in strips) / (nr * cnt)
+    coefs = []
+    for strip in strips:
         strip = np.where(inside, strip - prof[None, :], 0.0)
         # float32 coefficients: the coherence is a ratio of sums of squares over a window
         # (<= 512 samples), good to ~1e-6 in float32, where the speeds searched differ by 2 %
         coefs.append(_spline_coefs(strip, mode="mirror").astype(np.float32))
+    del strips
     ncoef = coefs[0].shape[1]                                # padded row length
     # windows: wt steps x wx px, non-overlapping in time, every sample inside the frame.
     # The first wx px behind the detected edge are left out: there the front's own
@@ -1738,9 +1752,11 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     block = blk_i                                              # time block of each window
 
     def coherence(ratios: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """(n_windows, n_ratios) coherences of the windows `idx` for speeds u = ratio u_f."""
-        return _coherence(coefs, ncoef, jc[idx], xc[idx], v=(b - ratios * b) * f * sgn,
-                          pad=pad, wt=wt, wx=wx)
+        """(n_windows, n_rows, n_ratios) coherences of the windows `idx` in each row for
+        speeds u = ratio u_f, each (window, row) normalised to sum 1 over the speeds."""
+        c = _coherence(coefs, ncoef, jc[idx], xc[idx], v=(b - ratios * b) * f * sgn,
+                       pad=pad, wt=wt, wx=wx)
+        return c / np.maximum(c.sum(axis=2, keepdims=True), 1e-300)
 
     ratios = np.exp(np.linspace(math.log(lo_r), math.log(hi_r), 21))
     dlog = math.log(ratios[1] / ratios[0])
@@ -1750,8 +1766,6 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     coarse_blocks = ublk[np.unique(np.linspace(0, ublk.size - 1, min(8, ublk.size)).round().astype(int))]
     ic = np.flatnonzero(np.isin(block, coarse_blocks))
     c = coherence(ratios, ic)
-    c = c / np.maximum(c.sum(axis=1, keepdims=True), 1e-300)
-    xc_c = xc[ic]
 
     def peak(curve: np.ndarray, grid: np.ndarray, dl: float):
         """The speed ratio at the peak of each curve (..., n_grid), sub-bin (parabola)."""
@@ -1759,56 +1773,106 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
         jm = np.argmax(curve, axis=-1)
         return grid[jm] * np.exp(_parabolic_peaks(curve, jm) * dl)
 
-    # the speed profile behind the front: one speed per xi bin (its windows' summed
-    # coherence), with a bootstrap spread over the bin's time windows
+    # the speed profile behind the front: one speed per xi bin (the summed coherence of
+    # its windows over the rows), bootstrapped over the units (time block, row): each
+    # block of a row holds its own grains; the windows of one block overlap along xi
     bins = np.unique(xc)
-    prof, spread = np.empty(bins.size), np.empty(bins.size)
-    for ib, xb in enumerate(bins):
-        cb = c[xc_c == xb]
-        if cb.shape[0] == 0:
-            prof[ib], spread[ib] = -np.inf, np.inf
-            continue
-        prof[ib] = peak(cb.sum(axis=0), ratios, dlog)
-        cnt = rng.multinomial(cb.shape[0], np.full(cb.shape[0], 1.0 / cb.shape[0]), size=64)
-        spread[ib] = np.std(peak(cnt @ cb, ratios, dlog)) if cb.shape[0] > 1 else np.inf
-    # u_p: the fastest part of the profile ("right behind the front" in the paper: the
-    # plateau of surface speed), i.e. the bins within two standard errors of the fastest.
-    # The fastest is the bin whose speed is highest at two standard errors below it: a
-    # bin of a few disagreeing windows (a large spread) that happens to peak highest
-    # would otherwise widen the tolerance to the whole profile, tail included
-    top = (int(np.argmax(np.where(np.isfinite(spread), prof - 2.0 * spread, -np.inf)))
-           if np.isfinite(spread).any() else int(np.argmax(prof)))
-    tol = 2.0 * np.hypot(np.where(np.isfinite(spread), spread, 0.0), spread[top] if np.isfinite(spread[top]) else 0.0)
-    plateau = bins[prof >= prof[top] - tol]
+    units = _profile_units(c, np.searchsorted(bins, xc[ic]), np.searchsorted(coarse_blocks, block[ic]),
+                           bins.size, coarse_blocks.size)    # (bin, unit, ratio)
+    prof, boot = _profile_speeds(units, lambda cur: peak(cur, ratios, dlog), rng)
+    plateau = bins[_plateau(prof, boot)]
     sel = np.isin(xc, plateau)
-    fine = prof[top] * np.exp(np.linspace(-1.5, 1.5, 13) * dlog)
+    fine = prof[np.isin(bins, plateau)].max() * np.exp(np.linspace(-1.5, 1.5, 13) * dlog)
     dfl = math.log(fine[1] / fine[0])
-    if not sel.any():
-        sel[:] = True
-    cf = coherence(fine, np.flatnonzero(sel))
-    cf = cf / np.maximum(cf.sum(axis=1, keepdims=True), 1e-300)
-    ratio = float(peak(cf.sum(axis=0), fine, dfl))
+    isel = np.flatnonzero(sel)
+    cf = coherence(fine, isel)                                 # (n_sel, nr, 13)
+    ratio = float(peak(cf.sum(axis=(0, 1)), fine, dfl))
     if not lo_r * math.exp(dlog) < ratio < hi_r * math.exp(-dlog):
         # the coherence is largest at an end of the speeds searched: no streak peak (a
         # clip cut before the body's streaks, or a wrong front), not a measurement
         return None
-    # bootstrap over time blocks (windows of one block overlap along xi: not independent)
+    # 95 % interval: bootstrap over the plateau's units (time block, row)
     blocks = np.unique(block[sel])
-    bsel = block[sel]
-    counts = rng.multinomial(blocks.size, np.full(blocks.size, 1.0 / blocks.size), size=n_boot)
-    wts = counts[:, np.searchsorted(blocks, bsel)].astype(float)
-    rb = peak(wts @ cf, fine, dfl)
+    uid = (np.searchsorted(blocks, block[isel])[:, None] * nr + np.arange(nr)[None, :]).ravel()
+    n_u = blocks.size * nr
+    counts = rng.multinomial(n_u, np.full(n_u, 1.0 / n_u), size=n_boot).astype(float)
+    rb = peak(counts[:, uid] @ cf.reshape(-1, fine.size), fine, dfl)
     lo, hi = np.percentile(rb, [2.5, 97.5])
     # each window's own speed (the distribution): fine where it was searched, else coarse
     rw = np.full(jc.size, np.nan)
-    rw[ic] = peak(c, ratios, dlog)
-    rw[np.flatnonzero(sel)] = peak(cf, fine, dfl)
+    rw[ic] = peak(c.sum(axis=1), ratios, dlog)
+    rw[isel] = peak(cf.sum(axis=1), fine, dfl)
     keep = np.isfinite(rw)
     jc, xc, rw, sel = jc[keep], xc[keep], rw[keep], sel[keep]
     tw = np.interp(jc, np.arange(nb), tb)
     xw = a + b * tw - sgn * xc
     win = np.column_stack([tw, xw, xc, rw * b, sel.astype(float)])
     return ratio * b, lo * b, hi * b, win
+
+
+def _profile_units(c: np.ndarray, ibin: np.ndarray, iblk: np.ndarray, n_bins: int,
+                   n_blocks: int) -> np.ndarray:
+    """Coherence curves `c` (n_windows, n_rows, n_speeds) summed per xi bin and unit
+    (time block `iblk`, row): (n_bins, n_blocks * n_rows, n_speeds), zero where a bin
+    has no window of that block."""
+    nr = c.shape[1]
+    out = np.zeros((n_bins, n_blocks, nr, c.shape[2]))
+    np.add.at(out, (ibin, iblk), c)
+    return out.reshape(n_bins, n_blocks * nr, c.shape[2])
+
+
+def _profile_speeds(units: np.ndarray, peak, rng: np.random.Generator, n_boot: int = 200):
+    """Speed of each bin from its units' summed curve (`units` of :func:`_profile_units`,
+    `peak` the curve -> speed map), and `n_boot` bootstrap replicates resampling the
+    units (the same draw for every bin, so differences between bins are paired):
+    (prof (n_bins,), boot (n_boot, n_bins)); -inf / NaN for a bin without windows."""
+    n_bins, n_u, _ = units.shape
+    tot = units.sum(axis=1)
+    prof = np.where(tot.sum(axis=1) > 0, peak(tot), -np.inf)
+    counts = rng.multinomial(n_u, np.full(n_u, 1.0 / n_u), size=n_boot).astype(float)
+    cur = np.einsum("bu,iuk->bik", counts, units)              # (n_boot, n_bins, n_speeds)
+    boot = np.where(cur.sum(axis=2) > 0, peak(cur), np.nan)
+    return prof, boot
+
+
+def _boot_sd(boot: np.ndarray) -> np.ndarray:
+    """Standard deviation over the replicates (axis 0) of the finite values, (n,); NaN
+    where fewer than two are finite (also a bin of one unit: every replicate alike)."""
+    ok = np.isfinite(boot)
+    k = ok.sum(axis=0)
+    m = np.where(ok, boot, 0.0).sum(axis=0) / np.maximum(k, 1)
+    var = np.where(ok, (boot - m) ** 2, 0.0).sum(axis=0) / np.maximum(k - 1, 1)
+    return np.where(k > 1, np.sqrt(var), np.nan)
+
+
+def _plateau(prof: np.ndarray, boot: np.ndarray) -> np.ndarray:
+    """The bins of the fastest part of a speed profile behind the front, (n_bins,) bool.
+
+    The fastest bin is the one whose speed is highest at two standard errors below it (a
+    bin of a few disagreeing windows that happens to peak highest would otherwise be
+    chosen). The plateau grows from it, bin by bin on either side, while a bin's speed
+    is within one standard error of its difference from the fastest bin's (paired over
+    the bootstrap replicates `boot`, rows as in :func:`_profile_speeds`): there the bias
+    a bin brings to the average is below the noise it takes out (the break-even of the
+    mean squared error), so a flat plateau is averaged whole, while the bins where the
+    surface slows down further behind the front (or speeds up through a bead front's
+    acceleration zone) are left out as soon as the data can tell them apart.
+    """
+    n = prof.size
+    have = np.isfinite(prof)
+    sd = _boot_sd(boot)
+    usable = have & np.isfinite(sd)
+    top = (int(np.argmax(np.where(usable, prof - 2.0 * sd, -np.inf))) if usable.any()
+           else int(np.argmax(prof)))
+    se = _boot_sd(boot[:, [top]] - boot)
+    out = np.zeros(n, bool)
+    out[top] = True
+    for step in (-1, 1):
+        i = top + step
+        while 0 <= i < n and have[i] and prof[top] - prof[i] <= se[i]:
+            out[i] = True
+            i += step
+    return out
 
 
 _SPLINE_PAD = 4
@@ -1819,10 +1883,11 @@ a sample up to 3 px outside the row then read the nearest coefficient, as
 
 def _coherence(coefs: list, ncoef: int, jc: np.ndarray, xc: np.ndarray, *, v: np.ndarray,
                pad: int, wt: int, wx: int) -> np.ndarray:
-    """(n_windows, n_speeds): energy of the streak-aligned mean over total energy of the
-    windows centred at steps `jc`, distances `xc` behind the front [px], for streaks
-    moving `v` px per step relative to the front; the coherences of the band rows
-    (`coefs`, padded spline coefficients of their strips, rows of `ncoef`) are added."""
+    """(n_windows, n_rows, n_speeds): energy of the streak-aligned mean over total energy
+    of the windows centred at steps `jc`, distances `xc` behind the front [px], for
+    streaks moving `v` px per step relative to the front, in each band row (`coefs`,
+    padded spline coefficients of the rows' strips, rows of `ncoef`): each row holds its
+    own grains, so the rows are the bootstrap's units along with the time blocks."""
     dj = np.arange(wt) - 0.5 * (wt - 1)
     # a window's samples lie on its integer steps (rows) at columns
     # xc + pad + dxi + v dj = col0 + pad + m + g, m = 0 .. wx - 1, g = 0.5 + v dj: the
@@ -1834,8 +1899,8 @@ def _coherence(coefs: list, ncoef: int, jc: np.ndarray, xc: np.ndarray, *, v: np
     row0 = np.rint(jc - 0.5 * (wt - 1)).astype(np.intp)
     start = ((row0[:, None, None] + np.arange(wt)[None, None, :]) * ncoef
              + (col0 + pad + _SPLINE_PAD - 1)[:, None, None] + gi.astype(np.intp)[None])
-    num = np.zeros((jc.size, v.size))
-    den = np.zeros((jc.size, v.size))
+    num = np.zeros((jc.size, len(coefs), v.size))
+    den = np.zeros((jc.size, len(coefs), v.size))
     # only material behind the front (xi >= 1 px) counts: the windows nearest the front
     # lose some samples at the fastest and slowest speeds (weights 0), the others none
     part = col0 + float(g.min()) < 1.0
@@ -1844,7 +1909,7 @@ def _coherence(coefs: list, ncoef: int, jc: np.ndarray, xc: np.ndarray, *, v: np
     ones_t = np.ones(wt, dtype=w4.dtype)
     for c0 in range(0, full.size, 32):                     # 32 windows: in cache
         sel = full[c0:c0 + 32]
-        for run in _tap_runs(coefs, start[sel], wx):
+        for r, run in enumerate(_tap_runs(coefs, start[sel], wx)):
             smp = _taps(run, w4, wx)                       # (n, n_speeds, wt, wx)
             # energy about each step's mean, and of the mean over steps of those
             # deviations: sum (s - mu_k)^2 = sum s^2 - sum_k A_k^2 / wx, and the
@@ -1852,23 +1917,23 @@ def _coherence(coefs: list, ncoef: int, jc: np.ndarray, xc: np.ndarray, *, v: np
             # (sums by matrix products: numpy's reductions over 16 values are slow)
             rsum = smp @ ones_x                            # (n, n_speeds, wt)
             csum = ones_t @ smp                            # (n, n_speeds, wx)
-            den[sel] += (np.einsum("nrkm,nrkm->nr", smp, smp)
-                         - np.einsum("nrk,nrk->nr", rsum, rsum) / wx)
+            den[sel, r] = (np.einsum("nrkm,nrkm->nr", smp, smp)
+                           - np.einsum("nrk,nrk->nr", rsum, rsum) / wx)
             csum -= (rsum @ ones_t)[..., None] / wx
-            num[sel] += np.einsum("nrm,nrm->nr", csum, csum) / wt
+            num[sel, r] = np.einsum("nrm,nrm->nr", csum, csum) / wt
     sel = np.flatnonzero(part)
     if sel.size:
         wgt = ((col0[sel, None, None, None] + np.arange(wx)[None, None, None, :])
                + g[None, :, :, None] >= 1.0).astype(float)  # (n, n_speeds, wt, wx)
         nrow = np.maximum(wgt.sum(axis=3, keepdims=True), 1.0)
         ncol = wgt.sum(axis=2)
-        for run in _tap_runs(coefs, start[sel], wx):
+        for r, run in enumerate(_tap_runs(coefs, start[sel], wx)):
             smp = _taps(run, w4, wx)
             smp -= (smp * wgt).sum(axis=3, keepdims=True) / nrow
             smp *= wgt
             m = smp.sum(axis=2) / np.maximum(ncol, 1.0)
-            num[sel] += (ncol * m * m).sum(axis=2)
-            den[sel] += (smp * smp).sum(axis=(2, 3))
+            num[sel, r] = (ncol * m * m).sum(axis=2)
+            den[sel, r] = (smp * smp).sum(axis=(2, 3))
     return num / np.maximum(den, 1e-300)
 
 

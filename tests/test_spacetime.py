@@ -84,6 +84,82 @@ def test_particle_speed_analytic(u_f, u_p):
     assert res.sizes["window"] > 4 and res["window_used"].any()
 
 
+def band_kymo(*, b, ratio, plateau_px=np.inf, decay_px=70.0, n_rows=6, nt=400, nx=256,
+              x0=120.0, noise=0.02, bump=None, seed=0):
+    """A band of `n_rows` rows, each with its own grain texture, behind a front x0 + b t
+    [px, frames] (1 px = 1 mm, 1000 fps): every grain within `plateau_px` of the front
+    moves at exactly ratio * b; further behind the speed falls smoothly (half a cosine)
+    to 0 over `decay_px` (the generator's profile: a u_p window, then the surface slows
+    towards the tail). ``bump = (amplitude, xi, sigma)`` adds a feature that moves with
+    the front (a band of shading). Static texture ahead. Returns (slab (t, y, x), truth
+    speed [m s-1], front Dataset with the exact line).
+
+    Grains follow d xi / dt = b - u(xi) (xi behind the front, u < b): a grain's label
+    tau(xi) - t is conserved, tau = int dxi / (b - u), so the texture is exact without
+    tracking grains."""
+    rng = np.random.default_rng(seed)
+    v = ratio * b
+    xi = np.linspace(0.0, 2.0 * nx, 40001)
+    r = np.clip((xi - plateau_px) / decay_px, 0.0, 1.0)
+    u = v * 0.5 * (1.0 + np.cos(np.pi * r))
+    inv = 1.0 / (b - u)
+    tau = np.concatenate([[0.0], np.cumsum(0.5 * (inv[1:] + inv[:-1]) * np.diff(xi))])
+    t = np.arange(nt)[:, None]
+    x = np.arange(nx)[None, :]
+    d = x0 + b * t - x
+    q = (b - v) * (np.interp(d, xi, tau) - t)       # = x - v t + const inside the window
+    rows = []
+    for _ in range(n_rows):
+        static, moving = _texture(rng, nx + 10), _texture(rng, 40 * nx)
+        k = np.where(d > 0, 1.3 + 0.3 * moving(q + 20 * nx), 1.0 + 0.3 * static(x))
+        if bump is not None:
+            amp, c, sg = bump
+            k = k + np.where(d > 0, amp * np.exp(-0.5 * ((d - c) / sg) ** 2), 0.0)
+        rows.append(k + noise * rng.normal(size=k.shape))
+    mpp, fps = 1e-3, 1000.0
+    slab = xr.DataArray(np.stack(rows, axis=1).astype(np.float32), dims=("t", "y", "x"),
+                        coords={"t": np.arange(nt) / fps, "y": np.arange(n_rows) * mpp,
+                                "x": np.arange(nx) * mpp})
+    front = xr.Dataset({"u_f": b * mpp * fps, "front_x0": x0 * mpp, "front_t_first": 0.0,
+                        "front_t_last": (nt - 1) / fps, "avalanche_length": 160 * mpp})
+    return slab, v * mpp * fps, front
+
+
+def _band_errors(seeds, **kw):
+    """Relative errors [%] of particle_speed on band_kymo's band for `seeds`."""
+    out = []
+    for seed in seeds:
+        slab, u_p, front = band_kymo(seed=seed, **kw)
+        res = st.particle_speed(slab.mean("y"), front=front, slab=slab)
+        out.append(100.0 * (float(res.u_p) / u_p - 1.0))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("plateau_px", [np.inf, 25.0])
+def test_particle_speed_short_plot_slow_front(plateau_px):
+    # the bead preset's plot: the front moves 0.117 px/frame for 400 frames, the grains
+    # 0.7 of that, so they travel only 14 px relative to the front over the plot; six
+    # rows of their own grains, two 32-step time blocks. Grains at exactly u_p everywhere
+    # behind the front, or only over 25 px (the preset's u_p window) with the surface
+    # slowing further behind: u_p is the speed just behind the front either way. Each
+    # row's own time average, subtracted as "what moves with the front", read 0.8 % low
+    # (mean over these seeds; 1.2 % with the plateau reaching into the slower surface);
+    # now 0.05 / 0.2 %. The mean over 8 seeds within 0.3 %; each plot within 1 % (the
+    # noise of 12 units of streaks 14 px long: sd ~0.3 %)
+    err = _band_errors(range(8), b=0.117, ratio=0.7, plateau_px=plateau_px)
+    assert abs(err.mean()) < 0.3, err
+    assert np.abs(err).max() < 1.0, err
+
+
+def test_particle_speed_ignores_what_moves_with_the_front():
+    # a sharp band of shading 30 px behind the front, moving with it (as bright as the
+    # grains' contrast): it must be removed, not read as streaks at u_f (left in, it
+    # pulls u_p up by 3-7 % on three of these four plots)
+    plain = _band_errors(range(4), b=0.117, ratio=0.7)
+    shaded = _band_errors(range(4), b=0.117, ratio=0.7, bump=(0.3, 30.0, 3.0))
+    assert np.abs(shaded - plain).max() < 0.1, (plain, shaded)
+
+
 def test_no_front_gives_nan_not_a_speed(rng):
     kymo = analytic_kymo(u_f=0.2, u_p=0.28, nt=600, x0=-1e6)  # the front never enters
     res = st.front_speed(kymo)
