@@ -1723,9 +1723,9 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     # A row's own time-average would also hold its grains, averaged over their travel
     # relative to the front (a few grain sizes on a short plot: 14 px for 400 frames of
     # the slow bead preset); subtracting that leaves a stationary copy of the row's own
-    # texture that pulls its streak speed away from u_f (0.6 % low on such a plot, with
-    # every grain at exactly u_p). The rows' mean holds 1/nr of each row's grains, and
-    # stationary features still cancel exactly
+    # texture that pulls its streak speed away from u_f (0.6-0.8 % low on such a plot,
+    # with every grain at exactly u_p). The rows' mean holds 1/nr of each row's grains
+    # (a residual bias ~1/nr of that), and stationary features still cancel exactly
     prof = sum(s.sum(axis=0) for s in strips) / (nr * cnt)
     coefs = []
     for strip in strips:
@@ -1777,7 +1777,8 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     # its windows over the rows), bootstrapped over the units (time block, row): each
     # block of a row holds its own grains; the windows of one block overlap along xi
     bins = np.unique(xc)
-    units = _profile_units(c, np.searchsorted(bins, xc[ic]), np.searchsorted(coarse_blocks, block[ic]),
+    units = _profile_units(c, np.searchsorted(bins, xc[ic]),
+                           np.searchsorted(coarse_blocks, block[ic]),
                            bins.size, coarse_blocks.size)    # (bin, unit, ratio)
     prof, boot = _profile_speeds(units, lambda cur: peak(cur, ratios, dlog), rng)
     plateau = bins[_plateau(prof, boot)]
@@ -1826,7 +1827,7 @@ def _profile_speeds(units: np.ndarray, peak, rng: np.random.Generator, n_boot: i
     `peak` the curve -> speed map), and `n_boot` bootstrap replicates resampling the
     units (the same draw for every bin, so differences between bins are paired):
     (prof (n_bins,), boot (n_boot, n_bins)); -inf / NaN for a bin without windows."""
-    n_bins, n_u, _ = units.shape
+    n_u = units.shape[1]
     tot = units.sum(axis=1)
     prof = np.where(tot.sum(axis=1) > 0, peak(tot), -np.inf)
     counts = rng.multinomial(n_u, np.full(n_u, 1.0 / n_u), size=n_boot).astype(float)
@@ -1851,12 +1852,14 @@ def _plateau(prof: np.ndarray, boot: np.ndarray) -> np.ndarray:
     The fastest bin is the one whose speed is highest at two standard errors below it (a
     bin of a few disagreeing windows that happens to peak highest would otherwise be
     chosen). The plateau grows from it, bin by bin on either side, while a bin's speed
-    is within one standard error of its difference from the fastest bin's (paired over
-    the bootstrap replicates `boot`, rows as in :func:`_profile_speeds`): there the bias
-    a bin brings to the average is below the noise it takes out (the break-even of the
-    mean squared error), so a flat plateau is averaged whole, while the bins where the
-    surface slows down further behind the front (or speeds up through a bead front's
-    acceleration zone) are left out as soon as the data can tell them apart.
+    is within one standard error of its difference from the fastest bin's (paired: the
+    same bootstrap replicates `boot` of :func:`_profile_speeds` for every bin): there
+    the bias a bin brings to the average is below the noise it takes out (the break-even
+    of the mean squared error). Most of a flat plateau is averaged (each bin of it
+    passes with ~84 % probability), while the bins where the surface slows down further
+    behind the front (or speeds up through a bead front's acceleration zone) are left
+    out as soon as the data can tell them apart. `prof` (n_bins,) is -inf and `boot`
+    (n_boot, n_bins) NaN for a bin without windows; such a bin ends the plateau.
     """
     n = prof.size
     have = np.isfinite(prof)
