@@ -160,6 +160,25 @@ def test_particle_speed_ignores_what_moves_with_the_front():
     assert np.abs(shaded - plain).max() < 0.1, (plain, shaded)
 
 
+def test_plateau_keeps_the_flat_top_and_leaves_the_slower_surface_out():
+    # a speed profile behind the front: accelerating (bead front), flat over three bins,
+    # slowing down further behind, then a bin without windows and a tail bin nearly as
+    # fast (1 % below) that is not connected to the plateau; every bin's replicates
+    # scatter by 0.2 % (the outcome holds for 200 of 200 seeds of the scatter)
+    rng = np.random.default_rng(5)
+    prof = np.array([0.97, 1.0, 1.0, 1.0, 0.98, 0.9, -np.inf, 0.99])
+    boot = prof + 0.002 * rng.normal(size=(200, prof.size))
+    boot[:, 6] = np.nan
+    got = st._plateau(prof, boot)
+    # 2 % below the top is 7 paired standard errors (0.28 %): out; the flat bins: in
+    assert got.tolist() == [False, True, True, True, False, False, False, False]
+    # replicates scattering by 3 % (paired standard error 4 %): the accelerating and the
+    # slowing bin (3 and 2 % below) are within it, so averaged in
+    boot = prof + 0.03 * rng.normal(size=(200, prof.size))
+    boot[:, 6] = np.nan
+    assert st._plateau(prof, boot)[[0, 4]].all()
+
+
 def test_no_front_gives_nan_not_a_speed(rng):
     kymo = analytic_kymo(u_f=0.2, u_p=0.28, nt=600, x0=-1e6)  # the front never enters
     res = st.front_speed(kymo)
