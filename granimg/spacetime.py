@@ -121,6 +121,34 @@ def _median(a: np.ndarray, axis: int | None = None):
     return 0.5 * (part[..., h] + part[..., :h].max(axis=-1))
 
 
+def _median_select(a: np.ndarray):
+    """The median of a 1-D array (:func:`_median`, bit for bit) by a single partition at
+    n // 2 instead of a sort (~4x faster on the indicator's 10^5 strongly moving
+    energies). Only for values without a large mass of exact ties (numpy's 1-D partition
+    slows down many times on those, see :func:`_median`): the energies above a positive
+    threshold, which leaves the still scene's exact zeros out."""
+    a = np.ravel(a)
+    n = a.size
+    h = n // 2
+    part = np.partition(a, h)
+    if n % 2:
+        return part[h]
+    # the lower middle value of the sort is the largest of the values before it
+    return 0.5 * (part[h] + part[:h].max())
+
+
+def _nonneg_robust_sigma(a: np.ndarray) -> tuple[float, float]:
+    """:func:`_robust_sigma` of values >= 0 (and NaN), bit for bit: (0, 0) without a sort
+    when more than half of the (subsampled) values are exactly 0 (the sorted middle
+    value(s) are then 0, and so are those of the absolute deviations from 0, which are
+    the values themselves): a still scene of integer counts, whose frame differences are
+    mostly exactly 0."""
+    a = _subsample(a)
+    if a.size - np.count_nonzero(a) > a.size // 2:
+        return 0.0, 0.0
+    return _robust_sigma(a)
+
+
 def _subsample(a: np.ndarray, n: int = 65536) -> np.ndarray:
     """An evenly strided subsample of <= ~`n` values of `a` (all of them when fewer)."""
     a = np.ravel(a)
@@ -553,10 +581,12 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarra
     m = _box(cv2.absdiff(k[lag:], k[:-lag]), max(3, lag), 5)
     # the box's running sums may leave -1e-7 where all is still: 0 for the statistics
     # (below, a negative m only ever gives an indicator of 0, as 0 does)
-    med, sig = _robust_sigma(np.maximum(_subsample(m), 0.0))
+    med, sig = _nonneg_robust_sigma(np.maximum(_subsample(m), 0.0))
     # at least 1e-3 x the texture's sigma (a noise-free plot): that sigma is at most
-    # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that
-    if sig < 1e-3 * MAD_TO_SIGMA * (float(k.max()) - float(k.min())):
+    # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that. When
+    # sig is 0 the range need not be computed: a (finite) plot of range 0 has a texture
+    # sigma of 0 too, and max(0, 0) leaves sig at 0 as skipping the test would
+    if sig == 0.0 or sig < 1e-3 * MAD_TO_SIGMA * (float(k.max()) - float(k.min())):
         sig = max(sig, 1e-3 * _robust_sigma(k)[1])
     sig = max(sig, 1e-12)
     # ... and relative to how much the texture changes where it surely moves (z > 10):
@@ -570,7 +600,7 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarra
     ind *= np.float32(1.0 / (_Z_THRESHOLD * sig))
     if strong.size > 16:
         # min(clip(y, 0, 1), m / c) = clip(min(y, m / c), 0, 1) as m / c >= 0
-        np.minimum(ind, m * np.float32(1.0 / (0.25 * float(_median(strong)))), out=ind)
+        np.minimum(ind, m * np.float32(1.0 / (0.25 * float(_median_select(strong)))), out=ind)
     np.clip(ind, 0.0, 1.0, out=ind)
     return ind
 
