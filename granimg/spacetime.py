@@ -161,8 +161,42 @@ def _robust_sigma(a: np.ndarray) -> tuple[float, float]:
     median's standard error is then < 0.5 % of sigma, far below the 5-sigma margins of
     the thresholds that use it). Equals :func:`granimg._robust.mad_sigma` exactly."""
     a = _subsample(a)
-    med = _median(a)
-    return float(med), MAD_TO_SIGMA * float(_median(np.abs(a - med)))
+    srt = np.sort(a)                        # as _median sorts a 1-D array
+    n = srt.size
+    h = n // 2
+    med = srt[h] if n % 2 else 0.5 * (srt[h] + srt[h - 1])
+    if np.isnan(srt[-1]):                   # NaN sorts last: the general median
+        return float(med), MAD_TO_SIGMA * float(_median(np.abs(a - med)))
+    # the absolute deviations of the sorted values are two sorted runs (falling up to
+    # the median, rising from it): their middle one(s) are picked from the two runs
+    # (:func:`_kth_of_two`) instead of sorting the deviations again
+    dev = np.abs(srt - med)
+    j = int(np.searchsorted(srt, med, side="left"))
+    below, above = dev[:j][::-1], dev[j:]
+    mad = (_kth_of_two(below, above, h) if n % 2
+           else 0.5 * (_kth_of_two(below, above, h) + _kth_of_two(below, above, h - 1)))
+    return float(med), MAD_TO_SIGMA * float(mad)
+
+
+def _kth_of_two(lo_run: np.ndarray, hi_run: np.ndarray, k: int):
+    """The `k`-th smallest value (from 0) of the union of two ascending arrays, by
+    bisection on how many of the k + 1 smallest come from the first (O(log n) reads):
+    the value a sort of the union would put at k."""
+    n1, n2 = lo_run.size, hi_run.size
+    lo, hi = max(0, k + 1 - n2), min(k + 1, n1)
+    while lo < hi:
+        i = (lo + hi) // 2
+        # the first run's next value below the second's last taken: take more of it
+        if lo_run[i] < hi_run[k - i]:
+            lo = i + 1
+        else:
+            hi = i
+    i, j = lo, k + 1 - lo
+    if i == 0:
+        return hi_run[j - 1]
+    if j == 0:
+        return lo_run[i - 1]
+    return max(lo_run[i - 1], hi_run[j - 1])
 
 
 def _box(a: np.ndarray, size_t: int, size_x: int) -> np.ndarray:

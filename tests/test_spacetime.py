@@ -120,6 +120,23 @@ def test_median_is_numpys(rng):
             np.testing.assert_array_equal(st._median(a, axis=axis), np.median(a, axis=axis))
 
 
+
+def test_robust_statistics_are_numpys(rng):
+    # the sort-free paths (the deviations' median picked from two sorted runs, the
+    # mostly-zero shortcut, the partition median) give numpy's figures bit for bit
+    from granimg._robust import mad_sigma
+
+    for a in (rng.normal(size=(37, 64)), rng.integers(0, 3, size=(64, 37)).astype(float),
+              rng.integers(-2, 9, size=1001), np.zeros(6), np.r_[np.zeros(40), np.ones(21)],
+              rng.normal(size=65535).astype(np.float32),
+              np.maximum(rng.normal(size=70000), 0.0).astype(np.float32)):
+        sub = st._subsample(a)
+        med, sig = st._robust_sigma(a)
+        assert med == float(np.median(sub)) and sig == mad_sigma(sub)
+        if a.min() >= 0:
+            assert st._nonneg_robust_sigma(a) == (med, sig)
+        assert st._median_select(a.ravel()) == np.median(a)
+
 def test_box_is_uniform_filter(rng):
     a = rng.normal(size=(41, 29))
     for size in [(3, 5), (4, 5), (16, 9), (1, 3), (60, 2)]:  # even sizes, larger than a
