@@ -407,8 +407,9 @@ def _shift_phase(d: np.ndarray, nx: int) -> np.ndarray:
 class _Rows(NamedTuple):
     """The band's rows as read, (nt, n_rows, nx) in any dtype, with the per-frame gain
     (nt,) and shake shift [px] (nt,) or None of their plot (:func:`_steady`). A steady
-    row is made when it is needed (:func:`_steady_row`): the band is never held as
-    floats, only one row of it at a time."""
+    row is made when it is needed (:func:`_steady_row`, or a few neighbouring ones at a
+    time, :func:`_steady_rows`): the band is never held as floats, only up to
+    :data:`_ROW_CHUNK` rows of it at a time."""
 
     raw: np.ndarray
     gain: np.ndarray
@@ -445,6 +446,25 @@ def _steady_row(rows: _Rows, r: int, t: slice = slice(None)) -> np.ndarray:
     if rows.shift is not None:
         phase = None if rows.phase is None else rows.phase[t]
         out = _shift_rows(out, rows.shift[t], phase=phase).astype(np.float32, copy=False)
+    return out
+
+
+_ROW_CHUNK = 4
+"""Band rows made steady together (:func:`_steady_rows`): a frame of a single row is a
+run of nx values in the band as read, of 4 rows a run 4x as long, which halves the
+time of the conversion (a run of 16 no longer stays in the cache)."""
+
+
+def _steady_rows(rows: _Rows, r0: int, r1: int) -> np.ndarray:
+    """Rows r0 to r1 - 1 of the band, steady (each one :func:`_steady_row`'s, bit for
+    bit: the same float32 division, then the same shift of each row on its own):
+    (r1 - r0, nt, nx) float32, each row contiguous."""
+    raw = rows.raw[:, r0:r1, :]
+    out = np.empty((raw.shape[1], raw.shape[0], raw.shape[2]), dtype=np.float32)
+    np.divide(raw.transpose(1, 0, 2), rows.gain.astype(np.float32)[None, :, None], out=out)
+    if rows.shift is not None:
+        for j in range(out.shape[0]):
+            out[j] = _shift_rows(out[j], rows.shift, phase=rows.phase)
     return out
 
 
@@ -642,7 +662,7 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarra
 def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
                     frames: slice = slice(None)) -> np.ndarray:
     """The indicator (:func:`_indicator`) of the plot, or the mean of those of the
-    band's rows (steady one at a time), (nt, nx) float64; frame pair (t, t + L) at frame
+    band's rows (made steady :data:`_ROW_CHUNK` at a time), (nt, nx) float64; frame pair (t, t + L) at frame
     t + L // 2 (its middle), 0 in the L frames at the ends without a pair. Only the
     frames `frames` are filled (0 elsewhere); the noise statistics are the whole plot's."""
     nt, nx = k.shape
@@ -656,8 +676,9 @@ def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
         inner += _indicator(k, lag, slice(p0, p1))
         return ind
     n = rows.raw.shape[1]
-    for r in range(n):
-        inner += _indicator(_steady_row(rows, r), lag, slice(p0, p1))
+    for r0 in range(0, n, _ROW_CHUNK):                  # the rows' sum in their order
+        for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
+            inner += _indicator(row, lag, slice(p0, p1))
     ind /= n
     return ind
 
