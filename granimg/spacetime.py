@@ -618,9 +618,17 @@ def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return rows * float(ft) + 0.5 * (ft - 1), xp * fx + 0.5 * (fx - 1), length * fx
 
 
-def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarray:
+_BLOCK_VALUES = 65536
+"""Values per block of frames in which :func:`_indicator` adds a row's indicator to the
+band's sum (its steps over a block stay in the cache: 256 kB of float32)."""
+
+
+def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
+               add_to: np.ndarray | None = None) -> np.ndarray:
     """Motion indicator in [0, 1], (n_pairs, nx) float32, row t for the frame pair
-    (t, t + L) (of the pairs `pairs`; all nt - L by default): the motion energy
+    (t, t + L) (of the pairs `pairs`; all nt - L by default); with `add_to` (n_pairs,
+    nx) float64, added to that instead (the same values, block by block of
+    :data:`_BLOCK_VALUES`, without making the whole float32 array): the motion energy
     |K(t + L) - K(t)|, smoothed over L frames and 5 px, as a robust z-score against its
     median and 1.4826 MAD over the whole plot (the static background is the majority),
     saturated between 5 and 10 sigmas (:func:`_saturate`), and capped by the energy over
@@ -648,15 +656,33 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarra
     # a front (the acceleration zone of beads), which start one by one, do not set the
     # edge while the noise-free z-score would already call them certain
     strong = m[m > med + 2 * _Z_THRESHOLD * sig]
+    cap = (np.float32(1.0 / (0.25 * float(_median_select(strong)))) if strong.size > 16
+           else None)
     m = m[pairs]
-    # _saturate((m - med) / sig), in place: (z - 5) / 5, then clipped to [0, 1]
-    ind = m - np.float32(med + _Z_THRESHOLD * sig)
-    ind *= np.float32(1.0 / (_Z_THRESHOLD * sig))
-    if strong.size > 16:
+    off, scale = np.float32(med + _Z_THRESHOLD * sig), np.float32(1.0 / (_Z_THRESHOLD * sig))
+    if add_to is None:
+        return _saturated(m, off, scale, cap, np.empty(m.shape, np.float32))
+    step = max(1, _BLOCK_VALUES // max(1, m.shape[1]))
+    buf = np.empty((min(step, m.shape[0]),) + m.shape[1:], np.float32)
+    for b0 in range(0, m.shape[0], step):
+        b1 = min(m.shape[0], b0 + step)
+        add_to[b0:b1] += _saturated(m[b0:b1], off, scale, cap, buf[:b1 - b0])
+    return add_to
+
+
+def _saturated(m: np.ndarray, off: np.float32, scale: np.float32, cap: np.float32 | None,
+               out: np.ndarray) -> np.ndarray:
+    """The indicator of motion energies `m` (:func:`_indicator`) into `out` (float32, of
+    m's shape): ``_saturate((m - med) / sig)`` as (m - off) x scale (off = med + 5 sig,
+    scale = 1 / (5 sig): (z - 5) / 5), capped by m x `cap` (when not None), clipped to
+    [0, 1]. Every step in float32, in this order."""
+    np.subtract(m, off, out=out)
+    out *= scale
+    if cap is not None:
         # min(clip(y, 0, 1), m / c) = clip(min(y, m / c), 0, 1) as m / c >= 0
-        np.minimum(ind, m * np.float32(1.0 / (0.25 * float(_median_select(strong)))), out=ind)
-    np.clip(ind, 0.0, 1.0, out=ind)
-    return ind
+        np.minimum(out, m * cap, out=out)
+    np.clip(out, 0.0, 1.0, out=out)
+    return out
 
 
 def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
@@ -673,12 +699,12 @@ def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
         return ind
     inner = ind[p0 + lag // 2: p1 + lag // 2]
     if rows is None:
-        inner += _indicator(k, lag, slice(p0, p1))
+        _indicator(k, lag, slice(p0, p1), add_to=inner)
         return ind
     n = rows.raw.shape[1]
     for r0 in range(0, n, _ROW_CHUNK):                  # the rows' sum in their order
         for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
-            inner += _indicator(row, lag, slice(p0, p1))
+            _indicator(row, lag, slice(p0, p1), add_to=inner)
     ind /= n
     return ind
 
