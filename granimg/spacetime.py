@@ -298,8 +298,7 @@ def _kymographs(frames: xr.DataArray, ys: list[float], *, band: float | list | N
         if lazy:
             subs = list(dask.compute(*subs))
         # the mean of the rows read (in float32, as dask's per-chunk mean gives it)
-        means = [np.divide(np.sum(sub, axis=1, dtype=np.float32), sub.shape[1],
-                           dtype=np.float32) for sub in subs]
+        means = [_rows_mean(sub) for sub in subs]
     kymos, rows_out = [], []
     for (rows, width), y, m, sub, (i0, i1) in zip(picks, ys, means, subs, spans):
         k = xr.DataArray(
@@ -328,6 +327,20 @@ def _kymographs(frames: xr.DataArray, ys: list[float], *, band: float | list | N
 
 
 # ----------------------------------------------------------------------------- motion
+def _rows_mean(sub: np.ndarray) -> np.ndarray:
+    """Mean over the rows (axis 1) of a band (t, y, x) in float32: the float32 sum of
+    the rows divided by their number. Integer counts whose float32 partial sums are all
+    exact integers (rows x the dtype's largest magnitude < 2^24: any number of uint8
+    rows, up to 256 of uint16) are summed as int32 instead, ~2.5x faster than casting
+    every value to float32, to the same sums."""
+    n = sub.shape[1]
+    if np.issubdtype(sub.dtype, np.integer):
+        info = np.iinfo(sub.dtype)
+        if n * max(abs(int(info.min)), int(info.max)) < 2 ** 24:
+            return np.divide(np.sum(sub, axis=1, dtype=np.int32), n, dtype=np.float32)
+    return np.divide(np.sum(sub, axis=1, dtype=np.float32), n, dtype=np.float32)
+
+
 def _ref_row(k: np.ndarray) -> np.ndarray:
     """Temporal-median row (the static scene) from <= 256 evenly spaced frames."""
     return _median(k[:: max(1, k.shape[0] // 256)], axis=0)
