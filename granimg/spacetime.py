@@ -748,14 +748,12 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if nt <= 4 * lag + 16:
         return empty
     tt = np.arange(nt, dtype=float)
-    cols = np.arange(nx, dtype=float)
     half = max(12.0, 0.5 * length)
     # the rough line is the leading edge of all that moves, seen through windows up to
     # 256 frames long: ahead of the dense front by the windows' look-ahead and the cloud
     # of thrown grains, by up to ~half the avalanche's length; the band reaches a whole
     # length behind it (half ahead)
-    d1 = (1.0 if b1 > 0 else -1.0) * (cols[None, :] - (a1 + b1 * tt)[:, None])
-    band = (d1 <= half) & (d1 >= -2.0 * half)
+    band = _strip_mask(a1 + b1 * tt, 1.0 if b1 > 0 else -1.0, -2.0 * half, half, nx)
     edge = _pair_margin(lag)                               # edges of the lag pairs
     band[:edge] = False
     band[nt - edge:] = False
@@ -781,8 +779,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     region = band
     stat = None
     for _ in range(2):
-        xi = sgn * (cols[None, :] - (a + b * tt)[:, None])
-        body = region & (xi >= -max(30.0, 0.5 * length)) & (xi <= -5)
+        body = region & _strip_mask(a + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
         if body.sum() < 16:
             return empty
         if stat is None:
@@ -793,8 +790,8 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         if rows.size < 16:
             return empty
         a, b, _ = _robust_line(rows.astype(float), xp)
-        xi = sgn * (cols[None, :] - (a + b * tt)[:, None])
-        region = band.any(axis=1)[:, None] & (np.abs(xi) <= max(12.0, 0.25 * length))
+        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
+        region = band.any(axis=1)[:, None] & _strip_mask(a + b * tt, sgn, -half_w, half_w, nx)
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     if not abs(b) * (rows.max() - rows.min()) >= 2.0:
@@ -867,6 +864,53 @@ def _pair_margin(lag: int) -> int:
     return lag // 2 + max(3, lag) // 2 + 1
 
 
+def _strip_mask(c: np.ndarray, sgn: float, lo: float, hi: float, nx: int) -> np.ndarray:
+    """(nt, nx) bool: ``lo <= xi <= hi`` for xi = sgn (x - c[t]) at the columns x = 0 ..
+    nx - 1, bit for bit as on the float64 array ``sgn * (cols - c[:, None])``, without
+    making it (a pass over nt x nx float64 values per test).
+
+    x - c rounds monotonically in x, so each frame's columns form one run; its ends are
+    estimated from c + sgn lo and c + sgn hi (right to a column) and settled by the very
+    float64 test at the columns about them. A frame whose ends do not settle (non-finite
+    c) is tested column by column as before. `sgn` is +1 or -1."""
+    c = np.asarray(c, dtype=float)
+
+    def low(j):          # the test bounding the run from below (false, then true)
+        xi = sgn * (j - c)
+        return (lo <= xi) if sgn > 0 else (xi <= hi)
+
+    def high(j):         # the test bounding it from above (true, then false)
+        xi = sgn * (j - c)
+        return (xi <= hi) if sgn > 0 else (lo <= xi)
+
+    with np.errstate(invalid="ignore"):
+        e_lo, e_hi = (c + lo, c + hi) if sgn > 0 else (c - hi, c - lo)
+        fin = np.isfinite(e_lo) & np.isfinite(e_hi)
+        first = np.clip(np.ceil(np.where(fin, e_lo, 0.0)), 0, nx).astype(np.intp)
+        last = np.clip(np.floor(np.where(fin, e_hi, 0.0)), -1, nx - 1).astype(np.intp)
+        for _ in range(3):
+            # first: the smallest column in [0, nx] passing `low` (nx: none passes)
+            first = np.where((first > 0) & low((first - 1).astype(float)), first - 1, first)
+            first = np.where((first < nx) & ~low(first.astype(float)), first + 1, first)
+            # last: the largest column in [-1, nx - 1] passing `high` (-1: none passes)
+            last = np.where((last < nx - 1) & high((last + 1).astype(float)), last + 1, last)
+            last = np.where((last >= 0) & ~high(last.astype(float)), last - 1, last)
+        settled = (fin & ((first == nx) | low(first.astype(float)))
+                   & ((first == 0) | ~low((first - 1).astype(float)))
+                   & ((last == -1) | high(last.astype(float)))
+                   & ((last == nx - 1) | ~high((last + 1).astype(float))))
+    # the run's ends in [-1, nx]: compared as int16 (4x fewer bytes than int64 per test)
+    small = np.int16 if nx < 2 ** 15 - 1 else np.int32
+    cols = np.arange(nx, dtype=small)
+    mask = cols[None, :] >= first.astype(small)[:, None]
+    mask &= cols[None, :] <= last.astype(small)[:, None]
+    if not settled.all():
+        bad = np.flatnonzero(~settled)
+        xi = sgn * (cols[None, :].astype(float) - c[bad, None])
+        mask[bad] = (lo <= xi) & (xi <= hi)
+    return mask
+
+
 def _edge_ridge(ind: np.ndarray, level: float, region: np.ndarray, sgn: float) -> np.ndarray:
     """The ridge image for the Radon transform: the down-slope drop of the indicator
     through `level` (ramped over +-0.15 about it), inside `region`. Overwrites `ind`."""
@@ -890,13 +934,11 @@ def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str
     Returns rows, x [px], the offset [px], the level and the narrow region; None when
     fewer than 16 frames have an edge."""
     nt, nx = ind.shape
-    tt = np.arange(nt, dtype=float)[:, None]
-    cols = np.arange(nx, dtype=float)[None, :]
+    tt = np.arange(nt, dtype=float)
     region, off = band, 0.0
     on = band.any(axis=1)[:, None]
     for _ in range(2):
-        xi = sgn * (cols - (a + off + b * tt))
-        body = region & (xi >= -max(30.0, 0.5 * length)) & (xi <= -5)
+        body = region & _strip_mask(a + off + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
         if body.sum() < 16:
             return None
         level = 0.85 * _body_levels(ind, body)[stat]
@@ -904,7 +946,8 @@ def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str
         if rows.size < 16:
             return None
         off = float(_median(xp - a - b * rows))
-        region = on & (np.abs(sgn * (cols - (a + off + b * tt))) <= max(12.0, 0.25 * length))
+        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
+        region = on & _strip_mask(a + off + b * tt, sgn, -half_w, half_w, nx)
     return rows, xp, off, level, region
 
 
