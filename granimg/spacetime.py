@@ -1000,7 +1000,8 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
         xs = np.clip(cols + off, 0.0, nx - 1.0)
         i0 = np.minimum(np.floor(xs).astype(np.intp), nx - 2)
         f = xs - i0
-        ridge[on] += r[on][:, i0] * (1.0 - f) + r[on][:, i0 + 1] * f
+        r_on = r[on]
+        ridge[on] += r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f
     if found < 2:
         return None
     rows = np.flatnonzero(counts >= max(1.0, 0.5 * found))

@@ -137,6 +137,24 @@ def test_robust_statistics_are_numpys(rng):
             assert st._nonneg_robust_sigma(a) == (med, sig)
         assert st._median_select(a.ravel()) == np.median(a)
 
+
+def test_strip_mask_is_the_float_arrays(rng):
+    # the per-frame runs of columns give the masks of the float64 (nt, nx) test bit for
+    # bit, ends that fall on a column (an integer line offset) and non-finite lines too
+    nx = 300
+    cols = np.arange(nx, dtype=float)[None, :]
+    for trial in range(300):
+        a = float(rng.normal(0, 200)) if trial % 3 else float(rng.integers(-50, 350))
+        b = float(rng.normal(0, 3)) if trial % 4 else 0.25
+        c = a + b * np.arange(int(rng.integers(1, 80)), dtype=float)
+        if trial == 0:
+            c[:3] = np.nan, np.inf, 1e300
+        for sgn in (1.0, -1.0):
+            for lo, hi in ((-24.0, 12.0), (-30.0, -5), (-12.5, 12.5), (3.0, 2.0)):
+                xi = sgn * (cols - c[:, None])
+                np.testing.assert_array_equal(st._strip_mask(c, sgn, lo, hi, nx),
+                                              (lo <= xi) & (xi <= hi))
+
 def test_box_is_uniform_filter(rng):
     a = rng.normal(size=(41, 29))
     for size in [(3, 5), (4, 5), (16, 9), (1, 3), (60, 2)]:  # even sizes, larger than a
