@@ -575,10 +575,23 @@ def _change_z(k: np.ndarray) -> np.ndarray:
 
 
 def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
-    """Means of ft x fx blocks (the incomplete ones at the ends left out)."""
+    """Means of ft x fx blocks (the incomplete ones at the ends left out): the sums
+    along each row of fx columns, then over ft frames, each left to right, divided by
+    ft fx (as numpy's sums over the reshaped axes add them; below 8 columns numpy's sum
+    along a row is not pairwise). Summed as fx + ft strided additions instead, ~5x
+    faster than numpy's reductions over such short axes."""
     nt, nx = (k.shape[0] // ft) * ft, (k.shape[1] // fx) * fx
-    a = k[:nt, :nx].reshape(nt, nx // fx, fx).sum(axis=2)          # contiguous reductions
-    return a.reshape(nt // ft, ft, nx // fx).sum(axis=1) / (ft * fx)
+    k = k[:nt, :nx]
+    if fx >= 8:                                    # numpy's pairwise sum along a row
+        a = k.reshape(nt, nx // fx, fx).sum(axis=2)
+    else:
+        a = k[:, 0::fx].copy()
+        for j in range(1, fx):
+            a += k[:, j::fx]
+    out = a[0::ft].copy()
+    for i in range(1, ft):
+        out += a[i::ft]
+    return out / (ft * fx)
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,

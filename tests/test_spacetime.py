@@ -155,6 +155,16 @@ def test_strip_mask_is_the_float_arrays(rng):
                 np.testing.assert_array_equal(st._strip_mask(c, sgn, lo, hi, nx),
                                               (lo <= xi) & (xi <= hi))
 
+
+def test_bin_is_the_reshaped_sums(rng):
+    # the strided additions add in numpy's order: the same block means bit for bit
+    for shape, ft, fx in (((401, 257), 4, 2), ((64, 40), 1, 1), ((50, 99), 3, 9)):
+        k = rng.normal(size=shape) * 100.0
+        nt, nx = (shape[0] // ft) * ft, (shape[1] // fx) * fx
+        a = k[:nt, :nx].reshape(nt, nx // fx, fx).sum(axis=2)
+        ref = a.reshape(nt // ft, ft, nx // fx).sum(axis=1) / (ft * fx)
+        np.testing.assert_array_equal(st._bin(k, ft, fx), ref)
+
 def test_box_is_uniform_filter(rng):
     a = rng.normal(size=(41, 29))
     for size in [(3, 5), (4, 5), (16, 9), (1, 3), (60, 2)]:  # even sizes, larger than a
