@@ -989,25 +989,38 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
     images. `groups` are the sub-bands (row indices into `front_rows.raw`, each a
     contiguous run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when
-    fewer than two sub-bands give an edge."""
+    fewer than two sub-bands give an edge.
+
+    The sub-bands are independent: :data:`_THREADS` of them are found at a time (the
+    pooled avalanche is often the last one still running in :func:`measure`, with the
+    other core idle), and added up in their order as one at a time would be."""
     nt, nx = k.shape
-    box_t = max(3, lag)
     cols = np.arange(nx, dtype=float)
     sums, counts = np.zeros(nt), np.zeros(nt)
     ridge = np.zeros((nt, nx))
     found = 0
-    for g in groups:
+
+    def one(g):
         sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
                     front_rows.phase)      # each group's rows are contiguous
-        ind = _box(_indicator_mean(k, lag, sub, fill), box_t, 3)
-        edge = _group_edge(ind, band, a, b, stat, length, sgn)
+        return _sub_band_edge(k, sub, lag, fill, band, a, b, stat, length, sgn)
+
+    def edges():
+        # a few at a time, so that no more than that many ridge images are held at once
+        if _THREADS < 2 or len(groups) < 2:
+            yield from map(one, groups)
+            return
+        with ThreadPoolExecutor(max_workers=_THREADS) as pool:
+            for i in range(0, len(groups), _THREADS):
+                yield from pool.map(one, groups[i:i + _THREADS])
+
+    for edge in edges():
         if edge is None:
             continue
-        rows, xp, off, level, region = edge
+        rows, xp, off, region, r = edge
         found += 1
         np.add.at(sums, rows, xp - off)
         np.add.at(counts, rows, 1.0)
-        r = _edge_ridge(ind, level, region, sgn)
         # aligned: the ridge at x + off drawn at x (linear interpolation along x)
         on = np.flatnonzero(region.any(axis=1))
         xs = np.clip(cols + off, 0.0, nx - 1.0)
@@ -1021,6 +1034,20 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     if rows.size < 16:
         return None
     return rows.astype(float), sums[rows] / counts[rows], ridge
+
+
+def _sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray, a: float,
+                   b: float, stat: str, length: float, sgn: float):
+    """One sub-band's part of :func:`_pooled_edges`: its rows' mean indicator, box-
+    smoothed as the centre band's (:func:`_ridge`), its edge (:func:`_group_edge`) and
+    ridge image (:func:`_edge_ridge`). Returns rows, x [px], the offset [px], the narrow
+    region and the ridge image; None when it gives no edge."""
+    ind = _box(_indicator_mean(k, lag, sub, fill), max(3, lag), 3)
+    edge = _group_edge(ind, band, a, b, stat, length, sgn)
+    if edge is None:
+        return None
+    rows, xp, off, level, region = edge
+    return rows, xp, off, region, _edge_ridge(ind, level, region, sgn)
 
 
 def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
