@@ -121,6 +121,34 @@ def _median(a: np.ndarray, axis: int | None = None):
     return 0.5 * (part[..., h] + part[..., :h].max(axis=-1))
 
 
+def _median_select(a: np.ndarray):
+    """The median of a 1-D array (:func:`_median`, bit for bit) by a single partition at
+    n // 2 instead of a sort (~4x faster on the indicator's 10^5 strongly moving
+    energies). Only for values without a large mass of exact ties (numpy's 1-D partition
+    slows down many times on those, see :func:`_median`): the energies above a positive
+    threshold, which leaves the still scene's exact zeros out."""
+    a = np.ravel(a)
+    n = a.size
+    h = n // 2
+    part = np.partition(a, h)
+    if n % 2:
+        return part[h]
+    # the lower middle value of the sort is the largest of the values before it
+    return 0.5 * (part[h] + part[:h].max())
+
+
+def _nonneg_robust_sigma(a: np.ndarray) -> tuple[float, float]:
+    """:func:`_robust_sigma` of values >= 0 (and NaN), bit for bit: (0, 0) without a sort
+    when more than half of the (subsampled) values are exactly 0 (the sorted middle
+    value(s) are then 0, and so are those of the absolute deviations from 0, which are
+    the values themselves): a still scene of integer counts, whose frame differences are
+    mostly exactly 0."""
+    a = _subsample(a)
+    if a.size - np.count_nonzero(a) > a.size // 2:
+        return 0.0, 0.0
+    return _robust_sigma(a)
+
+
 def _subsample(a: np.ndarray, n: int = 65536) -> np.ndarray:
     """An evenly strided subsample of <= ~`n` values of `a` (all of them when fewer)."""
     a = np.ravel(a)
@@ -133,8 +161,42 @@ def _robust_sigma(a: np.ndarray) -> tuple[float, float]:
     median's standard error is then < 0.5 % of sigma, far below the 5-sigma margins of
     the thresholds that use it). Equals :func:`granimg._robust.mad_sigma` exactly."""
     a = _subsample(a)
-    med = _median(a)
-    return float(med), MAD_TO_SIGMA * float(_median(np.abs(a - med)))
+    srt = np.sort(a)                        # as _median sorts a 1-D array
+    n = srt.size
+    h = n // 2
+    med = srt[h] if n % 2 else 0.5 * (srt[h] + srt[h - 1])
+    if np.isnan(srt[-1]):                   # NaN sorts last: the general median
+        return float(med), MAD_TO_SIGMA * float(_median(np.abs(a - med)))
+    # the absolute deviations of the sorted values are two sorted runs (falling up to
+    # the median, rising from it): their middle one(s) are picked from the two runs
+    # (:func:`_kth_of_two`) instead of sorting the deviations again
+    dev = np.abs(srt - med)
+    j = int(np.searchsorted(srt, med, side="left"))
+    below, above = dev[:j][::-1], dev[j:]
+    mad = (_kth_of_two(below, above, h) if n % 2
+           else 0.5 * (_kth_of_two(below, above, h) + _kth_of_two(below, above, h - 1)))
+    return float(med), MAD_TO_SIGMA * float(mad)
+
+
+def _kth_of_two(lo_run: np.ndarray, hi_run: np.ndarray, k: int):
+    """The `k`-th smallest value (from 0) of the union of two ascending arrays, by
+    bisection on how many of the k + 1 smallest come from the first (O(log n) reads):
+    the value a sort of the union would put at k."""
+    n1, n2 = lo_run.size, hi_run.size
+    lo, hi = max(0, k + 1 - n2), min(k + 1, n1)
+    while lo < hi:
+        i = (lo + hi) // 2
+        # the first run's next value below the second's last taken: take more of it
+        if lo_run[i] < hi_run[k - i]:
+            lo = i + 1
+        else:
+            hi = i
+    i, j = lo, k + 1 - lo
+    if i == 0:
+        return hi_run[j - 1]
+    if j == 0:
+        return lo_run[i - 1]
+    return max(lo_run[i - 1], hi_run[j - 1])
 
 
 def _box(a: np.ndarray, size_t: int, size_x: int) -> np.ndarray:
@@ -236,8 +298,7 @@ def _kymographs(frames: xr.DataArray, ys: list[float], *, band: float | list | N
         if lazy:
             subs = list(dask.compute(*subs))
         # the mean of the rows read (in float32, as dask's per-chunk mean gives it)
-        means = [np.divide(np.sum(sub, axis=1, dtype=np.float32), sub.shape[1],
-                           dtype=np.float32) for sub in subs]
+        means = [_rows_mean(sub) for sub in subs]
     kymos, rows_out = [], []
     for (rows, width), y, m, sub, (i0, i1) in zip(picks, ys, means, subs, spans):
         k = xr.DataArray(
@@ -266,6 +327,20 @@ def _kymographs(frames: xr.DataArray, ys: list[float], *, band: float | list | N
 
 
 # ----------------------------------------------------------------------------- motion
+def _rows_mean(sub: np.ndarray) -> np.ndarray:
+    """Mean over the rows (axis 1) of a band (t, y, x) in float32: the float32 sum of
+    the rows divided by their number. Integer counts whose float32 partial sums are all
+    exact integers (rows x the dtype's largest magnitude < 2^24: any number of uint8
+    rows, up to 256 of uint16) are summed as int32 instead, ~2.5x faster than casting
+    every value to float32, to the same sums."""
+    n = sub.shape[1]
+    if np.issubdtype(sub.dtype, np.integer):
+        info = np.iinfo(sub.dtype)
+        if n * max(abs(int(info.min)), int(info.max)) < 2 ** 24:
+            return np.divide(np.sum(sub, axis=1, dtype=np.int32), n, dtype=np.float32)
+    return np.divide(np.sum(sub, axis=1, dtype=np.float32), n, dtype=np.float32)
+
+
 def _ref_row(k: np.ndarray) -> np.ndarray:
     """Temporal-median row (the static scene) from <= 256 evenly spaced frames."""
     return _median(k[:: max(1, k.shape[0] // 256)], axis=0)
@@ -345,8 +420,9 @@ def _shift_phase(d: np.ndarray, nx: int) -> np.ndarray:
 class _Rows(NamedTuple):
     """The band's rows as read, (nt, n_rows, nx) in any dtype, with the per-frame gain
     (nt,) and shake shift [px] (nt,) or None of their plot (:func:`_steady`). A steady
-    row is made when it is needed (:func:`_steady_row`): the band is never held as
-    floats, only one row of it at a time."""
+    row is made when it is needed (:func:`_steady_row`, or a few neighbouring ones at a
+    time, :func:`_steady_rows`): the band is never held as floats, only up to
+    :data:`_ROW_CHUNK` rows of it at a time."""
 
     raw: np.ndarray
     gain: np.ndarray
@@ -383,6 +459,25 @@ def _steady_row(rows: _Rows, r: int, t: slice = slice(None)) -> np.ndarray:
     if rows.shift is not None:
         phase = None if rows.phase is None else rows.phase[t]
         out = _shift_rows(out, rows.shift[t], phase=phase).astype(np.float32, copy=False)
+    return out
+
+
+_ROW_CHUNK = 4
+"""Band rows made steady together (:func:`_steady_rows`): a frame of a single row is a
+run of nx values in the band as read, of 4 rows a run 4x as long, which halves the
+time of the conversion (a run of 16 no longer stays in the cache)."""
+
+
+def _steady_rows(rows: _Rows, r0: int, r1: int) -> np.ndarray:
+    """Rows r0 to r1 - 1 of the band, steady (each one :func:`_steady_row`'s, bit for
+    bit: the same float32 division, then the same shift of each row on its own):
+    (r1 - r0, nt, nx) float32, each row contiguous."""
+    raw = rows.raw[:, r0:r1, :]
+    out = np.empty((raw.shape[1], raw.shape[0], raw.shape[2]), dtype=np.float32)
+    np.divide(raw.transpose(1, 0, 2), rows.gain.astype(np.float32)[None, :, None], out=out)
+    if rows.shift is not None:
+        for j in range(out.shape[0]):
+            out[j] = _shift_rows(out[j], rows.shift, phase=rows.phase)
     return out
 
 
@@ -480,10 +575,23 @@ def _change_z(k: np.ndarray) -> np.ndarray:
 
 
 def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
-    """Means of ft x fx blocks (the incomplete ones at the ends left out)."""
+    """Means of ft x fx blocks (the incomplete ones at the ends left out): the sums
+    along each row of fx columns, then over ft frames, each left to right, divided by
+    ft fx (as numpy's sums over the reshaped axes add them; below 8 columns numpy's sum
+    along a row is not pairwise). Summed as fx + ft strided additions instead, ~5x
+    faster than numpy's reductions over such short axes."""
     nt, nx = (k.shape[0] // ft) * ft, (k.shape[1] // fx) * fx
-    a = k[:nt, :nx].reshape(nt, nx // fx, fx).sum(axis=2)          # contiguous reductions
-    return a.reshape(nt // ft, ft, nx // fx).sum(axis=1) / (ft * fx)
+    k = k[:nt, :nx]
+    if fx >= 8:                                    # numpy's pairwise sum along a row
+        a = k.reshape(nt, nx // fx, fx).sum(axis=2)
+    else:
+        a = k[:, 0::fx].copy()
+        for j in range(1, fx):
+            a += k[:, j::fx]
+    out = a[0::ft].copy()
+    for i in range(1, ft):
+        out += a[i::ft]
+    return out / (ft * fx)
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
@@ -536,9 +644,17 @@ def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return rows * float(ft) + 0.5 * (ft - 1), xp * fx + 0.5 * (fx - 1), length * fx
 
 
-def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarray:
+_BLOCK_VALUES = 65536
+"""Values per block of frames in which :func:`_indicator` adds a row's indicator to the
+band's sum (its steps over a block stay in the cache: 256 kB of float32)."""
+
+
+def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
+               add_to: np.ndarray | None = None) -> np.ndarray:
     """Motion indicator in [0, 1], (n_pairs, nx) float32, row t for the frame pair
-    (t, t + L) (of the pairs `pairs`; all nt - L by default): the motion energy
+    (t, t + L) (of the pairs `pairs`; all nt - L by default); with `add_to` (n_pairs,
+    nx) float64, added to that instead (the same values, block by block of
+    :data:`_BLOCK_VALUES`, without making the whole float32 array): the motion energy
     |K(t + L) - K(t)|, smoothed over L frames and 5 px, as a robust z-score against its
     median and 1.4826 MAD over the whole plot (the static background is the majority),
     saturated between 5 and 10 sigmas (:func:`_saturate`), and capped by the energy over
@@ -553,10 +669,12 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarra
     m = _box(cv2.absdiff(k[lag:], k[:-lag]), max(3, lag), 5)
     # the box's running sums may leave -1e-7 where all is still: 0 for the statistics
     # (below, a negative m only ever gives an indicator of 0, as 0 does)
-    med, sig = _robust_sigma(np.maximum(_subsample(m), 0.0))
+    med, sig = _nonneg_robust_sigma(np.maximum(_subsample(m), 0.0))
     # at least 1e-3 x the texture's sigma (a noise-free plot): that sigma is at most
-    # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that
-    if sig < 1e-3 * MAD_TO_SIGMA * (float(k.max()) - float(k.min())):
+    # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that. When
+    # sig is 0 the range need not be computed: a (finite) plot of range 0 has a texture
+    # sigma of 0 too, and max(0, 0) leaves sig at 0 as skipping the test would
+    if sig == 0.0 or sig < 1e-3 * MAD_TO_SIGMA * (float(k.max()) - float(k.min())):
         sig = max(sig, 1e-3 * _robust_sigma(k)[1])
     sig = max(sig, 1e-12)
     # ... and relative to how much the texture changes where it surely moves (z > 10):
@@ -564,21 +682,39 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None)) -> np.ndarra
     # a front (the acceleration zone of beads), which start one by one, do not set the
     # edge while the noise-free z-score would already call them certain
     strong = m[m > med + 2 * _Z_THRESHOLD * sig]
+    cap = (np.float32(1.0 / (0.25 * float(_median_select(strong)))) if strong.size > 16
+           else None)
     m = m[pairs]
-    # _saturate((m - med) / sig), in place: (z - 5) / 5, then clipped to [0, 1]
-    ind = m - np.float32(med + _Z_THRESHOLD * sig)
-    ind *= np.float32(1.0 / (_Z_THRESHOLD * sig))
-    if strong.size > 16:
+    off, scale = np.float32(med + _Z_THRESHOLD * sig), np.float32(1.0 / (_Z_THRESHOLD * sig))
+    if add_to is None:
+        return _saturated(m, off, scale, cap, np.empty(m.shape, np.float32))
+    step = max(1, _BLOCK_VALUES // max(1, m.shape[1]))
+    buf = np.empty((min(step, m.shape[0]),) + m.shape[1:], np.float32)
+    for b0 in range(0, m.shape[0], step):
+        b1 = min(m.shape[0], b0 + step)
+        add_to[b0:b1] += _saturated(m[b0:b1], off, scale, cap, buf[:b1 - b0])
+    return add_to
+
+
+def _saturated(m: np.ndarray, off: np.float32, scale: np.float32, cap: np.float32 | None,
+               out: np.ndarray) -> np.ndarray:
+    """The indicator of motion energies `m` (:func:`_indicator`) into `out` (float32, of
+    m's shape): ``_saturate((m - med) / sig)`` as (m - off) x scale (off = med + 5 sig,
+    scale = 1 / (5 sig): (z - 5) / 5), capped by m x `cap` (when not None), clipped to
+    [0, 1]. Every step in float32, in this order."""
+    np.subtract(m, off, out=out)
+    out *= scale
+    if cap is not None:
         # min(clip(y, 0, 1), m / c) = clip(min(y, m / c), 0, 1) as m / c >= 0
-        np.minimum(ind, m * np.float32(1.0 / (0.25 * float(_median(strong)))), out=ind)
-    np.clip(ind, 0.0, 1.0, out=ind)
-    return ind
+        np.minimum(out, m * cap, out=out)
+    np.clip(out, 0.0, 1.0, out=out)
+    return out
 
 
 def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
                     frames: slice = slice(None)) -> np.ndarray:
     """The indicator (:func:`_indicator`) of the plot, or the mean of those of the
-    band's rows (steady one at a time), (nt, nx) float64; frame pair (t, t + L) at frame
+    band's rows (made steady :data:`_ROW_CHUNK` at a time), (nt, nx) float64; frame pair (t, t + L) at frame
     t + L // 2 (its middle), 0 in the L frames at the ends without a pair. Only the
     frames `frames` are filled (0 elsewhere); the noise statistics are the whole plot's."""
     nt, nx = k.shape
@@ -589,11 +725,12 @@ def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
         return ind
     inner = ind[p0 + lag // 2: p1 + lag // 2]
     if rows is None:
-        inner += _indicator(k, lag, slice(p0, p1))
+        _indicator(k, lag, slice(p0, p1), add_to=inner)
         return ind
     n = rows.raw.shape[1]
-    for r in range(n):
-        inner += _indicator(_steady_row(rows, r), lag, slice(p0, p1))
+    for r0 in range(0, n, _ROW_CHUNK):                  # the rows' sum in their order
+        for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
+            _indicator(row, lag, slice(p0, p1), add_to=inner)
     ind /= n
     return ind
 
@@ -624,14 +761,12 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if nt <= 4 * lag + 16:
         return empty
     tt = np.arange(nt, dtype=float)
-    cols = np.arange(nx, dtype=float)
     half = max(12.0, 0.5 * length)
     # the rough line is the leading edge of all that moves, seen through windows up to
     # 256 frames long: ahead of the dense front by the windows' look-ahead and the cloud
     # of thrown grains, by up to ~half the avalanche's length; the band reaches a whole
     # length behind it (half ahead)
-    d1 = (1.0 if b1 > 0 else -1.0) * (cols[None, :] - (a1 + b1 * tt)[:, None])
-    band = (d1 <= half) & (d1 >= -2.0 * half)
+    band = _strip_mask(a1 + b1 * tt, 1.0 if b1 > 0 else -1.0, -2.0 * half, half, nx)
     edge = _pair_margin(lag)                               # edges of the lag pairs
     band[:edge] = False
     band[nt - edge:] = False
@@ -657,8 +792,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     region = band
     stat = None
     for _ in range(2):
-        xi = sgn * (cols[None, :] - (a + b * tt)[:, None])
-        body = region & (xi >= -max(30.0, 0.5 * length)) & (xi <= -5)
+        body = region & _strip_mask(a + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
         if body.sum() < 16:
             return empty
         if stat is None:
@@ -669,8 +803,8 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         if rows.size < 16:
             return empty
         a, b, _ = _robust_line(rows.astype(float), xp)
-        xi = sgn * (cols[None, :] - (a + b * tt)[:, None])
-        region = band.any(axis=1)[:, None] & (np.abs(xi) <= max(12.0, 0.25 * length))
+        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
+        region = band.any(axis=1)[:, None] & _strip_mask(a + b * tt, sgn, -half_w, half_w, nx)
     if np.ptp(xp) < max(16.0, 0.05 * nx) and np.ptp(xp) < 0.5 * abs(b) * nt:
         return empty
     if not abs(b) * (rows.max() - rows.min()) >= 2.0:
@@ -743,6 +877,53 @@ def _pair_margin(lag: int) -> int:
     return lag // 2 + max(3, lag) // 2 + 1
 
 
+def _strip_mask(c: np.ndarray, sgn: float, lo: float, hi: float, nx: int) -> np.ndarray:
+    """(nt, nx) bool: ``lo <= xi <= hi`` for xi = sgn (x - c[t]) at the columns x = 0 ..
+    nx - 1, bit for bit as on the float64 array ``sgn * (cols - c[:, None])``, without
+    making it (a pass over nt x nx float64 values per test).
+
+    x - c rounds monotonically in x, so each frame's columns form one run; its ends are
+    estimated from c + sgn lo and c + sgn hi (right to a column) and settled by the very
+    float64 test at the columns about them. A frame whose ends do not settle (non-finite
+    c) is tested column by column as before. `sgn` is +1 or -1."""
+    c = np.asarray(c, dtype=float)
+
+    def low(j):          # the test bounding the run from below (false, then true)
+        xi = sgn * (j - c)
+        return (lo <= xi) if sgn > 0 else (xi <= hi)
+
+    def high(j):         # the test bounding it from above (true, then false)
+        xi = sgn * (j - c)
+        return (xi <= hi) if sgn > 0 else (lo <= xi)
+
+    with np.errstate(invalid="ignore"):
+        e_lo, e_hi = (c + lo, c + hi) if sgn > 0 else (c - hi, c - lo)
+        fin = np.isfinite(e_lo) & np.isfinite(e_hi)
+        first = np.clip(np.ceil(np.where(fin, e_lo, 0.0)), 0, nx).astype(np.intp)
+        last = np.clip(np.floor(np.where(fin, e_hi, 0.0)), -1, nx - 1).astype(np.intp)
+        for _ in range(3):
+            # first: the smallest column in [0, nx] passing `low` (nx: none passes)
+            first = np.where((first > 0) & low((first - 1).astype(float)), first - 1, first)
+            first = np.where((first < nx) & ~low(first.astype(float)), first + 1, first)
+            # last: the largest column in [-1, nx - 1] passing `high` (-1: none passes)
+            last = np.where((last < nx - 1) & high((last + 1).astype(float)), last + 1, last)
+            last = np.where((last >= 0) & ~high(last.astype(float)), last - 1, last)
+        settled = (fin & ((first == nx) | low(first.astype(float)))
+                   & ((first == 0) | ~low((first - 1).astype(float)))
+                   & ((last == -1) | high(last.astype(float)))
+                   & ((last == nx - 1) | ~high((last + 1).astype(float))))
+    # the run's ends in [-1, nx]: compared as int16 (4x fewer bytes than int64 per test)
+    small = np.int16 if nx < 2 ** 15 - 1 else np.int32
+    cols = np.arange(nx, dtype=small)
+    mask = cols[None, :] >= first.astype(small)[:, None]
+    mask &= cols[None, :] <= last.astype(small)[:, None]
+    if not settled.all():
+        bad = np.flatnonzero(~settled)
+        xi = sgn * (cols[None, :].astype(float) - c[bad, None])
+        mask[bad] = (lo <= xi) & (xi <= hi)
+    return mask
+
+
 def _edge_ridge(ind: np.ndarray, level: float, region: np.ndarray, sgn: float) -> np.ndarray:
     """The ridge image for the Radon transform: the down-slope drop of the indicator
     through `level` (ramped over +-0.15 about it), inside `region`. Overwrites `ind`."""
@@ -766,13 +947,11 @@ def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str
     Returns rows, x [px], the offset [px], the level and the narrow region; None when
     fewer than 16 frames have an edge."""
     nt, nx = ind.shape
-    tt = np.arange(nt, dtype=float)[:, None]
-    cols = np.arange(nx, dtype=float)[None, :]
+    tt = np.arange(nt, dtype=float)
     region, off = band, 0.0
     on = band.any(axis=1)[:, None]
     for _ in range(2):
-        xi = sgn * (cols - (a + off + b * tt))
-        body = region & (xi >= -max(30.0, 0.5 * length)) & (xi <= -5)
+        body = region & _strip_mask(a + off + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
         if body.sum() < 16:
             return None
         level = 0.85 * _body_levels(ind, body)[stat]
@@ -780,7 +959,8 @@ def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str
         if rows.size < 16:
             return None
         off = float(_median(xp - a - b * rows))
-        region = on & (np.abs(sgn * (cols - (a + off + b * tt))) <= max(12.0, 0.25 * length))
+        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
+        region = on & _strip_mask(a + off + b * tt, sgn, -half_w, half_w, nx)
     return rows, xp, off, level, region
 
 
@@ -809,37 +989,65 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
     images. `groups` are the sub-bands (row indices into `front_rows.raw`, each a
     contiguous run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when
-    fewer than two sub-bands give an edge."""
+    fewer than two sub-bands give an edge.
+
+    The sub-bands are independent: :data:`_THREADS` of them are found at a time (the
+    pooled avalanche is often the last one still running in :func:`measure`, with the
+    other core idle), and added up in their order as one at a time would be."""
     nt, nx = k.shape
-    box_t = max(3, lag)
     cols = np.arange(nx, dtype=float)
     sums, counts = np.zeros(nt), np.zeros(nt)
     ridge = np.zeros((nt, nx))
     found = 0
-    for g in groups:
+
+    def one(g):
         sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
                     front_rows.phase)      # each group's rows are contiguous
-        ind = _box(_indicator_mean(k, lag, sub, fill), box_t, 3)
-        edge = _group_edge(ind, band, a, b, stat, length, sgn)
+        return _sub_band_edge(k, sub, lag, fill, band, a, b, stat, length, sgn)
+
+    def edges():
+        # a few at a time, so that no more than that many ridge images are held at once
+        if _THREADS < 2 or len(groups) < 2:
+            yield from map(one, groups)
+            return
+        with ThreadPoolExecutor(max_workers=_THREADS) as pool:
+            for i in range(0, len(groups), _THREADS):
+                yield from pool.map(one, groups[i:i + _THREADS])
+
+    for edge in edges():
         if edge is None:
             continue
-        rows, xp, off, level, region = edge
+        rows, xp, off, region, r = edge
         found += 1
         np.add.at(sums, rows, xp - off)
         np.add.at(counts, rows, 1.0)
-        r = _edge_ridge(ind, level, region, sgn)
         # aligned: the ridge at x + off drawn at x (linear interpolation along x)
         on = np.flatnonzero(region.any(axis=1))
         xs = np.clip(cols + off, 0.0, nx - 1.0)
         i0 = np.minimum(np.floor(xs).astype(np.intp), nx - 2)
         f = xs - i0
-        ridge[on] += r[on][:, i0] * (1.0 - f) + r[on][:, i0 + 1] * f
+        r_on = r[on]
+        ridge[on] += r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f
     if found < 2:
         return None
     rows = np.flatnonzero(counts >= max(1.0, 0.5 * found))
     if rows.size < 16:
         return None
     return rows.astype(float), sums[rows] / counts[rows], ridge
+
+
+def _sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray, a: float,
+                   b: float, stat: str, length: float, sgn: float):
+    """One sub-band's part of :func:`_pooled_edges`: its rows' mean indicator, box-
+    smoothed as the centre band's (:func:`_ridge`), its edge (:func:`_group_edge`) and
+    ridge image (:func:`_edge_ridge`). Returns rows, x [px], the offset [px], the narrow
+    region and the ridge image; None when it gives no edge."""
+    ind = _box(_indicator_mean(k, lag, sub, fill), max(3, lag), 3)
+    edge = _group_edge(ind, band, a, b, stat, length, sgn)
+    if edge is None:
+        return None
+    rows, xp, off, level, region = edge
+    return rows, xp, off, region, _edge_ridge(ind, level, region, sgn)
 
 
 def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:

@@ -215,6 +215,51 @@ def test_median_is_numpys(rng):
             np.testing.assert_array_equal(st._median(a, axis=axis), np.median(a, axis=axis))
 
 
+
+def test_robust_statistics_are_numpys(rng):
+    # the sort-free paths (the deviations' median picked from two sorted runs, the
+    # mostly-zero shortcut, the partition median) give numpy's figures bit for bit
+    from granimg._robust import mad_sigma
+
+    for a in (rng.normal(size=(37, 64)), rng.integers(0, 3, size=(64, 37)).astype(float),
+              rng.integers(-2, 9, size=1001), np.zeros(6), np.r_[np.zeros(40), np.ones(21)],
+              rng.normal(size=65535).astype(np.float32),
+              np.maximum(rng.normal(size=70000), 0.0).astype(np.float32)):
+        sub = st._subsample(a)
+        med, sig = st._robust_sigma(a)
+        assert med == float(np.median(sub)) and sig == mad_sigma(sub)
+        if a.min() >= 0:
+            assert st._nonneg_robust_sigma(a) == (med, sig)
+        assert st._median_select(a.ravel()) == np.median(a)
+
+
+def test_strip_mask_is_the_float_arrays(rng):
+    # the per-frame runs of columns give the masks of the float64 (nt, nx) test bit for
+    # bit, ends that fall on a column (an integer line offset) and non-finite lines too
+    nx = 300
+    cols = np.arange(nx, dtype=float)[None, :]
+    for trial in range(300):
+        a = float(rng.normal(0, 200)) if trial % 3 else float(rng.integers(-50, 350))
+        b = float(rng.normal(0, 3)) if trial % 4 else 0.25
+        c = a + b * np.arange(int(rng.integers(1, 80)), dtype=float)
+        if trial == 0:
+            c[:3] = np.nan, np.inf, 1e300
+        for sgn in (1.0, -1.0):
+            for lo, hi in ((-24.0, 12.0), (-30.0, -5), (-12.5, 12.5), (3.0, 2.0)):
+                xi = sgn * (cols - c[:, None])
+                np.testing.assert_array_equal(st._strip_mask(c, sgn, lo, hi, nx),
+                                              (lo <= xi) & (xi <= hi))
+
+
+def test_bin_is_the_reshaped_sums(rng):
+    # the strided additions add in numpy's order: the same block means bit for bit
+    for shape, ft, fx in (((401, 257), 4, 2), ((64, 40), 1, 1), ((50, 99), 3, 9)):
+        k = rng.normal(size=shape) * 100.0
+        nt, nx = (shape[0] // ft) * ft, (shape[1] // fx) * fx
+        a = k[:nt, :nx].reshape(nt, nx // fx, fx).sum(axis=2)
+        ref = a.reshape(nt // ft, ft, nx // fx).sum(axis=1) / (ft * fx)
+        np.testing.assert_array_equal(st._bin(k, ft, fx), ref)
+
 def test_box_is_uniform_filter(rng):
     a = rng.normal(size=(41, 29))
     for size in [(3, 5), (4, 5), (16, 9), (1, 3), (60, 2)]:  # even sizes, larger than a
