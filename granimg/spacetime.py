@@ -595,7 +595,8 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
-                front_rows: _Rows | Callable[[int], tuple | None] | None = None):
+                front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
+                lag_px: float = 3.0):
     """Front points of a deflickered plot, in two passes.
 
     Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (the largest of the
@@ -618,7 +619,7 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
     a1, b1, _ = _robust_line(tr1, xr1)
     if not abs(b1) > 1e-6:
         return empty
-    return _ridge(k, a1, b1, length, band_rows, front_rows)
+    return _ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px)
 
 
 def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -741,7 +742,8 @@ def _saturate(z: np.ndarray) -> np.ndarray:
 
 
 def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
-           front_rows: _Rows | Callable[[int], tuple | None] | None = None):
+           front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
+           lag_px: float = 3.0):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
     The indicator (:func:`_indicator`) is computed on the plot, or on every row of the
@@ -757,7 +759,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     """
     nt, nx = k.shape
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan
-    lag = max(1, int(round(3.0 / abs(b1))))
+    lag = max(1, int(round(lag_px / abs(b1))))   # frames over which the front moves lag_px
     if nt <= 4 * lag + 16:
         return empty
     tt = np.arange(nt, dtype=float)
@@ -814,10 +816,11 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     # the rows' edge is taken for the front unless it looks like a streak inside the
     # body or the rows do not see the body move (see _front_kernel); only then are the
     # sub-bands, whose rows see no more than the band's, pooled
-    rows_ok = band_rows is None or _rows_line_ok((ahead, behind), _plot_strips(k, a, b, length))
+    rows_ok = band_rows is None or _rows_line_ok((ahead, behind),
+                                                 _plot_strips(k, a, b, length, lag_px=lag_px))
     strips = (ahead, behind, rows_ok)
     need = (0 if front_rows is None or not rows_ok
-            else min(_sub_bands_needed(rows, xp, b), _MAX_GROUPS))
+            else min(_sub_bands_needed(rows, xp, b, lag_px=lag_px), _MAX_GROUPS))
     if need:
         if callable(front_rows):
             got = front_rows(need)                 # only the sub-bands pooled are read
@@ -846,7 +849,8 @@ small (the half-width falls as one over the square root of their number) while m
 and time grow with every one (the rows of all of them are held at once)."""
 
 
-def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float) -> int:
+def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float, *,
+                      lag_px: float = 3.0) -> int:
     """Sub-bands to pool (:func:`_pooled_edges`) so that the front's slope is known to
     :data:`_POOL_ABOVE` of itself: 0 when the centre band's own 95 % half-width
     (:func:`_correlated_slope_halfwidth`, robust weights) is within that already, else
@@ -859,7 +863,7 @@ def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float) -> int:
     if keep.sum() < 8 or not abs(slope) > 0:
         return 1 << 30
     half = _correlated_slope_halfwidth(rows[keep], xp[keep], w[keep],
-                                       tau_min=_smoothing_tau(b))
+                                       tau_min=_smoothing_tau(b, lag_px))
     ratio = half / (_POOL_ABOVE * abs(slope))
     return 0 if ratio <= 1.0 else max(2, math.ceil(ratio * ratio))
 
@@ -1204,14 +1208,14 @@ def _block_bootstrap_slope(
             / (wb * (t - tm[:, None]) ** 2).sum(axis=1))
 
 
-def _smoothing_tau(b: float) -> float:
+def _smoothing_tau(b: float, lag_px: float = 3.0) -> float:
     """Correlation time [frames] that the edge detector itself gives the front points of
-    a front moving `b` px/frame: the indicator pairs frames L apart (L = 3 px of front
+    a front moving `b` px/frame: the indicator pairs frames L apart (L = `lag_px` of front
     travel) and is box-averaged over max(3, L) frames twice and over 5 and 3 px, which the
     front crosses in 5/|b| and 3/|b| frames. For the convolution h of those boxes, white
     edge noise comes out with the integrated autocorrelation time (sum h)^2 / sum h^2."""
     speed = max(abs(b), 1e-3)
-    lag = max(1, round(3.0 / speed))
+    lag = max(1, round(lag_px / speed))
     h = np.ones(1)
     for n in (lag, max(3, lag), max(3, lag), 5.0 / speed, 3.0 / speed):
         h = np.convolve(h, np.ones(max(1, min(round(n), 4096))))
@@ -1558,8 +1562,49 @@ def front_speed(
                          front_rows=rows)
 
 
+_SLOW_BODY = 0.6
+"""Fraction of the indicator's lag (3 px of front travel) that the body's grains must move
+over it; a body that moves less is looked at again with a longer lag. At 3 px of front
+travel, grains moving at u_p < 0.6 u_f move < 1.8 px over the lag, under a grain, and in
+noise the indicator loses the slow body just behind the front: the edge lags it more and
+more (-40 % and -23 % on two of 18 solver-driven sand clips of the project's generator,
+u_p/u_f 0.46; +12 % and -14 % on two bead clips, 0.2-0.4). Kinematic sand (1.4) and
+beads (0.7) are measured once, as before."""
+
+_MAX_LAG_PX = 8.0
+"""Longest indicator lag [px of front travel]: a lag is also a smoothing of the edge
+over the frames the front takes to cross it."""
+
+
+def _slow_body_lag(k: np.ndarray, part: xr.Dataset | None, dt: float, dx: float
+                   ) -> float | None:
+    """The indicator lag [px of front travel] for a second look at the front of plot `k`
+    (steady, [counts]), or None. The first look pairs frames ``L = 3 / |b1|`` apart, b1
+    [px/frame] being the rough line's slope (pass 1 of :func:`_front_edge`, recomputed
+    here on the same numbers; the fitted front speed can itself be the casualty); where
+    the body's grains (`part`'s u_p) move less than :data:`_SLOW_BODY` x 3 px over L,
+    the lag over which they move 3 px, ``3 / u_p`` frames, in px of front travel (at
+    most :data:`_MAX_LAG_PX`)."""
+    if part is None or not np.isfinite(float(part["u_p"])):
+        return None
+    u_p = abs(float(part["u_p"])) * dt / dx                 # px/frame
+    if not u_p > 0:
+        return None
+    tr1, xr1, _ = _rough_edge(k - k.mean())
+    if tr1.size < 2:
+        return None
+    _, b1, _ = _robust_line(tr1, xr1)
+    if not abs(b1) > 1e-6:
+        return None
+    lag = max(1, int(round(3.0 / abs(b1))))
+    if u_p * lag >= _SLOW_BODY * 3.0:
+        return None
+    return float(min(_MAX_LAG_PX, round(3.0 / u_p) * abs(b1)))
+
+
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                  front_rows: _Rows | Callable[[int], tuple | None] | None = None) -> xr.Dataset:
+                  front_rows: _Rows | Callable[[int], tuple | None] | None = None,
+                  lag_px: float = 3.0) -> xr.Dataset:
     """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
     the sub-bands to pool, `front_rows`: see :func:`_front_edge`).
 
@@ -1583,11 +1628,13 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     grains, so it is the last resort.
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
-                                       band_rows=band_rows, front_rows=front_rows)
+                                       band_rows=band_rows, front_rows=front_rows,
+                                       lag_px=lag_px)
     found = bool(res.attrs.get("front_found"))
     if band_rows is None or (found and rows_ok):
         return res
-    alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng)
+    alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
+                                          lag_px=lag_px)
     if (alt.attrs.get("front_found") and ahead < _PLOT_AHEAD * behind
             and (not found or _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx),
                                      k.shape))):
@@ -1599,7 +1646,7 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     rough, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=_rough_edge(k - k.mean()))
     if rough.attrs.get("front_found"):
         ahead, behind = _plot_strips(k, *_line_px(kymo, rough, dt, dx),
-                                     float(rough["avalanche_length"]) / dx)
+                                     float(rough["avalanche_length"]) / dx, lag_px=lag_px)
         if ahead < _PLOT_AHEAD * behind:
             rough.attrs["front_from"] = "rough"
             return rough
@@ -1686,13 +1733,14 @@ def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int
     return float(ahead.mean()), float(behind.mean())
 
 
-def _plot_strips(k: np.ndarray, a: float, b: float, length: float) -> tuple[float, float]:
+def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
+                 lag_px: float = 3.0) -> tuple[float, float]:
     """:func:`_strip_means` of the plot's own motion indicator (:func:`_indicator`, lag
-    of ~3 px of front travel, as in :func:`_ridge`) about the line x = a + b t [px]."""
+    of ~`lag_px` of front travel, as in :func:`_ridge`) about the line x = a + b t [px]."""
     nt = k.shape[0]
     if not abs(b) > 1e-6:
         return 0.0, 1.0
-    lag = max(1, int(round(3.0 / abs(b))))
+    lag = max(1, int(round(lag_px / abs(b))))
     if nt <= 4 * lag + 16:
         return 0.0, 1.0
     ind = _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3)
@@ -1701,7 +1749,8 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float) -> tuple[floa
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[int], tuple | None] | None = None,
-                edge: tuple | None = None) -> tuple[xr.Dataset, tuple[float, float, bool]]:
+                edge: tuple | None = None, lag_px: float = 3.0
+                ) -> tuple[xr.Dataset, tuple[float, float, bool]]:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
     (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
     edge was found on just ahead of and behind it, and the band rows' verdict. With
@@ -1709,7 +1758,7 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     `method` must be "fit")."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     if edge is None:
-        rows, xp, ridge, length, strips = _front_edge(k, band_rows, front_rows)
+        rows, xp, ridge, length, strips = _front_edge(k, band_rows, front_rows, lag_px=lag_px)
     else:
         (rows, xp, length), ridge, strips = edge, None, (0.0, 1.0, True)
     front_x = np.full(k.shape[0], np.nan)
@@ -1731,7 +1780,7 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     q_lo, q_hi = np.percentile(boot, [2.5, 97.5])
     half = max(0.5 * (q_hi - q_lo),
                _correlated_slope_halfwidth(rows[keep], xp[keep], w[keep],
-                                           tau_min=_smoothing_tau(b)))
+                                           tau_min=_smoothing_tau(b, lag_px)))
     lo, hi = -half, half
     scale = dx / dt
     # intercept of the chosen slope through the weighted centroid of the points
@@ -2486,6 +2535,19 @@ def measure(
             if front.attrs.get("front_found"):
                 part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
+            lag_px = _slow_body_lag(k, part, dt, dx)
+            if lag_px is not None:
+                # a body much slower than its front: its grains barely move over the
+                # indicator's lag of 3 px of front travel, so the front again with a lag
+                # over which they move ~3 px (see _slow_body_lag)
+                again = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0),
+                                      band_rows=rows, front_rows=front_rows, lag_px=lag_px)
+                if again.attrs.get("front_found") and _leads(
+                        _line_px(kymo, again, dt, dx), _line_px(kymo, front, dt, dx), k.shape):
+                    front = again
+                    front.attrs["lag_px"] = lag_px
+                    part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
+                                          window_steps=32, n_boot=400, rng=_rng(0))
         return kymo, front, part
 
     # avalanches are independent (each its own seeded bootstrap): measured two at a time

@@ -679,3 +679,25 @@ def test_sub_bands_are_pooled_only_where_one_band_leaves_the_slope_uncertain(rng
     wander *= 0.34 / wander.std()
     assert _sub_bands_needed(t, 10.0 + 1.25 * t + wander, 1.25) == 0
     assert _sub_bands_needed(t, 10.0 + 0.1 * t + wander, 0.1) >= 60
+
+
+# --------------------------------------------------- a body much slower than its front
+@pytest.mark.parametrize(("kind", "seed", "old"), [("sand", 100, -40.6), ("beads", 102, 11.9)])
+def test_front_speed_of_a_body_much_slower_than_its_front(kind, seed, old):
+    # the project's generator driven by its Saint-Venant solver, with realistic noise:
+    # the surface moves at u_p/u_f ~ 0.5 (sand) and ~ 0.4 (beads), so over the first
+    # look's lag (3 px of front travel) the body's grains move ~1.5 px and the edge of
+    # the motion indicator falls behind the front more and more (the first look read
+    # `old` %). The second look, with a lag over which the grains move 3 px, reads
+    # -1.3 % and +1.5 %. The heavy-noise 2 %: this solver front's own speed
+    # varies by ~+-2 % over the clip
+    import synthetic
+    from granimg import lateral
+
+    case = synthetic.make_case(kind, seed=seed, noise="realistic", laser=False,
+                               kinematics="solver")
+    frames = case.calibration.apply(case.frames).compute()
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    assert res.sizes["avalanche"] == 1
+    got = float(res["u_f"].isel(avalanche=0))
+    assert abs(got / case.truth["u_f"] - 1) <= 0.02, (got, case.truth["u_f"])
