@@ -1576,19 +1576,21 @@ _MAX_LAG_PX = 8.0
 over the frames the front takes to cross it."""
 
 
-def _slow_body_lag(k: np.ndarray, part: xr.Dataset | None, dt: float, dx: float
-                   ) -> float | None:
+def _slow_body_lag(k: np.ndarray, front: xr.Dataset | None, part: xr.Dataset | None,
+                   dt: float, dx: float) -> float | None:
     """The indicator lag [px of front travel] for a second look at the front of plot `k`
     (steady, [counts]), or None. The first look pairs frames ``L = 3 / |b1|`` apart, b1
     [px/frame] being the rough line's slope (pass 1 of :func:`_front_edge`, recomputed
     here on the same numbers; the fitted front speed can itself be the casualty); where
     the body's grains (`part`'s u_p) move less than :data:`_SLOW_BODY` x 3 px over L,
     the lag over which they move 3 px, ``3 / u_p`` frames, in px of front travel (at
-    most :data:`_MAX_LAG_PX`)."""
-    if part is None or not np.isfinite(float(part["u_p"])):
+    most :data:`_MAX_LAG_PX`). Grains at least as fast as the fitted front (all sand
+    of the kinematic kind) are not looked at again, and pass 1 is not recomputed for
+    them."""
+    if part is None or front is None or not np.isfinite(float(part["u_p"])):
         return None
     u_p = abs(float(part["u_p"])) * dt / dx                 # px/frame
-    if not u_p > 0:
+    if not (u_p > 0 and u_p < abs(float(front["u_f"])) * dt / dx):
         return None
     tr1, xr1, _ = _rough_edge(k - k.mean())
     if tr1.size < 2:
@@ -2535,7 +2537,7 @@ def measure(
             if front.attrs.get("front_found"):
                 part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
-            lag_px = _slow_body_lag(k, part, dt, dx)
+            lag_px = _slow_body_lag(k, front, part, dt, dx)
             if lag_px is not None:
                 # a body much slower than its front: its grains barely move over the
                 # indicator's lag of 3 px of front travel, so the front again with a lag
