@@ -313,3 +313,56 @@ def test_analyze_steadies_a_shaken_camera(kind):
     assert _rel(float(one["u_p"]), truth["u_p"]) < TOL_UP
     assert (float(one["u_p_over_u_f"]) > 1.0) == (kind == "sand")
 
+
+
+# ------------------------------------------------------------- H.264 (MP4) footage
+_H264 = (
+    "lateral: H.264 (libx264, crf 23) leaves static regions exactly unchanged most frames "
+    "(the maps' MAD is 0, so the threshold is its 0.5-count floor) and refines their "
+    "blocks now and then by 1-5 counts, on both sides of a frame: 123 small stationary "
+    "'avalanches' (up to 811 px, in the first GOP and behind the avalanche) beside the real "
+    "one, whose area reads +25 % (seed SEED, 2026-12-14; u_f and u_p are right). The moving "
+    "texture's map is 40-50 counts: a floor relative to the texture's contrast separates "
+    "them here but would cut the slow bead bodies of the presets (8-16 counts)"
+)
+
+
+def _h264(kind: str, tmp_path) -> tuple:
+    """The speckle look (seed SEED) written as H.264 MP4 by PyAV, read back by open_frames."""
+    import av
+
+    raw, cal, truth = _render("speckle", kind)
+    a = np.asarray(raw.values)
+    path = tmp_path / f"{kind}.mp4"
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=1000)
+        s.width, s.height, s.pix_fmt = a.shape[2], a.shape[1], "yuv420p"
+        s.options = {"crf": "23", "threads": "1"}   # one thread: the same bits everywhere
+        for f in a:
+            rgb = np.repeat(f[..., None], 3, axis=-1).astype(np.uint8)
+            for p in s.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    return granimg.open_frames(path, fps=1000.0), cal, truth
+
+
+@pytest.mark.xfail(strict=True, reason=_H264)
+def test_h264_footage_has_one_avalanche(tmp_path):
+    frames, cal, truth = _h264("sand", tmp_path)
+    tracks = lateral.measure(cal.apply(frames))
+    assert tracks.sizes["avalanche"] == 1
+    assert _rel(float(tracks["area_max"].isel(avalanche=0)), truth["area_max"]) < TOL_SIZE
+
+
+def test_h264_footage_speeds(tmp_path):
+    # the speeds hold on the real avalanche's track (the largest): the space-time stage
+    # reads the band's motion, which the blocks' refinement barely touches
+    frames, cal, truth = _h264("sand", tmp_path)
+    calibrated = cal.apply(frames)
+    tracks = lateral.measure(calibrated)
+    big = int(np.argmax(tracks["area_max"].values))
+    speeds = spacetime.measure(calibrated, tracks=tracks.isel(avalanche=[big]))
+    assert speeds.sizes["avalanche"] == 1
+    assert _rel(float(speeds["u_f"].isel(avalanche=0)), truth["u_f"]) < TOL_UF
+    assert _rel(float(speeds["u_p"].isel(avalanche=0)), truth["u_p"]) < TOL_UP
