@@ -129,7 +129,7 @@ def measure(
         static level (``attrs["body_level"]``): the video is then measured again at the
         next larger window (and binning), once at most. Faint or compressed footage (JPEG,
         low-contrast flow) would otherwise lose the parts of the body whose map falls
-        under the threshold (areas 7-20 % low); a given `smooth_px` is kept.
+        under the threshold (areas 7-13 % low); a given `smooth_px` is kept.
     min_area_px : int, optional
         Smallest footprint kept [px]; default ``4 * smooth_px**2`` (a few grains thrown
         ahead of a front are not an avalanche).
