@@ -609,17 +609,18 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
     Returns rows [frames], sub-pixel x [px], the ridge image (nt, nx) masked to the band
     around the front (None when none), the moving region's median length [px] and the
     indicator's means about the edge's line with the band rows' verdict (:func:`_ridge`);
-    empty arrays when no avalanche is found.
+    empty arrays when no avalanche is found; and pass 1's rough slope [px/frame] (NaN
+    when there is none), from which pass 2's indicator lag follows.
     """
     k = k - k.mean()
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan
     tr1, xr1, length = _rough_edge(k)
     if tr1.size == 0:
-        return empty
+        return (*empty, math.nan)
     a1, b1, _ = _robust_line(tr1, xr1)
     if not abs(b1) > 1e-6:
-        return empty
-    return _ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px)
+        return (*empty, math.nan)
+    return (*_ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px), b1)
 
 
 def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -1576,32 +1577,27 @@ _MAX_LAG_PX = 8.0
 over the frames the front takes to cross it."""
 
 
-def _slow_body_lag(k: np.ndarray, front: xr.Dataset | None, part: xr.Dataset | None,
-                   dt: float, dx: float) -> float | None:
-    """The indicator lag [px of front travel] for a second look at the front of plot `k`
-    (steady, [counts]), or None. The first look pairs frames ``L = 3 / |b1|`` apart, b1
-    [px/frame] being the rough line's slope (pass 1 of :func:`_front_edge`, recomputed
-    here on the same numbers; the fitted front speed can itself be the casualty); where
-    the body's grains (`part`'s u_p) move less than :data:`_SLOW_BODY` x 3 px over L,
-    the lag over which they move 3 px, ``3 / u_p`` frames, in px of front travel (at
-    most :data:`_MAX_LAG_PX`). Grains at least as fast as the fitted front (all sand
-    of the kinematic kind) are not looked at again, and pass 1 is not recomputed for
-    them."""
+def _slow_body_lag(front: xr.Dataset | None, part: xr.Dataset | None, dt: float, dx: float
+                   ) -> float | None:
+    """The indicator lag [px of front travel] for a second look at `front`, or None. The
+    first look paired frames ``L = 3 / |b1|`` apart, b1 [px/frame] being pass 1's rough
+    slope (``front.attrs["rough_slope_px"]``, :func:`_front_edge`; the fitted front speed
+    can itself be the casualty); where the body's grains (`part`'s u_p) move less than
+    :data:`_SLOW_BODY` x 3 px over L, the lag over which they move 3 px, ``3 / u_p``
+    frames, in px of front travel (at most :data:`_MAX_LAG_PX`). Grains at least as fast
+    as the fitted front (all sand of the kinematic kind) are not looked at again."""
     if part is None or front is None or not np.isfinite(float(part["u_p"])):
         return None
     u_p = abs(float(part["u_p"])) * dt / dx                 # px/frame
     if not (u_p > 0 and u_p < abs(float(front["u_f"])) * dt / dx):
         return None
-    tr1, xr1, _ = _rough_edge(k - k.mean())
-    if tr1.size < 2:
+    b1 = abs(float(front.attrs.get("rough_slope_px", math.nan)))
+    if not b1 > 1e-6:
         return None
-    _, b1, _ = _robust_line(tr1, xr1)
-    if not abs(b1) > 1e-6:
-        return None
-    lag = max(1, int(round(3.0 / abs(b1))))
+    lag = max(1, int(round(3.0 / b1)))
     if u_p * lag >= _SLOW_BODY * 3.0:
         return None
-    return float(min(_MAX_LAG_PX, round(3.0 / u_p) * abs(b1)))
+    return float(min(_MAX_LAG_PX, round(3.0 / u_p) * b1))
 
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
@@ -1760,14 +1756,17 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     `method` must be "fit")."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     if edge is None:
-        rows, xp, ridge, length, strips = _front_edge(k, band_rows, front_rows, lag_px=lag_px)
+        rows, xp, ridge, length, strips, rough_b = _front_edge(k, band_rows, front_rows,
+                                                               lag_px=lag_px)
     else:
-        (rows, xp, length), ridge, strips = edge, None, (0.0, 1.0, True)
+        (rows, xp, length), ridge, strips, rough_b = edge, None, (0.0, 1.0, True), math.nan
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
         return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
                               math.nan, math.nan, math.nan, front_x, found=False), (0.0, 1.0, True)
     _, b, w = _robust_line(rows, xp)
+    if edge is not None:
+        rough_b = b      # the edge given is pass 1's: its line is pass 1's rough line
     keep = w > 0
     boot = _block_bootstrap_slope(rows[keep], xp[keep], w[keep], rng=rng)
     if method == "radon":
@@ -1791,11 +1790,13 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     a_m = xm - b_m * tm                                       # px at row 0
     front_x[rows.astype(int)] = x00 + xp * dx
     x0 = x00 + (a_m - b_m * (t0 / dt)) * dx
-    return _front_dataset(
+    ds = _front_dataset(
         kymo, b_m * scale, (b_m + lo) * scale, (b_m + hi) * scale, b * scale, x0,
         t0 + float(rows[keep].min()) * dt, t0 + float(rows[keep].max()) * dt, length * dx,
         front_x, found=True, method=method,
-    ), strips
+    )
+    ds.attrs["rough_slope_px"] = float(rough_b)  # px/frame: sets the indicator's lag
+    return ds, strips
 
 
 def _front_dataset(kymo, u, lo, hi, u_fit, x0, tf, tl, length, front_x, *, found, method=""):
@@ -2537,7 +2538,7 @@ def measure(
             if front.attrs.get("front_found"):
                 part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
-            lag_px = _slow_body_lag(k, front, part, dt, dx)
+            lag_px = _slow_body_lag(front, part, dt, dx)
             if lag_px is not None:
                 # a body much slower than its front: its grains barely move over the
                 # indicator's lag of 3 px of front travel, so the front again with a lag
