@@ -1539,7 +1539,10 @@ def front_speed(
         ``front_t_first``/``front_t_last`` [s] (time span of the edge seen in the frame),
         ``avalanche_length`` [m] (median extent of the moving region), ``front_x`` (t)
         [m] (the edge points, NaN where not seen). All NaN when no moving region (no
-        avalanche) is found; then ``attrs["front_found"] == 0``.
+        avalanche) is found; then ``attrs["front_found"] == 0``. Attrs: ``method``;
+        ``rough_slope_px`` [px/frame] (the rough first pass's slope, which sets the motion
+        indicator's lag of 3 px of front travel); ``front_from`` ("plot" or "rough") when
+        the band rows' line was replaced (see :func:`_front_kernel`).
 
     Raises
     ------
