@@ -121,20 +121,24 @@ def _median(a: np.ndarray, axis: int | None = None):
     return 0.5 * (part[..., h] + part[..., :h].max(axis=-1))
 
 
+_LAG_PX = 3.0
+"""Front travel [px] over the motion indicator's frame pairs (:func:`_lag_frames`)."""
+
+
+def _lag_frames(lag_px: float, speed: float) -> int:
+    """Frames over which something moving `speed` px/frame travels `lag_px` px, >= 1: the
+    motion indicator's lag (:func:`_ridge`, :func:`_plot_strips`, :func:`_smoothing_tau`,
+    :func:`_slow_body_lag`)."""
+    return max(1, int(round(lag_px / abs(speed))))
+
+
 def _median_select(a: np.ndarray):
     """The median of a 1-D array (:func:`_median`, bit for bit) by a single partition at
     n // 2 instead of a sort (~4x faster on the indicator's 10^5 strongly moving
     energies). Only for values without a large mass of exact ties (numpy's 1-D partition
     slows down many times on those, see :func:`_median`): the energies above a positive
     threshold, which leaves the still scene's exact zeros out."""
-    a = np.ravel(a)
-    n = a.size
-    h = n // 2
-    part = np.partition(a, h)
-    if n % 2:
-        return part[h]
-    # the lower middle value of the sort is the largest of the values before it
-    return 0.5 * (part[h] + part[:h].max())
+    return _median(np.ravel(a)[None, :], axis=1)[0]   # _median's partition, on one row
 
 
 def _nonneg_robust_sigma(a: np.ndarray) -> tuple[float, float]:
@@ -596,7 +600,7 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
-                lag_px: float = 3.0):
+                lag_px: float = _LAG_PX):
     """Front points of a deflickered plot, in two passes.
 
     Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (the largest of the
@@ -744,7 +748,7 @@ def _saturate(z: np.ndarray) -> np.ndarray:
 
 def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
            front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
-           lag_px: float = 3.0):
+           lag_px: float = _LAG_PX):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
     The indicator (:func:`_indicator`) is computed on the plot, or on every row of the
@@ -760,7 +764,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     """
     nt, nx = k.shape
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan
-    lag = max(1, int(round(lag_px / abs(b1))))   # frames over which the front moves lag_px
+    lag = _lag_frames(lag_px, b1)                 # frames over which the front moves lag_px
     if nt <= 4 * lag + 16:
         return empty
     tt = np.arange(nt, dtype=float)
@@ -851,7 +855,7 @@ and time grow with every one (the rows of all of them are held at once)."""
 
 
 def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float, *,
-                      lag_px: float = 3.0) -> int:
+                      lag_px: float = _LAG_PX) -> int:
     """Sub-bands to pool (:func:`_pooled_edges`) so that the front's slope is known to
     :data:`_POOL_ABOVE` of itself: 0 when the centre band's own 95 % half-width
     (:func:`_correlated_slope_halfwidth`, robust weights) is within that already, else
@@ -1209,14 +1213,14 @@ def _block_bootstrap_slope(
             / (wb * (t - tm[:, None]) ** 2).sum(axis=1))
 
 
-def _smoothing_tau(b: float, lag_px: float = 3.0) -> float:
+def _smoothing_tau(b: float, lag_px: float = _LAG_PX) -> float:
     """Correlation time [frames] that the edge detector itself gives the front points of
     a front moving `b` px/frame: the indicator pairs frames L apart (L = `lag_px` of front
     travel) and is box-averaged over max(3, L) frames twice and over 5 and 3 px, which the
     front crosses in 5/|b| and 3/|b| frames. For the convolution h of those boxes, white
     edge noise comes out with the integrated autocorrelation time (sum h)^2 / sum h^2."""
     speed = max(abs(b), 1e-3)
-    lag = max(1, round(lag_px / speed))
+    lag = _lag_frames(lag_px, speed)
     h = np.ones(1)
     for n in (lag, max(3, lag), max(3, lag), 5.0 / speed, 3.0 / speed):
         h = np.convolve(h, np.ones(max(1, min(round(n), 4096))))
@@ -1597,15 +1601,14 @@ def _slow_body_lag(front: xr.Dataset | None, part: xr.Dataset | None, dt: float,
     b1 = abs(float(front.attrs.get("rough_slope_px", math.nan)))
     if not b1 > 1e-6:
         return None
-    lag = max(1, int(round(3.0 / b1)))
-    if u_p * lag >= _SLOW_BODY * 3.0:
+    if u_p * _lag_frames(_LAG_PX, b1) >= _SLOW_BODY * _LAG_PX:
         return None
-    return float(min(_MAX_LAG_PX, round(3.0 / u_p) * b1))
+    return float(min(_MAX_LAG_PX, _lag_frames(_LAG_PX, u_p) * b1))
 
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                   front_rows: _Rows | Callable[[int], tuple | None] | None = None,
-                  lag_px: float = 3.0) -> xr.Dataset:
+                  lag_px: float = _LAG_PX) -> xr.Dataset:
     """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
     the sub-bands to pool, `front_rows`: see :func:`_front_edge`).
 
@@ -1735,13 +1738,13 @@ def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int
 
 
 def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
-                 lag_px: float = 3.0) -> tuple[float, float]:
+                 lag_px: float = _LAG_PX) -> tuple[float, float]:
     """:func:`_strip_means` of the plot's own motion indicator (:func:`_indicator`, lag
     of ~`lag_px` of front travel, as in :func:`_ridge`) about the line x = a + b t [px]."""
     nt = k.shape[0]
     if not abs(b) > 1e-6:
         return 0.0, 1.0
-    lag = max(1, int(round(lag_px / abs(b))))
+    lag = _lag_frames(lag_px, b)
     if nt <= 4 * lag + 16:
         return 0.0, 1.0
     ind = _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3)
@@ -1750,7 +1753,7 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[int], tuple | None] | None = None,
-                edge: tuple | None = None, lag_px: float = 3.0
+                edge: tuple | None = None, lag_px: float = _LAG_PX
                 ) -> tuple[xr.Dataset, tuple[float, float, bool]]:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
     (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
@@ -2538,9 +2541,12 @@ def measure(
 
             front = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0), band_rows=rows,
                                   front_rows=front_rows)
-            if front.attrs.get("front_found"):
-                part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
+            def particles(front: xr.Dataset) -> xr.Dataset:
+                return _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
+
+            if front.attrs.get("front_found"):
+                part = particles(front)
             lag_px = _slow_body_lag(front, part, dt, dx)
             if lag_px is not None:
                 # a body much slower than its front: its grains barely move over the
@@ -2552,8 +2558,7 @@ def measure(
                         _line_px(kymo, again, dt, dx), _line_px(kymo, front, dt, dx), k.shape):
                     front = again
                     front.attrs["lag_px"] = lag_px
-                    part = _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
-                                          window_steps=32, n_boot=400, rng=_rng(0))
+                    part = particles(front)
         return kymo, front, part
 
     # avalanches are independent (each its own seeded bootstrap): measured two at a time
