@@ -83,7 +83,7 @@ def measure(
     bin_px: int | None = None,
     smooth_px: int | None = None,
     min_area_px: int | None = None,
-    min_frames: int = 3,
+    min_frames: int = 9,
     max_gap: int = 5,
     block: int = 32,
     n_background: int = 15,
@@ -133,8 +133,10 @@ def measure(
     min_area_px : int, optional
         Smallest footprint kept [px]; default ``4 * smooth_px**2`` (a few grains thrown
         ahead of a front are not an avalanche).
-    min_frames : int, default: 3
-        Shortest track kept [frames].
+    min_frames : int, default: 9
+        Shortest track kept [frames]: the maxima's running-median window, over which an
+        avalanche is measured. What is seen for fewer frames is a transient (a compressed
+        video's block refinements last a few frames), not a flow.
     max_gap : int, default: 5
         Frames a track may go undetected before it is closed.
     block : int, default: 32
@@ -244,6 +246,17 @@ _BODY_MIN = 2.5
 #: areas read -7.3..-2.0 % at 3 px, -0.7..+2.8 % at 5 px, +1.5..+4.9 % at 7 px
 _MORE_SCALES = 1
 
+#: a footprint is kept only if its peak (the largest value of its detection map) reaches
+#: this fraction of the video's body level (:meth:`_Detector.body_level`, the median over
+#: the footprints' cores). Compressed footage breaks the noise model: H.264 leaves static
+#: pixels exactly unchanged in most frames (the maps' MAD is 0, the threshold falls to its
+#: floor) and refines blocks now and then by a few counts. Measured (2026-12-22, the
+#: independent renderer's speckle look through libx264 at crf 23 and 28): those blocks
+#: peak at 0.03-0.5 of the body level (median 0.1), 120-140 of them at crf 23, against
+#: the avalanche's >= 1. A real avalanche's peak is above its own body's median; one whose
+#: peak is under 0.3 of the others' typical core level is lost with them.
+_PEAK_MIN = 0.3
+
 
 def _binning(smooth_px: int, bin_px: int | None, ny: int, nx: int) -> tuple[int, int]:
     """Binning factor and averaging window on the binned grid [binned px] of a scale."""
@@ -281,17 +294,19 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
                                               smooth=smooth_px, k_sigma=k_sigma), b)
     det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate,
                     min_area=max(1, round(min_area_px / b**2)), background=background)
-    tracker = _Tracker(max_gap=max_gap)
     ctx = lag + n_integrate  # frames each block's maps need on either side
     windows = _windows(_binned_pieces(frames, b), n_t, block, ctx, ctx)
     # the blocks are independent but for the rolling background: two at a time without it
     workers = 1 if background is not None else _WORKERS
-    i = 0
-    for comps in _ordered_map(det.process, windows, workers):
-        for stats in comps:  # the tracker takes the frames in order
-            tracker.update(i, stats)
-            i += 1
-    return tracker.finish(min_frames=min_frames), b, int(min_area_px), det.body_level()
+    tables = [stats for comps in _ordered_map(det.process, windows, workers) for stats in comps]
+    body = det.body_level()
+    # footprints far fainter than the video's bodies are not avalanches (see _PEAK_MIN);
+    # they are dropped before tracking, so that no track claims them
+    floor = _PEAK_MIN * body if math.isfinite(body) else 0.0
+    tracker = _Tracker(max_gap=max_gap)
+    for i, stats in enumerate(tables):  # the tracker takes the frames in order
+        tracker.update(i, stats[stats[:, 7] >= floor] if len(stats) else stats)
+    return tracker.finish(min_frames=min_frames), b, int(min_area_px), body
 
 
 def texture_scale(image: np.ndarray, *, lo: int = 3, hi: int = 15) -> int:
@@ -726,7 +741,7 @@ class _Detector:
         tiles[:, :, bx + bw :] = 0
         mv = _mosaic(moving[:, ys, xs], pad, dtype=np.uint8)
         out = _components(m, self.min_area, mv, self.bin, period=period, offset=pad, n=n,
-                          origin=(xs.start, ys.start))
+                          origin=(xs.start, ys.start), level=mosaic)
         self._finish_block(f)
         return out
 
@@ -1190,8 +1205,9 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     return cv2.bitwise_and(keep, coarse)  # 0 or 1: coarse is
 
 
-#: columns of a component table: area [px], x0, x1, y0, y1 [px, inclusive], cx, cy [px]
-_NO_COMPONENTS = np.zeros((0, 7))
+#: columns of a component table: area [px], x0, x1, y0, y1 [px, inclusive], cx, cy [px],
+#: peak (the detection map's largest value on the footprint) [noise thresholds]
+_NO_COMPONENTS = np.zeros((0, 8))
 
 
 def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -1265,8 +1281,8 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
-                period: int, offset: int, n: int, origin: tuple[int, int] = (0, 0)
-                ) -> list[np.ndarray]:
+                period: int, offset: int, n: int, origin: tuple[int, int] = (0, 0),
+                level: np.ndarray | None = None) -> list[np.ndarray]:
     """Footprints of a block mosaic `mask` (frame k in rows ``k period + offset ..``).
 
     Per frame, a (k, 7) table in input pixels (binning factor `b`) of the 8-connected
@@ -1279,6 +1295,7 @@ def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
     frame: list[int] = []
     corner: list[tuple[int, int, int]] = []  # x, y [frame px], area of each footprint
     proj: list[np.ndarray] = []              # its column sums, then its row sums
+    peak: list[float] = []                   # the map's largest value on it
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
         if w * h < min_area:
@@ -1293,6 +1310,8 @@ def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
         frame.append(k)
         corner.append((x + origin[0], y0 + origin[1] - offset, m00))
         proj += [cols, sub.sum(axis=1, dtype=np.int64)]
+        peak.append(cv2.minMaxLoc(level[y : y + h, x : x + w], sub)[1] if level is not None
+                    else math.inf)
     out = [_NO_COMPONENTS] * n
     if not frame:
         return out
@@ -1302,12 +1321,12 @@ def _components(mask: np.ndarray, min_area: int, moving: np.ndarray, b: int, *,
     moment = np.array([float(q @ np.arange(len(q))) for q in proj]) / np.repeat(m00, 2)
     a = np.column_stack([m00, x_f + e_lo[0::2] + 0.5, x_f + e_hi[0::2] - 0.5,
                          y0 + e_lo[1::2] + 0.5, y0 + e_hi[1::2] - 0.5,
-                         x_f + moment[0::2], y0 + moment[1::2]])
+                         x_f + moment[0::2], y0 + moment[1::2], peak])
     # binned pixel i covers input pixels b i .. b i + b - 1 (centre b i + (b - 1) / 2)
     a[:, 0] *= b * b
-    a[:, 1:] *= b
+    a[:, 1:7] *= b
     a[:, [2, 4]] += b - 1
-    a[:, 5:] += (b - 1) / 2
+    a[:, 5:7] += (b - 1) / 2
     frame_a = np.asarray(frame)
     order = np.argsort(frame_a, kind="stable")
     ks, starts = np.unique(frame_a[order], return_index=True)
@@ -1395,7 +1414,7 @@ def _aggregate(rows: np.ndarray) -> np.ndarray:
     a = rows[:, 0]
     return np.array([a.sum(), rows[:, 1].min(), rows[:, 2].max(), rows[:, 3].min(),
                      rows[:, 4].max(), np.average(rows[:, 5], weights=a),
-                     np.average(rows[:, 6], weights=a)])
+                     np.average(rows[:, 6], weights=a), rows[:, 7].max()])
 
 
 # ---------------------------------------------------------------------------- output
@@ -1448,7 +1467,7 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
     y = np.asarray(frames["y"].values, dtype=float)
     ny, nx = shape  # the analysed part of the frame (cropped to whole bins)
     n_a, n_t = len(tracks), len(t)
-    table = np.full((n_a, n_t, 7), np.nan)
+    table = np.full((n_a, n_t, 8), np.nan)
     for a, tr in enumerate(tracks):
         idx = np.fromiter(tr.rows, dtype=int)
         table[a, idx] = np.stack([tr.rows[i] for i in idx])

@@ -316,28 +316,32 @@ def test_analyze_steadies_a_shaken_camera(kind):
 
 
 # ------------------------------------------------------------- H.264 (MP4) footage
-_H264 = (
-    "lateral: H.264 (libx264, crf 23) leaves static regions exactly unchanged most frames "
-    "(the maps' MAD is 0, so the threshold is its 0.5-count floor) and refines their "
-    "blocks now and then by 1-5 counts, on both sides of a frame: 123 small stationary "
-    "'avalanches' (up to 811 px, in the first GOP and behind the avalanche) beside the real "
-    "one, whose area reads +25 % (seed SEED, 2026-12-14; u_f and u_p are right). The moving "
-    "texture's map is 40-50 counts: a floor relative to the texture's contrast separates "
-    "them here but would cut the slow bead bodies of the presets (8-16 counts)"
+# H.264 (libx264) leaves static pixels exactly unchanged in most frames, so the maps' MAD
+# is 0 and the threshold sits at its floor, and it refines blocks now and then by a few
+# counts: before 2026-12-22 the lateral stage found 124 (sand) and 140 (beads) stationary
+# "avalanches" beside the real one at crf 23, and two in a clip with no avalanche at crf
+# 18 and 28, to which the space-time stage gave velocities. The blocks peak at 0.03-0.5 of
+# the video's body level and last a few frames (lateral._PEAK_MIN, min_frames).
+_H264_AREA = (
+    "lateral: behind the avalanche the codec re-converges the deposit over many frames by "
+    "a few counts; that halo is joined to the body and above the threshold's floor (the "
+    "maps' MAD is 0): area +24.5 % (sand) / +19.2 % (beads), length +18 / +25 %, width "
+    "+10 / +11 % (crf 23, seed SEED, 2026-12-22); needs a noise model for codec footage"
 )
 
 
-def _h264(kind: str, tmp_path) -> tuple:
+def _h264(kind: str, tmp_path, *, crf: int = 23, avalanche: bool = True,
+          n_frames: int = N_FRAMES) -> tuple:
     """The speckle look (seed SEED) written as H.264 MP4 by PyAV, read back by open_frames."""
     import av
 
-    raw, cal, truth = _render("speckle", kind)
+    raw, cal, truth = _render("speckle", kind, avalanche=avalanche, n_frames=n_frames)
     a = np.asarray(raw.values)
-    path = tmp_path / f"{kind}.mp4"
+    path = tmp_path / f"{kind}-{crf}.mp4"
     with av.open(str(path), "w") as c:
         s = c.add_stream("libx264", rate=1000)
         s.width, s.height, s.pix_fmt = a.shape[2], a.shape[1], "yuv420p"
-        s.options = {"crf": "23", "threads": "1"}   # one thread: the same bits everywhere
+        s.options = {"crf": str(crf), "threads": "1"}   # one thread: the same bits everywhere
         for f in a:
             rgb = np.repeat(f[..., None], 3, axis=-1).astype(np.uint8)
             for p in s.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
@@ -347,22 +351,36 @@ def _h264(kind: str, tmp_path) -> tuple:
     return granimg.open_frames(path, fps=1000.0), cal, truth
 
 
-@pytest.mark.xfail(strict=True, reason=_H264)
-def test_h264_footage_has_one_avalanche(tmp_path):
-    frames, cal, truth = _h264("sand", tmp_path)
+@pytest.mark.parametrize("kind", KINDS)
+def test_h264_footage_has_one_avalanche(kind, tmp_path):
+    frames, cal, _ = _h264(kind, tmp_path)
     tracks = lateral.measure(cal.apply(frames))
     assert tracks.sizes["avalanche"] == 1
-    assert _rel(float(tracks["area_max"].isel(avalanche=0)), truth["area_max"]) < TOL_SIZE
+
+
+@pytest.mark.xfail(strict=True, reason=_H264_AREA)
+def test_h264_footage_area(tmp_path):
+    frames, cal, truth = _h264("sand", tmp_path)
+    tracks = lateral.measure(cal.apply(frames))
+    assert _rel(float(tracks["area_max"].max()), truth["area_max"]) < TOL_SIZE
+
+
+@pytest.mark.parametrize("crf", [18, 28])
+def test_h264_footage_without_avalanche_finds_nothing(crf, tmp_path):
+    # the clips where the old code found two stationary blocks and gave them velocities
+    frames, cal, _ = _h264("sand", tmp_path, crf=crf, avalanche=False, n_frames=120)
+    calibrated = cal.apply(frames)
+    tracks = lateral.measure(calibrated)
+    assert tracks.sizes["avalanche"] == 0
+    assert spacetime.measure(calibrated, tracks=tracks).attrs.get("status") == "no avalanche"
 
 
 def test_h264_footage_speeds(tmp_path):
-    # the speeds hold on the real avalanche's track (the largest): the space-time stage
-    # reads the band's motion, which the blocks' refinement barely touches
+    # the space-time stage reads the band's motion, which the blocks' refinement barely
+    # touches
     frames, cal, truth = _h264("sand", tmp_path)
     calibrated = cal.apply(frames)
-    tracks = lateral.measure(calibrated)
-    big = int(np.argmax(tracks["area_max"].values))
-    speeds = spacetime.measure(calibrated, tracks=tracks.isel(avalanche=[big]))
+    speeds = spacetime.measure(calibrated, tracks=lateral.measure(calibrated))
     assert speeds.sizes["avalanche"] == 1
     assert _rel(float(speeds["u_f"].isel(avalanche=0)), truth["u_f"]) < TOL_UF
     assert _rel(float(speeds["u_p"].isel(avalanche=0)), truth["u_p"]) < TOL_UP

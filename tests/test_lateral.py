@@ -242,6 +242,28 @@ def test_a_given_scale_is_kept():
     assert lateral.measure(da, smooth_px=3).attrs["smooth_px"] == 3
 
 
+def test_faint_and_brief_blocks_are_not_avalanches(monkeypatch):
+    # a compressed video's artefacts on footage with no sensor noise (the maps' MAD is 0):
+    # one 32 px block refined by up to 5 counts frame after frame for 40 frames, one
+    # changed by 5 counts for 4 frames, both away from the avalanche. The blocks peak far
+    # under the avalanche's body (lateral._PEAK_MIN) and the brief one lasts less than
+    # the maxima's window (min_frames): one avalanche, its area as without the blocks
+    # (the same 1 % tolerance as the clean single-avalanche tests)
+    da, masks = _frames([(30, 15, 48, 1.0, 40, 0)], ny=96, nx=300, nt=100, noise=0.0)
+    a = da.values.astype(int)
+    rng = np.random.default_rng(1)
+    a[20:60, 56:88, 240:272] += rng.integers(-5, 6, size=40)[:, None, None]
+    a[70:74, 8:40, 190:222] += 5
+    da = da.copy(data=np.clip(a, 0, 255).astype(np.uint8))
+    res = lateral.measure(da)
+    assert res.sizes["avalanche"] == 1
+    true_area = masks[0].sum(axis=(1, 2)).max() * MPP**2
+    assert float(res["area_max"][0]) == pytest.approx(true_area, rel=0.01)
+    # the premise: without the two rules both blocks are found
+    monkeypatch.setattr(lateral, "_PEAK_MIN", 0.0)
+    assert lateral.measure(da, min_frames=1).sizes["avalanche"] == 3
+
+
 def test_maxima_are_not_set_by_one_end_frame():
     # known answer: a plateau of 100 with one frame of 150 at either end. The 9-frame
     # running median is 100 everywhere, so its maximum is 100; repeating the end frame
