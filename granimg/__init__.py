@@ -31,6 +31,7 @@ _LAZY = {
     "CalibrationError": "granimg.errors",
     "ExperimentError": "granimg.errors",
     "MeasurementError": "granimg.errors",
+    "FootageWarning": "granimg.errors",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

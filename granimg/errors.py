@@ -15,6 +15,7 @@ __all__ = [
     "MeasurementError",
     "NoLaserLineError",
     "SolverError",
+    "FootageWarning",
 ]
 
 
@@ -48,3 +49,8 @@ class NoLaserLineError(MeasurementError):
 
 class SolverError(GranimgError, ValueError):
     """Bad solver parameters, or a run that left the domain of validity."""
+
+
+class FootageWarning(UserWarning):
+    """Footage that can be measured, but less well than it should (the message says why
+    and by how much)."""

@@ -46,6 +46,7 @@ import math
 import os
 import queue
 import threading
+import warnings
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -60,7 +61,7 @@ import xarray as xr
 from scipy import ndimage
 
 from granimg._robust import MAD_TO_SIGMA
-from granimg.errors import MeasurementError
+from granimg.errors import FootageWarning, MeasurementError
 
 __all__ = ["measure", "robust_threshold", "texture_scale"]
 
@@ -158,13 +159,23 @@ def measure(
         maxima are those of a 9-frame running median of the series (one frame's noise
         cannot set them), over the frames where the footprint is in view when it is for
         at least 9 frames (a footprint cut by the frame's edge is a cut shape). ``attrs``
-        hold the options used, and ``body_level``: the median detection-map level over
-        the footprints' cores, in noise thresholds (inf with no footprint).
+        hold the options used, ``body_level``: the median detection-map level over the
+        footprints' cores, in noise thresholds (inf with no footprint), and
+        ``noise_floor``: the fraction of frames whose maps show no noise (MAD 0), so that
+        the threshold is its floor of half a count.
 
     Raises
     ------
     MeasurementError
         Frames that are not calibrated (dims, coords or spacing), or bad options.
+
+    Warns
+    -----
+    FootageWarning
+        Footage from a lossy inter-frame codec (H.264, ...) whose maps show no noise in
+        most frames: the codec removed it, and its block refinements around the avalanche
+        count as motion (measured: sizes +15 to +25 % at H.264 crf 23-28; velocities
+        unaffected).
 
     Notes
     -----
@@ -216,7 +227,7 @@ def measure(
         # the texture's scale first; a larger one while the avalanches' bodies stand
         # too little above the noise threshold (see _BODY_MIN): the video is measured
         # again, whole, at the larger scale, so that every frame has the same one
-        tracks, b, used, body = _pass(frames, smooth_px, bin_px, min_area_px, **opts)
+        tracks, b, used, body, floor = _pass(frames, smooth_px, bin_px, min_area_px, **opts)
         larger = _next_scale(smooth_px, bin_px, ny=frames.sizes["y"], nx=frames.sizes["x"])
         if not (auto and body < _BODY_MIN and larger is not None and attempt < _MORE_SCALES):
             break
@@ -225,8 +236,30 @@ def measure(
     shape = ((ny // b) * b, (nx // b) * b)
     meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
             "min_area_px": int(used), "lag": int(lag), "n_integrate": int(n_integrate),
-            "body_level": float(body)}
+            "body_level": float(body), "noise_floor": float(floor)}
+    if floor > 0.5 and _interframe_lossy(frames.attrs.get("codec")):
+        warnings.warn(
+            f"{frames.attrs.get('source', 'footage')}: the {frames.attrs['codec']} codec removed "
+            f"the sensor noise in {floor:.0%} of the frames, so the lateral threshold sits at "
+            "its floor and the codec's block refinements around the avalanche count as "
+            "motion: sizes may read 15-25 % large (velocities are unaffected); record with "
+            "less compression (e.g. H.264 crf <= 17 with tune=grain) or an intra-only codec",
+            FootageWarning, stacklevel=2)
     return _to_dataset(tracks, frames, mpp, h_s=h_s, shape=shape, meta=meta)
+
+
+def _interframe_lossy(codec: str | None) -> bool:
+    """Whether `codec` (an FFmpeg decoder name, as ``open_frames`` records it) is lossy
+    and codes frames from other frames (H.264, HEVC, MPEG-4, VP9...)."""
+    if not codec:
+        return False
+    try:
+        import av
+
+        c = av.codec.Codec(codec, "r")
+    except Exception:  # noqa: BLE001 -- an unknown name: not a codec we can judge
+        return False
+    return bool(c.lossy and not c.intra_only)
 
 
 #: the avalanches' bodies must stand at least this many noise thresholds above the static
@@ -280,9 +313,10 @@ def _next_scale(smooth_px: int, bin_px: int | None, *, ny: int, nx: int,
 def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px: int | None,
           *, cue: str, k_sigma: float, lag: int, n_integrate: int, min_frames: int,
           max_gap: int, block: int, n_background: int
-          ) -> tuple[list[_Track], int, int, float]:
+          ) -> tuple[list[_Track], int, int, float, float]:
     """One streaming pass of :func:`measure` at one scale: the tracks, the binning factor,
-    the smallest footprint [px] and the bodies' level (:meth:`_Detector.body_level`)."""
+    the smallest footprint [px], the bodies' level (:meth:`_Detector.body_level`) and the
+    fraction of frames whose threshold is its floor."""
     n_t = frames.sizes["t"]
     ny, nx = frames.sizes["y"], frames.sizes["x"]
     b, s_b = _binning(smooth_px, bin_px, ny, nx)
@@ -306,7 +340,8 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
     tracker = _Tracker(max_gap=max_gap)
     for i, stats in enumerate(tables):  # the tracker takes the frames in order
         tracker.update(i, stats[stats[:, 7] >= floor] if len(stats) else stats)
-    return tracker.finish(min_frames=min_frames), b, int(min_area_px), body
+    floor_frac = det.floor_frames() / n_t if n_t else 0.0
+    return tracker.finish(min_frames=min_frames), b, int(min_area_px), body, floor_frac
 
 
 def texture_scale(image: np.ndarray, *, lo: int = 3, hi: int = 15) -> int:
@@ -602,7 +637,7 @@ class _Maps:
     div: np.ndarray      # (n,) float64
     st: int              # sampling step of the noise statistics
     k_sigma: float
-    _noise: tuple[np.ndarray, np.ndarray] | None = field(default=None, init=False)
+    _noise: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, init=False)
 
     @classmethod
     def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float) -> _Maps:
@@ -619,11 +654,16 @@ class _Maps:
         """(n,) float64: threshold - level [map units]."""
         return self._levels()[1]
 
-    def _levels(self) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def at_floor(self) -> np.ndarray:
+        """(n,) bool: the threshold is its floor (the map shows no noise: MAD 0)."""
+        return self._levels()[2]
+
+    def _levels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._noise is None:
             med, mad = _median_mad_rows(_sample(self.c, self.st))
-            gap = np.maximum(self.k_sigma * MAD_TO_SIGMA * mad / self.div, 0.5)
-            self._noise = (med / self.div, gap)
+            gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
+            self._noise = (med / self.div, np.maximum(gap, 0.5), gap < 0.5)
         return self._noise
 
     def above(self) -> np.ndarray:
@@ -671,6 +711,7 @@ class _Detector:
     _k_local: np.ndarray = field(init=False)
     _local: threading.local = field(init=False, default_factory=threading.local)
     _body: list[tuple[float, int]] = field(init=False, default_factory=list)
+    _floor: list[int] = field(init=False, default_factory=list)  # frames at the floor
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -706,6 +747,7 @@ class _Detector:
         st = _noise_step((n_y, n_x))
         one, mean = self._motion_maps(seq, samp, p0, n, st)
         moving = mean.above()
+        self._floor.append(int(np.count_nonzero(mean.at_floor)))
         proj = np.logical_or.reduce(moving, axis=0)  # above threshold in some frame
         if not proj.any():  # nothing moves: nothing flows (changed texture is a ghost)
             self._finish_block(f)
@@ -841,6 +883,11 @@ class _Detector:
         h_c = min(y + h + r, n_y) - y0
         h_c = min(h_c + (n_y - h_c) % 4, n_y - y0)  # period = the whole frame's, mod 4
         return slice(y0, y0 + h_c), slice(x0, min(x + w + r, n_x)), (x - x0, y - y0, w, h)
+
+    def floor_frames(self) -> int:
+        """The number of frames so far whose threshold is its floor (maps with no noise:
+        noise-free or denoised footage)."""
+        return sum(self._floor)
 
     def body_level(self) -> float:
         """The level of the footprints' bodies [noise thresholds], over the blocks so far:

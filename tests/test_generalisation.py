@@ -42,6 +42,7 @@ from __future__ import annotations
 import functools
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -354,14 +355,30 @@ def _h264(kind: str, tmp_path, *, crf: int = 23, avalanche: bool = True,
 @pytest.mark.parametrize("kind", KINDS)
 def test_h264_footage_has_one_avalanche(kind, tmp_path):
     frames, cal, _ = _h264(kind, tmp_path)
-    tracks = lateral.measure(cal.apply(frames))
+    # the codec removed the sensor noise (see _H264_AREA): the user is told
+    with pytest.warns(granimg.FootageWarning, match="h264 codec removed the sensor noise"):
+        tracks = lateral.measure(cal.apply(frames))
     assert tracks.sizes["avalanche"] == 1
+    assert tracks.attrs["noise_floor"] > 0.5
+
+
+def test_no_codec_warning_on_uncompressed_footage():
+    # the same look, uncompressed: its noise is measured (no floor), and noise-free
+    # footage that no codec touched is not warned about either
+    raw, cal, _ = _render("speckle", "sand", n_frames=60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", granimg.FootageWarning)
+        tracks = lateral.measure(cal.apply(raw))
+        assert tracks.attrs["noise_floor"] < 0.5
+        clean = cal.apply(raw).copy(data=np.full(raw.shape, 100, np.uint8))
+        assert lateral.measure(clean).attrs["noise_floor"] == 1.0
 
 
 @pytest.mark.xfail(strict=True, reason=_H264_AREA)
 def test_h264_footage_area(tmp_path):
     frames, cal, truth = _h264("sand", tmp_path)
-    tracks = lateral.measure(cal.apply(frames))
+    with pytest.warns(granimg.FootageWarning):
+        tracks = lateral.measure(cal.apply(frames))
     assert _rel(float(tracks["area_max"].max()), truth["area_max"]) < TOL_SIZE
 
 
@@ -370,7 +387,9 @@ def test_h264_footage_without_avalanche_finds_nothing(crf, tmp_path):
     # the clips where the old code found two stationary blocks and gave them velocities
     frames, cal, _ = _h264("sand", tmp_path, crf=crf, avalanche=False, n_frames=120)
     calibrated = cal.apply(frames)
-    tracks = lateral.measure(calibrated)
+    with warnings.catch_warnings():  # crf 28 removes the noise (see the next test)
+        warnings.simplefilter("ignore", granimg.FootageWarning)
+        tracks = lateral.measure(calibrated)
     assert tracks.sizes["avalanche"] == 0
     assert spacetime.measure(calibrated, tracks=tracks).attrs.get("status") == "no avalanche"
 
@@ -380,7 +399,9 @@ def test_h264_footage_speeds(tmp_path):
     # touches
     frames, cal, truth = _h264("sand", tmp_path)
     calibrated = cal.apply(frames)
-    speeds = spacetime.measure(calibrated, tracks=lateral.measure(calibrated))
+    with pytest.warns(granimg.FootageWarning):
+        tracks = lateral.measure(calibrated)
+    speeds = spacetime.measure(calibrated, tracks=tracks)
     assert speeds.sizes["avalanche"] == 1
     assert _rel(float(speeds["u_f"].isel(avalanche=0)), truth["u_f"]) < TOL_UF
     assert _rel(float(speeds["u_p"].isel(avalanche=0)), truth["u_p"]) < TOL_UP
