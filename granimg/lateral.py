@@ -137,7 +137,8 @@ def measure(
     min_frames : int, default: 9
         Shortest track kept [frames]: the maxima's running-median window, over which an
         avalanche is measured. What is seen for fewer frames is a transient (a compressed
-        video's block refinements last a few frames), not a flow.
+        video's block refinements last a few frames), not a flow. A video shorter than
+        this keeps what is seen in all its frames.
     max_gap : int, default: 5
         Frames a track may go undetected before it is closed.
     block : int, default: 32
@@ -341,7 +342,9 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
     for i, stats in enumerate(tables):  # the tracker takes the frames in order
         tracker.update(i, stats[stats[:, 7] >= floor] if len(stats) else stats)
     floor_frac = det.floor_frames() / n_t if n_t else 0.0
-    return tracker.finish(min_frames=min_frames), b, int(min_area_px), body, floor_frac
+    # a video shorter than min_frames keeps what is seen in every frame
+    kept = tracker.finish(min_frames=min(min_frames, n_t))
+    return kept, b, int(min_area_px), body, floor_frac
 
 
 def texture_scale(image: np.ndarray, *, lo: int = 3, hi: int = 15) -> int:

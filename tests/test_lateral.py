@@ -264,6 +264,14 @@ def test_faint_and_brief_blocks_are_not_avalanches(monkeypatch):
     assert lateral.measure(da, min_frames=1).sizes["avalanche"] == 3
 
 
+def test_a_video_shorter_than_min_frames_keeps_its_avalanche():
+    # 6 frames < min_frames (9): an avalanche seen in all of them is kept
+    da, _ = _frames([(20, 10, 48, 1.0, 60, 0)], ny=96, nx=200, nt=6)
+    res = lateral.measure(da)
+    assert res.sizes["avalanche"] == 1
+    assert lateral.measure(da, min_frames=9).sizes["avalanche"] == 1
+
+
 def test_maxima_are_not_set_by_one_end_frame():
     # known answer: a plateau of 100 with one frame of 150 at either end. The 9-frame
     # running median is 100 everywhere, so its maximum is 100; repeating the end frame
