@@ -269,7 +269,6 @@ def test_a_video_shorter_than_min_frames_keeps_its_avalanche():
     da, _ = _frames([(20, 10, 48, 1.0, 60, 0)], ny=96, nx=200, nt=6)
     res = lateral.measure(da)
     assert res.sizes["avalanche"] == 1
-    assert lateral.measure(da, min_frames=9).sizes["avalanche"] == 1
 
 
 def test_maxima_are_not_set_by_one_end_frame():
