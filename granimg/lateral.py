@@ -51,7 +51,7 @@ from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import cv2
 import dask
@@ -163,7 +163,11 @@ def measure(
         hold the options used, ``body_level``: the median detection-map level over the
         footprints' cores, in noise thresholds (inf with no footprint), and
         ``noise_floor``: the fraction of frames whose maps show no noise (MAD 0), so that
-        the threshold is its floor of half a count.
+        the threshold is its floor, and ``codec_floor``: that floor [counts above the
+        static level], half a count, or, for a lossy inter-frame codec (H.264, HEVC,
+        MPEG-4, VP9: ``frames.attrs["codec"]``), ``_PEAK_MIN`` (0.3) of the bodies' level:
+        the video is then measured a second time with it, since the codec's residual
+        changes around the avalanche are not noise that the MAD sees.
 
     Raises
     ------
@@ -174,8 +178,8 @@ def measure(
     -----
     FootageWarning
         Footage from a lossy inter-frame codec (H.264, ...) whose maps show no noise in
-        most frames: the codec removed it, and its block refinements around the avalanche
-        count as motion (measured: sizes +15 to +25 % at H.264 crf 23-28; velocities
+        most frames: the codec removed it, and the threshold comes from the avalanches'
+        own level (measured: sizes -0.4 to +8 % at H.264 crf 20-28; velocities
         unaffected).
 
     Notes
@@ -228,23 +232,33 @@ def measure(
         # the texture's scale first; a larger one while the avalanches' bodies stand
         # too little above the noise threshold (see _BODY_MIN): the video is measured
         # again, whole, at the larger scale, so that every frame has the same one
-        tracks, b, used, body, floor = _pass(frames, smooth_px, bin_px, min_area_px, **opts)
+        found = _pass(frames, smooth_px, bin_px, min_area_px, **opts)
         larger = _next_scale(smooth_px, bin_px, ny=frames.sizes["y"], nx=frames.sizes["x"])
-        if not (auto and body < _BODY_MIN and larger is not None and attempt < _MORE_SCALES):
+        if not (auto and found.body < _BODY_MIN and larger is not None
+                and attempt < _MORE_SCALES):
             break
         smooth_px = larger
+    noise_free = found.noise_free
+    codec_floor = 0.5
+    if _interframe_lossy(frames.attrs.get("codec")) and math.isfinite(found.body_counts):
+        # the codec's residual changes are not noise the MAD can see (see _PEAK_MIN): the
+        # video is measured again with nothing fainter than the fraction of the bodies
+        codec_floor = max(0.5, _PEAK_MIN * found.body_counts)
+        found = _pass(frames, smooth_px, bin_px, min_area_px, min_gap=codec_floor, **opts)
+    tracks, b, used, body = found.tracks, found.bin, found.min_area, found.body
     ny, nx = frames.sizes["y"], frames.sizes["x"]
     shape = ((ny // b) * b, (nx // b) * b)
     meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
             "min_area_px": int(used), "lag": int(lag), "n_integrate": int(n_integrate),
-            "body_level": float(body), "noise_floor": float(floor)}
-    if floor > 0.5 and _interframe_lossy(frames.attrs.get("codec")):
+            "body_level": float(body), "noise_floor": float(noise_free),
+            "codec_floor": float(codec_floor)}
+    if noise_free > 0.5 and codec_floor > 0.5:
         warnings.warn(
             f"{frames.attrs.get('source', 'footage')}: the {frames.attrs['codec']} codec removed "
-            f"the sensor noise in {floor:.0%} of the frames, so the lateral threshold sits at "
-            "its floor and the codec's block refinements around the avalanche count as "
-            "motion: sizes may read 15-25 % large (velocities are unaffected); record with "
-            "less compression (e.g. H.264 crf <= 17 with tune=grain) or an intra-only codec",
+            f"the sensor noise in {noise_free:.0%} of the frames, so the lateral threshold was "
+            f"set from the avalanches' own level ({codec_floor:.3g} counts) instead: sizes may "
+            "read up to ~8 % large (velocities are unaffected); record with less compression "
+            "(e.g. H.264 crf <= 17 with tune=grain) or an intra-only codec",
             FootageWarning, stacklevel=2)
     return _to_dataset(tracks, frames, mpp, h_s=h_s, shape=shape, meta=meta)
 
@@ -282,13 +296,17 @@ _MORE_SCALES = 1
 
 #: a footprint is kept only if its peak (the largest value of its detection map) reaches
 #: this fraction of the video's body level (:meth:`_Detector.body_level`, the median over
-#: the footprints' cores). Compressed footage breaks the noise model: H.264 leaves static
-#: pixels exactly unchanged in most frames (the maps' MAD is 0, the threshold falls to its
-#: floor) and refines blocks now and then by a few counts. Measured (2026-12-22, the
-#: independent renderer's speckle look through libx264 at crf 23 and 28): those blocks
-#: peak at 0.03-0.5 of the body level (median 0.1), 120-140 of them at crf 23, against
-#: the avalanche's >= 1. A real avalanche's peak is above its own body's median; one whose
-#: peak is under 0.3 of the others' typical core level is lost with them.
+#: the footprints' cores); in footage from a lossy inter-frame codec the maps' threshold
+#: is also at least this fraction of the body level in counts (a second pass). Compressed
+#: footage breaks the noise model: H.264 leaves static pixels exactly unchanged in most
+#: frames (the maps' MAD is 0, the threshold falls to its floor) and refines blocks now and
+#: then by a few counts, also in a halo around and behind the avalanche. Measured
+#: (2026-12-22, the independent renderer's speckle look through libx264 at crf 23 and 28):
+#: those blocks peak at 0.03-0.5 of the body level (median 0.1), 120-140 of them at crf
+#: 23, against the avalanche's >= 1; with the threshold at 0.3 of the body the halo goes
+#: too (areas +14 to +25 % -> -0.4 to +8 %, see docs/methods.md). The edge is put at half
+#: the local core level, above 0.3. A real avalanche's peak is above its own body's
+#: median; one whose peak is under 0.3 of the others' typical core level is lost with them.
 _PEAK_MIN = 0.3
 
 
@@ -311,13 +329,22 @@ def _next_scale(smooth_px: int, bin_px: int | None, *, ny: int, nx: int,
     return None
 
 
+class _Pass(NamedTuple):
+    """What one streaming pass of :func:`measure` found."""
+
+    tracks: list[_Track]
+    bin: int            # binning factor
+    min_area: int       # smallest footprint [px]
+    body: float         # the bodies' level [thresholds] (_Detector.body_level)
+    body_counts: float  # the same [counts above the static level]
+    noise_free: float   # fraction of frames whose maps show no noise (_Maps.at_floor)
+
+
 def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px: int | None,
           *, cue: str, k_sigma: float, lag: int, n_integrate: int, min_frames: int,
-          max_gap: int, block: int, n_background: int
-          ) -> tuple[list[_Track], int, int, float, float]:
-    """One streaming pass of :func:`measure` at one scale: the tracks, the binning factor,
-    the smallest footprint [px], the bodies' level (:meth:`_Detector.body_level`) and the
-    fraction of frames whose threshold is its floor."""
+          max_gap: int, block: int, n_background: int, min_gap: float = 0.5) -> _Pass:
+    """One streaming pass of :func:`measure` at one scale, the maps' threshold at least
+    `min_gap` [counts] above their static level."""
     n_t = frames.sizes["t"]
     ny, nx = frames.sizes["y"], frames.sizes["x"]
     b, s_b = _binning(smooth_px, bin_px, ny, nx)
@@ -328,7 +355,8 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
         background = _bin(_initial_background(frames, n_background, span=block,
                                               smooth=smooth_px, k_sigma=k_sigma), b)
     det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate,
-                    min_area=max(1, round(min_area_px / b**2)), background=background)
+                    min_area=max(1, round(min_area_px / b**2)), background=background,
+                    min_gap=min_gap)
     ctx = lag + n_integrate  # frames each block's maps need on either side
     windows = _windows(_binned_pieces(frames, b), n_t, block, ctx, ctx)
     # the blocks are independent but for the rolling background: two at a time without it
@@ -341,10 +369,10 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
     tracker = _Tracker(max_gap=max_gap)
     for i, stats in enumerate(tables):  # the tracker takes the frames in order
         tracker.update(i, stats[stats[:, 7] >= floor] if len(stats) else stats)
-    floor_frac = det.floor_frames() / n_t if n_t else 0.0
     # a video shorter than min_frames keeps what is seen in every frame
     kept = tracker.finish(min_frames=min(min_frames, n_t))
-    return kept, b, int(min_area_px), body, floor_frac
+    return _Pass(kept, b, int(min_area_px), body, det.body_level(counts=True),
+                 det.floor_frames() / n_t if n_t else 0.0)
 
 
 def texture_scale(image: np.ndarray, *, lo: int = 3, hi: int = 15) -> int:
@@ -640,12 +668,15 @@ class _Maps:
     div: np.ndarray      # (n,) float64
     st: int              # sampling step of the noise statistics
     k_sigma: float
+    min_gap: float = 0.5  # smallest threshold - level [map units: counts]
     _noise: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, init=False)
 
     @classmethod
-    def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float) -> _Maps:
-        """The maps `c`, their levels and thresholds from every `st`-th pixel."""
-        return cls(c, div, st, k_sigma)
+    def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float,
+           min_gap: float = 0.5) -> _Maps:
+        """The maps `c`, their levels and thresholds from every `st`-th pixel; the
+        threshold stands at least `min_gap` [counts] above the level."""
+        return cls(c, div, st, k_sigma, min_gap)
 
     @property
     def lev(self) -> np.ndarray:
@@ -659,14 +690,14 @@ class _Maps:
 
     @property
     def at_floor(self) -> np.ndarray:
-        """(n,) bool: the threshold is its floor (the map shows no noise: MAD 0)."""
+        """(n,) bool: the map shows no noise (its noise-set gap is under half a count)."""
         return self._levels()[2]
 
     def _levels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._noise is None:
             med, mad = _median_mad_rows(_sample(self.c, self.st))
             gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
-            self._noise = (med / self.div, np.maximum(gap, 0.5), gap < 0.5)
+            self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5)
         return self._noise
 
     def above(self) -> np.ndarray:
@@ -708,12 +739,13 @@ class _Detector:
     n_int: int
     min_area: int
     background: np.ndarray | None = None     # binned rolling background (cue "both")
+    min_gap: float = 0.5                     # the maps' threshold floor [counts] (_Maps)
     prev_last: np.ndarray | None = None      # last binned frame of the previous block
     _k_close: np.ndarray = field(init=False)
     _k_open: np.ndarray = field(init=False)
     _k_local: np.ndarray = field(init=False)
     _local: threading.local = field(init=False, default_factory=threading.local)
-    _body: list[tuple[float, int]] = field(init=False, default_factory=list)
+    _body: list[tuple[float, int, float]] = field(init=False, default_factory=list)
     _floor: list[int] = field(init=False, default_factory=list)  # frames at the floor
 
     def __post_init__(self) -> None:
@@ -772,8 +804,10 @@ class _Detector:
             np.maximum(mosaic, bg, out=mosaic)
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
-        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work,
-                       body=self._body)
+        body: list[tuple[float, int]] = []
+        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work, body=body)
+        gap = float(np.median(mean.gap))  # counts per threshold, typically, in this block
+        self._body.extend((lv, k, gap) for lv, k in body)  # atomic: blocks share it
         # texture patches that happen to match leave dents and holes (closing); grains
         # thrown ahead of a front or rolling beside it are not the avalanche (opening over
         # two windows: removes what is narrower, keeps convex edges in place)
@@ -813,7 +847,8 @@ class _Detector:
         tall, unit = _box_mosaic(d, sep, s, pad, 2 * self.n_int + 1, work)
         i0 = p0 - lo
         area = unit * s * s                        # a box sum per unit of the mean map
-        one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma)
+        one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
+                       self.min_gap)
         if self.n_int == 0:
             return one, one
         period, n_x = tall.shape[1:]
@@ -846,7 +881,7 @@ class _Detector:
             np.copyto(total, tall[i0 : i0 + n])
         level = _median_rows(samp)               # the summed maps' medians
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
-        return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma)
+        return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap)
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -857,7 +892,8 @@ class _Detector:
         pad = self.smooth + 1
         tall, unit = _box_mosaic(d, _median_rows(_sample(d, st)), self.smooth, pad, 1,
                                  self._work, name="bg")
-        return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st, self.k_sigma)
+        return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st,
+                        self.k_sigma, self.min_gap)
 
     def _window(self, proj: np.ndarray
                 ) -> tuple[slice, slice, tuple[int, int, int, int]] | None:
@@ -892,14 +928,17 @@ class _Detector:
         noise-free or denoised footage)."""
         return sum(self._floor)
 
-    def body_level(self) -> float:
+    def body_level(self, *, counts: bool = False) -> float:
         """The level of the footprints' bodies [noise thresholds], over the blocks so far:
         the median, over all their core samples, of the blocks' median detection-map
         levels on the cores of their footprints (see :func:`_edge_mask`); inf when no
-        block held a core."""
+        block held a core. With `counts`, in counts above the static level (each block's
+        level times its frames' median threshold gap)."""
         if not self._body:
             return math.inf
-        level, count = np.array(self._body).T
+        level, count, gap = np.array(self._body).T
+        if counts:
+            level = level * gap
         order = np.argsort(level)
         cum = np.cumsum(count[order])
         return float(level[order][np.searchsorted(cum, 0.5 * cum[-1])])

@@ -319,16 +319,11 @@ def test_analyze_steadies_a_shaken_camera(kind):
 # ------------------------------------------------------------- H.264 (MP4) footage
 # H.264 (libx264) leaves static pixels exactly unchanged in most frames, so the maps' MAD
 # is 0 and the threshold sits at its floor, and it refines blocks now and then by a few
-# counts: before 2026-12-22 the lateral stage found 124 (sand) and 140 (beads) stationary
-# "avalanches" beside the real one at crf 23, and two in a clip with no avalanche at crf
-# 18 and 28, to which the space-time stage gave velocities. The blocks peak at 0.03-0.5 of
-# the video's body level and last a few frames (lateral._PEAK_MIN, min_frames).
-_H264_AREA = (
-    "lateral: behind the avalanche the codec re-converges the deposit over many frames by "
-    "a few counts; that halo is joined to the body and above the threshold's floor (the "
-    "maps' MAD is 0): area +24.5 % (sand) / +19.2 % (beads), length +18 / +25 %, width "
-    "+10 / +11 % (crf 23, seed SEED, 2026-12-22); needs a noise model for codec footage"
-)
+# counts, also in a halo around and behind the avalanche. Before 2026-12-22 the lateral
+# stage found 124 (sand) and 140 (beads) stationary "avalanches" beside the real one at crf
+# 23, whose area read +24.5 / +19.2 %, and two in a clip with no avalanche at crf 18 and
+# 28, to which the space-time stage gave velocities. The blocks peak at 0.03-0.5 of the
+# video's body level and last a few frames (lateral._PEAK_MIN, min_frames, codec_floor).
 
 
 def _h264(kind: str, tmp_path, *, crf: int = 23, avalanche: bool = True,
@@ -355,7 +350,7 @@ def _h264(kind: str, tmp_path, *, crf: int = 23, avalanche: bool = True,
 @pytest.mark.parametrize("kind", KINDS)
 def test_h264_footage_has_one_avalanche(kind, tmp_path):
     frames, cal, _ = _h264(kind, tmp_path)
-    # the codec removed the sensor noise (see _H264_AREA): the user is told
+    # the codec removed the sensor noise: the user is told
     with pytest.warns(granimg.FootageWarning, match="h264 codec removed the sensor noise"):
         tracks = lateral.measure(cal.apply(frames))
     assert tracks.sizes["avalanche"] == 1
@@ -369,17 +364,23 @@ def test_no_codec_warning_on_uncompressed_footage():
     with warnings.catch_warnings():
         warnings.simplefilter("error", granimg.FootageWarning)
         tracks = lateral.measure(cal.apply(raw))
-        assert tracks.attrs["noise_floor"] < 0.5
+        assert tracks.attrs["noise_floor"] < 0.5 and tracks.attrs["codec_floor"] == 0.5
         clean = cal.apply(raw).copy(data=np.full(raw.shape, 100, np.uint8))
         assert lateral.measure(clean).attrs["noise_floor"] == 1.0
 
 
-@pytest.mark.xfail(strict=True, reason=_H264_AREA)
-def test_h264_footage_area(tmp_path):
-    frames, cal, truth = _h264("sand", tmp_path)
+@pytest.mark.parametrize("kind", KINDS)
+def test_h264_footage_sizes(kind, tmp_path):
+    # measured with the threshold at 0.3 of the bodies' level (codec_floor): sand +4.8 /
+    # +1.5 / +1.6 %, beads +1.3 / -0.0 / +2.1 % (area, length, width; 2026-12-22); the
+    # tolerance is this file's
+    frames, cal, truth = _h264(kind, tmp_path)
     with pytest.warns(granimg.FootageWarning):
         tracks = lateral.measure(cal.apply(frames))
-    assert _rel(float(tracks["area_max"].max()), truth["area_max"]) < TOL_SIZE
+    assert tracks.attrs["codec_floor"] > 0.5
+    for name in SIZES:
+        got = float(tracks[name].isel(avalanche=0))
+        assert _rel(got, truth[name]) < TOL_SIZE, f"{name} {got:.4g} vs {truth[name]:.4g}"
 
 
 @pytest.mark.parametrize("crf", [18, 28])
