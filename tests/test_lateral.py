@@ -271,6 +271,18 @@ def test_a_video_shorter_than_min_frames_keeps_its_avalanche():
     assert res.sizes["avalanche"] == 1
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "the static level and noise come from each frame's median and MAD, which hold while "
+    "the avalanche covers less than half the frame: at 51 % (and 62 %) the threshold is "
+    "set by the avalanche itself and nothing is found (at 35 %: area +1.4 %; 2026-12-22)"))
+def test_an_avalanche_covering_half_the_frame_is_found():
+    da, masks = _frames([(85, 42, 48, 1.0, 40, 0)], ny=100, nx=220, nt=120, noise=3.0)
+    res = lateral.measure(da)
+    assert res.sizes["avalanche"] == 1
+    true_area = masks[0].sum(axis=(1, 2)).max() * MPP**2
+    assert float(res["area_max"][0]) == pytest.approx(true_area, rel=0.02)
+
+
 def test_maxima_are_not_set_by_one_end_frame():
     # known answer: a plateau of 100 with one frame of 150 at either end. The 9-frame
     # running median is 100 everywhere, so its maximum is 100; repeating the end frame
