@@ -4,7 +4,7 @@ Renders the independent renderer's speckle look (``tests/altgen.py``, seed 20261
 materials), writes it through each encoder below into a temporary folder, reads it back
 with ``open_frames`` and measures it (``lateral.measure``, then ``spacetime.measure`` on
 its tracks). Prints, per encode and material: the file size, the number of avalanches,
-``attrs["noise_floor"]`` and ``attrs["codec_floor"]``, whether a ``FootageWarning`` was
+``attrs["noise_free"]`` and ``attrs["codec_floor"]``, whether a ``FootageWarning`` was
 raised, and the errors of area, length, width, u_f and u_p against the renderer's truth.
 
 Encoders: libx264 (PyAV) at crf 17 with tune=grain, 20, 23, 23 with preset ultrafast, 28;
@@ -103,7 +103,7 @@ def main() -> None:
             warned = any(issubclass(w.category, granimg.FootageWarning) for w in caught)
             speeds = spacetime.measure(frames, tracks=tracks)
             row = (f"{name:22s} {kind:5s} {mb:5.1f} {tracks.sizes['avalanche']:2d} "
-                   f"{tracks.attrs['noise_floor']:6.2f} {tracks.attrs['codec_floor']:6.2f} "
+                   f"{tracks.attrs['noise_free']:6.2f} {tracks.attrs['codec_floor']:6.2f} "
                    f"{'yes' if warned else 'no':>4s}")
             if tracks.sizes["avalanche"]:
                 big = int(np.argmax(tracks["area_max"].values))

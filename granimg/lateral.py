@@ -162,9 +162,9 @@ def measure(
         at least 9 frames (a footprint cut by the frame's edge is a cut shape). ``attrs``
         hold the options used, ``body_level``: the median detection-map level over the
         footprints' cores, in noise thresholds (inf with no footprint), and
-        ``noise_floor``: the fraction of frames whose maps show no noise (MAD 0), so that
+        ``noise_free``: the fraction of frames whose maps show no noise (MAD 0), so that
         the threshold is its floor, and ``codec_floor``: that floor [counts above the
-        static level], half a count, or, for a lossy inter-frame codec (H.264, HEVC,
+        static level]: half a count, or, for a lossy inter-frame codec (H.264, HEVC,
         MPEG-4, VP9: ``frames.attrs["codec"]``), ``_PEAK_MIN`` (0.3) of the bodies' level:
         the video is then measured a second time with it, since the codec's residual
         changes around the avalanche are not noise that the MAD sees.
@@ -250,7 +250,7 @@ def measure(
     shape = ((ny // b) * b, (nx // b) * b)
     meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
             "min_area_px": int(used), "lag": int(lag), "n_integrate": int(n_integrate),
-            "body_level": float(body), "noise_floor": float(noise_free),
+            "body_level": float(body), "noise_free": float(noise_free),
             "codec_floor": float(codec_floor)}
     if noise_free > 0.5 and codec_floor > 0.5:
         warnings.warn(
@@ -746,7 +746,7 @@ class _Detector:
     _k_local: np.ndarray = field(init=False)
     _local: threading.local = field(init=False, default_factory=threading.local)
     _body: list[tuple[float, int, float]] = field(init=False, default_factory=list)
-    _floor: list[int] = field(init=False, default_factory=list)  # frames at the floor
+    _floor: list[int] = field(init=False, default_factory=list)  # noise-free frames, per block
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -924,8 +924,8 @@ class _Detector:
         return slice(y0, y0 + h_c), slice(x0, min(x + w + r, n_x)), (x - x0, y - y0, w, h)
 
     def floor_frames(self) -> int:
-        """The number of frames so far whose threshold is its floor (maps with no noise:
-        noise-free or denoised footage)."""
+        """The number of frames so far whose maps show no noise (noise-free or denoised
+        footage: :attr:`_Maps.at_floor`)."""
         return sum(self._floor)
 
     def body_level(self, *, counts: bool = False) -> float:

@@ -354,7 +354,7 @@ def test_h264_footage_has_one_avalanche(kind, tmp_path):
     with pytest.warns(granimg.FootageWarning, match="h264 codec removed the sensor noise"):
         tracks = lateral.measure(cal.apply(frames))
     assert tracks.sizes["avalanche"] == 1
-    assert tracks.attrs["noise_floor"] > 0.5
+    assert tracks.attrs["noise_free"] > 0.5
 
 
 def test_no_codec_warning_on_uncompressed_footage():
@@ -364,9 +364,9 @@ def test_no_codec_warning_on_uncompressed_footage():
     with warnings.catch_warnings():
         warnings.simplefilter("error", granimg.FootageWarning)
         tracks = lateral.measure(cal.apply(raw))
-        assert tracks.attrs["noise_floor"] < 0.5 and tracks.attrs["codec_floor"] == 0.5
+        assert tracks.attrs["noise_free"] < 0.5 and tracks.attrs["codec_floor"] == 0.5
         clean = cal.apply(raw).copy(data=np.full(raw.shape, 100, np.uint8))
-        assert lateral.measure(clean).attrs["noise_floor"] == 1.0
+        assert lateral.measure(clean).attrs["noise_free"] == 1.0
 
 
 @pytest.mark.parametrize("kind", KINDS)
