@@ -224,3 +224,84 @@ def test_committed_fixtures_match_manifest(fixtures_dir):
             assert f.attrs["fps"] == entry["fps"], name
         values = f.values
         assert [_sha(x) for x in values] == entry["sha256_per_frame"], name
+
+
+_ROW_KEYS = [np.s_[1:3], np.s_[0:1], np.s_[-2:], np.s_[2], np.s_[-1], np.s_[3:3], np.s_[4:1],
+             np.s_[:], np.s_[::2], np.s_[1:4, ::-2]]
+
+
+def _band_cases(tmp_path: Path, rng: np.random.Generator) -> dict[str, tuple[Path, dict]]:
+    """Every reader and layout whose frames are memory-mapped, and a decoded one."""
+    import tifffile
+
+    a = frames_u16(rng, (7, 6, 8))
+    cases = _all_formats(tmp_path, a)
+    rgb = rng.integers(0, 256, (5, 6, 8, 3), dtype=np.uint8)
+    tifffile.imwrite(tmp_path / "rgb.tif", rgb, photometric="rgb")
+    with tifffile.TiffWriter(tmp_path / "pages.tif") as tw:  # page by page: per-page offsets
+        for img in (a % 256).astype(np.uint8):
+            tw.write(img, photometric="minisblack", contiguous=False, metadata=None)
+    cases.update({
+        "tiff-rgb": (tmp_path / "rgb.tif", {}),
+        "tiff-pages": (tmp_path / "pages.tif", {}),
+        "cine-u8": (writers.write_cine(tmp_path / "u8.cine", (a % 256).astype(np.uint8), fps=10.0), {}),
+        "cine-rgb": (writers.write_cine(tmp_path / "rgb.cine", rgb, fps=10.0), {}),
+        "mraw-8": (writers.write_mraw(tmp_path / "b8.mraw", (a % 256).astype(np.uint8), fps=10.0, bit=8), {}),
+        "mraw-16": (writers.write_mraw(tmp_path / "b16.mraw", a, fps=10.0, bit=16), {}),
+    })
+    return cases
+
+
+@pytest.mark.parametrize("rows", _ROW_KEYS, ids=str)
+def test_band_of_rows_reads_as_the_whole_frames_cut(tmp_path, rng, rows):
+    """A band of rows (what the space-time stage reads) is the whole frames' band, from
+    every reader, through the source and through dask, for any run of frames."""
+    for name, (path, kw) in _band_cases(tmp_path, rng).items():
+        f = gio.open_frames(path, chunks=3, **kw)
+        whole = f.values
+        key = rows if isinstance(rows, tuple) else (rows,)
+        for kt in (np.s_[1:6], np.s_[2], np.s_[::2], np.s_[-1]):
+            expected = whole[(kt,) + key]
+            got = f.data[(kt,) + key].compute()
+            np.testing.assert_array_equal(got, expected, err_msg=f"{name} {kt} {rows}")
+            assert got.dtype == whole.dtype, name
+
+
+def test_band_of_rows_reads_only_the_band(tmp_path, rng, monkeypatch):
+    """Memory-mapped frames read a band of rows without reading whole frames, and return
+    a copy (the map is let go); a bottom-up cine's band is its stored rows, flipped."""
+    cases = _band_cases(tmp_path, rng)
+    whole_reads = []
+    real = _common.MappedFrames.read
+    monkeypatch.setattr(_common.MappedFrames, "read",
+                        lambda src, a, b: whole_reads.append(src.path) or real(src, a, b))
+    for name in ("tiff", "tiff-rgb", "tiff-pages", "cine", "cine-u8", "cine-rgb", "cine-p12",
+                 "mraw", "mraw-8", "mraw-16"):
+        path, kw = cases[name]
+        f = gio.open_frames(path, chunks=3, **kw)
+        whole_reads.clear()
+        band = f.data[:, 2:5, :].compute()
+        one = f.data[4, 3, :].compute()
+        assert whole_reads == [], name
+        src = next(v for v in f.data.dask.values() if isinstance(v, _common.MappedFrames))
+        block = src[1:3, 2:4]
+        assert block.base is None or not isinstance(block.base, np.memmap), name
+        whole_reads.clear()
+        np.testing.assert_array_equal(band, f.values[:, 2:5], err_msg=name)
+        np.testing.assert_array_equal(one, f.values[4, 3], err_msg=name)
+
+
+def test_committed_fixtures_band_of_rows(fixtures_dir):
+    """The committed fixtures (incl. packed 10- and 12-bit cine, bottom-up cine, videos)
+    read a band of rows as their whole frames' band."""
+    manifest_path = fixtures_dir / "io" / "manifest.json"
+    if not manifest_path.exists():
+        pytest.skip("fixtures/io not built (python fixtures/make_fixtures.py)")
+    for name, entry in json.loads(manifest_path.read_text()).items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            f = gio.open_frames(fixtures_dir / "io" / entry["path"], chunks=3, **entry.get("open", {}))
+        whole = f.values
+        ny = whole.shape[1]
+        for rows in (np.s_[1:4], np.s_[ny // 2], np.s_[ny - 3:]):
+            np.testing.assert_array_equal(f.data[:, rows, :].compute(), whole[:, rows, :], err_msg=name)

@@ -137,6 +137,9 @@ def test_intra_only_streams_are_indexed_without_decoding(tmp_path, rng, monkeypa
     if codec == "rawvideo":  # the stored bytes are the frames: memory-mapped, exact
         np.testing.assert_array_equal(f.values, a)
         assert f.attrs["memory_mapped"] == 1
+        # a band of rows is read alone from the stored rows (AVI's run bottom-up)
+        np.testing.assert_array_equal(f.data[:, 3:9].compute(), a[:, 3:9])
+        np.testing.assert_array_equal(f.data[2:7, 15].compute(), a[2:7, 15])
     else:
         assert f.attrs["memory_mapped"] == 0
 

@@ -48,7 +48,8 @@ class FrameSource:
     """Lazily readable frames, shape ``(n, ny, nx)``; subclasses implement ``read``.
 
     Indexing (``source[a:b, ys, xs]``) is what :func:`dask.array.from_array` calls; it
-    reads frames ``a..b`` only.
+    reads frames ``a..b`` only, and of them only rows ``ys`` when ``ys`` is a run of rows
+    (a slice of step 1, or one row): see :meth:`read_rows`.
     """
 
     shape: tuple[int, int, int]
@@ -62,28 +63,64 @@ class FrameSource:
         """Frames ``start..stop-1`` as a C-contiguous array ``(stop - start, ny, nx)``."""
         raise NotImplementedError
 
+    def read_rows(self, start: int, stop: int, r0: int, r1: int) -> np.ndarray:
+        """Rows ``r0..r1-1`` of frames ``start..stop-1``, ``(stop - start, r1 - r0, nx)``.
+
+        By default the whole frames are read and cut; sources that can reach a band of
+        rows in the file (uncompressed frames: :class:`MappedFrames`) read only its bytes.
+        """
+        return self.read(start, stop)[:, r0:r1]
+
     def __getitem__(self, key: Any) -> np.ndarray:
         if not isinstance(key, tuple):
             key = (key,)
         key = key + (slice(None),) * (3 - len(key))
         kt, rest = key[0], key[1:]
         n = self.shape[0]
-        if isinstance(kt, (int, np.integer)):
+        one = isinstance(kt, (int, np.integer))
+        if one:
             i = int(kt) + n if kt < 0 else int(kt)
             if not 0 <= i < n:
                 raise IndexError(f"frame index {kt} out of range for {n} frames")
-            return self.read(i, i + 1)[(0,) + rest]
-        idx = range(*kt.indices(n))
-        if len(idx) == 0:
-            return self._empty()[(slice(None),) + rest]
+            idx = range(i, i + 1)
+        else:
+            idx = range(*kt.indices(n))
+            if len(idx) == 0:
+                return self._empty()[(slice(None),) + rest]
         lo, hi = min(idx), max(idx) + 1
-        block = self.read(lo, hi)
+        band = _row_run(rest[0], self.shape[1])
+        if band is None:
+            block = self.read(lo, hi)
+        else:  # a run of rows (a space-time band): only those rows are read
+            r0, r1, rows = band
+            rest = (rows,) + rest[1:]
+            block = (self.read_rows(lo, hi, r0, r1) if r1 > r0 else
+                     np.empty((hi - lo, 0, self.shape[2]), dtype=self.dtype))
+        if one:
+            return block[(0,) + rest]
         if idx.step != 1:
             block = block[np.asarray(idx) - lo]
         return block[(slice(None),) + rest]
 
     def _empty(self) -> np.ndarray:
         return np.empty((0,) + tuple(self.shape[1:]), dtype=self.dtype)
+
+
+def _row_run(key: Any, ny: int) -> tuple[int, int, Any] | None:
+    """``(r0, r1, rows)`` when the row index `key` picks a run of rows ``r0..r1-1`` short
+    of the whole frame (``rows`` then indexes the band as `key` indexed the frame), else
+    None."""
+    if isinstance(key, (int, np.integer)):
+        r = int(key) + ny if key < 0 else int(key)
+        if not 0 <= r < ny:
+            raise IndexError(f"row index {key} out of range for {ny} rows")
+        return r, r + 1, 0
+    if isinstance(key, slice) and key.step in (None, 1):
+        r0, r1, _ = key.indices(ny)
+        r1 = max(r0, r1)
+        if (r0, r1) != (0, ny):
+            return r0, r1, slice(None)
+    return None
 
 
 Decoder = Callable[[np.ndarray, tuple[int, int]], np.ndarray]
@@ -146,27 +183,48 @@ class MappedFrames(FrameSource):
     decode : callable
         ``decode(raw, frame_shape)`` turns ``raw`` (k, nbytes) uint8 into (k, ny, nx);
         must be picklable (a module-level function or a :func:`functools.partial` of one).
+    row_bytes : int, optional
+        Bytes of one stored row, when each row is stored whole, one after another, and
+        `decode` turns the bytes of any run of rows into those rows (``frame_shape``
+        then the run's): a band of rows is then read alone (:meth:`read_rows`), not the
+        whole frames. None: bands are cut from whole frames.
+    bottom_up : bool, default: False
+        The rows are stored last row first (and `decode` flips them): row ``r`` is the
+        stored row ``ny - 1 - r``.
+
+    Whole frames of a contiguous run are returned as a view of the map when the decoder
+    needs no copy (the cheapest streaming); a band of rows is read into memory of its own
+    by positioned reads, one a frame (:func:`_read_at`).
     """
 
     def __init__(self, path: Path, offsets: np.ndarray, nbytes: int,
-                 frame_shape: tuple[int, int], dtype: np.dtype, decode: Decoder) -> None:
+                 frame_shape: tuple[int, int], dtype: np.dtype, decode: Decoder, *,
+                 row_bytes: int | None = None, bottom_up: bool = False) -> None:
         self.path = Path(path)
         self.offsets = np.asarray(offsets, dtype=np.int64)
         self.nbytes = int(nbytes)
         self.shape = (len(self.offsets), int(frame_shape[0]), int(frame_shape[1]))
         self.dtype = np.dtype(dtype).newbyteorder("=")
         self.decode = decode
+        if row_bytes is not None and not 0 < int(row_bytes) * self.shape[1] <= self.nbytes:
+            raise ValueError(f"row_bytes={row_bytes!r}: {self.shape[1]} rows do not fit in "
+                             f"{self.nbytes} bytes a frame")
+        self.row_bytes = None if row_bytes is None else int(row_bytes)
+        self.bottom_up = bool(bottom_up)
         steps = np.diff(self.offsets)
         #: a constant stride lets one strided view cover any run of frames
         self.stride = int(steps[0]) if len(steps) and np.all(steps == steps[0]) and steps[0] >= self.nbytes else None
 
-    def read(self, start: int, stop: int) -> np.ndarray:
-        if stop <= start:
-            return self._empty()
+    def _map(self) -> np.memmap:
         try:
-            mm = np.memmap(self.path, dtype=np.uint8, mode="r")
+            return np.memmap(self.path, dtype=np.uint8, mode="r")
         except (OSError, ValueError) as exc:
             raise FootageError(f"{self.path}: cannot map the file ({exc})") from None
+
+    def _raw(self, mm: np.memmap, start: int, stop: int, skip: int, nbytes: int) -> np.ndarray:
+        """Bytes ``skip .. skip + nbytes - 1`` of the stored data of frames
+        ``start..stop-1``, (k, nbytes) uint8: a strided view of `mm` when the frames are
+        evenly spaced (or one), else a copy."""
         offs = self.offsets[start:stop]
         end = int(offs.max()) + self.nbytes
         if end > mm.size:
@@ -177,13 +235,53 @@ class MappedFrames(FrameSource):
         k = stop - start
         if self.stride is not None or k == 1:
             stride = self.stride if self.stride is not None else self.nbytes
-            raw = np.ndarray((k, self.nbytes), dtype=np.uint8, buffer=mm, offset=int(offs[0]),
-                             strides=(stride, 1))
-        else:
-            raw = np.stack([mm[o : o + self.nbytes] for o in offs])
+            return np.ndarray((k, nbytes), dtype=np.uint8, buffer=mm, offset=int(offs[0]) + skip,
+                              strides=(stride, 1))
+        return np.stack([mm[o + skip : o + skip + nbytes] for o in offs])
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        if stop <= start:
+            return self._empty()
+        mm = self._map()
+        raw = self._raw(mm, start, stop, 0, self.nbytes)
         out = self.decode(raw, self.shape[1:])
         del raw, mm
         return out
+
+    def read_rows(self, start: int, stop: int, r0: int, r1: int) -> np.ndarray:
+        if self.row_bytes is None or stop <= start:
+            return np.array(self.read(start, stop)[:, r0:r1])  # a copy: the map is let go
+        ny = self.shape[1]
+        f0 = ny - r1 if self.bottom_up else r0  # the first stored row of the band
+        raw = np.empty((stop - start, (r1 - r0) * self.row_bytes), dtype=np.uint8)
+        _read_at(self.path, self.offsets[start:stop] + f0 * self.row_bytes, raw)
+        return self.decode(raw, (r1 - r0, self.shape[2]))
+
+
+def _read_at(path: Path, offsets: np.ndarray, out: np.ndarray) -> None:
+    """Fill each row of `out` (k, nbytes) uint8 with the file's bytes from ``offsets[i]``.
+
+    One positioned read a row: a band of rows is a few kB of each frame, which reads
+    several times faster this way than through a fresh memory map (whose page faults
+    map in the frame around the band) and leaves no file pages mapped."""
+    try:
+        fh = open(path, "rb", buffering=0)
+    except OSError as exc:
+        raise FootageError(f"{path}: cannot open the file ({exc})") from None
+    with fh:
+        fd = fh.fileno()
+        preadv = getattr(os, "preadv", None)
+        for off, row in zip(offsets.tolist(), out):
+            if preadv is not None:
+                got = preadv(fd, [row], off)
+            else:  # no positioned vector read on this platform
+                fh.seek(off)
+                got = fh.readinto(row)
+            if got != row.size:
+                raise FootageError(
+                    f"{path}: frame data ends at byte {off + row.size} but the file now has "
+                    f"{os.fstat(fd).st_size} bytes (file changed since it was opened?)"
+                )
 
 
 def unpack_12bit(raw: np.ndarray, n_pixels: int) -> np.ndarray:

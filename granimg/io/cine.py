@@ -306,7 +306,13 @@ class CineReader:
             bits = 10 if h["compression"] == COMPRESSION_PACKED10 else 12
             decode = functools.partial(decode_packed, bits=bits)
             bit_depth = 12  # 10-bit codes are linearised to 12-bit counts
-        source = MappedFrames(path, h["pixel_offsets"], h["nbytes"], (ny, nx), dtype, decode)
+        # a band of rows is read alone when rows start on whole bytes (packed: nx a
+        # multiple of 4 at 10 bits, of 2 at 12); the packed decoder never flips
+        packed = not colour and h["compression"] != COMPRESSION_NONE
+        row_bits = nx * (bits if packed else h["bit_count"])
+        source = MappedFrames(path, h["pixel_offsets"], h["nbytes"], (ny, nx), dtype, decode,
+                              row_bytes=row_bits // 8 if row_bits % 8 == 0 else None,
+                              bottom_up=h["bottom_up"] and not packed)
         sec, frac = h["trigger"]
         trigger = _time64(frac, sec)
         exposure = h["shutter_ns"] * 1e-9 if h["shutter_ns"] else None

@@ -167,7 +167,9 @@ class MrawReader:
         bit_depth = effective if side.lower() == "lower" or effective == bit else bit
         rate = h["fps"] if h["fps"] and h["fps"] > 0 else None
         start = int(h["start_frame"] or 0)
-        source = MappedFrames(mraw, frame_bytes * np.arange(n, dtype=np.int64), frame_bytes, (ny, nx), dtype, decode)
+        row_bits = nx * bit  # a band of rows is read alone when rows start on whole bytes
+        source = MappedFrames(mraw, frame_bytes * np.arange(n, dtype=np.int64), frame_bytes, (ny, nx), dtype,
+                              decode, row_bytes=row_bits // 8 if row_bits % 8 == 0 else None)
         return to_dataarray(
             source,
             path=mraw,

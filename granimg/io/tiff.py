@@ -153,6 +153,7 @@ def _inspect(tif: tifffile.TiffFile, path: Path, size: int) -> tuple[FrameSource
     file_dtype = np.dtype(series.dtype).newbyteorder(tif.byteorder)  # tifffile reports native order
     frame_bytes = ny * nx * file_dtype.itemsize * (spp if sample_axis is not None else 1)
     decode = functools.partial(decode_plain, file_dtype=file_dtype.str)
+    row_bytes = frame_bytes // ny  # uncompressed rows are stored whole, one after another
     info = {"bit_depth": int(page0.bitspersample), "n_pages": n_pages,
             "colour": "RGB, read as grey: 0.299 R + 0.587 G + 0.114 B (ITU-R BT.601)"
             if sample_axis is not None else "grey"}
@@ -163,7 +164,8 @@ def _inspect(tif: tifffile.TiffFile, path: Path, size: int) -> tuple[FrameSource
     if series.dataoffset is not None:
         check_span(path, int(series.dataoffset), n * frame_bytes, size, f"pixel data of {n} frames")
         offsets = int(series.dataoffset) + frame_bytes * np.arange(n, dtype=np.int64)
-        return MappedFrames(path, offsets, frame_bytes, (ny, nx), file_dtype, decode), info
+        return MappedFrames(path, offsets, frame_bytes, (ny, nx), file_dtype, decode,
+                            row_bytes=row_bytes), info
     offsets = np.empty(n, dtype=np.int64)
     mappable = True
     page_shape = (ny, nx) if sample_axis is None else (ny, nx, spp)
@@ -183,7 +185,8 @@ def _inspect(tif: tifffile.TiffFile, path: Path, size: int) -> tuple[FrameSource
         else:
             mappable = False
     if mappable:
-        return MappedFrames(path, offsets, frame_bytes, (ny, nx), file_dtype, decode), info
+        return MappedFrames(path, offsets, frame_bytes, (ny, nx), file_dtype, decode,
+                            row_bytes=row_bytes), info
     return TiffPages(path, (n, ny, nx), file_dtype, sample_axis=sample_axis), info
 
 

@@ -191,7 +191,8 @@ def _mapped(path: Path, info: dict) -> MappedFrames | None:
     if down == up:
         return None
     decode = functools.partial(decode_plain, file_dtype=first.dtype.newbyteorder("<").str, bottom_up=up)
-    return MappedFrames(path, pos, nbytes, (ny, nx), first.dtype, decode)
+    return MappedFrames(path, pos, nbytes, (ny, nx), first.dtype, decode,
+                        row_bytes=nx * first.dtype.itemsize, bottom_up=up)
 
 
 def _decoded_index(container, stream, path: Path) -> dict:
