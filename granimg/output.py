@@ -17,6 +17,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
+import dask
 import numpy as np
 import pandas as pd
 import xarray as xr
@@ -97,14 +98,20 @@ def _split_per_avalanche(ds: xr.Dataset) -> xr.Dataset:
     ids = np.asarray(ds["avalanche_id"].values, dtype=int)
     for name in names:
         var = ds[name]
+        # the frames each avalanche's map covers, for all of them in one pass (reduced
+        # chunk by chunk when lazy); then only those rows are computed: never a whole
+        # (n_frames, n_x) plane of padding, whose size grows with the video's length
+        covered = np.asarray(np.isfinite(var).any("x").values)
+        rows = [np.flatnonzero(c) for c in covered]
+        picks = [slice(int(r[0]), int(r[-1]) + 1) if r.size and r[-1] - r[0] + 1 == r.size else r
+                 for r in rows]
+        maps = dask.compute(*[var.isel(avalanche=k, t=pick).data for k, pick in enumerate(picks)])
         for k, aid in enumerate(ids):
-            m = np.asarray(var.isel(avalanche=k).values)  # one avalanche's plane at a time
-            rows = np.flatnonzero(np.isfinite(m).any(axis=1))
             tdim = f"t_{name}_{aid}"
-            sub = m[rows].astype(np.float32)
+            sub = np.asarray(maps[k]).astype(np.float32)
             out[f"{name}_{aid}"] = xr.DataArray(
                 sub, dims=(tdim, "x"),
-                coords={tdim: (tdim, np.asarray(ds["t"].values)[rows], {"units": "s", "long_name": "time"})},
+                coords={tdim: (tdim, np.asarray(ds["t"].values)[rows[k]], {"units": "s", "long_name": "time"})},
                 attrs={**var.attrs, "avalanche_id": int(aid)},
             )
     return out
