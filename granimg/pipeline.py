@@ -12,6 +12,7 @@ and assembles the DESIGN.md result table. Files are read and written by
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Literal
 
@@ -116,7 +117,9 @@ def analyze(
         centreline_y = calibration.across_to_m(experiment.centreline_row)
 
     tracks = lateral.measure(frames)
+    release_memory()
     speeds = spacetime.measure(frames, row=centreline_y, tracks=tracks, method=method)
+    release_memory()
 
     heights = None
     if laser is not None:
@@ -135,6 +138,29 @@ def analyze(
     tab = table(tracks, speeds, heights, theta_deg=calibration.theta_deg, rheology=rheology,
                 alpha=alpha, K=K, g=calibration.g)
     return _result_dataset(tab, tracks, speeds, heights, calibration, frames)
+
+
+def release_memory() -> None:
+    """Give the memory freed by a stage back to the system (glibc's ``malloc_trim``).
+
+    A stage's work arrays are freed when it returns, but glibc keeps the freed blocks of
+    its per-thread arenas for reuse rather than unmapping them, so that the next stage
+    would start on top of the last one's high-water mark (on a 4 GB video ~100 MB after
+    the lateral stage, ~110-230 MB after the space-time stage). A no-op where the C
+    library has no ``malloc_trim`` (macOS, Windows, musl)."""
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.cache
+def _malloc_trim():
+    import ctypes
+
+    try:  # the symbols already loaded into the process: the C library's among them
+        return ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError, TypeError):
+        return None
 
 
 def _calibrated(frames: xr.DataArray, cal: Calibration) -> xr.DataArray:
