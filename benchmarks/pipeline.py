@@ -5,13 +5,19 @@ requested size in a temporary folder: sand avalanches passing down one lane in s
 one entering every 1.6 s (:func:`synthetic.long.write_passages`). Then, each in its own
 process so that peak memory is measured separately:
 
-- the bare streaming rate: ``open_frames`` and a sum over every chunk;
+- the bare streaming rate: ``open_frames`` and a sum over every chunk (zero-copy views of
+  the memory-mapped file);
 - the whole analysis: ``granimg.campaign.analyze_file`` (lateral, space-time, physics,
   writers), frames/s and peak RSS;
 - the table against the rendered passages: one row each, u_f and u_p errors.
 
 Prints medians over ``--repeat`` runs and the ratio analysis / bare (target >= 0.2x,
-peak RSS < 1 GB).
+peak RSS < 1 GB). The libraries are imported before the clock in both modes, including
+the two that the first dask compute (distributed) and reading experiment.toml
+(granimg.theory, scipy.optimize) would import inside it. Measured 2026-12-22 at 4 GB on
+a loaded 2-core machine: inside the clock they added 0.75 s (median of 6 interleaved
+pairs; 0.14-1.33 s) to a 5 s bare run, which flattered the ratio; ``--cold-imports``
+measures as before.
 
     python benchmarks/pipeline.py --gb 4 --repeat 1
 """
@@ -58,10 +64,19 @@ _CHILD = textwrap.dedent(
             peak[0] = max(peak[0], me.memory_info().rss)
             time.sleep(0.01)
     threading.Thread(target=sample, daemon=True).start()
-    mode, video, experiment, out = sys.argv[1:5]
-    # the libraries are imported before the clock starts, in both modes (~1 s: as long as
-    # streaming thousands of cached frames)
+    mode, video, experiment, out, cold = sys.argv[1:6]
+    # the libraries are imported before the clock starts, in both modes (~1-2 s: as long
+    # as streaming thousands of cached frames); among them distributed, which dask
+    # imports at the first compute of any scheduler (to look for a client), and
+    # granimg.theory (scipy.optimize), which reading experiment.toml imports.
+    # --cold-imports leaves those two inside the clock (as measured before 2026-12-22)
     import dask.array, xarray, granimg.io, granimg.campaign, granimg.pipeline  # noqa: F401
+    if cold != "1":
+        import granimg.theory  # noqa: F401
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            pass
     from granimg.io import open_frames
     from granimg.campaign import analyze_file
     t0 = time.perf_counter()
@@ -81,9 +96,9 @@ _CHILD = textwrap.dedent(
 )
 
 
-def run(mode: str, video: Path, experiment: Path, out: Path) -> dict:
-    proc = subprocess.run([sys.executable, "-c", _CHILD, mode, str(video), str(experiment), str(out)],
-                          capture_output=True, text=True, check=False)
+def run(mode: str, video: Path, experiment: Path, out: Path, *, cold: bool = False) -> dict:
+    proc = subprocess.run([sys.executable, "-c", _CHILD, mode, str(video), str(experiment), str(out),
+                           "1" if cold else "0"], capture_output=True, text=True, check=False)
     if proc.returncode:
         sys.exit(f"{mode} run failed:\n{proc.stderr[-3000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -94,14 +109,17 @@ def main() -> None:
     ap.add_argument("--gb", type=float, default=4.0, help="size of the video [GB]")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--dir", type=Path, default=None, help="temporary folder (default: system)")
+    ap.add_argument("--cold-imports", action="store_true",
+                    help="import distributed and granimg.theory inside the clock, as the first "
+                         "compute and read_experiment do (the measurement before 2026-12-22)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         tmp = Path(tmp)
         video, experiment, n, passages = make_video(tmp, args.gb)
         bare, full = [], []
         for i in range(args.repeat):
-            bare.append(run("bare", video, experiment, tmp / f"out{i}"))
-            full.append(run("analyze", video, experiment, tmp / f"out{i}"))
+            bare.append(run("bare", video, experiment, tmp / f"out{i}", cold=args.cold_imports))
+            full.append(run("analyze", video, experiment, tmp / f"out{i}", cold=args.cold_imports))
         fps_bare = statistics.median(r["frames"] / r["seconds"] for r in bare)
         fps_full = statistics.median(r["frames"] / r["seconds"] for r in full)
         rss_bare = max(r["peak_rss"] for r in bare) / 2**20
