@@ -71,3 +71,34 @@ def test_atomic_path_leaves_nothing_on_failure(tmp_path):
         tmp.write_text("whole")
     assert target.read_text() == "whole"
     assert list(target.parent.iterdir()) == [target]
+
+
+@pytest.mark.parametrize("lazy", [False, True])
+def test_split_per_avalanche_keeps_each_maps_own_frames(lazy):
+    """(avalanche, t, x) maps are stored per avalanche over the frames where they hold a
+    value (a run, a run with a gap, none at all), values as they were, from numpy or
+    lazily padded dask planes alike."""
+    import dask.array as da
+    import numpy as np
+    import xarray as xr
+
+    from granimg.output import _split_per_avalanche
+
+    rng = np.random.default_rng(1)
+    nt, nx = 40, 6
+    m = np.full((3, nt, nx), np.nan, np.float32)
+    m[0, 5:17] = rng.normal(size=(12, nx))
+    m[1, 20:30] = rng.normal(size=(10, nx))
+    m[1, 24, :] = np.nan                # a frame without a value inside the run
+    m[1, 26, :3] = np.nan               # one partly valued: kept
+    data = da.from_array(m, chunks=(1, 7, nx)) if lazy else m
+    ds = xr.Dataset({"kymograph": (("avalanche", "t", "x"), data, {"units": "counts"})},
+                    coords={"avalanche_id": ("avalanche", [4, 7, 9]), "t": np.arange(nt) * 1e-3})
+    out = _split_per_avalanche(ds)
+    for k, aid in enumerate([4, 7, 9]):
+        rows = np.flatnonzero(np.isfinite(m[k]).any(axis=1))
+        got = out[f"kymograph_{aid}"]
+        assert got.dtype == np.float32 and got.attrs["avalanche_id"] == aid
+        np.testing.assert_array_equal(got.values, m[k, rows])
+        np.testing.assert_array_equal(got[f"t_kymograph_{aid}"].values, ds["t"].values[rows])
+    assert out["kymograph_9"].shape == (0, nx)
