@@ -305,3 +305,18 @@ def test_committed_fixtures_band_of_rows(fixtures_dir):
         ny = whole.shape[1]
         for rows in (np.s_[1:4], np.s_[ny // 2], np.s_[ny - 3:]):
             np.testing.assert_array_equal(f.data[:, rows, :].compute(), whole[:, rows, :], err_msg=name)
+
+
+def test_band_of_rows_of_a_file_truncated_after_opening(tmp_path, rng):
+    """A file cut short after it was opened: a band read past its end raises FootageError,
+    as a whole-frame read does."""
+    a = frames_u16(rng, (6, 8, 10))
+    p = writers.write_cine(tmp_path / "a.cine", a, fps=10.0)
+    f = gio.open_frames(p, chunks=2)
+    with open(p, "r+b") as fh:
+        fh.truncate(p.stat().st_size - 200)
+    np.testing.assert_array_equal(f.data[:2, 1:3].compute(), a[:2, 1:3])  # before the cut
+    with pytest.raises(FootageError, match="file changed since it was opened"):
+        f.data[4:, 1:3].compute()
+    with pytest.raises(FootageError, match="file changed since it was opened"):
+        f.data[4:].compute()
