@@ -194,8 +194,9 @@ def write_results(
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "inputs": _jsonable(dict(inputs or {})),
         "versions": versions(),
-        "footage": _jsonable({k: result.attrs[k] for k in ("n_frames", "shake_rms_px", "steadied")
-                              if k in result.attrs}),
+        "footage": _jsonable({k: v for k, v in result.attrs.items()
+                              if k in ("n_frames", "shake_rms_px", "steadied")
+                              or k.startswith("lateral_")}),
         "n_avalanches": int(len(tab)),
         "table": _jsonable(tab.to_dict(orient="records")),
         "files": sorted(written),

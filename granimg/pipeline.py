@@ -103,7 +103,10 @@ def analyze(
     Dataset
         One entry per avalanche (dim ``avalanche``) with the DESIGN.md columns, the time
         series of the lateral stage (dims ``avalanche``, ``t``), the space-time plots and
-        the laser heights when laser frames are given. ``attrs`` hold the calibration.
+        the laser heights when laser frames are given. ``attrs`` hold the calibration and
+        how the lateral stage saw the footage (``lateral_smooth_px``,
+        ``lateral_body_level``, ``lateral_noise_free``, ``lateral_codec_floor``: see
+        :func:`granimg.lateral.measure`).
     """
     experiment = cal if isinstance(cal, Experiment) else None
     calibration = experiment.calibration if experiment else cal
@@ -301,4 +304,9 @@ def _result_dataset(
         shake_rms_px=float(frames.attrs.get("shake_rms_px", float("nan"))),
         steadied=int(frames.attrs.get("steadied", 0)),
     )
+    # how the lateral stage saw the footage (see lateral.measure): its scale, the bodies'
+    # level above the threshold, noise-free frames and the codec's threshold floor
+    for k in ("smooth_px", "body_level", "noise_free", "codec_floor"):
+        if k in tracks.attrs:
+            ds.attrs[f"lateral_{k}"] = float(tracks.attrs[k])
     return ds

@@ -406,3 +406,18 @@ def test_h264_footage_speeds(tmp_path):
     assert speeds.sizes["avalanche"] == 1
     assert _rel(float(speeds["u_f"].isel(avalanche=0)), truth["u_f"]) < TOL_UF
     assert _rel(float(speeds["u_p"].isel(avalanche=0)), truth["u_p"]) < TOL_UP
+
+
+def test_h264_footage_analyze(tmp_path):
+    # end to end: one avalanche with its speeds, and summary.json says how the lateral
+    # stage saw the footage (the codec's floor, the noise-free frames)
+    from granimg.output import read_summary, write_results
+
+    frames, cal, truth = _h264("sand", tmp_path)
+    with pytest.warns(granimg.FootageWarning):
+        res = granimg.analyze(frames, cal)
+    assert res.sizes["avalanche"] == 1
+    assert _rel(float(res["u_f"].isel(avalanche=0)), truth["u_f"]) < TOL_UF
+    write_results(res, tmp_path / "out", figures=False)
+    footage = read_summary(tmp_path / "out")["footage"]
+    assert footage["lateral_codec_floor"] > 0.5 and footage["lateral_noise_free"] > 0.5
