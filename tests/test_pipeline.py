@@ -247,3 +247,22 @@ def test_demo_replaces_only_its_own_earlier_output(tmp_path):
     with pytest.raises(GranimgError, match=r"mine: exists, is not empty and is not an earlier demo"):
         _fresh(other)
     assert (other / "data.csv").read_text() == "keep"
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "space-time: on this one-passage clip (953 frames, sand, seed 7) u_p is NaN: the "
+    "streak coherence peaks at the slowest speed searched in every window behind the "
+    "front, as if the band's rows held a stationary pattern; the first 900 frames of the "
+    "same file, or frames 20-953, give u_p within 0.1 % (2026-12-22, cause not found; "
+    "benchmarks/pipeline.py --gb 0.25 shows it)"))
+def test_one_passage_clip_has_its_particle_speed(tmp_path):
+    long = pytest.importorskip("synthetic.long")
+    info = long.write_passages("sand", tmp_path / "v.tif", n_frames=953, period_s=1.6,
+                               m_per_px=2e-4, seed=7)
+    (tmp_path / "e.toml").write_text(info["experiment_toml"])
+    tab = analyze_file(tmp_path / "v.tif", tmp_path / "e.toml", tmp_path / "out",
+                       figures=False)
+    truth = info["passages"][0]
+    assert len(tab) == 1
+    assert tab["u_f"].iloc[0] == pytest.approx(truth["u_f"], rel=REL["u_f"])
+    assert tab["u_p"].iloc[0] == pytest.approx(truth["u_p"], rel=REL["u_p"])
