@@ -834,7 +834,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         else:
             got = None
         if got is not None:
-            pooled = _pooled_edges(k, got[0], got[1], lag, fill, band, a, b, stat, length, sgn)
+            pooled = _pooled_edges(k, got[0], got[1], fill, band, a, b, length, sgn)
             if pooled is not None:
                 return (*pooled, length, strips)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips
@@ -947,11 +947,11 @@ def _edge_ridge(ind: np.ndarray, level: float, region: np.ndarray, sgn: float) -
     return ridge
 
 
-def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str,
-                length: float, sgn: float):
-    """Dense edge of one sub-band's indicator (:func:`_dense_edge` at 85 % of the body
-    statistic `stat` chosen on the centre band): first in the wide band around the
-    front, which gives the sub-band's offset from the centre's line (a, b) (a curved
+def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float,
+                level_of: Callable[[np.ndarray, np.ndarray], float], length: float, sgn: float):
+    """Dense edge of one sub-band's image `ind` (:func:`_dense_edge` at the level
+    ``level_of(ind, body)`` of the body behind the edge): first in the wide band around
+    the front, which gives the sub-band's offset from the centre's line (a, b) (a curved
     front: the nose leads the sides), then in the narrow band around the offset line.
     Returns rows, x [px], the offset [px], the level and the narrow region; None when
     fewer than 16 frames have an edge."""
@@ -963,7 +963,9 @@ def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str
         body = region & _strip_mask(a + off + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
         if body.sum() < 16:
             return None
-        level = 0.85 * _body_levels(ind, body)[stat]
+        level = level_of(ind, body)
+        if not level > 0:
+            return None
         rows, xp = _dense_edge(ind, region, level, sgn)
         if rows.size < 16:
             return None
@@ -983,8 +985,8 @@ def _pick_groups(n: int, max_groups: int) -> list[np.ndarray]:
     return groups
 
 
-def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill: slice,
-                  band: np.ndarray, a: float, b: float, stat: str, length: float, sgn: float):
+def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], fill: slice,
+                  band: np.ndarray, a: float, b: float, length: float, sgn: float):
     """Front edge pooled over the sub-bands of `front_rows`, each aligned on the centre's
     line.
 
@@ -996,7 +998,7 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     front keeps its shape: every row's edge moves at u_f); the front points are the
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
-    images. `groups` are the sub-bands (row indices into `front_rows.raw`, each a
+    images (each sub-band's edge is that of its surface speed: :func:`_sub_band_edge`). `groups` are the sub-bands (row indices into `front_rows.raw`, each a
     contiguous run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when
     fewer than two sub-bands give an edge.
 
@@ -1012,7 +1014,7 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     def one(g):
         sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
                     front_rows.phase)      # each group's rows are contiguous
-        return _sub_band_edge(k, sub, lag, fill, band, a, b, stat, length, sgn)
+        return _sub_band_edge(sub, fill, band, a, b, length, sgn)
 
     def edges():
         # a few at a time, so that no more than that many ridge images are held at once
@@ -1045,18 +1047,101 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     return rows.astype(float), sums[rows] / counts[rows], ridge
 
 
-def _sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray, a: float,
-                   b: float, stat: str, length: float, sgn: float):
-    """One sub-band's part of :func:`_pooled_edges`: its rows' mean indicator, box-
-    smoothed as the centre band's (:func:`_ridge`), its edge (:func:`_group_edge`) and
-    ridge image (:func:`_edge_ridge`). Returns rows, x [px], the offset [px], the narrow
-    region and the ridge image; None when it gives no edge."""
-    ind = _box(_indicator_mean(k, lag, sub, fill), max(3, lag), 3)
-    edge = _group_edge(ind, band, a, b, stat, length, sgn)
+def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float,
+                   length: float, sgn: float):
+    """One sub-band's part of :func:`_pooled_edges`: the edge of its grains' down-slope
+    speed (:func:`_surface_speed`), where it reaches :data:`_SPEED_LEVEL` of the body's
+    median speed just behind (:func:`_group_edge`), and the ridge image of its edge
+    points (:func:`_point_ridge`). Returns rows, x [px], the offset [px], the narrow
+    region and the ridge image; None when it gives no edge.
+
+    The motion indicator (:func:`_indicator`) is an energy, |K(t + L) - K(t)|: as the
+    grains ahead of a slow front start one by one, a grain of strong contrast moving a
+    tenth of a pixel raises it as much as a faint one moving a pixel, so its edge jumps
+    with the contrast of the grains that happen to be there (on the bead preset's
+    default clip a 5-row sub-band's u_f scatters by 4.5 % from sub-band to sub-band,
+    sd over 3 seeds x 12 sub-bands). The speed is the displacement itself, independent
+    of contrast, and across the acceleration zone it rises smoothly with the distance
+    behind the front: its edge scatters about 40 % less (2.7-2.9 %, same seeds)."""
+    spd = _surface_speed(sub, b, fill, sgn)
+
+    def level_of(img, body):
+        return _SPEED_LEVEL * float(_median(img[body]))
+
+    edge = _group_edge(spd, band, a, b, level_of, length, sgn)
     if edge is None:
         return None
     rows, xp, off, level, region = edge
-    return rows, xp, off, region, _edge_ridge(ind, level, region, sgn)
+    return rows, xp, off, region, _point_ridge(rows, xp, spd.shape)
+
+
+def _point_ridge(rows: np.ndarray, xp: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A ridge image (nt, nx) of edge points: in each frame with a point, a Gaussian
+    about its x [px] as wide as the points' scatter about their robust line (1.4826 MAD
+    of the residuals, at least 0.5 px). The Radon transform of such an image scores a
+    line by the sum of exp(-r^2 / 2 s^2) over the points' residuals r: a robust line fit
+    of the points themselves (Welsch's weights, at the scale of their scatter)."""
+    nt, nx = shape
+    a, b, _ = _robust_line(rows.astype(float), xp)
+    s = max(0.5, mad_sigma(xp - a - b * rows))
+    ridge = np.zeros(shape)
+    cols = np.arange(nx, dtype=float)
+    ridge[rows.astype(np.intp)] = np.exp(-0.5 * ((cols[None, :] - xp[:, None]) / s) ** 2)
+    return ridge
+
+
+_SPEED_LEVEL = 0.2
+"""Fraction of the body's median down-slope speed at which a sub-band's speed edge is
+taken (:func:`_sub_band_edge`): the surface just behind it has started to move (the
+speed rises from 0 ahead of the front to the body's behind it; at a sharp front, sand's,
+it jumps, and any fraction gives the same edge). On the bead preset's default clip a
+5-row sub-band's u_f scatters by 3.2 %, 2.5 % and 2.6 % (sd over 8 seeds x 12
+sub-bands) at 0.12, 0.2 and 0.3 with the speed smoothed over 13 frames; lower levels
+come near the speed's noise ahead of the front, higher ones lie where it levels off
+towards the body's."""
+
+_SPEED_PX = 0.5
+"""Front travel [px] over the frame pairs of :func:`_surface_speed`: the body moves
+about as far (sand's grains 1.4 x, beads' 0.7 x u_f), within the linear range of the
+gradient's estimate for grains of 2-6 px."""
+
+
+def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray:
+    """Down-slope speed [px/frame] of a band's surface, (nt, nx) float64: per row, the
+    least-squares shift of the texture between frames t and t + l (Lucas & Kanade along
+    x: -sum K_t K_x / sum K_x^2, K_t = K(t + l) - K(t), K_x the gradient of their mean),
+    the sums taken over the band's rows and a box of l frames (at least 3) and 5 px; l
+    is the frames over which the front moves :data:`_SPEED_PX`. Positive down-slope
+    (`sgn` the direction of travel); the pair (t, t + l) at frame t + l // 2; only the
+    frames `fill` are filled (0 elsewhere, as in :func:`_indicator_mean`). Where the
+    texture is flat (sum K_x^2 below 1e-3 of its median) the speed tends to 0.
+
+    Uniform gains (flicker: removed first; noise's share of K_x^2, PRNU) scale the speed
+    of a row as a whole, so a level relative to the body's speed is unaffected."""
+    nt, nx = rows.raw.shape[0], rows.raw.shape[-1]
+    ell = _lag_frames(_SPEED_PX, b)
+    f0, f1, _ = fill.indices(nt)
+    p0, p1 = max(0, f0 - ell // 2), max(0, min(nt - ell, f1 - ell // 2))
+    num = np.zeros((nt, nx), np.float32)
+    den = np.zeros((nt, nx), np.float32)
+    if p1 <= p0:
+        return np.zeros((nt, nx))
+    out_n, out_d = num[p0 + ell // 2: p1 + ell // 2], den[p0 + ell // 2: p1 + ell // 2]
+    n = rows.raw.shape[1]
+    for r0 in range(0, n, _ROW_CHUNK):
+        for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
+            k0, k1 = row[p0:p1], row[p0 + ell:p1 + ell]
+            kx = np.gradient(k0 + k1, axis=1)       # 2 K_x of the pair's mean
+            out_d += kx * kx
+            kx *= k1 - k0
+            out_n += kx
+    box_t = max(3, ell)
+    num = _box(num, box_t, 5)
+    den = _box(den, box_t, 5)
+    pos = den[den > 0]
+    eps = 1e-3 * float(_median(_subsample(pos))) if pos.size else 1.0
+    # -sum K_t K_x / sum K_x^2 per frame of lag: K_x = kx / 2, so -2 num / den / l
+    return (-2.0 * sgn / ell) * num.astype(np.float64) / (den.astype(np.float64) + eps)
 
 
 def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
@@ -1374,6 +1459,10 @@ def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
         # which differs between the axes by up to 0.5 / n_out (the rounding of n_out)
         sr, sc = (np.array(img.shape) - 1) / np.maximum(shape0 - 1, 1)
     img = img / max(float(img.max()), 1e-300)
+    # the projection at angle theta integrates along lines col = c + m row with
+    # theta = atan(m) (degrees); in the rescaled frame m = b0 sc / (st_eff sr)
+    m0 = b0 * sc / (st_eff * sr)
+    img = _square_ends(img, m0)
 
     def score(ang: np.ndarray) -> np.ndarray:
         out = np.empty(ang.size)
@@ -1383,11 +1472,40 @@ def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
             out[j] = y[i] - 0.25 * (y[i - 1] - y[i + 1]) * d if 0 < i < y.size - 1 else y[i]
         return out
 
-    # the projection at angle theta integrates along lines col = c + m row with
-    # theta = atan(m) (degrees); in the rescaled frame m = b0 sc / (st_eff sr)
-    m0 = b0 * sc / (st_eff * sr)
     theta = _line_angle_search(score, math.degrees(math.atan(m0)), half_deg=6.0, step_deg=1.0)
     return math.tan(math.radians(theta)) * st_eff * sr / sc
+
+
+def _square_ends(img: np.ndarray, m: float) -> np.ndarray:
+    """The ridge image `img` (rows = time) with its ends tapered square to the line
+    col = c + m row through its centroid: weighted by the position along that line,
+    rising linearly from 0 to 1 over 3 x the ridge's rms width (at least 1.5 px) from
+    the line's first and last rows (unchanged when the line is shorter than 4 such
+    ramps).
+
+    The plot's first and last frames cut a line of ridge (a band some px wide) across
+    at a slant to it; the longest chord of such a band runs from one end's leading
+    corner to the other end's trailing one, and the projection's peak height, which the
+    angle search maximises, leans that way: on a 40 px line of 12 x 346 Gaussian edge
+    points (10 draws) the slope read +0.6 % (points 1 px rms about the line) and +3.1 %
+    (2 px) too steep; with the ends tapered square, -0.1 % and -0.2 %."""
+    w = img.sum()
+    if not w > 0:
+        return img
+    r, c = np.indices(img.shape, dtype=float)
+    rm, cm = float((r * img).sum() / w), float((c * img).sum() / w)
+    lateral = c - cm - m * (r - rm)
+    width = math.sqrt(float((lateral * lateral * img).sum() / w))
+    norm = math.sqrt(1.0 + m * m)
+    along = ((r - rm) + m * (c - cm)) / norm
+    # the line's positions along itself at the first and last rows
+    ends = (np.array([0.0, img.shape[0] - 1.0]) - rm) * norm
+    ramp = 3.0 * max(width, 0.5)
+    lo, hi = float(ends.min()), float(ends.max())
+    if not hi - lo > 4.0 * ramp:
+        return img
+    taper = np.clip((along - lo) / ramp, 0.0, 1.0) * np.clip((hi - along) / ramp, 0.0, 1.0)
+    return img * taper
 
 
 def _radon_peaks(img: np.ndarray, theta_deg: np.ndarray):
