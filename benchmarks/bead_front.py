@@ -6,11 +6,13 @@ grains that start moving one by one ahead of it. Four seeds (``tests/test_spacet
 cannot tell one scatter from another; this prints, for seeds ``--first`` ..
 ``--first + --seeds - 1``, the relative error of ``spacetime.measure(frames,
 tracks=lateral.measure(frames))``'s u_f against the truth, then the mean, sd, rms and
-median absolute error over them.
+median absolute error over them. ``--noise heavy`` (the camera preset of
+``synthetic.make_case``) for the heavy-noise clip, e.g. ``--noise heavy --first 100
+--seeds 3``.
 
 Not a test: it records the figure the tests' tolerances rest on.
 
-    python benchmarks/bead_front.py [--seeds 32] [--first 0]
+    python benchmarks/bead_front.py [--seeds 32] [--first 0] [--noise clean]
 """
 
 from __future__ import annotations
@@ -31,11 +33,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=32)
     ap.add_argument("--first", type=int, default=0)
+    ap.add_argument("--noise", default="clean", choices=["clean", "realistic", "heavy"])
     args = ap.parse_args()
     errs = []
     t0 = time.perf_counter()
     for seed in range(args.first, args.first + args.seeds):
-        case = synthetic.make_case("beads", seed=seed, laser=False)
+        case = synthetic.make_case("beads", seed=seed, noise=args.noise, laser=False)
         frames = case.calibration.apply(case.frames).compute()
         res = spacetime.measure(frames, tracks=lateral.measure(frames))
         e = 100.0 * (float(res.u_f[0]) / case.truth["u_f"] - 1.0)

@@ -834,7 +834,18 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         else:
             got = None
         if got is not None:
-            pooled = _pooled_edges(k, got[0], got[1], fill, band, a, b, length, sgn)
+            # the sub-bands' speed pairs frames only ~0.5 px of front travel apart: their
+            # edges reach that much nearer the ends of the plot than the indicator's
+            # (a longer line: the slope's error falls as its span grows)
+            margin = _speed_margin(b1)
+            wide = _strip_mask(a1 + b1 * tt, sgn, -2.0 * half, half, nx)
+            wide[:margin] = False
+            wide[nt - margin:] = False
+            on = np.flatnonzero(wide.any(axis=1))
+            if on.size == 0:
+                return empty
+            fill = slice(max(0, on[0] - margin), min(nt, on[-1] + margin + 1))
+            pooled = _pooled_edges(k, got[0], got[1], fill, wide, a, b, length, sgn)
             if pooled is not None:
                 return (*pooled, length, strips)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips
@@ -848,10 +859,12 @@ sub-band pooled costs a pass (all 30 of a 512 px passage video's front band took
 time of the whole space-time stage)."""
 
 
-_MAX_GROUPS = 12
-"""Most sub-bands pooled (60 rows: a wide bead front band has ~13): the gain beyond is
-small (the half-width falls as one over the square root of their number) while memory
-and time grow with every one (the rows of all of them are held at once)."""
+_MAX_GROUPS = 20
+"""Most sub-bands pooled (100 rows: the whole width of the bead preset's avalanche has
+~17): the gain beyond is small (the half-width falls as one over the square root of
+their number) while memory and time grow with every one (the rows of all of them are
+held at once). On the bead preset's default clip, the whole width (17) instead of three
+quarters of it (12-13) took the u_f sd over 32 seeds from 0.79 to 0.68 %."""
 
 
 def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float, *,
@@ -947,26 +960,39 @@ def _edge_ridge(ind: np.ndarray, level: float, region: np.ndarray, sgn: float) -
     return ridge
 
 
-def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float,
-                level_of: Callable[[np.ndarray, np.ndarray], float], length: float, sgn: float):
-    """Dense edge of one sub-band's image `ind` (:func:`_dense_edge` at the level
-    ``level_of(ind, body)`` of the body behind the edge): first in the wide band around
-    the front, which gives the sub-band's offset from the centre's line (a, b) (a curved
-    front: the nose leads the sides), then in the narrow band around the offset line.
-    Returns rows, x [px], the offset [px], the level and the narrow region; None when
-    fewer than 16 frames have an edge."""
-    nt, nx = ind.shape
+def _group_edge(spd: np.ndarray, band: np.ndarray, a: float, b: float, length: float,
+                sgn: float):
+    """Edge of one sub-band's surface speed `spd` (:func:`_surface_speed`): in each
+    frame, where it reaches :data:`_SPEED_LEVEL` of the body's median speed behind the
+    edge (:func:`_dense_edge`), or the speed's noise ahead of the centre's line (a, b)
+    (its median plus 5 robust sigmas, :data:`_Z_THRESHOLD`) when that is higher; first
+    in the wide band around the front, which gives the sub-band's offset from the
+    centre's line (a curved front: the nose leads the sides), then in the narrow band
+    around the offset line. Returns rows, x [px], the offset [px], the level and the
+    narrow region; None when fewer than 16 frames have an edge or the level exceeds
+    :data:`_SPEED_MAX` of the body's speed (the sub-band's speed does not stand out of
+    its noise: a level the noise of the static material reaches would be met anywhere
+    ahead of the front; on a heavy-noise solver-driven bead clip such edges lay 60-120
+    px ahead and read u_f +32 %)."""
+    nt, nx = spd.shape
     tt = np.arange(nt, dtype=float)
-    region, off = band, 0.0
+    region, off, noise = band, 0.0, None
     on = band.any(axis=1)[:, None]
     for _ in range(2):
         body = region & _strip_mask(a + off + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
         if body.sum() < 16:
             return None
-        level = level_of(ind, body)
-        if not level > 0:
+        v_body = float(_median(spd[body]))
+        if noise is None:
+            ahead = region & _strip_mask(a + b * tt, sgn, 5, max(30.0, 0.5 * length), nx)
+            if ahead.sum() < 16:
+                return None
+            med, sig = _robust_sigma(spd[ahead])
+            noise = med + _Z_THRESHOLD * sig
+        level = max(_SPEED_LEVEL * v_body, noise)
+        if not level <= _SPEED_MAX * v_body:
             return None
-        rows, xp = _dense_edge(ind, region, level, sgn)
+        rows, xp = _dense_edge(spd, region, level, sgn)
         if rows.size < 16:
             return None
         off = float(_median(xp - a - b * rows))
@@ -1064,11 +1090,7 @@ def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float
     of contrast, and across the acceleration zone it rises smoothly with the distance
     behind the front: its edge scatters about 40 % less (2.7-2.9 %, same seeds)."""
     spd = _surface_speed(sub, b, fill, sgn)
-
-    def level_of(img, body):
-        return _SPEED_LEVEL * float(_median(img[body]))
-
-    edge = _group_edge(spd, band, a, b, level_of, length, sgn)
+    edge = _group_edge(spd, band, a, b, length, sgn)
     if edge is None:
         return None
     rows, xp, off, level, region = edge
@@ -1095,15 +1117,27 @@ _SPEED_LEVEL = 0.2
 taken (:func:`_sub_band_edge`): the surface just behind it has started to move (the
 speed rises from 0 ahead of the front to the body's behind it; at a sharp front, sand's,
 it jumps, and any fraction gives the same edge). On the bead preset's default clip a
-5-row sub-band's u_f scatters by 3.2 %, 2.5 % and 2.6 % (sd over 8 seeds x 12
-sub-bands) at 0.12, 0.2 and 0.3 with the speed smoothed over 13 frames; lower levels
-come near the speed's noise ahead of the front, higher ones lie where it levels off
-towards the body's."""
+5-row sub-band's u_f scattered by 3.2 %, 2.5 % and 2.6 % (sd over 8 seeds x 12
+sub-bands, a prototype of this edge with the speed smoothed over 13 frames) at 0.12,
+0.2 and 0.3, by 4.2 % at 0.5: lower levels come near the speed's noise ahead of the
+front, higher ones lie where it levels off towards the body's."""
+
+_SPEED_MAX = 0.85
+"""Highest level [fraction of the body's median speed] of a sub-band's speed edge: when
+the speed's noise ahead of the front (median + 5 robust sigmas) needs a higher one, the
+sub-band has no edge (85 %: the motion indicator's level, :func:`_straightest_level`)."""
 
 _SPEED_PX = 0.5
 """Front travel [px] over the frame pairs of :func:`_surface_speed`: the body moves
 about as far (sand's grains 1.4 x, beads' 0.7 x u_f), within the linear range of the
 gradient's estimate for grains of 2-6 px."""
+
+
+def _speed_margin(b: float) -> int:
+    """Frames at either end of a plot where :func:`_surface_speed` (pairs l frames
+    apart, then a box of max(3, l) frames) reaches the frames without a pair."""
+    ell = _lag_frames(_SPEED_PX, b)
+    return ell // 2 + max(3, ell) // 2 + 1
 
 
 def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray:
@@ -1644,9 +1678,10 @@ def front_speed(
         The rows of the band the plot averages (same ``t`` and ``x``). When given, the
         motion indicator is computed row by row and averaged (the fraction of the band
         that moves), which makes the front edge straighter; with >= 10 rows the edge is
-        also found in sub-bands of 5 rows, each aligned on the centre's edge by its own
-        offset, and pooled (their grain-scale wanders are nearly independent:
-        :func:`_pooled_edges`).
+        also found in sub-bands of 5 rows, as the edge of their surface speed (where it
+        reaches a fifth of the body's: :func:`_sub_band_edge`), each aligned on the
+        centre's edge by its own offset, and pooled (their grain-scale wanders are nearly
+        independent: :func:`_pooled_edges`).
     rng : int, Generator or None, default: 0
         Randomness of the bootstrap interval.
 
@@ -2580,7 +2615,7 @@ def measure(
     band : float, optional
         Width [m] of the band across the centreline; by default a quarter of the
         avalanche's width from its track (5-41 px), 15 px without tracks. The front edge
-        is pooled over sub-bands of three quarters of the track's width (at least the
+        is pooled over sub-bands of the track's whole width (at least the
         band; :func:`_pooled_edges`), each aligned on the centre's edge.
 
     Returns
@@ -2703,11 +2738,12 @@ def _default_band(frames: xr.DataArray, width: float) -> float:
 
 
 def _front_band(frames: xr.DataArray, width: float) -> float:
-    """Band [m] whose rows give the front edge: three quarters of the avalanche's width,
-    in sub-bands aligned on the centre's edge (:func:`_pooled_edges`; the front's
-    curvature across it only shifts each sub-band's edge); 0 when the width is unknown
-    (the default band alone)."""
-    return 0.75 * width if np.isfinite(width) and width > 0 else 0.0
+    """Band [m] whose rows give the front edge: the avalanche's width, in sub-bands
+    aligned on the centre's edge (:func:`_pooled_edges`; the front's curvature across it
+    only shifts each sub-band's edge; a sub-band near the lateral edges whose surface
+    barely moves gives no edge, :func:`_group_edge`); 0 when the width is unknown (the
+    default band alone)."""
+    return width if np.isfinite(width) and width > 0 else 0.0
 
 
 def _time_windows(lines: xr.Dataset, t: np.ndarray) -> list[tuple[int, int]]:

@@ -597,18 +597,17 @@ def default_beads():
 
 def test_slow_bead_front_pooled_over_sub_bands(default_beads):
     # The edge of a bead front wanders with the grains that start moving one by one ahead
-    # of it (per 5-row sub-band: u_f scatters by ~4.5 % from seed to seed on this clip;
-    # the wanders decorrelate within ~4 px across the slope). Pooling sub-bands over
-    # three quarters of the width and using the frames to within the pair margin of the
-    # ends: over 32 seeds the u_f error's sd falls from 2.2 % (the quarter-width band
-    # alone) to 1.6 % (`python benchmarks/bead_front.py`; 2026-12-14: mean +0.58 %, sd
-    # 1.58 %, rms 1.66 %, largest 4.2 %). Four seeds cannot tell those two scatters
-    # apart (the rms of 4 draws at 1.66 % stays under 2.56 % with 95 % probability), so
-    # this guards against a broken pooling (a lost or misaligned edge is off by 5-30 %):
-    # rms over these 4 seeds <= 2.6 % and each within 4.5 % (2.7 sd). The earlier
+    # of it (per 5-row sub-band: u_f scatters by ~4.5 % from seed to seed on this clip
+    # with the motion indicator's edge; the wanders decorrelate within ~4 px across the
+    # slope). Pooling sub-bands over three quarters of the width and using the frames to
+    # within the pair margin of the ends: over 32 seeds the u_f error's sd fell from
+    # 2.2 % (the quarter-width band alone) to 1.6 % (`python benchmarks/bead_front.py`;
+    # 2026-12-14: mean +0.58 %, sd 1.58 %, rms 1.66 %, largest 4.2 %); the sub-bands'
+    # surface speed makes it 0.68 % (test_slow_bead_front_from_the_sub_bands_surface_speed).
+    # This guards against a broken pooling (a lost or misaligned edge is off by 5-30 %):
+    # rms over these 4 seeds <= 2.6 % and each within 4.5 %. The earlier
     # 1.8 % / 2.5 % were one draw's luck: a 1 px narrower track (lateral's flat ends,
     # 2026-12-14) moved seed 0 from +1.9 to +3.7 % with the 32-seed figures unchanged.
-    # 0.5 % is out of reach on a 46 px line (the grain noise alone, ~1.6 % sd)
     errs = np.array([float(res.u_f[0]) / truth["u_f"] - 1 for truth, res in default_beads])
     assert np.sqrt(np.mean(errs ** 2)) <= 0.026
     assert np.all(np.abs(errs) <= 0.045)
@@ -618,6 +617,47 @@ def test_slow_bead_front_pooled_over_sub_bands(default_beads):
         assert float(res.attrs["band"]) < 0.5 * truth["width_max"]
         assert float(res.u_p_over_u_f[0]) < 1                     # beads lag the front
         assert float(res.u_p[0]) == pytest.approx(truth["u_p"], rel=0.02)
+
+
+def test_slow_bead_front_from_the_sub_bands_surface_speed(default_beads):
+    # The sub-bands pooled on a slow bead front find its edge where their surface speed
+    # (1-D Lucas-Kanade) reaches a fifth of the body's, not where the motion energy
+    # |K(t + L) - K(t)| does: the energy of a grain that starts to move grows with its
+    # contrast, so that edge jumped with the contrast of the grains at the front (a 5-row
+    # sub-band's u_f scattered by 4.5 % from sub-band to sub-band, by 2.7-2.9 % with the
+    # speed). With the speed's shorter pairs reaching nearer the clip's ends, the whole
+    # width pooled and the Radon ridge's ends tapered square (see
+    # test_radon_slope_not_leaned_by_the_ends_of_a_wide_line), over 32 seeds
+    # (`python benchmarks/bead_front.py`, 2026-12-22) the u_f error's sd fell from 1.58 %
+    # (mean +0.56 %, largest +4.2 %) to 0.68 % (mean +0.15 %, largest +1.9 %). On these
+    # 4 seeds the old code read +3.7, +0.5, -0.0, -0.1 % (rms 1.85 %); the new +0.4, +0.6,
+    # -0.3, +0.2 %. Bounds: rms <= 1.1 % (the 95 % bound of the rms of 4 draws at sd
+    # 0.68 %: 0.68 x sqrt(9.49 / 4)) and each within 2 % (3 sd)
+    errs = np.array([float(res.u_f[0]) / truth["u_f"] - 1 for truth, res in default_beads])
+    assert np.sqrt(np.mean(errs ** 2)) <= 0.011
+    assert np.all(np.abs(errs) <= 0.02)
+
+
+def test_radon_slope_not_leaned_by_the_ends_of_a_wide_line():
+    # The Radon slope maximises the projection's peak height over the angle. The first
+    # and last frames cut a ridge line some px wide across at a slant to it, and the
+    # longest chord of such a band runs corner to corner: the peak leaned that way, and
+    # the slope read too steep by ~ (width / length)^2 (on this 40 px line of 12 x 346
+    # edge points, as a slow bead front's pooled sub-bands give: +0.6 % at 1 px rms
+    # scatter, +3.1 % at 2 px). Tapering the ridge's ends square to the line: -0.1 %,
+    # -0.2 %. 10 draws at 2 px; their mean's sd is ~0.2 %: within 0.75 % (old +3.1 %)
+    rng = np.random.default_rng(20261222)
+    b, nt, nx = 0.1145, 400, 768
+    rows = np.arange(27, 373)
+    cols = np.arange(nx, dtype=float)
+    errs = []
+    for _ in range(10):
+        ridge = np.zeros((nt, nx))
+        for _ in range(12):
+            xp = 300.0 + b * rows + rng.normal(0.0, 2.0, rows.size)
+            ridge[rows] += np.exp(-0.5 * ((cols[None, :] - xp[:, None]) / 2.0) ** 2)
+        errs.append(st._slope_radon(ridge, rows.astype(float), 1.01 * b) / b - 1)
+    assert abs(np.mean(errs)) <= 0.0075
 
 
 # ------------------------------------------- steadied footage keeps a residual jitter
