@@ -827,29 +827,56 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     need = (0 if front_rows is None or not rows_ok
             else min(_sub_bands_needed(rows, xp, b, lag_px=lag_px), _MAX_GROUPS))
     if need:
+        outruns = _body_outruns_front(band_rows, b, a, length, sgn, nt, nx,
+                                      front=max(abs(b), abs(b1)))
+        if outruns:
+            need = min(need, _INDICATOR_GROUPS)
         if callable(front_rows):
-            got = front_rows(need)                 # only the sub-bands pooled are read
+            # only the sub-bands pooled are read
+            got = front_rows(need, _INDICATOR_WIDTH if outruns else 1.0)
         elif front_rows.raw.shape[1] >= 2 * _GROUP_ROWS:
             got = front_rows, _pick_groups(front_rows.raw.shape[1], need)
         else:
             got = None
         if got is not None:
-            # the sub-bands' speed pairs frames only ~0.5 px of front travel apart: their
-            # edges reach that much nearer the ends of the plot than the indicator's
-            # (a longer line: the slope's error falls as its span grows)
-            margin = _speed_margin(b1)
-            wide = _strip_mask(a1 + b1 * tt, sgn, -2.0 * half, half, nx)
-            wide[:margin] = False
-            wide[nt - margin:] = False
-            on = np.flatnonzero(wide.any(axis=1))
-            if on.size == 0:
-                return empty
-            fill = slice(max(0, on[0] - margin), min(nt, on[-1] + margin + 1))
-            pooled = _pooled_edges(k, got[0], got[1], fill, wide, a, b, length, sgn)
+            if outruns:
+                # grains faster than the front (sand): thrown ahead of it, they move
+                # there too, and the speed's edge can lie among them; the indicator's
+                # dense edge (85 % of the body's level) does not
+                def edge_of(sub):
+                    return _indicator_sub_band_edge(k, sub, lag, fill, band, a, b, stat,
+                                                    length, sgn)
+            else:
+                # the sub-bands' speed pairs frames only ~0.5 px of front travel apart:
+                # their edges reach that much nearer the ends of the plot than the
+                # indicator's (a longer line: the slope's error falls as its span grows)
+                margin = _speed_margin(b1)
+                wide = _strip_mask(a1 + b1 * tt, sgn, -2.0 * half, half, nx)
+                wide[:margin] = False
+                wide[nt - margin:] = False
+                on = np.flatnonzero(wide.any(axis=1))
+                if on.size == 0:
+                    return empty
+                fill_s = slice(max(0, on[0] - margin), min(nt, on[-1] + margin + 1))
+
+                def edge_of(sub):
+                    return _sub_band_edge(sub, fill_s, wide, a, b, length, sgn)
+
+            pooled = _pooled_edges(k, got[0], got[1], edge_of)
             if pooled is not None:
                 return (*pooled, length, strips)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips
 
+
+_INDICATOR_WIDTH = 0.75
+"""Fraction of the track's width (:func:`_front_band`) pooled when the body outruns its
+front (:func:`_body_outruns_front`) and the sub-bands' edges are the motion indicator's,
+in at most :data:`_INDICATOR_GROUPS` sub-bands: as before the speed edges (over the whole
+width, 20 sub-bands, the sand preset's default clip read u_f rms 0.50 % over seeds 0-5
+against 0.33 %: grains thrown ahead near the lateral edges)."""
+
+_INDICATOR_GROUPS = 12
+"""Most sub-bands pooled with the motion indicator's edges (see :data:`_INDICATOR_WIDTH`)."""
 
 _POOL_ABOVE = 0.0025
 """Relative 95 % half-width of the front's slope that pooling sub-bands aims at
@@ -1011,8 +1038,8 @@ def _pick_groups(n: int, max_groups: int) -> list[np.ndarray]:
     return groups
 
 
-def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], fill: slice,
-                  band: np.ndarray, a: float, b: float, length: float, sgn: float):
+def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
+                  edge_of: Callable[[_Rows], tuple | None]):
     """Front edge pooled over the sub-bands of `front_rows`, each aligned on the centre's
     line.
 
@@ -1024,7 +1051,8 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], fill: slice,
     front keeps its shape: every row's edge moves at u_f); the front points are the
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
-    images (each sub-band's edge is that of its surface speed: :func:`_sub_band_edge`). `groups` are the sub-bands (row indices into `front_rows.raw`, each a
+    images. `edge_of` gives a sub-band's edge: rows, x [px], offset [px], narrow region
+    and ridge image, or None (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`). `groups` are the sub-bands (row indices into `front_rows.raw`, each a
     contiguous run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when
     fewer than two sub-bands give an edge.
 
@@ -1040,7 +1068,7 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], fill: slice,
     def one(g):
         sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
                     front_rows.phase)      # each group's rows are contiguous
-        return _sub_band_edge(sub, fill, band, a, b, length, sgn)
+        return edge_of(sub)
 
     def edges():
         # a few at a time, so that no more than that many ridge images are held at once
@@ -1071,6 +1099,53 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], fill: slice,
     if rows.size < 16:
         return None
     return rows.astype(float), sums[rows] / counts[rows], ridge
+
+
+def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: float,
+                        nt: int, nx: int, *, front: float) -> bool:
+    """Do the grains just behind the front line x = a + b t [px] move faster than the
+    front? The median surface speed (:func:`_surface_speed` of the band's rows `rows`)
+    over 5 to max(30, length / 2) px behind the line, against `front` [px/frame]: the
+    faster of the line's slope and pass 1's rough one (an indicator that loses a slow
+    body behind its front gives too slow a line: on a heavy-noise solver-driven sand
+    clip, u_p/u_f 0.46, the line read 0.125 px/frame, the body 0.128, the front 0.244).
+    On the presets: sand 1.3-1.5 x (its u_p/u_f is 1.4), beads 0.7-0.8 x (0.7)."""
+    margin = _speed_margin(b)
+    fill = slice(margin, max(margin, nt - margin))
+    spd = _surface_speed(rows, b, fill, sgn)
+    body = _strip_mask(a + b * np.arange(nt, dtype=float), sgn, -max(30.0, 0.5 * length),
+                       -5, nx)
+    body[:margin] = False
+    body[nt - margin:] = False
+    if body.sum() < 16:
+        return False
+    return float(_median(spd[body])) > front
+
+
+def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray,
+                             a: float, b: float, stat: str, length: float, sgn: float):
+    """One sub-band's part of :func:`_pooled_edges` from the motion indicator: its rows'
+    mean indicator, box-smoothed as the centre band's (:func:`_ridge`), its dense edge at
+    85 % of the body statistic `stat` chosen on the centre band (:func:`_group_edge`'s
+    two passes) and ridge image (:func:`_edge_ridge`). Returns rows, x [px], the offset
+    [px], the narrow region and the ridge image; None when it gives no edge."""
+    ind = _box(_indicator_mean(k, lag, sub, fill), max(3, lag), 3)
+    nt, nx = ind.shape
+    tt = np.arange(nt, dtype=float)
+    region, off = band, 0.0
+    on = band.any(axis=1)[:, None]
+    for _ in range(2):
+        body = region & _strip_mask(a + off + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
+        if body.sum() < 16:
+            return None
+        level = 0.85 * _body_levels(ind, body)[stat]
+        rows, xp = _dense_edge(ind, region, level, sgn)
+        if rows.size < 16:
+            return None
+        off = float(_median(xp - a - b * rows))
+        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
+        region = on & _strip_mask(a + off + b * tt, sgn, -half_w, half_w, nx)
+    return rows, xp, off, region, _edge_ridge(ind, level, region, sgn)
 
 
 def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float,
@@ -2675,13 +2750,14 @@ def measure(
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
             rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
 
-            def front_rows(max_groups: int):
-                # the rows of the front band's sub-bands to pool, read in one pass only
-                # when the centre band's front is too uncertain (a slow or short front:
-                # see _sub_bands_needed): (_Rows, groups) or None
-                if not fronts[i] > bands[i]:
+            def front_rows(max_groups: int, width: float = 1.0):
+                # the rows of the front band's sub-bands to pool (`width` of the front
+                # band), read in one pass only when the centre band's front is too
+                # uncertain (a slow or short front: see _sub_bands_needed): (_Rows,
+                # groups) or None
+                if not width * fronts[i] > bands[i]:
                     return None
-                idx, _ = _band_rows(frames, ys[i], fronts[i])
+                idx, _ = _band_rows(frames, ys[i], width * fronts[i])
                 if idx.size < 2 * _GROUP_ROWS:
                     return None
                 groups = _pick_groups(idx.size, max_groups)
