@@ -1064,6 +1064,7 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     sums, counts = np.zeros(nt), np.zeros(nt)
     ridge = np.zeros((nt, nx))
     found = 0
+    points = False
 
     def one(g):
         sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
@@ -1084,6 +1085,7 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
             continue
         rows, xp, off, region, r = edge
         found += 1
+        points = points or isinstance(r, _PointRidge)
         np.add.at(sums, rows, xp - off)
         np.add.at(counts, rows, 1.0)
         # aligned: the ridge at x + off drawn at x (linear interpolation along x)
@@ -1098,7 +1100,8 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     rows = np.flatnonzero(counts >= max(1.0, 0.5 * found))
     if rows.size < 16:
         return None
-    return rows.astype(float), sums[rows] / counts[rows], ridge
+    return rows.astype(float), sums[rows] / counts[rows], (ridge.view(_PointRidge) if points
+                                                            else ridge)
 
 
 def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: float,
@@ -1172,6 +1175,12 @@ def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float
     return rows, xp, off, region, _point_ridge(rows, xp, spd.shape)
 
 
+class _PointRidge(np.ndarray):
+    """A ridge image of edge points (:func:`_point_ridge`, and the sum of such images,
+    :func:`_pooled_edges`): its Radon slope tapers the ends square to the line
+    (:func:`_slope_radon`, `square_ends`)."""
+
+
 def _point_ridge(rows: np.ndarray, xp: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """A ridge image (nt, nx) of edge points: in each frame with a point, a Gaussian
     about its x [px] as wide as the points' scatter about their robust line (1.4826 MAD
@@ -1184,7 +1193,7 @@ def _point_ridge(rows: np.ndarray, xp: np.ndarray, shape: tuple[int, int]) -> np
     ridge = np.zeros(shape)
     cols = np.arange(nx, dtype=float)
     ridge[rows.astype(np.intp)] = np.exp(-0.5 * ((cols[None, :] - xp[:, None]) / s) ** 2)
-    return ridge
+    return ridge.view(_PointRidge)
 
 
 _SPEED_LEVEL = 0.2
@@ -1536,14 +1545,19 @@ def _grid_peak(score_fn, grid: np.ndarray, start: int) -> tuple[int, np.ndarray]
             return i, sc
 
 
-def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
+def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float, *,
+                 square_ends: bool = False) -> float:
     """Front slope [px/frame] by a Radon transform of the ridge image.
 
     The image (rows = frames) is resampled along t by |b0| (after a box average over
     1/|b0| frames), so that the front is at 45 degrees and one angle step means the same
     relative slope step for slow and fast fronts, and cropped to the frames with front
     points; the projection's peak height is maximised over a narrow angle range,
-    refined coarse to fine with parabolic interpolation (:func:`_radon_peaks`).
+    refined coarse to fine with parabolic interpolation (:func:`_radon_peaks`). With
+    `square_ends` (a ridge of edge points some px wide: :class:`_PointRidge`) the image's
+    ends are first tapered square to the line (:func:`_square_ends`); the motion
+    indicator's ridges are left as they are (tapered, the sand preset's seed-100 clip
+    read u_f -1.04 % instead of -0.48 %).
     """
     r0, r1 = int(rows.min()), int(rows.max()) + 1
     img = ridge[r0:r1]
@@ -1571,7 +1585,8 @@ def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
     # the projection at angle theta integrates along lines col = c + m row with
     # theta = atan(m) (degrees); in the rescaled frame m = b0 sc / (st_eff sr)
     m0 = b0 * sc / (st_eff * sr)
-    img = _square_ends(img, m0)
+    if square_ends:
+        img = _square_ends(img, m0)
 
     def score(ang: np.ndarray) -> np.ndarray:
         out = np.empty(ang.size)
@@ -2004,7 +2019,8 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     keep = w > 0
     boot = _block_bootstrap_slope(rows[keep], xp[keep], w[keep], rng=rng)
     if method == "radon":
-        b_m = _slope_radon(ridge, rows[keep], b)
+        b_m = _slope_radon(np.asarray(ridge), rows[keep], b,
+                           square_ends=isinstance(ridge, _PointRidge))
     elif method == "hough":
         b_m = _slope_hough(rows[keep], xp[keep], b)
     else:

@@ -645,7 +645,8 @@ def test_radon_slope_not_leaned_by_the_ends_of_a_wide_line():
     # the slope read too steep by ~ (width / length)^2 (on this 40 px line of 12 x 346
     # edge points, as a slow bead front's pooled sub-bands give: +0.6 % at 1 px rms
     # scatter, +3.1 % at 2 px). Tapering the ridge's ends square to the line: -0.1 %,
-    # -0.2 %. 10 draws at 2 px; their mean's sd is ~0.2 %: within 0.75 % (old +3.1 %)
+    # -0.2 %. 10 draws at 2 px; their mean's sd is ~0.2 %: within 0.75 % (untapered,
+    # as the code before had it and as the indicator's ridges still are: +2.9 %)
     rng = np.random.default_rng(20261222)
     b, nt, nx = 0.1145, 400, 768
     rows = np.arange(27, 373)
@@ -656,7 +657,8 @@ def test_radon_slope_not_leaned_by_the_ends_of_a_wide_line():
         for _ in range(12):
             xp = 300.0 + b * rows + rng.normal(0.0, 2.0, rows.size)
             ridge[rows] += np.exp(-0.5 * ((cols[None, :] - xp[:, None]) / 2.0) ** 2)
-        errs.append(st._slope_radon(ridge, rows.astype(float), 1.01 * b) / b - 1)
+        errs.append(st._slope_radon(ridge, rows.astype(float), 1.01 * b, square_ends=True)
+                    / b - 1)
     assert abs(np.mean(errs)) <= 0.0075
 
 
