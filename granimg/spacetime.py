@@ -599,7 +599,7 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
-                front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
+                front_rows: _Rows | Callable[[Callable], tuple | None] | None = None, *,
                 lag_px: float = _LAG_PX):
     """Front points of a deflickered plot, in two passes.
 
@@ -747,7 +747,7 @@ def _saturate(z: np.ndarray) -> np.ndarray:
 
 
 def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
-           front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
+           front_rows: _Rows | Callable[[Callable], tuple | None] | None = None, *,
            lag_px: float = _LAG_PX):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
@@ -827,19 +827,27 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     need = (0 if front_rows is None or not rows_ok
             else min(_sub_bands_needed(rows, xp, b, lag_px=lag_px), _MAX_GROUPS))
     if need:
-        outruns = _body_outruns_front(band_rows, b, a, length, sgn, nt, nx,
-                                      front=max(abs(b), abs(b1)))
-        if outruns:
-            need = min(need, _INDICATOR_GROUPS)
+        verdict: list[bool] = []
+
+        def outruns() -> bool:
+            # computed once, and only when there are sub-bands to pool (a speed pass)
+            if not verdict:
+                verdict.append(_body_outruns_front(band_rows, b, a, length, sgn, nt, nx,
+                                                   front=max(abs(b), abs(b1))))
+            return verdict[0]
+
+        def plan() -> tuple[int, float]:
+            # (sub-bands, fraction of the front band) to pool
+            return (min(need, _INDICATOR_GROUPS), _INDICATOR_WIDTH) if outruns() else (need, 1.0)
+
         if callable(front_rows):
-            # only the sub-bands pooled are read
-            got = front_rows(need, _INDICATOR_WIDTH if outruns else 1.0)
+            got = front_rows(plan)                 # only the sub-bands pooled are read
         elif front_rows.raw.shape[1] >= 2 * _GROUP_ROWS:
-            got = front_rows, _pick_groups(front_rows.raw.shape[1], need)
+            got = front_rows, _pick_groups(front_rows.raw.shape[1], plan()[0])
         else:
             got = None
         if got is not None:
-            if outruns:
+            if outruns():
                 # grains faster than the front (sand): thrown ahead of it, they move
                 # there too, and the speed's edge can lie among them; the indicator's
                 # dense edge (85 % of the body's level) does not
@@ -1850,7 +1858,7 @@ def _slow_body_lag(front: xr.Dataset | None, part: xr.Dataset | None, dt: float,
 
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                  front_rows: _Rows | Callable[[int], tuple | None] | None = None,
+                  front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
                   lag_px: float = _LAG_PX) -> xr.Dataset:
     """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
     the sub-bands to pool, `front_rows`: see :func:`_front_edge`).
@@ -1995,7 +2003,7 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
 
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                front_rows: _Rows | Callable[[int], tuple | None] | None = None,
+                front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
                 edge: tuple | None = None, lag_px: float = _LAG_PX
                 ) -> tuple[xr.Dataset, tuple[float, float, bool]]:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
@@ -2766,11 +2774,14 @@ def measure(
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
             rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
 
-            def front_rows(max_groups: int, width: float = 1.0):
-                # the rows of the front band's sub-bands to pool (`width` of the front
-                # band), read in one pass only when the centre band's front is too
-                # uncertain (a slow or short front: see _sub_bands_needed): (_Rows,
-                # groups) or None
+            def front_rows(plan):
+                # the rows of the front band's sub-bands to pool, read in one pass only
+                # when the centre band's front is too uncertain (a slow or short front:
+                # see _sub_bands_needed); plan() gives how many sub-bands and what
+                # fraction of the front band (see _ridge): (_Rows, groups) or None
+                if not fronts[i] > bands[i]:
+                    return None
+                max_groups, width = plan()
                 if not width * fronts[i] > bands[i]:
                     return None
                 idx, _ = _band_rows(frames, ys[i], width * fronts[i])
