@@ -599,7 +599,7 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
 
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
-                front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
+                front_rows: _Rows | Callable[[Callable], tuple | None] | None = None, *,
                 lag_px: float = _LAG_PX):
     """Front points of a deflickered plot, in two passes.
 
@@ -747,7 +747,7 @@ def _saturate(z: np.ndarray) -> np.ndarray:
 
 
 def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
-           front_rows: _Rows | Callable[[int], tuple | None] | None = None, *,
+           front_rows: _Rows | Callable[[Callable], tuple | None] | None = None, *,
            lag_px: float = _LAG_PX):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
@@ -827,18 +827,64 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     need = (0 if front_rows is None or not rows_ok
             else min(_sub_bands_needed(rows, xp, b, lag_px=lag_px), _MAX_GROUPS))
     if need:
+        verdict: list[bool] = []
+
+        def outruns() -> bool:
+            # computed once, and only when there are sub-bands to pool (a speed pass)
+            if not verdict:
+                verdict.append(_body_outruns_front(band_rows, b, a, length, sgn, nt, nx,
+                                                   front=max(abs(b), abs(b1))))
+            return verdict[0]
+
+        def plan() -> tuple[int, float]:
+            # (sub-bands, fraction of the front band) to pool
+            return (min(need, _INDICATOR_GROUPS), _INDICATOR_WIDTH) if outruns() else (need, 1.0)
+
         if callable(front_rows):
-            got = front_rows(need)                 # only the sub-bands pooled are read
+            got = front_rows(plan)                 # only the sub-bands pooled are read
         elif front_rows.raw.shape[1] >= 2 * _GROUP_ROWS:
-            got = front_rows, _pick_groups(front_rows.raw.shape[1], need)
+            got = front_rows, _pick_groups(front_rows.raw.shape[1], plan()[0])
         else:
             got = None
         if got is not None:
-            pooled = _pooled_edges(k, got[0], got[1], lag, fill, band, a, b, stat, length, sgn)
+            if outruns():
+                # grains faster than the front (sand): thrown ahead of it, they move
+                # there too, and the speed's edge can lie among them; the indicator's
+                # dense edge (85 % of the body's level) does not
+                def edge_of(sub):
+                    return _indicator_sub_band_edge(k, sub, lag, fill, band, a, b, stat,
+                                                    length, sgn)
+            else:
+                # the sub-bands' speed pairs frames only ~0.5 px of front travel apart:
+                # their edges reach that much nearer the ends of the plot than the
+                # indicator's (a longer line: the slope's error falls as its span grows)
+                margin = _speed_margin(b1)
+                wide = _strip_mask(a1 + b1 * tt, sgn, -2.0 * half, half, nx)
+                wide[:margin] = False
+                wide[nt - margin:] = False
+                on = np.flatnonzero(wide.any(axis=1))
+                if on.size == 0:
+                    return empty
+                fill_s = slice(max(0, on[0] - margin), min(nt, on[-1] + margin + 1))
+
+                def edge_of(sub):
+                    return _sub_band_edge(sub, fill_s, wide, a, b, length, sgn)
+
+            pooled = _pooled_edges(k, got[0], got[1], edge_of)
             if pooled is not None:
                 return (*pooled, length, strips)
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips
 
+
+_INDICATOR_WIDTH = 0.75
+"""Fraction of the track's width (:func:`_front_band`) pooled when the body outruns its
+front (:func:`_body_outruns_front`) and the sub-bands' edges are the motion indicator's,
+in at most :data:`_INDICATOR_GROUPS` sub-bands: as before the speed edges (over the whole
+width, 20 sub-bands, the sand preset's default clip read u_f rms 0.50 % over seeds 0-5
+against 0.33 %: grains thrown ahead near the lateral edges)."""
+
+_INDICATOR_GROUPS = 12
+"""Most sub-bands pooled with the motion indicator's edges (see :data:`_INDICATOR_WIDTH`)."""
 
 _POOL_ABOVE = 0.0025
 """Relative 95 % half-width of the front's slope that pooling sub-bands aims at
@@ -848,10 +894,12 @@ sub-band pooled costs a pass (all 30 of a 512 px passage video's front band took
 time of the whole space-time stage)."""
 
 
-_MAX_GROUPS = 12
-"""Most sub-bands pooled (60 rows: a wide bead front band has ~13): the gain beyond is
-small (the half-width falls as one over the square root of their number) while memory
-and time grow with every one (the rows of all of them are held at once)."""
+_MAX_GROUPS = 20
+"""Most sub-bands pooled (100 rows: the whole width of the bead preset's avalanche has
+~17): the gain beyond is small (the half-width falls as one over the square root of
+their number) while memory and time grow with every one (the rows of all of them are
+held at once). On the bead preset's default clip, the whole width (17) instead of three
+quarters of it (12-13) took the u_f sd over 32 seeds from 0.79 to 0.68 %."""
 
 
 def _sub_bands_needed(rows: np.ndarray, xp: np.ndarray, b: float, *,
@@ -947,24 +995,39 @@ def _edge_ridge(ind: np.ndarray, level: float, region: np.ndarray, sgn: float) -
     return ridge
 
 
-def _group_edge(ind: np.ndarray, band: np.ndarray, a: float, b: float, stat: str,
-                length: float, sgn: float):
-    """Dense edge of one sub-band's indicator (:func:`_dense_edge` at 85 % of the body
-    statistic `stat` chosen on the centre band): first in the wide band around the
-    front, which gives the sub-band's offset from the centre's line (a, b) (a curved
-    front: the nose leads the sides), then in the narrow band around the offset line.
-    Returns rows, x [px], the offset [px], the level and the narrow region; None when
-    fewer than 16 frames have an edge."""
-    nt, nx = ind.shape
+def _group_edge(spd: np.ndarray, band: np.ndarray, a: float, b: float, length: float,
+                sgn: float):
+    """Edge of one sub-band's surface speed `spd` (:func:`_surface_speed`): in each
+    frame, where it reaches :data:`_SPEED_LEVEL` of the body's median speed behind the
+    edge (:func:`_dense_edge`), or the speed's noise ahead of the centre's line (a, b)
+    (its median plus 5 robust sigmas, :data:`_Z_THRESHOLD`) when that is higher; first
+    in the wide band around the front, which gives the sub-band's offset from the
+    centre's line (a curved front: the nose leads the sides), then in the narrow band
+    around the offset line. Returns rows, x [px], the offset [px], the level and the
+    narrow region; None when fewer than 16 frames have an edge or the level exceeds
+    :data:`_SPEED_MAX` of the body's speed (the sub-band's speed does not stand out of
+    its noise: a level the noise of the static material reaches would be met anywhere
+    ahead of the front; on a heavy-noise solver-driven bead clip such edges lay 60-120
+    px ahead and read u_f +32 %)."""
+    nt, nx = spd.shape
     tt = np.arange(nt, dtype=float)
-    region, off = band, 0.0
+    region, off, noise = band, 0.0, None
     on = band.any(axis=1)[:, None]
     for _ in range(2):
         body = region & _strip_mask(a + off + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
         if body.sum() < 16:
             return None
-        level = 0.85 * _body_levels(ind, body)[stat]
-        rows, xp = _dense_edge(ind, region, level, sgn)
+        v_body = float(_median(spd[body]))
+        if noise is None:
+            ahead = region & _strip_mask(a + b * tt, sgn, 5, max(30.0, 0.5 * length), nx)
+            if ahead.sum() < 16:
+                return None
+            med, sig = _robust_sigma(spd[ahead])
+            noise = med + _Z_THRESHOLD * sig
+        level = max(_SPEED_LEVEL * v_body, noise)
+        if not level <= _SPEED_MAX * v_body:
+            return None
+        rows, xp = _dense_edge(spd, region, level, sgn)
         if rows.size < 16:
             return None
         off = float(_median(xp - a - b * rows))
@@ -983,8 +1046,8 @@ def _pick_groups(n: int, max_groups: int) -> list[np.ndarray]:
     return groups
 
 
-def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill: slice,
-                  band: np.ndarray, a: float, b: float, stat: str, length: float, sgn: float):
+def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
+                  edge_of: Callable[[_Rows], tuple | None]):
     """Front edge pooled over the sub-bands of `front_rows`, each aligned on the centre's
     line.
 
@@ -996,7 +1059,8 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     front keeps its shape: every row's edge moves at u_f); the front points are the
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
-    images. `groups` are the sub-bands (row indices into `front_rows.raw`, each a
+    images. `edge_of` gives a sub-band's edge: rows, x [px], offset [px], narrow region
+    and ridge image, or None (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`). `groups` are the sub-bands (row indices into `front_rows.raw`, each a
     contiguous run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when
     fewer than two sub-bands give an edge.
 
@@ -1008,11 +1072,12 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     sums, counts = np.zeros(nt), np.zeros(nt)
     ridge = np.zeros((nt, nx))
     found = 0
+    points = False
 
     def one(g):
         sub = _Rows(front_rows.raw[:, g[0]:g[-1] + 1], front_rows.gain, front_rows.shift,
                     front_rows.phase)      # each group's rows are contiguous
-        return _sub_band_edge(k, sub, lag, fill, band, a, b, stat, length, sgn)
+        return edge_of(sub)
 
     def edges():
         # a few at a time, so that no more than that many ridge images are held at once
@@ -1028,6 +1093,7 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
             continue
         rows, xp, off, region, r = edge
         found += 1
+        points = points or isinstance(r, _PointRidge)
         np.add.at(sums, rows, xp - off)
         np.add.at(counts, rows, 1.0)
         # aligned: the ridge at x + off drawn at x (linear interpolation along x)
@@ -1042,21 +1108,166 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray], lag: int, fill
     rows = np.flatnonzero(counts >= max(1.0, 0.5 * found))
     if rows.size < 16:
         return None
-    return rows.astype(float), sums[rows] / counts[rows], ridge
+    return rows.astype(float), sums[rows] / counts[rows], (ridge.view(_PointRidge) if points
+                                                            else ridge)
 
 
-def _sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray, a: float,
-                   b: float, stat: str, length: float, sgn: float):
-    """One sub-band's part of :func:`_pooled_edges`: its rows' mean indicator, box-
-    smoothed as the centre band's (:func:`_ridge`), its edge (:func:`_group_edge`) and
-    ridge image (:func:`_edge_ridge`). Returns rows, x [px], the offset [px], the narrow
-    region and the ridge image; None when it gives no edge."""
+def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: float,
+                        nt: int, nx: int, *, front: float) -> bool:
+    """Do the grains just behind the front line x = a + b t [px] move faster than the
+    front? The median surface speed (:func:`_surface_speed` of the band's rows `rows`)
+    over 5 to max(30, length / 2) px behind the line, against `front` [px/frame]: the
+    faster of the line's slope and pass 1's rough one (an indicator that loses a slow
+    body behind its front gives too slow a line: on a heavy-noise solver-driven sand
+    clip, u_p/u_f 0.46, the line read 0.125 px/frame, the body 0.128, the front 0.244).
+    On the presets: sand 1.3-1.5 x (its u_p/u_f is 1.4), beads 0.7-0.8 x (0.7)."""
+    margin = _speed_margin(b)
+    fill = slice(margin, max(margin, nt - margin))
+    spd = _surface_speed(rows, b, fill, sgn)
+    body = _strip_mask(a + b * np.arange(nt, dtype=float), sgn, -max(30.0, 0.5 * length),
+                       -5, nx)
+    body[:margin] = False
+    body[nt - margin:] = False
+    if body.sum() < 16:
+        return False
+    return float(_median(spd[body])) > front
+
+
+def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray,
+                             a: float, b: float, stat: str, length: float, sgn: float):
+    """One sub-band's part of :func:`_pooled_edges` from the motion indicator: its rows'
+    mean indicator, box-smoothed as the centre band's (:func:`_ridge`), its dense edge at
+    85 % of the body statistic `stat` chosen on the centre band (:func:`_group_edge`'s
+    two passes) and ridge image (:func:`_edge_ridge`). Returns rows, x [px], the offset
+    [px], the narrow region and the ridge image; None when it gives no edge."""
     ind = _box(_indicator_mean(k, lag, sub, fill), max(3, lag), 3)
-    edge = _group_edge(ind, band, a, b, stat, length, sgn)
+    nt, nx = ind.shape
+    tt = np.arange(nt, dtype=float)
+    region, off = band, 0.0
+    on = band.any(axis=1)[:, None]
+    for _ in range(2):
+        body = region & _strip_mask(a + off + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
+        if body.sum() < 16:
+            return None
+        level = 0.85 * _body_levels(ind, body)[stat]
+        rows, xp = _dense_edge(ind, region, level, sgn)
+        if rows.size < 16:
+            return None
+        off = float(_median(xp - a - b * rows))
+        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
+        region = on & _strip_mask(a + off + b * tt, sgn, -half_w, half_w, nx)
+    return rows, xp, off, region, _edge_ridge(ind, level, region, sgn)
+
+
+def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float,
+                   length: float, sgn: float):
+    """One sub-band's part of :func:`_pooled_edges`: the edge of its grains' down-slope
+    speed (:func:`_surface_speed`), where it reaches :data:`_SPEED_LEVEL` of the body's
+    median speed just behind (:func:`_group_edge`), and the ridge image of its edge
+    points (:func:`_point_ridge`). Returns rows, x [px], the offset [px], the narrow
+    region and the ridge image; None when it gives no edge.
+
+    The motion indicator (:func:`_indicator`) is an energy, |K(t + L) - K(t)|: as the
+    grains ahead of a slow front start one by one, a grain of strong contrast moving a
+    tenth of a pixel raises it as much as a faint one moving a pixel, so its edge jumps
+    with the contrast of the grains that happen to be there (on the bead preset's
+    default clip a 5-row sub-band's u_f scatters by 4.5 % from sub-band to sub-band,
+    sd over 3 seeds x 12 sub-bands). The speed is the displacement itself, independent
+    of contrast, and across the acceleration zone it rises smoothly with the distance
+    behind the front: its edge scatters about 40 % less (2.7-2.9 %, same seeds)."""
+    spd = _surface_speed(sub, b, fill, sgn)
+    edge = _group_edge(spd, band, a, b, length, sgn)
     if edge is None:
         return None
     rows, xp, off, level, region = edge
-    return rows, xp, off, region, _edge_ridge(ind, level, region, sgn)
+    return rows, xp, off, region, _point_ridge(rows, xp, spd.shape)
+
+
+class _PointRidge(np.ndarray):
+    """A ridge image of edge points (:func:`_point_ridge`, and the sum of such images,
+    :func:`_pooled_edges`): its Radon slope tapers the ends square to the line
+    (:func:`_slope_radon`, `square_ends`)."""
+
+
+def _point_ridge(rows: np.ndarray, xp: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A ridge image (nt, nx) of edge points: in each frame with a point, a Gaussian
+    about its x [px] as wide as the points' scatter about their robust line (1.4826 MAD
+    of the residuals, at least 0.5 px). The Radon transform of such an image scores a
+    line by the sum of exp(-r^2 / 2 s^2) over the points' residuals r: a robust line fit
+    of the points themselves (Welsch's weights, at the scale of their scatter)."""
+    nt, nx = shape
+    a, b, _ = _robust_line(rows.astype(float), xp)
+    s = max(0.5, mad_sigma(xp - a - b * rows))
+    ridge = np.zeros(shape)
+    cols = np.arange(nx, dtype=float)
+    ridge[rows.astype(np.intp)] = np.exp(-0.5 * ((cols[None, :] - xp[:, None]) / s) ** 2)
+    return ridge.view(_PointRidge)
+
+
+_SPEED_LEVEL = 0.2
+"""Fraction of the body's median down-slope speed at which a sub-band's speed edge is
+taken (:func:`_sub_band_edge`): the surface just behind it has started to move (the
+speed rises from 0 ahead of the front to the body's behind it; at a sharp front, sand's,
+it jumps, and any fraction gives the same edge). On the bead preset's default clip a
+5-row sub-band's u_f scattered by 3.2 %, 2.5 % and 2.6 % (sd over 8 seeds x 12
+sub-bands, a prototype of this edge with the speed smoothed over 13 frames) at 0.12,
+0.2 and 0.3, by 4.2 % at 0.5: lower levels come near the speed's noise ahead of the
+front, higher ones lie where it levels off towards the body's."""
+
+_SPEED_MAX = 0.85
+"""Highest level [fraction of the body's median speed] of a sub-band's speed edge: when
+the speed's noise ahead of the front (median + 5 robust sigmas) needs a higher one, the
+sub-band has no edge (85 %: the motion indicator's level, :func:`_straightest_level`)."""
+
+_SPEED_PX = 0.5
+"""Front travel [px] over the frame pairs of :func:`_surface_speed`: the body moves
+about as far (sand's grains 1.4 x, beads' 0.7 x u_f), within the linear range of the
+gradient's estimate for grains of 2-6 px."""
+
+
+def _speed_margin(b: float) -> int:
+    """Frames at either end of a plot where :func:`_surface_speed` (pairs l frames
+    apart, then a box of max(3, l) frames) reaches the frames without a pair."""
+    ell = _lag_frames(_SPEED_PX, b)
+    return ell // 2 + max(3, ell) // 2 + 1
+
+
+def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray:
+    """Down-slope speed [px/frame] of a band's surface, (nt, nx) float64: per row, the
+    least-squares shift of the texture between frames t and t + l (Lucas & Kanade along
+    x: -sum K_t K_x / sum K_x^2, K_t = K(t + l) - K(t), K_x the gradient of their mean),
+    the sums taken over the band's rows and a box of l frames (at least 3) and 5 px; l
+    is the frames over which the front moves :data:`_SPEED_PX`. Positive down-slope
+    (`sgn` the direction of travel); the pair (t, t + l) at frame t + l // 2; only the
+    frames `fill` are filled (0 elsewhere, as in :func:`_indicator_mean`). Where the
+    texture is flat (sum K_x^2 below 1e-3 of its median) the speed tends to 0.
+
+    Uniform gains (flicker: removed first; noise's share of K_x^2, PRNU) scale the speed
+    of a row as a whole, so a level relative to the body's speed is unaffected."""
+    nt, nx = rows.raw.shape[0], rows.raw.shape[-1]
+    ell = _lag_frames(_SPEED_PX, b)
+    f0, f1, _ = fill.indices(nt)
+    p0, p1 = max(0, f0 - ell // 2), max(0, min(nt - ell, f1 - ell // 2))
+    num = np.zeros((nt, nx), np.float32)
+    den = np.zeros((nt, nx), np.float32)
+    if p1 <= p0:
+        return np.zeros((nt, nx))
+    out_n, out_d = num[p0 + ell // 2: p1 + ell // 2], den[p0 + ell // 2: p1 + ell // 2]
+    n = rows.raw.shape[1]
+    for r0 in range(0, n, _ROW_CHUNK):
+        for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
+            k0, k1 = row[p0:p1], row[p0 + ell:p1 + ell]
+            kx = np.gradient(k0 + k1, axis=1)       # 2 K_x of the pair's mean
+            out_d += kx * kx
+            kx *= k1 - k0
+            out_n += kx
+    box_t = max(3, ell)
+    num = _box(num, box_t, 5)
+    den = _box(den, box_t, 5)
+    pos = den[den > 0]
+    eps = 1e-3 * float(_median(_subsample(pos))) if pos.size else 1.0
+    # -sum K_t K_x / sum K_x^2 per frame of lag: K_x = kx / 2, so -2 num / den / l
+    return (-2.0 * sgn / ell) * num.astype(np.float64) / (den.astype(np.float64) + eps)
 
 
 def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
@@ -1342,14 +1553,19 @@ def _grid_peak(score_fn, grid: np.ndarray, start: int) -> tuple[int, np.ndarray]
             return i, sc
 
 
-def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
+def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float, *,
+                 square_ends: bool = False) -> float:
     """Front slope [px/frame] by a Radon transform of the ridge image.
 
     The image (rows = frames) is resampled along t by |b0| (after a box average over
     1/|b0| frames), so that the front is at 45 degrees and one angle step means the same
     relative slope step for slow and fast fronts, and cropped to the frames with front
     points; the projection's peak height is maximised over a narrow angle range,
-    refined coarse to fine with parabolic interpolation (:func:`_radon_peaks`).
+    refined coarse to fine with parabolic interpolation (:func:`_radon_peaks`). With
+    `square_ends` (a ridge of edge points some px wide: :class:`_PointRidge`) the image's
+    ends are first tapered square to the line (:func:`_square_ends`); the motion
+    indicator's ridges are left as they are (tapered, the sand preset's seed-100 clip
+    read u_f -1.04 % instead of -0.48 %).
     """
     r0, r1 = int(rows.min()), int(rows.max()) + 1
     img = ridge[r0:r1]
@@ -1374,6 +1590,11 @@ def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
         # which differs between the axes by up to 0.5 / n_out (the rounding of n_out)
         sr, sc = (np.array(img.shape) - 1) / np.maximum(shape0 - 1, 1)
     img = img / max(float(img.max()), 1e-300)
+    # the projection at angle theta integrates along lines col = c + m row with
+    # theta = atan(m) (degrees); in the rescaled frame m = b0 sc / (st_eff sr)
+    m0 = b0 * sc / (st_eff * sr)
+    if square_ends:
+        img = _square_ends(img, m0)
 
     def score(ang: np.ndarray) -> np.ndarray:
         out = np.empty(ang.size)
@@ -1383,11 +1604,40 @@ def _slope_radon(ridge: np.ndarray, rows: np.ndarray, b0: float) -> float:
             out[j] = y[i] - 0.25 * (y[i - 1] - y[i + 1]) * d if 0 < i < y.size - 1 else y[i]
         return out
 
-    # the projection at angle theta integrates along lines col = c + m row with
-    # theta = atan(m) (degrees); in the rescaled frame m = b0 sc / (st_eff sr)
-    m0 = b0 * sc / (st_eff * sr)
     theta = _line_angle_search(score, math.degrees(math.atan(m0)), half_deg=6.0, step_deg=1.0)
     return math.tan(math.radians(theta)) * st_eff * sr / sc
+
+
+def _square_ends(img: np.ndarray, m: float) -> np.ndarray:
+    """The ridge image `img` (rows = time) with its ends tapered square to the line
+    col = c + m row through its centroid: weighted by the position along that line,
+    rising linearly from 0 to 1 over 3 x the ridge's rms width (at least 1.5 px) from
+    the line's first and last rows (unchanged when the line is shorter than 4 such
+    ramps).
+
+    The plot's first and last frames cut a line of ridge (a band some px wide) across
+    at a slant to it; the longest chord of such a band runs from one end's leading
+    corner to the other end's trailing one, and the projection's peak height, which the
+    angle search maximises, leans that way: on a 40 px line of 12 x 346 Gaussian edge
+    points (10 draws) the slope read +0.6 % (points 1 px rms about the line) and +3.1 %
+    (2 px) too steep; with the ends tapered square, -0.1 % and -0.2 %."""
+    w = img.sum()
+    if not w > 0:
+        return img
+    r, c = np.indices(img.shape, dtype=float)
+    rm, cm = float((r * img).sum() / w), float((c * img).sum() / w)
+    lateral = c - cm - m * (r - rm)
+    width = math.sqrt(float((lateral * lateral * img).sum() / w))
+    norm = math.sqrt(1.0 + m * m)
+    along = ((r - rm) + m * (c - cm)) / norm
+    # the line's positions along itself at the first and last rows
+    ends = (np.array([0.0, img.shape[0] - 1.0]) - rm) * norm
+    ramp = 3.0 * max(width, 0.5)
+    lo, hi = float(ends.min()), float(ends.max())
+    if not hi - lo > 4.0 * ramp:
+        return img
+    taper = np.clip((along - lo) / ramp, 0.0, 1.0) * np.clip((hi - along) / ramp, 0.0, 1.0)
+    return img * taper
 
 
 def _radon_peaks(img: np.ndarray, theta_deg: np.ndarray):
@@ -1526,9 +1776,10 @@ def front_speed(
         The rows of the band the plot averages (same ``t`` and ``x``). When given, the
         motion indicator is computed row by row and averaged (the fraction of the band
         that moves), which makes the front edge straighter; with >= 10 rows the edge is
-        also found in sub-bands of 5 rows, each aligned on the centre's edge by its own
-        offset, and pooled (their grain-scale wanders are nearly independent:
-        :func:`_pooled_edges`).
+        also found in sub-bands of 5 rows, as the edge of their surface speed (where it
+        reaches a fifth of the body's: :func:`_sub_band_edge`), each aligned on the
+        centre's edge by its own offset, and pooled (their grain-scale wanders are nearly
+        independent: :func:`_pooled_edges`).
     rng : int, Generator or None, default: 0
         Randomness of the bootstrap interval.
 
@@ -1607,7 +1858,7 @@ def _slow_body_lag(front: xr.Dataset | None, part: xr.Dataset | None, dt: float,
 
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                  front_rows: _Rows | Callable[[int], tuple | None] | None = None,
+                  front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
                   lag_px: float = _LAG_PX) -> xr.Dataset:
     """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
     the sub-bands to pool, `front_rows`: see :func:`_front_edge`).
@@ -1752,7 +2003,7 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
 
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
-                front_rows: _Rows | Callable[[int], tuple | None] | None = None,
+                front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
                 edge: tuple | None = None, lag_px: float = _LAG_PX
                 ) -> tuple[xr.Dataset, tuple[float, float, bool]]:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
@@ -1776,7 +2027,8 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     keep = w > 0
     boot = _block_bootstrap_slope(rows[keep], xp[keep], w[keep], rng=rng)
     if method == "radon":
-        b_m = _slope_radon(ridge, rows[keep], b)
+        b_m = _slope_radon(np.asarray(ridge), rows[keep], b,
+                           square_ends=isinstance(ridge, _PointRidge))
     elif method == "hough":
         b_m = _slope_hough(rows[keep], xp[keep], b)
     else:
@@ -2462,7 +2714,7 @@ def measure(
     band : float, optional
         Width [m] of the band across the centreline; by default a quarter of the
         avalanche's width from its track (5-41 px), 15 px without tracks. The front edge
-        is pooled over sub-bands of three quarters of the track's width (at least the
+        is pooled over sub-bands of the track's whole width (at least the
         band; :func:`_pooled_edges`), each aligned on the centre's edge.
 
     Returns
@@ -2522,13 +2774,17 @@ def measure(
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
             rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
 
-            def front_rows(max_groups: int):
+            def front_rows(plan):
                 # the rows of the front band's sub-bands to pool, read in one pass only
                 # when the centre band's front is too uncertain (a slow or short front:
-                # see _sub_bands_needed): (_Rows, groups) or None
+                # see _sub_bands_needed); plan() gives how many sub-bands and what
+                # fraction of the front band (see _ridge): (_Rows, groups) or None
                 if not fronts[i] > bands[i]:
                     return None
-                idx, _ = _band_rows(frames, ys[i], fronts[i])
+                max_groups, width = plan()
+                if not width * fronts[i] > bands[i]:
+                    return None
+                idx, _ = _band_rows(frames, ys[i], width * fronts[i])
                 if idx.size < 2 * _GROUP_ROWS:
                     return None
                 groups = _pick_groups(idx.size, max_groups)
@@ -2585,11 +2841,12 @@ def _default_band(frames: xr.DataArray, width: float) -> float:
 
 
 def _front_band(frames: xr.DataArray, width: float) -> float:
-    """Band [m] whose rows give the front edge: three quarters of the avalanche's width,
-    in sub-bands aligned on the centre's edge (:func:`_pooled_edges`; the front's
-    curvature across it only shifts each sub-band's edge); 0 when the width is unknown
-    (the default band alone)."""
-    return 0.75 * width if np.isfinite(width) and width > 0 else 0.0
+    """Band [m] whose rows give the front edge: the avalanche's width, in sub-bands
+    aligned on the centre's edge (:func:`_pooled_edges`; the front's curvature across it
+    only shifts each sub-band's edge; a sub-band near the lateral edges whose surface
+    barely moves gives no edge, :func:`_group_edge`); 0 when the width is unknown (the
+    default band alone)."""
+    return width if np.isfinite(width) and width > 0 else 0.0
 
 
 def _time_windows(lines: xr.Dataset, t: np.ndarray) -> list[tuple[int, int]]:
