@@ -1030,9 +1030,7 @@ def _group_edge(spd: np.ndarray, band: np.ndarray, a: float, b: float, length: f
         rows, xp = _dense_edge(spd, region, level, sgn)
         if rows.size < 16:
             return None
-        off = float(_median(xp - a - b * rows))
-        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
-        region = on & _strip_mask(a + off + b * tt, sgn, -half_w, half_w, nx)
+        off, region = _about_edge(rows, xp, a, b, tt, on, sgn, length, nx)
     return rows, xp, off, level, region
 
 
@@ -1153,10 +1151,17 @@ def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndar
         rows, xp = _dense_edge(ind, region, level, sgn)
         if rows.size < 16:
             return None
-        off = float(_median(xp - a - b * rows))
-        half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
-        region = on & _strip_mask(a + off + b * tt, sgn, -half_w, half_w, nx)
+        off, region = _about_edge(rows, xp, a, b, tt, on, sgn, length, nx)
     return rows, xp, off, region, _edge_ridge(ind, level, region, sgn)
+
+
+def _about_edge(rows: np.ndarray, xp: np.ndarray, a: float, b: float, tt: np.ndarray,
+                on: np.ndarray, sgn: float, length: float, nx: int) -> tuple[float, np.ndarray]:
+    """The edge points' (rows, xp [px]) median offset from the line ``a + b t`` [px], and
+    the strip of the frames `on` within ``max(12, length / 4)`` px of the line so moved."""
+    off = float(_median(xp - a - b * rows))
+    half_w = max(12.0, 0.25 * length)            # |xi| <= half_w
+    return off, on & _strip_mask(a + off + b * tt, sgn, -half_w, half_w, nx)
 
 
 def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float,
