@@ -1058,9 +1058,10 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
     images. `edge_of` gives a sub-band's edge: rows, x [px], offset [px], narrow region
-    and ridge image, or None (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`). `groups` are the sub-bands (row indices into `front_rows.raw`, each a
-    contiguous run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when
-    fewer than two sub-bands give an edge.
+    and ridge image, or None (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`).
+    `groups` are the sub-bands (row indices into `front_rows.raw`, each a contiguous
+    run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when fewer than two
+    sub-bands give an edge.
 
     The sub-bands are independent: :data:`_THREADS` of them are found at a time (the
     pooled avalanche is often the last one still running in :func:`measure`, with the
