@@ -612,12 +612,13 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
 
     Returns rows [frames], sub-pixel x [px], the ridge image (nt, nx) masked to the band
     around the front (None when none), the moving region's median length [px] and the
-    indicator's means about the edge's line with the band rows' verdict (:func:`_ridge`);
-    empty arrays when no avalanche is found; and pass 1's rough slope [px/frame] (NaN
-    when there is none), from which pass 2's indicator lag follows.
+    indicator's means about the edge's line with the band rows' verdict, and the pooled
+    sub-bands' slopes [px/frame] (None when none were pooled) (:func:`_ridge`); empty
+    arrays when no avalanche is found; and pass 1's rough slope [px/frame] (NaN when
+    there is none), from which pass 2's indicator lag follows.
     """
     k = k - k.mean()
-    empty = np.array([], float), np.array([], float), None, math.nan, math.nan
+    empty = np.array([], float), np.array([], float), None, math.nan, math.nan, None
     tr1, xr1, length = _rough_edge(k)
     if tr1.size == 0:
         return (*empty, math.nan)
@@ -760,10 +761,11 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
 
     Returns (rows, x [px], G masked to the band, length [px], (the means of the
     indicator just ahead of and behind the edge's line (:func:`_strip_means`), and
-    whether the band's rows passed the tests of :func:`_front_kernel`)).
+    whether the band's rows passed the tests of :func:`_front_kernel`), the slopes
+    [px/frame] of the sub-bands pooled (:func:`_pooled_edges`; None when none were)).
     """
     nt, nx = k.shape
-    empty = np.array([], float), np.array([], float), None, math.nan, math.nan
+    empty = np.array([], float), np.array([], float), None, math.nan, math.nan, None
     lag = _lag_frames(lag_px, b1)                 # frames over which the front moves lag_px
     if nt <= 4 * lag + 16:
         return empty
@@ -872,8 +874,9 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
 
             pooled = _pooled_edges(k, got[0], got[1], edge_of)
             if pooled is not None:
-                return (*pooled, length, strips)
-    return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips
+                p_rows, p_xp, p_ridge, slopes = pooled
+                return p_rows, p_xp, p_ridge, length, strips, slopes
+    return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips, None
 
 
 _INDICATOR_WIDTH = 0.75
@@ -1057,11 +1060,14 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     front keeps its shape: every row's edge moves at u_f); the front points are the
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
-    images. `edge_of` gives a sub-band's edge: rows, x [px], offset [px], narrow region
-    and ridge image, or None (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`).
+    images; each sub-band's own slope (robust line of its edge points) is kept for the
+    interval (:func:`_sub_band_halfwidth`). A sub-band whose slope is an outlier among
+    them (:func:`_outlying_slopes`) is left out. `edge_of` gives a sub-band's edge:
+    rows, x [px], offset [px], narrow region and ridge image, or None
+    (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`).
     `groups` are the sub-bands (row indices into `front_rows.raw`, each a contiguous
-    run: :func:`_pick_groups`). Returns (rows, x [px], ridge) or None when fewer than two
-    sub-bands give an edge.
+    run: :func:`_pick_groups`). Returns (rows, x [px], ridge, the sub-bands' slopes
+    [px/frame]) or None when fewer than two sub-bands give an edge.
 
     The sub-bands are independent: :data:`_THREADS` of them are found at a time (the
     pooled avalanche is often the last one still running in :func:`measure`, with the
@@ -1070,7 +1076,6 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     cols = np.arange(nx, dtype=float)
     sums, counts = np.zeros(nt), np.zeros(nt)
     ridge = np.zeros((nt, nx))
-    found = 0
     points = False
 
     def one(g):
@@ -1087,28 +1092,86 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
             for i in range(0, len(groups), _THREADS):
                 yield from pool.map(one, groups[i:i + _THREADS])
 
-    for edge in edges():
-        if edge is None:
-            continue
+    def add(edge, sign: float) -> None:
         rows, xp, off, region, r = edge
-        found += 1
-        points = points or isinstance(r, _PointRidge)
-        np.add.at(sums, rows, xp - off)
-        np.add.at(counts, rows, 1.0)
+        np.add.at(sums, rows, sign * (xp - off))
+        np.add.at(counts, rows, sign)
         # aligned: the ridge at x + off drawn at x (linear interpolation along x)
         on = np.flatnonzero(region.any(axis=1))
         xs = np.clip(cols + off, 0.0, nx - 1.0)
         i0 = np.minimum(np.floor(xs).astype(np.intp), nx - 2)
         f = xs - i0
         r_on = r[on]
-        ridge[on] += r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f
+        part = r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f
+        if sign > 0:
+            ridge[on] += part
+        else:
+            ridge[on] -= part
+
+    kept = []                                   # (group, slope) of each sub-band's edge
+    for g, edge in zip(groups, edges()):
+        if edge is None:
+            continue
+        points = points or isinstance(edge[4], _PointRidge)
+        kept.append((g, _robust_line(edge[0].astype(float), edge[1])[1]))
+        add(edge, 1.0)
+    # a sub-band whose slope is far from the others' has an edge that is not the front
+    # (grains thrown ahead of it near the track's lateral edges): its points and ridge
+    # are taken out again (its edge found anew: the ridge images are not all held)
+    slopes = np.array([s for _, s in kept])
+    out = _outlying_slopes(slopes)
+    for (g, _), bad in zip(kept, out):
+        if bad:
+            add(one(g), -1.0)
+    slopes = slopes[~out]
+    found = slopes.size
     if found < 2:
         return None
     rows = np.flatnonzero(counts >= max(1.0, 0.5 * found))
     if rows.size < 16:
         return None
-    return rows.astype(float), sums[rows] / counts[rows], (ridge.view(_PointRidge) if points
-                                                            else ridge)
+    np.maximum(ridge, 0.0, out=ridge)           # the subtractions' rounding
+    return (rows.astype(float), sums[rows] / counts[rows],
+            ridge.view(_PointRidge) if points else ridge, slopes)
+
+
+_OUTLIER_SIGMAS = 5.0
+"""Robust sigmas (1.4826 MAD of the sub-bands' slopes about their median) beyond which a
+sub-band's slope is an outlier (:func:`_outlying_slopes`). The MAD of a few slopes is
+itself uncertain: of normal draws, 1.1 % (9 sub-bands) and 0.16 % (17) are flagged at
+5 sigmas (with the repeats), 1.5 % and 0.4 % at 4 (once); each one flagged only drops a
+sub-band."""
+
+_OUTLIER_FLOOR = 0.02
+"""Least relative departure [fraction of the median slope] that makes an outlier: the
+sub-bands' slopes may agree better than the slope's rounding on a very clean clip."""
+
+
+def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
+    """Which of the sub-bands' `slopes` [px/frame] are outliers: farther from their
+    median than :data:`_OUTLIER_SIGMAS` robust sigmas and :data:`_OUTLIER_FLOOR` of the
+    median, repeated on the others until none is left (two strong outliers in nine
+    inflate the MAD enough to hide a third, weaker one). With fewer than 6 sub-bands none is (their MAD is too uncertain: 2.5 % of
+    5 normal draws would be flagged).
+
+    On the sand preset's default clip (9 sub-bands) one to three sub-bands near the
+    track's lateral edges read 8-20 % off the others (seeds 3, 4), whose slopes agree
+    within ~0.5 %: pooled, they moved u_f by Hough -2.8 / +3.4 % and by Radon -0.01 /
+    +0.71 %; without them Hough -0.26 / +0.39 %, Radon -0.08 / +0.13 %. The bead
+    sub-bands scatter by ~2.5 % each, well inside the bound."""
+    slopes = np.asarray(slopes, dtype=float)
+    out = np.zeros(slopes.size, bool)
+    while (~out).sum() >= 6:
+        kept = slopes[~out]
+        med = float(np.median(kept))
+        dev = np.abs(slopes - med)
+        bound = max(_OUTLIER_SIGMAS * MAD_TO_SIGMA * float(np.median(dev[~out])),
+                    _OUTLIER_FLOOR * abs(med))
+        new = ~out & (dev > bound)
+        if not new.any():
+            break
+        out |= new
+    return out
 
 
 def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: float,
@@ -1477,6 +1540,24 @@ def _correlated_slope_halfwidth(t: np.ndarray, x: np.ndarray, w: np.ndarray, *,
     return float(1.959964 * math.sqrt(var))
 
 
+def _sub_band_halfwidth(slopes: np.ndarray) -> float:
+    """Half-width of the 95 % interval [px/frame] of a slope pooled over sub-bands
+    whose own slopes are `slopes` (:func:`_pooled_edges`): Student's t (n - 1 degrees of
+    freedom) times their standard error sd / sqrt(n).
+
+    The sub-bands' edges wander with the grains each one holds, nearly independently
+    (correlation ~0.03 between sub-bands on the bead preset), so their spread measures
+    what the pooled edge's residuals cannot: their wander is correlated over the ~35
+    frames a grain holds the edge, longer than the block bootstrap's blocks, and the
+    detector's own smoothing time (:func:`_smoothing_tau`) overstates it. On the bead
+    preset's default clip (32 seeds, u_f sd 0.68 %) this gives ~1.3 %, against 3.1-4.2 %
+    from :func:`_correlated_slope_halfwidth`."""
+    from scipy.stats import t as student_t
+
+    n = slopes.size
+    return float(student_t.ppf(0.975, n - 1) * np.std(slopes, ddof=1) / math.sqrt(n))
+
+
 def _wls(t: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[float, float]:
     sw = w.sum()
     tm, xm = (w * t).sum() / sw, (w * x).sum() / sw
@@ -1793,10 +1874,11 @@ def front_speed(
     -------
     Dataset
         ``u_f`` [m s-1] with ``u_f_low``, ``u_f_high`` (95 % interval, centred on
-        ``u_f``: the wider of a moving-block bootstrap of the edge residuals and the slope
-        error with the residuals' autocorrelation time, at least the detector's own
-        smoothing; on a short clip the edge's grain-scale wander dominates), ``u_f_fit`` [m s-1] (robust
-        fit), ``front_x0`` [m] (front position at ``t = 0`` of the plot's time axis),
+        ``u_f``: the wider of a moving-block bootstrap of the edge residuals and, when
+        sub-bands are pooled, their slopes' standard error (Student's t), else the
+        slope error with the residuals' autocorrelation time, at least the detector's
+        own smoothing; on a short clip the edge's grain-scale wander dominates),
+        ``u_f_fit`` [m s-1] (robust fit), ``front_x0`` [m] (front position at ``t = 0`` of the plot's time axis),
         ``front_t_first``/``front_t_last`` [s] (time span of the edge seen in the frame),
         ``avalanche_length`` [m] (median extent of the moving region), ``front_x`` (t)
         [m] (the edge points, NaN where not seen). All NaN when no moving region (no
@@ -2019,10 +2101,11 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     `method` must be "fit")."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     if edge is None:
-        rows, xp, ridge, length, strips, rough_b = _front_edge(k, band_rows, front_rows,
-                                                               lag_px=lag_px)
+        rows, xp, ridge, length, strips, slopes, rough_b = _front_edge(
+            k, band_rows, front_rows, lag_px=lag_px)
     else:
         (rows, xp, length), ridge, strips, rough_b = edge, None, (0.0, 1.0, True), math.nan
+        slopes = None
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
         return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
@@ -2043,9 +2126,14 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     # least that of the slope with the residuals' autocorrelation (the block bootstrap's
     # blocks are shorter than the wander of the edge on a short clip)
     q_lo, q_hi = np.percentile(boot, [2.5, 97.5])
-    half = max(0.5 * (q_hi - q_lo),
-               _correlated_slope_halfwidth(rows[keep], xp[keep], w[keep],
-                                           tau_min=_smoothing_tau(b, lag_px)))
+    if slopes is not None and slopes.size >= 3:
+        # pooled sub-bands: their nearly independent slopes' spread is the pooled
+        # slope's error (:func:`_sub_band_halfwidth`)
+        half = max(0.5 * (q_hi - q_lo), _sub_band_halfwidth(slopes))
+    else:
+        half = max(0.5 * (q_hi - q_lo),
+                   _correlated_slope_halfwidth(rows[keep], xp[keep], w[keep],
+                                               tau_min=_smoothing_tau(b, lag_px)))
     lo, hi = -half, half
     scale = dx / dt
     # intercept of the chosen slope through the weighted centroid of the points

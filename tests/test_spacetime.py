@@ -478,11 +478,13 @@ def test_committed_fixture_cases_short_clips(fixtures_dir, material):
     # the committed cases (64 / 56 frames, 64x256 / 80x256 px): the front crosses only
     # ~50 / ~38 px. Its motion edge wanders by +-1-2 px with the grains (thrown ahead of
     # sand, starting one by one ahead of beads) and stays correlated over 10-20 frames,
-    # so a clip holds only ~3 independent samples of the wander: on 6 other seeds of each
-    # case u_f scatters with sd 3.5-3.8 % (radon) around a mean within 1.4 % of the truth
-    # (no bias). Hence 8 % (about 2 sd) on u_f here, and the 95 % interval must be at
-    # least as wide as that scatter (half-width >= 3 %) and hold the truth within 1 %
-    # (its width comes from a handful of samples itself)
+    # so a clip holds only a few independent samples of the wander. On seeds 1-12 of
+    # each case (/work/scratch/s14/fix_seeds.py, 2026-12-24) u_f scatters with sd 1.82 %
+    # (sand, mean +0.63 %) and 1.26 % (beads, -0.38 %); the 95 % interval held the truth
+    # 23 times in 24 (median half-widths 3.9 % and 2.7 %). Hence 4 % (about 2 sd) on u_f
+    # here, and the interval must be at least as wide as that scatter's sd (half-width
+    # >= 1.8 %) and hold the truth within 1 % (its width comes from a handful of samples
+    # itself). (Before the sub-bands' speed edges the scatter was 3.5-3.8 %: 8 % and 3 %.)
     import granimg
 
     case = fixtures_dir / "cases" / material
@@ -491,8 +493,8 @@ def test_committed_fixture_cases_short_clips(fixtures_dir, material):
     truth = json.loads((case / "truth.json").read_text())
     res = st.measure(frames)
     u_f, lo, hi = (float(res[k][0]) for k in ("u_f", "u_f_low", "u_f_high"))
-    assert u_f == pytest.approx(truth["u_f"], rel=0.08)
-    assert 0.5 * (hi - lo) >= 0.03 * truth["u_f"]
+    assert u_f == pytest.approx(truth["u_f"], rel=0.04)
+    assert 0.5 * (hi - lo) >= 0.018 * truth["u_f"]
     assert lo - 0.01 * truth["u_f"] <= truth["u_f"] <= hi + 0.01 * truth["u_f"]
     # u_p behind the front averages many streaks: 3 % (measured -2.2 % beads, +0.2 % sand)
     assert float(res.u_p[0]) == pytest.approx(truth["u_p"], rel=0.03)
@@ -636,6 +638,58 @@ def test_slow_bead_front_from_the_sub_bands_surface_speed(default_beads):
     errs = np.array([float(res.u_f[0]) / truth["u_f"] - 1 for truth, res in default_beads])
     assert np.sqrt(np.mean(errs ** 2)) <= 0.011
     assert np.all(np.abs(errs) <= 0.02)
+
+
+def test_slow_bead_front_interval_as_wide_as_its_scatter(default_beads):
+    # With sub-bands pooled, the u_f interval comes from the spread of their own slopes
+    # (nearly independent: Student's t times their standard error), not from the pooled
+    # edge's residuals scaled by the detector's smoothing time (70 frames here), which
+    # gave half-widths of 3.1-4.2 % on these seeds against a true sd of 0.68 % over 32
+    # seeds (an ideal 95 % half-width of 1.33 %). Now 1.2-2.0 %. Bounds: each interval
+    # holds the truth, and every half-width lies between 0.6x and 2x the ideal one
+    # (0.8-2.7 %)
+    for truth, res in default_beads:
+        u, lo, hi = (float(res[k][0]) for k in ("u_f", "u_f_low", "u_f_high"))
+        assert lo <= truth["u_f"] <= hi
+        assert 0.008 <= 0.5 * (hi - lo) / u <= 0.027
+
+
+def test_outlying_sub_bands_left_out():
+    # known answers: one sub-band 20 % off eight that agree within 0.1 % is an outlier
+    s = np.array([0.3751, 0.3764, 0.3757, 0.3749, 0.3755, 0.3760, 0.3752, 0.3758, 0.4500])
+    np.testing.assert_array_equal(st._outlying_slopes(s), [False] * 8 + [True])
+    # normal draws with a 2.5 % sd (the bead preset's sub-bands): 5 robust sigmas of a
+    # handful of slopes flag few of them (1.07 % of 9, 0.16 % of 17 over 4000 sets):
+    # under 1.5 % and 0.5 % over 500 sets of each (fixed seed)
+    rng = np.random.default_rng(3)
+    for n, most in ((9, 0.015), (17, 0.005)):
+        flagged = [st._outlying_slopes(0.114 * (1 + 0.025 * rng.normal(size=n))).mean()
+                   for _ in range(500)]
+        assert np.mean(flagged) < most, n
+    # a spread below the floor (2 % of the median) is never an outlier; nor with < 6
+    assert not st._outlying_slopes(np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.019])).any()
+    assert not st._outlying_slopes(np.array([1.0, 1.0, 1.0, 1.0, 2.0])).any()
+    # Student's t interval: slopes 1, 2, 3, 4 have sd 1.29099; t(0.975, 3) = 3.18245
+    assert st._sub_band_halfwidth(np.array([1.0, 2.0, 3.0, 4.0])) == pytest.approx(
+        3.18245 * 1.29099 / 2.0, rel=1e-5)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_sand_front_not_pulled_by_an_outlying_sub_band(seed):
+    # On the sand preset's default clip one to three of the 9 pooled sub-bands, near the
+    # track's lateral edges, read 8-20 % off the others (seeds 3 and 4), which agree
+    # within ~0.5 %. Pooled, they pulled the estimators that use the pooled points:
+    # Hough -2.84 / +3.39 %, robust fit -2.47 / +3.12 %. Left out: -0.26 / +0.39 % and
+    # -0.10 / +0.53 %. Bound 0.75 %: this preset's u_f (Radon) scatters with sd ~0.3 %
+    # over seeds 0-11, so ~2.5 sd
+    from granimg import lateral
+
+    case = synthetic.make_case("sand", seed=seed, laser=False)
+    frames = case.calibration.apply(case.frames).compute()
+    tracks = lateral.measure(frames)
+    for method in ("hough", "fit"):
+        res = st.measure(frames, tracks=tracks, method=method)
+        assert float(res.u_f[0]) == pytest.approx(case.truth["u_f"], rel=0.0075), method
 
 
 def test_radon_slope_not_leaned_by_the_ends_of_a_wide_line():
