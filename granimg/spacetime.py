@@ -350,12 +350,46 @@ def _ref_row(k: np.ndarray) -> np.ndarray:
     return _median(k[:: max(1, k.shape[0] // 256)], axis=0)
 
 
+def _shorth(a: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Location of the densest half of the values along `axis`: the median of the
+    shortest interval holding n // 2 + 1 of the n values (the "shorth", Andrews et al.
+    1972). Like the median it is robust to up to half of the values being outliers; unlike
+    the median it stays on the largest cluster of equal values (up to noise) when the
+    others are spread on one side of it or around it, even if that cluster holds fewer
+    than half of them; of several shortest intervals, the middle one. NaN where the
+    values along `axis` hold a NaN."""
+    s = np.sort(np.moveaxis(np.asarray(a, dtype=float), axis, -1), axis=-1)
+    n = s.shape[-1]
+    h = n // 2 + 1
+    width = s[..., h - 1:] - s[..., : n - h + 1]
+    # of several shortest intervals the middle one (evenly spread values: the median)
+    c = np.cumsum(width == width.min(axis=-1, keepdims=True), axis=-1)
+    i0 = np.argmax(c >= (c[..., -1:] + 1) // 2, axis=-1)[..., None]
+    lo = np.take_along_axis(s, i0 + (h - 1) // 2, axis=-1)[..., 0]
+    hi = np.take_along_axis(s, i0 + h // 2, axis=-1)[..., 0]
+    out = 0.5 * (lo + hi)
+    return np.where(np.isnan(s[..., -1]), np.nan, out)
+
+
 def _gain(k: np.ndarray) -> np.ndarray:
-    """Global gain of each frame (flicker): the median ratio of its row to the temporal-
-    median row (robust while moving material covers < half of a row)."""
+    """Global gain of each frame (flicker): the ratio of its row to the temporal-median
+    row (:func:`_ref_row`) at the densest half of the row's ratios (:func:`_shorth`).
+
+    A passing avalanche redeposits the bed: a column's static value before the front and
+    after the tail differ, and its temporal median is one of them. Early in a passage the
+    columns whose median is the later state, together with the moving material, can be
+    more than half of a row; their ratios are spread (texture over other texture, a
+    brighter body), and the median of the row's ratios was pulled off the ratio of the
+    columns that match their reference (by 1.6 % on a clean sand passage without any
+    flicker, a spurious change of the whole static field for :func:`_change_z`). The
+    matching columns are the densest cluster of ratios, on which the shorth stays. With
+    the whole row static it agrees with the median to the noise, scattering about twice as
+    much (0.12 % against 0.05 % rms at 1 % pixel noise: a tenth of a pixel's). The
+    columns' reference stays their median: the shorth of a column's history under flicker
+    would lie at one end of the flicker's U-shaped distribution of values."""
     ref = _ref_row(k)
     ref = np.where(np.abs(ref) > 1e-12, ref, 1e-12)
-    gain = _median(k / ref, axis=1)
+    gain = _shorth(k / ref, axis=1)
     return np.where(np.isfinite(gain) & (np.abs(gain) > 1e-12), gain, 1.0)
 
 

@@ -249,12 +249,10 @@ def test_demo_replaces_only_its_own_earlier_output(tmp_path):
     assert (other / "data.csv").read_text() == "keep"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "space-time: on this one-passage clip (953 frames, sand, seed 7) u_p is NaN: the "
-    "streak coherence peaks at the slowest speed searched in every window behind the "
-    "front, as if the band's rows held a stationary pattern; the first 900 frames of the "
-    "same file, or frames 20-953, give u_p within 0.1 % (2026-12-22, cause not found; "
-    "benchmarks/pipeline.py --gb 0.25 shows it)"))
+# one passage (953 frames, sand, seed 7) whose bed the avalanche redeposits: the median
+# gain of a row was pulled 1.6 % off early in the passage (see
+# test_spacetime.py::test_gain_of_a_passage_that_redeposits_the_bed_is_one): the front's
+# rough pass got a wrong slope, the edge found was the tail and u_p was NaN (not on 900)
 def test_one_passage_clip_has_its_particle_speed(tmp_path):
     long = pytest.importorskip("synthetic.long")
     info = long.write_passages("sand", tmp_path / "v.tif", n_frames=953, period_s=1.6,

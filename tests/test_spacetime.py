@@ -188,6 +188,54 @@ def test_no_front_gives_nan_not_a_speed(rng):
     assert math.isnan(float(part.u_p)) and part.sizes["window"] == 0
 
 
+def _redeposited_passage(nt=480, nx=256, seed=3):
+    """A clean plot of one passage with no flicker at all: bed texture `pre` ahead of a
+    front at 1 px/frame, a brighter grain texture moving at 1.4 px/frame over the 150 px
+    behind it, and a different bed texture `post` behind the tail (the avalanche has
+    redeposited the bed). Every frame's true gain is exactly 1."""
+    rng = np.random.default_rng(seed)
+    pre, post = rng.uniform(40, 140, (2, nx))
+    grains = rng.uniform(120, 220, 4 * nx)
+    t, x = np.arange(nt)[:, None], np.arange(nx)[None, :]
+    front = 1.0 * (t - 40)
+    body = grains[(np.floor(x - 1.4 * t) % grains.size).astype(int)]
+    return np.where(x > front, pre, np.where(x < front - 150, post, body)).astype(float)
+
+
+def test_gain_of_a_passage_that_redeposits_the_bed_is_one():
+    # Early in the passage the columns whose static reference is the later bed state and
+    # the moving body are more than half of a row: the median ratio of a row to the
+    # reference (the old _gain) was off by up to 30 % here, a spurious whole-row change
+    # that derailed the front's rough first pass on a clean one-passage sand clip (u_p
+    # NaN, tests/test_pipeline.py). The static columns that match their reference have a
+    # ratio of exactly 1 (clean, no flicker), so the gain must be 1 to round-off.
+    k = _redeposited_passage()
+    np.testing.assert_allclose(st._gain(k), 1.0, rtol=0, atol=1e-12)
+
+
+def test_gain_follows_flicker_on_a_static_noisy_scene(rng):
+    # the usual case, a static scene under 100 Hz flicker (2 %) and noise (1 count on
+    # 40-160: ~1 % a pixel). The densest half of a row's ratios is less efficient than
+    # their median (an sd of 0.12 % against 0.05 % on this scene), still a tenth of one
+    # pixel's noise, which the motion scores compare changes with; bounds at ~2x that
+    nt, nx = 300, 512
+    g = 1.0 + 0.02 * np.sin(2 * np.pi * np.arange(nt) / 10 + 0.3)
+    k = rng.uniform(40, 160, nx)[None, :] * g[:, None] + rng.normal(0, 1.0, (nt, nx))
+    est = st._gain(k)
+    err = est / np.median(est / g) / g - 1.0      # the gain up to a constant factor
+    assert err.std() < 2.5e-3 and np.abs(err).max() < 1e-2
+
+
+def test_shorth_is_the_median_of_the_densest_half():
+    # rows: a cluster of three 1s among spread values (median 3); evenly spread values,
+    # whose shortest halves are all as short (the middle one: the median)
+    a = np.array([[5.0, 1.0, 1.0, 1.0, 9.0, 7.0], [10.0, 2.0, 4.0, 6.0, 8.0, 0.0]])
+    np.testing.assert_array_equal(st._shorth(a, axis=1), [1.0, 5.0])
+    np.testing.assert_array_equal(st._shorth(a.T, axis=0), [1.0, 5.0])
+    assert np.isnan(st._shorth(np.array([1.0, np.nan, 2.0])))
+    np.testing.assert_array_equal(st._shorth(np.array([[3.0], [4.0]]), axis=1), [3.0, 4.0])
+
+
 def test_front_speed_errors():
     kymo = analytic_kymo(u_f=0.2, u_p=0.28, nt=64, nx=64)
     with pytest.raises(MeasurementError, match="method = 'sobel'"):
