@@ -634,7 +634,7 @@ def _bin(k: np.ndarray, ft: int, fx: int) -> np.ndarray:
 
 def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[Callable], tuple | None] | None = None, *,
-                lag_px: float = _LAG_PX):
+                lag_px: float = _LAG_PX, median_level: bool = False):
     """Front points of a deflickered plot, in two passes.
 
     Pass 1, on the plot binned 4 x 2, thresholds the motion z-score (the largest of the
@@ -659,7 +659,8 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
     a1, b1, _ = _robust_line(tr1, xr1)
     if not abs(b1) > 1e-6:
         return (*empty, math.nan)
-    return (*_ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px), b1)
+    return (*_ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px,
+                    median_level=median_level), b1)
 
 
 def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -783,7 +784,7 @@ def _saturate(z: np.ndarray) -> np.ndarray:
 
 def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows | None = None,
            front_rows: _Rows | Callable[[Callable], tuple | None] | None = None, *,
-           lag_px: float = _LAG_PX):
+           lag_px: float = _LAG_PX, median_level: bool = False):
     """Pass 2: the front as the ridge of the down-slope drop of a motion indicator.
 
     The indicator (:func:`_indicator`) is computed on the plot, or on every row of the
@@ -821,6 +822,10 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     box_t = max(3, lag)
     fill = slice(max(0, on[0] - box_t), min(nt, on[-1] + box_t + 1))
     ind = _box(_indicator_mean(k, lag, band_rows, fill), box_t, 3)
+    sgn = 1.0 if b1 > 0 else -1.0
+    # frames after the front has left the view hold no front, only the body's streaks
+    in_view = _front_in_view(ind, band, a1 + b1 * tt, sgn, length)
+    band &= in_view[:, None]
     # the dense edge, twice: in the wide band around the rough line (the body's level
     # from behind that line), then in a narrow band around the line fitted to the first
     # edge points. The edge is where the indicator last stays >= 85 % of the body's
@@ -830,7 +835,6 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     # body gives a clearly straighter edge (:func:`_straightest_level`): a body whose
     # moving texture is faint behind a dense leading edge (a low median) would otherwise
     # put the edge in the cloud of thrown grains ahead of it
-    sgn = 1.0 if b1 > 0 else -1.0
     a, b = a1, b1
     region = band
     stat = None
@@ -839,7 +843,8 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         if body.sum() < 16:
             return empty
         if stat is None:
-            stat, level, (rows, xp) = _straightest_level(ind, region, body, sgn)
+            stat, level, (rows, xp) = _straightest_level(ind, region, body, sgn,
+                                                         median_only=median_level)
         else:
             level = 0.85 * _body_levels(ind, body)[stat]
             rows, xp = _dense_edge(ind, region, level, sgn)
@@ -896,6 +901,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
                 # indicator's (a longer line: the slope's error falls as its span grows)
                 margin = _speed_margin(b1)
                 wide = _strip_mask(a1 + b1 * tt, sgn, -2.0 * half, half, nx)
+                wide &= in_view[:, None]
                 wide[:margin] = False
                 wide[nt - margin:] = False
                 on = np.flatnonzero(wide.any(axis=1))
@@ -911,6 +917,40 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
                 p_rows, p_xp, p_ridge, slopes = pooled
                 return p_rows, p_xp, p_ridge, length, strips, slopes
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips, None
+
+
+_LEFT_VIEW_FRAMES = 3
+"""Frames in which the moving body must have reached the down-slope end of the view
+before the front is taken to have left it (:func:`_front_in_view`): one or two frames
+of noise or of a grain thrown ahead there do not end the front's frames."""
+
+
+def _front_in_view(ind: np.ndarray, band: np.ndarray, c: np.ndarray, sgn: float,
+                   length: float) -> np.ndarray:
+    """Frames (nt,) bool in which the front can be in the view: all but those from the
+    :data:`_LEFT_VIEW_FRAMES`-th frame on in which the motion indicator `ind` (nt, nx)
+    is at the body's level (85 % of its median over 5 .. max(30, length / 2) px behind
+    the rough line ``c`` [px], as :func:`_ridge`'s first edge) in the 6 px at the
+    down-slope end of the view, inside `band`: the moving body reaches the end there,
+    so its front has left. In the frames after that, the dense edge (:func:`_dense_edge`)
+    finds only the drops at streaks inside the body that still passes (a bead body whose
+    texture shows streaks, a clip that ends after its front has left: the line fitted
+    through them ran at the grains' speed, -30 %). All True when the body's level is 0
+    or no such frames are seen. `sgn` is +1 (down-slope = +x) or -1."""
+    nt, nx = ind.shape
+    keep = np.ones(nt, bool)
+    body = band & _strip_mask(c, sgn, -max(30.0, 0.5 * length), -5, nx)
+    if body.sum() < 16 or nx < 6:
+        return keep
+    level = 0.85 * _body_levels(ind, body)["median"]
+    if not level > 0:
+        return keep
+    end = slice(nx - 6, nx) if sgn > 0 else slice(0, 6)
+    at_end = ((ind[:, end] >= level) & band[:, end]).all(axis=1)
+    hits = np.flatnonzero(at_end)
+    if hits.size >= _LEFT_VIEW_FRAMES:
+        keep[hits[_LEFT_VIEW_FRAMES - 1]:] = False
+    return keep
 
 
 _INDICATOR_WIDTH = 0.75
@@ -1384,7 +1424,8 @@ def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
             "row_max": float(_median(row_max))}
 
 
-def _straightest_level(ind: np.ndarray, region: np.ndarray, body: np.ndarray, sgn: float):
+def _straightest_level(ind: np.ndarray, region: np.ndarray, body: np.ndarray, sgn: float,
+                       *, median_only: bool = False):
     """The body statistic (:func:`_body_levels`) whose dense edge (:func:`_dense_edge`,
     at 85 % of it) is the straightest line: the median unless another one's edge
     scatters about its robust line by less than half as much (1.4826 MAD of the
@@ -1397,11 +1438,12 @@ def _straightest_level(ind: np.ndarray, region: np.ndarray, body: np.ndarray, sg
     cloud of grains thrown ahead of a sand front, whose arcs land tens of px ahead
     and at random) wanders by tens of px; one set above the level of the body's moving
     texture jumps between streaks inside it. Returns the statistic's name, the level
-    and the edge (rows, x [px])."""
+    and the edge (rows, x [px]). With `median_only` the median's edge, always (a higher
+    level's can also follow one streak all along: see :func:`_streak_like`)."""
     levels = _body_levels(ind, body)
     found = {}
     for name, lv in levels.items():
-        if name != "median" and lv <= levels["median"] * (1.0 + 1e-6):
+        if name != "median" and (median_only or lv <= levels["median"] * (1.0 + 1e-6)):
             continue                 # the same edge as the median's
         rows, xp = _dense_edge(ind, region, 0.85 * lv, sgn)
         if rows.size < 16:
@@ -1957,6 +1999,30 @@ _MAX_LAG_PX = 8.0
 over the frames the front takes to cross it."""
 
 
+_STREAK_SPEED = 0.1
+"""A front line whose speed is within this fraction of the body's grains' (u_p of the
+streaks behind it) moves with them: a streak (:func:`_streak_like`). Streak lines taken
+for the front read u_p to 0.2-1.4 % (randomized sweep of the independent renderer,
+tests/altgen.py: beads -30 %, sand +40 % on u_f); the paper's fronts move 30 % (beads,
+u_p/u_f 0.7) and 29 % (sand, 1.4) off their grains' speed: a third of that gap."""
+
+
+def _streak_like(front: xr.Dataset | None, part: xr.Dataset | None) -> bool:
+    """Does `front`'s line move at the speed of the body's grains (`part`'s u_p) to
+    within :data:`_STREAK_SPEED`? A front is the edge between static and moving
+    material, which moves relative to the grains (their speed differs from the front's
+    in both regimes); a line that moves with them follows one streak, e.g. the edge of
+    a bright streak that a level above the body's median picks because, a material
+    line, it is straighter than the grain-scale wander of the front
+    (:func:`_straightest_level`). When u_p is that close to u_f the front at the median's
+    level moves with them too and the line is kept."""
+    if front is None or part is None or not front.attrs.get("front_found"):
+        return False
+    u_f, u_p = abs(float(front["u_f"])), abs(float(part["u_p"]))
+    return bool(np.isfinite(u_f) and np.isfinite(u_p) and u_p > 0
+                and abs(u_f / u_p - 1.0) < _STREAK_SPEED)
+
+
 def _slow_body_lag(front: xr.Dataset | None, part: xr.Dataset | None, dt: float, dx: float
                    ) -> float | None:
     """The indicator lag [px of front travel] for a second look at `front`, or None. The
@@ -1981,7 +2047,7 @@ def _slow_body_lag(front: xr.Dataset | None, part: xr.Dataset | None, dt: float,
 
 def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                   front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
-                  lag_px: float = _LAG_PX) -> xr.Dataset:
+                  lag_px: float = _LAG_PX, median_level: bool = False) -> xr.Dataset:
     """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
     the sub-bands to pool, `front_rows`: see :func:`_front_edge`).
 
@@ -2006,12 +2072,12 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                        band_rows=band_rows, front_rows=front_rows,
-                                       lag_px=lag_px)
+                                       lag_px=lag_px, median_level=median_level)
     found = bool(res.attrs.get("front_found"))
     if band_rows is None or (found and rows_ok):
         return res
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
-                                          lag_px=lag_px)
+                                          lag_px=lag_px, median_level=median_level)
     if (alt.attrs.get("front_found") and ahead < _PLOT_AHEAD * behind
             and (not found or _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx),
                                      k.shape))):
@@ -2126,8 +2192,8 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
-                edge: tuple | None = None, lag_px: float = _LAG_PX
-                ) -> tuple[xr.Dataset, tuple[float, float, bool]]:
+                edge: tuple | None = None, lag_px: float = _LAG_PX,
+                median_level: bool = False) -> tuple[xr.Dataset, tuple[float, float, bool]]:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
     (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
     edge was found on just ahead of and behind it, and the band rows' verdict. With
@@ -2136,7 +2202,7 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     if edge is None:
         rows, xp, ridge, length, strips, slopes, rough_b = _front_edge(
-            k, band_rows, front_rows, lag_px=lag_px)
+            k, band_rows, front_rows, lag_px=lag_px, median_level=median_level)
     else:
         (rows, xp, length), ridge, strips, rough_b = edge, None, (0.0, 1.0, True), math.nan
         slopes = None
@@ -2929,19 +2995,34 @@ def measure(
                 return _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
 
+            median_level = False
             if front.attrs.get("front_found"):
                 part = particles(front)
+                if _streak_like(front, part):
+                    # the line moves with the body's grains: a streak, whose edge a level
+                    # above the body's median can follow all along; the front again at
+                    # the median's level (see _streak_like)
+                    again = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0),
+                                          band_rows=rows, front_rows=front_rows,
+                                          median_level=True)
+                    if again.attrs.get("front_found") and not _streak_like(again, part):
+                        front, median_level = again, True
+                        front.attrs["median_level"] = 1
+                        part = particles(front)
             lag_px = _slow_body_lag(front, part, dt, dx)
             if lag_px is not None:
                 # a body much slower than its front: its grains barely move over the
                 # indicator's lag of 3 px of front travel, so the front again with a lag
                 # over which they move ~3 px (see _slow_body_lag)
                 again = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0),
-                                      band_rows=rows, front_rows=front_rows, lag_px=lag_px)
+                                      band_rows=rows, front_rows=front_rows, lag_px=lag_px,
+                                      median_level=median_level)
                 if again.attrs.get("front_found") and _leads(
                         _line_px(kymo, again, dt, dx), _line_px(kymo, front, dt, dx), k.shape):
                     front = again
                     front.attrs["lag_px"] = lag_px
+                    if median_level:
+                        front.attrs["median_level"] = 1
                     part = particles(front)
         return kymo, front, part
 
