@@ -823,9 +823,9 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     fill = slice(max(0, on[0] - box_t), min(nt, on[-1] + box_t + 1))
     ind = _box(_indicator_mean(k, lag, band_rows, fill), box_t, 3)
     sgn = 1.0 if b1 > 0 else -1.0
-    # frames after the front has left the view hold no front, only the body's streaks
-    in_view = _front_in_view(ind, band, a1 + b1 * tt, sgn, length)
-    band &= in_view[:, None]
+    # frames after the front has left the view hold no front, only the body's streaks:
+    # no edge points there
+    seen = _front_in_view(ind, band, a1 + b1 * tt, sgn, length)[:, None]
     # the dense edge, twice: in the wide band around the rough line (the body's level
     # from behind that line), then in a narrow band around the line fitted to the first
     # edge points. The edge is where the indicator last stays >= 85 % of the body's
@@ -843,11 +843,11 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         if body.sum() < 16:
             return empty
         if stat is None:
-            stat, level, (rows, xp) = _straightest_level(ind, region, body, sgn,
+            stat, level, (rows, xp) = _straightest_level(ind, region & seen, body, sgn,
                                                          median_only=median_level)
         else:
             level = 0.85 * _body_levels(ind, body)[stat]
-            rows, xp = _dense_edge(ind, region, level, sgn)
+            rows, xp = _dense_edge(ind, region & seen, level, sgn)
         if rows.size < 16:
             return empty
         a, b, _ = _robust_line(rows.astype(float), xp)
@@ -901,7 +901,6 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
                 # indicator's (a longer line: the slope's error falls as its span grows)
                 margin = _speed_margin(b1)
                 wide = _strip_mask(a1 + b1 * tt, sgn, -2.0 * half, half, nx)
-                wide &= in_view[:, None]
                 wide[:margin] = False
                 wide[nt - margin:] = False
                 on = np.flatnonzero(wide.any(axis=1))
@@ -1279,6 +1278,8 @@ def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndar
     ind = _box(_indicator_mean(k, lag, sub, fill), max(3, lag), 3)
     nt, nx = ind.shape
     tt = np.arange(nt, dtype=float)
+    # the sub-band's own frames with its front in view (off the nose it leaves later)
+    band = band & _front_in_view(ind, band, a + b * tt, sgn, length)[:, None]
     region, off = band, 0.0
     on = band.any(axis=1)[:, None]
     for _ in range(2):
@@ -1319,6 +1320,9 @@ def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float
     of contrast, and across the acceleration zone it rises smoothly with the distance
     behind the front: its edge scatters about 40 % less (2.7-2.9 %, same seeds)."""
     spd = _surface_speed(sub, b, fill, sgn)
+    # the sub-band's own frames with its front in view (off the nose it leaves later)
+    band = band & _front_in_view(spd, band, a + b * np.arange(spd.shape[0], dtype=float),
+                                 sgn, length)[:, None]
     edge = _group_edge(spd, band, a, b, length, sgn)
     if edge is None:
         return None
