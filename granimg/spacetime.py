@@ -141,16 +141,59 @@ def _median_select(a: np.ndarray):
     return _median(np.ravel(a)[None, :], axis=1)[0]   # _median's partition, on one row
 
 
-def _nonneg_robust_sigma(a: np.ndarray) -> tuple[float, float]:
+def _nonneg_robust_sigma(a: np.ndarray, *, background: bool = False) -> tuple[float, float]:
     """:func:`_robust_sigma` of values >= 0 (and NaN), bit for bit: (0, 0) without a sort
     when more than half of the (subsampled) values are exactly 0 (the sorted middle
     value(s) are then 0, and so are those of the absolute deviations from 0, which are
     the values themselves): a still scene of integer counts, whose frame differences are
-    mostly exactly 0."""
+    mostly exactly 0. With `background`, :func:`_background_sigma` instead (the zeros'
+    shortcut is the same: a majority of exact zeros is a still background)."""
     a = _subsample(a)
     if a.size - np.count_nonzero(a) > a.size // 2:
         return 0.0, 0.0
-    return _robust_sigma(a)
+    return _background_sigma(a) if background else _robust_sigma(a)
+
+
+def _half_sample_mode(srt: np.ndarray) -> float:
+    """The half-sample mode of sorted finite values (Bickel & Fruhwirth 2006): the
+    shortest interval holding half of them, again and again, down to <= 3 values,
+    whose mean it is. The densest point of the distribution, however small a share of
+    the values its peak holds against a broad remainder."""
+    x = srt
+    while x.size > 3:
+        h = (x.size + 1) // 2
+        i = int(np.argmin(x[h - 1:] - x[:x.size - h + 1]))
+        x = x[i:i + h]
+    return float(np.mean(x))
+
+
+def _background_sigma(a: np.ndarray) -> tuple[float, float]:
+    """Level and sigma of the static background of motion statistics `a` (a plot's
+    motion energies or log variances: motion only raises them): :func:`_robust_sigma`,
+    unless the moving body is most of the plot. Then the median lies inside the body's
+    values, and the background is the densest peak below it: its half-sample mode
+    (:func:`_half_sample_mode`) and the 1.4826 x median distance to it of the values
+    below it (that side of the peak holds static values only). Taken when the median
+    lies more than :data:`_Z_THRESHOLD` of that sigma above the mode, i.e. when the
+    median itself would count as moving against the peak; a static majority has its
+    median at its peak (bit for bit the result of :func:`_robust_sigma` then).
+
+    A short clip, or one cut to a large avalanche, can be mostly body: its medians
+    were the body's, the z-scores of the body near 0, and no front was found (u_f
+    NaN on a randomized sweep of the independent renderer, tests/altgen.py)."""
+    med, sig = _robust_sigma(a)
+    srt = np.sort(_subsample(a))
+    srt = srt[np.isfinite(srt)]
+    if srt.size < 64:
+        return med, sig
+    mode = _half_sample_mode(srt)
+    below = srt[:int(np.searchsorted(srt, mode, side="left"))]
+    if below.size < 16:
+        return med, sig
+    sig_lo = MAD_TO_SIGMA * float(_median(mode - below))
+    if sig_lo > 0 and med - mode > _Z_THRESHOLD * sig_lo:
+        return mode, sig_lo
+    return med, sig
 
 
 def _subsample(a: np.ndarray, n: int = 65536) -> np.ndarray:
@@ -565,10 +608,12 @@ def _windowed_var(k: np.ndarray, w: int, cums: tuple | None = None) -> np.ndarra
     return out
 
 
-def _motion_z(k: np.ndarray, w: int, cums: tuple | None = None) -> np.ndarray:
+def _motion_z(k: np.ndarray, w: int, cums: tuple | None = None, *,
+              background: bool = False) -> np.ndarray:
     """Robust z-score of motion, (nt, nx): the log temporal variance over `w` frames,
     smoothed over w/2 frames and 9 pixels, against the median and 1.4826 MAD of the whole plot
-    (the static background is the majority of a space-time plot). -inf where undefined."""
+    (the static background is the majority of a space-time plot; with `background`,
+    against :func:`_background_sigma`'s level and sigma). -inf where undefined."""
     v = _windowed_var(k, w, cums)
     ok = np.isfinite(v)
     v = np.where(ok, v, 0.0)
@@ -577,17 +622,18 @@ def _motion_z(k: np.ndarray, w: int, cums: tuple | None = None) -> np.ndarray:
     lv = np.log(v + 1e-12 * (1.0 + float(np.max(v))))
     if not ok.any():
         return np.full(k.shape, -np.inf)
-    med, sig = _robust_sigma(lv[ok])
+    med, sig = (_background_sigma if background else _robust_sigma)(lv[ok])
     if not sig > 0:
         return np.full(k.shape, -np.inf)
     return np.where(ok, (lv - med) / sig, -np.inf)
 
 
-def _change_z(k: np.ndarray) -> np.ndarray:
+def _change_z(k: np.ndarray, *, background: bool = False) -> np.ndarray:
     """Robust z-score of change, (nt, nx): the largest over lags L = 1, 2, 4, ... (up to a
     quarter of the frames) of |K(t + L) - K(t)|, smoothed over max(2, L) frames and 5
     pixels, against its median and 1.4826 MAD over the whole plot (the static background
-    is the majority), at the pair's middle frame; -inf where no pair reaches.
+    is the majority; with `background`, against :func:`_background_sigma`'s level and
+    sigma), at the pair's middle frame; -inf where no pair reaches.
 
     A complement of the temporal variance (:func:`_motion_z`): a residual camera shake of
     a few hundredths of a pixel spreads the log variance of the static texture by its
@@ -602,7 +648,7 @@ def _change_z(k: np.ndarray) -> np.ndarray:
         m = _box(np.abs(k[lag:] - k[:-lag]), max(2, lag), 5)
         # statistics from <= 16384 values: their standard errors (~1 % of sigma) are far
         # below the 5-sigma margin, at a tenth of the cost of the default subsample
-        med, sig = _robust_sigma(_subsample(m, 16384))
+        med, sig = (_background_sigma if background else _robust_sigma)(_subsample(m, 16384))
         if sig > 0:
             m -= med
             m /= sig
@@ -653,22 +699,35 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
     """
     k = k - k.mean()
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan, None
-    tr1, xr1, length = _rough_edge(k)
-    if tr1.size == 0:
-        return (*empty, math.nan)
-    a1, b1, _ = _robust_line(tr1, xr1)
-    if not abs(b1) > 1e-6:
-        return (*empty, math.nan)
-    return (*_ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px,
-                    median_level=median_level), b1)
+    first = None
+    # pass 1's statistics take the static background for the plot's majority; when no
+    # front is found so, once more against the background's own peak, which differs
+    # only when the moving body is most of the plot (a short clip, a large avalanche:
+    # :func:`_background_sigma`)
+    for background in (False, True):
+        tr1, xr1, length = _rough_edge(k, background=background)
+        if tr1.size == 0:
+            continue
+        a1, b1, _ = _robust_line(tr1, xr1)
+        if not abs(b1) > 1e-6:
+            continue
+        out = (*_ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px,
+                       median_level=median_level), b1)
+        if out[0].size:
+            return out
+        first = out if first is None else first
+    return (*empty, math.nan) if first is None else first
 
 
-def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def _rough_edge(k: np.ndarray, *, background: bool = False
+                ) -> tuple[np.ndarray, np.ndarray, float]:
     """Pass 1 of :func:`_front_edge` on a plot `k` (nt, nx): the leading edge of the
     largest region whose motion z-score (temporal variance over several windows, frame
     differences over several lags) exceeds 5 sigmas, on the plot binned 4 x 2. Returns
     rows [frames], x [px] and the region's median length [px]; empty arrays (and NaN)
-    when no avalanche is found. `k` has its mean subtracted already."""
+    when no avalanche is found. `k` has its mean subtracted already. With `background`
+    the z-scores are against the static background's peak when the body is most of the
+    plot (:func:`_background_sigma`)."""
     nt, nx = k.shape
     ft, fx = (4, 2) if nt >= 256 and nx >= 64 else (1, 1)
     kc = _bin(k, ft, fx)
@@ -678,8 +737,8 @@ def _rough_edge(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         wc = max(2, w // ft)
         if wc > max(2, kc.shape[0] // 4):
             break
-        np.maximum(z, _motion_z(kc, wc, cums), out=z)
-    np.maximum(z, _change_z(kc), out=z)
+        np.maximum(z, _motion_z(kc, wc, cums, background=background), out=z)
+    np.maximum(z, _change_z(kc, background=background), out=z)
     rows, xp, length = _front_points(z, _Z_THRESHOLD)
     if rows.size == 0:
         return np.array([], float), np.array([], float), math.nan
@@ -929,9 +988,13 @@ def _front_in_view(ind: np.ndarray, band: np.ndarray, c: np.ndarray, sgn: float,
     """Frames (nt,) bool in which the front can be in the view: all but those from the
     :data:`_LEFT_VIEW_FRAMES`-th frame on in which the motion indicator `ind` (nt, nx)
     is at the body's level (85 % of its median over 5 .. max(30, length / 2) px behind
-    the rough line ``c`` [px], as :func:`_ridge`'s first edge) in the 6 px at the
-    down-slope end of the view, inside `band`: the moving body reaches the end there,
-    so its front has left. In the frames after that, the dense edge (:func:`_dense_edge`)
+    the rough line ``c`` [px], as :func:`_ridge`'s first edge) in all of the 6 px at
+    the down-slope end of the view (a run of the dense edge), inside `band`: the moving
+    body reaches the end there, so its front has left. On 112 clips of the randomized
+    sweep whose front leaves (tests/test_generalisation.py), that frame was the exit's
+    to within 5 frames or later in 108, > 10 frames late in 13, never seen in 9; with
+    half of the 6 px, > 10 frames late in 6 but the sand clips' points ended earlier
+    (three read u_f 1-4.5 points worse). In the frames after that, the dense edge (:func:`_dense_edge`)
     finds only the drops at streaks inside the body that still passes (a bead body whose
     texture shows streaks, a clip that ends after its front has left: the line fitted
     through them ran at the grains' speed, -30 %). All True when the body's level is 0

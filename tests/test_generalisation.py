@@ -421,3 +421,98 @@ def test_h264_footage_analyze(tmp_path):
     write_results(res, tmp_path / "out", figures=False)
     footage = read_summary(tmp_path / "out")["footage"]
     assert footage["lateral_codec_floor"] > 0.5 and footage["lateral_noise_free"] > 0.5
+
+
+# ------------------------------------------------- randomized sweep: cut and cropped clips
+# A randomized sweep of this renderer (400 cases: material, look parameters, frame rate,
+# scale, clip length and start, a window of the view, every down-slope axis;
+# /work/scratch/sweep/sweep.py, 2026-12-24) found the space-time stage's front on a
+# streak in 8-17 % of the cases. The clips below are three of them, each a distinct
+# cause; u_f within 3 %: the fixed code reads them within 1.5 %, a streak taken for the
+# front is 30-40 % off (u_p/u_f is 0.7 or 1.4), so 3 % tells one from the other with
+# twice the error seen, and a NaN fails it.
+TOL_CUT = 0.03
+
+
+def _cut_clip(kind: str, seed: int, look: altgen.Look, *, n_s: int, n_c: int, n_frames: int,
+              fps: float, m_per_px: float, t: slice = slice(None), s: slice = slice(None),
+              c: slice = slice(None)):
+    """Calibrated frames of one altgen avalanche cut to the frames `t` and to a window of
+    the view (`s` down-slope, `c` across, calibrated px), coords from 0 as a cropped
+    recording's; and the truth."""
+    shape = (n_c, n_s) if look.downslope[1] == "x" else (n_s, n_c)
+    raw, cal, truth = altgen.render_alt(kind, seed=seed, shape=shape, n_frames=n_frames,
+                                        fps=fps, m_per_px=m_per_px, look=look)
+    fr = cal.apply(raw).isel(t=t, x=s, y=c)
+    fr = fr.assign_coords(x=np.arange(fr.sizes["x"]) * m_per_px,
+                          y=np.arange(fr.sizes["y"]) * m_per_px)
+    fr["x"].attrs.update(units="m", long_name="down-slope distance")
+    fr["y"].attrs.update(units="m", long_name="cross-slope distance")
+    return fr.compute(), truth
+
+
+def _front_of(frames) -> tuple[float, float]:
+    speeds = spacetime.measure(frames, tracks=lateral.measure(frames))
+    assert speeds.sizes["avalanche"] == 1
+    return float(speeds["u_f"][0]), float(speeds["u_p_over_u_f"][0])
+
+
+def test_issue_front_after_it_left_the_view():
+    # beads, the clip starting mid-passage and running on after the front has left the
+    # view (sweep case 89): the dense edge of the frames after it ran along the drops
+    # at streaks of the body still passing, and the line through them at the grains'
+    # speed: u_f -30.2 %, regime wrong. No edge points after the moving body has reached
+    # the down-slope end of the view (spacetime._front_in_view)
+    look = altgen.Look(grain_px=3.4, flow_gain=0.7, flow_contrast=0.92, gradient=0.36,
+                       subframes=3, bit_depth=12, read_noise=0.02, downslope="-x")
+    frames, truth = _cut_clip("beads", 575777, look, n_s=467, n_c=121, n_frames=353,
+                              fps=2000.0, m_per_px=3.6e-4, t=slice(147, None))
+    u_f, ratio = _front_of(frames)
+    assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
+    assert ratio < 1.0
+
+
+@pytest.mark.parametrize(("kind", "seed", "look", "geometry"), [
+    # sand under a defocused, motion-blurred, flickering lamp, the clip starting with
+    # the avalanche in view (sweep case 9): u_f +40.2 % (= u_p)
+    pytest.param("sand", 870249,
+                 altgen.Look(grain_px=3.1, flow_gain=1.15, flow_contrast=1.03, gradient=0.37,
+                             flicker=0.05, blur_px=1.5, subframes=3, read_noise=0.04,
+                             downslope="-y"),
+                 dict(n_s=259, n_c=69, n_frames=118, fps=2000.0, m_per_px=5.7e-5,
+                      t=slice(17, None)), id="sand-defocus"),
+    # beads, defocused and JPEG-compressed (sweep case 33, its look as drawn: rounded to
+    # two digits the old code happened to read it right): u_f -29.8 % (= u_p)
+    pytest.param("beads", 443642,
+                 altgen.Look(grain_px=3.7978283049138035, flow_gain=0.85,
+                             flow_contrast=0.953268762332909, gradient=0.14364932824412532,
+                             blur_px=1.5, subframes=3, jpeg_quality=75, read_noise=0.02,
+                             downslope="-x"),
+                 dict(n_s=353, n_c=103, n_frames=142, fps=1000.0, m_per_px=5.5e-5),
+                 id="beads-jpeg"),
+])
+def test_issue_front_on_a_bright_streak(kind, seed, look, geometry):
+    # a level above the body's median (spacetime._straightest_level) gave the straighter
+    # edge: that of a bright streak, a material line, straighter than the front's
+    # grain-scale wander. A line at the grains' speed is searched again at the median
+    # level (spacetime._streak_like)
+    frames, truth = _cut_clip(kind, seed, look, **geometry)
+    u_f, ratio = _front_of(frames)
+    assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
+    assert (ratio > 1.0) == (kind == "sand")
+
+
+def test_issue_clip_mostly_avalanche():
+    # sand, the clip cut to 117 frames and a window in which the body fills most of the
+    # space-time plot (sweep case 37): pass 1's statistics (the plot's median and MAD)
+    # were the body's, its z-scores near 0, and no front was found: u_f NaN. The
+    # background's own peak (spacetime._background_sigma) when no front is found so
+    look = altgen.Look(grain_px=1.95, flow_gain=1.3, flow_contrast=0.79, gradient=0.18,
+                       flicker=0.05, blur_px=1.5, subframes=3, read_noise=0.005,
+                       downslope="+y")
+    frames, truth = _cut_clip("sand", 704153, look, n_s=260, n_c=99, n_frames=244,
+                              fps=2000.0, m_per_px=2.14e-4, t=slice(31, 148),
+                              s=slice(7, 210))
+    u_f, ratio = _front_of(frames)
+    assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
+    assert ratio > 1.0
