@@ -694,8 +694,9 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
     around the front (None when none), the moving region's median length [px] and the
     indicator's means about the edge's line with the band rows' verdict, and the pooled
     sub-bands' slopes [px/frame] (None when none were pooled) (:func:`_ridge`); empty
-    arrays when no avalanche is found; and pass 1's rough slope [px/frame] (NaN when
-    there is none), from which pass 2's indicator lag follows.
+    arrays when no avalanche is found; pass 1's rough slope [px/frame] (NaN when
+    there is none), from which pass 2's indicator lag follows; and whether pass 1 took
+    the background's own peak (:func:`_background_sigma`) to find it.
     """
     k = k - k.mean()
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan, None
@@ -712,11 +713,11 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
         if not abs(b1) > 1e-6:
             continue
         out = (*_ridge(k, a1, b1, length, band_rows, front_rows, lag_px=lag_px,
-                       median_level=median_level), b1)
+                       median_level=median_level), b1, background)
         if out[0].size:
             return out
         first = out if first is None else first
-    return (*empty, math.nan) if first is None else first
+    return (*empty, math.nan, False) if first is None else first
 
 
 def _rough_edge(k: np.ndarray, *, background: bool = False
@@ -2268,11 +2269,11 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     `method` must be "fit")."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     if edge is None:
-        rows, xp, ridge, length, strips, slopes, rough_b = _front_edge(
+        rows, xp, ridge, length, strips, slopes, rough_b, background = _front_edge(
             k, band_rows, front_rows, lag_px=lag_px, median_level=median_level)
     else:
         (rows, xp, length), ridge, strips, rough_b = edge, None, (0.0, 1.0, True), math.nan
-        slopes = None
+        slopes, background = None, False
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
         return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
@@ -2315,6 +2316,8 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
         front_x, found=True, method=method,
     )
     ds.attrs["rough_slope_px"] = float(rough_b)  # px/frame: sets the indicator's lag
+    if background:
+        ds.attrs["background_peak"] = 1     # pass 1 against the background's own peak
     return ds, strips
 
 
@@ -3068,14 +3071,25 @@ def measure(
                 if _streak_like(front, part):
                     # the line moves with the body's grains: a streak, whose edge a level
                     # above the body's median can follow all along; the front again at
-                    # the median's level (see _streak_like)
+                    # the median's level (see _streak_like), taken if it leads the streak
+                    # (the front is the leading edge of all that moves)
                     again = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0),
                                           band_rows=rows, front_rows=front_rows,
                                           median_level=True)
-                    if again.attrs.get("front_found") and not _streak_like(again, part):
+                    if (again.attrs.get("front_found") and not _streak_like(again, part)
+                            and _leads(_line_px(kymo, again, dt, dx),
+                                       _line_px(kymo, front, dt, dx), k.shape)):
                         front, median_level = again, True
                         front.attrs["median_level"] = 1
                         part = particles(front)
+                    elif front.attrs.get("background_peak"):
+                        # found only with the body filling most of the plot, and still
+                        # moving with the grains: no leading edge in view tells the
+                        # front from a streak there; no front rather than a streak's
+                        # speed (a bead clip of the sweep read u_f -31 % so)
+                        front = _front_dataset(kymo, *([math.nan] * 8),
+                                               np.full(kymo.sizes["t"], np.nan), found=False)
+                        part = None
             lag_px = _slow_body_lag(front, part, dt, dx)
             if lag_px is not None:
                 # a body much slower than its front: its grains barely move over the
