@@ -175,12 +175,16 @@ def _background_sigma(a: np.ndarray) -> tuple[float, float]:
     (:func:`_half_sample_mode`) and the 1.4826 x median distance to it of the values
     below it (that side of the peak holds static values only). Taken when the median
     lies more than :data:`_Z_THRESHOLD` of that sigma above the mode, i.e. when the
-    median itself would count as moving against the peak; a static majority has its
-    median at its peak (bit for bit the result of :func:`_robust_sigma` then).
+    median itself would count as moving against the peak (else bit for bit
+    :func:`_robust_sigma`).
 
     A short clip, or one cut to a large avalanche, can be mostly body: its medians
     were the body's, the z-scores of the body near 0, and no front was found (u_f
-    NaN on a randomized sweep of the independent renderer, tests/altgen.py)."""
+    NaN on 9 clips of benchmarks/sweep.py, the independent renderer tests/altgen.py).
+    Pass 1 uses it only for a second try when the first finds no front
+    (:func:`_front_edge`): on the default altgen clips of every look (body ~40 % of the
+    plot) it fires too, and as the first try it moved u_f by up to 0.2 % and put the
+    defocused sand's front on a streak (+40 %)."""
     med, sig = _robust_sigma(a)
     srt = np.sort(_subsample(a))
     srt = srt[np.isfinite(srt)]
@@ -992,7 +996,7 @@ def _front_in_view(ind: np.ndarray, band: np.ndarray, c: np.ndarray, sgn: float,
     the rough line ``c`` [px], as :func:`_ridge`'s first edge) in all of the 6 px at
     the down-slope end of the view (a run of the dense edge), inside `band`: the moving
     body reaches the end there, so its front has left. On 112 clips of the randomized
-    sweep whose front leaves (tests/test_generalisation.py), that frame was the exit's
+    sweep whose front leaves (benchmarks/sweep.py), that frame was the exit's
     to within 5 frames or later in 108, > 10 frames late in 13, never seen in 9; with
     half of the 6 px, > 10 frames late in 6 but the sand clips' points ended earlier
     (three read u_f 1-4.5 points worse). In the frames after that, the dense edge (:func:`_dense_edge`)

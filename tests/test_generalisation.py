@@ -424,13 +424,13 @@ def test_h264_footage_analyze(tmp_path):
 
 
 # ------------------------------------------------- randomized sweep: cut and cropped clips
-# A randomized sweep of this renderer (400 cases: material, look parameters, frame rate,
-# scale, clip length and start, a window of the view, every down-slope axis;
-# /work/scratch/sweep/sweep.py, 2026-12-24) found the space-time stage's front on a
-# streak in 8-17 % of the cases. The clips below are three of them, each a distinct
-# cause; u_f within 3 %: the fixed code reads them within 1.5 %, a streak taken for the
-# front is 30-40 % off (u_p/u_f is 0.7 or 1.4), so 3 % tells one from the other with
-# twice the error seen, and a NaN fails it.
+# A randomized sweep of this renderer (benchmarks/sweep.py, ids 0-399: material, look
+# parameters, frame rate, scale, clip length and start, a window of the view, every
+# down-slope axis; 2026-12-24) found gross space-time failures in 68 of 400 cases: the
+# front on a streak at u_p in 32 (u_f -30 % beads, +40 % sand), u_f NaN in 11. The clips
+# below are three causes of them; u_f within 3 %: the fixed code reads them within
+# 1.5 %, a streak taken for the front is 30-40 % off (u_p/u_f is 0.7 or 1.4), so 3 %
+# tells one from the other with twice the error seen, and a NaN fails it.
 TOL_CUT = 0.03
 
 
