@@ -1574,6 +1574,14 @@ def _correlated_slope_halfwidth(t: np.ndarray, x: np.ndarray, w: np.ndarray, *,
     return float(1.959964 * math.sqrt(var))
 
 
+_MIN_SPREAD_BANDS = 6
+"""Fewest pooled sub-bands whose slopes' spread sets the u_f interval
+(:func:`_sub_band_halfwidth`); with fewer, one outlier (none is taken out:
+:func:`_outlying_slopes`) dominates their sd: on the 64-frame sand fixture case's 4
+sub-bands (seeds 1-12) the half-width reached 22 %, median 7.0 %, against a u_f sd of
+1.7 %; the residuals' autocorrelation time is used instead."""
+
+
 def _sub_band_halfwidth(slopes: np.ndarray) -> float:
     """Half-width of the 95 % interval [px/frame] of a slope pooled over sub-bands
     whose own slopes are `slopes` (:func:`_pooled_edges`): Student's t (n - 1 degrees of
@@ -2160,7 +2168,7 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     # least that of the slope with the residuals' autocorrelation (the block bootstrap's
     # blocks are shorter than the wander of the edge on a short clip)
     q_lo, q_hi = np.percentile(boot, [2.5, 97.5])
-    if slopes is not None and slopes.size >= 3:
+    if slopes is not None and slopes.size >= _MIN_SPREAD_BANDS:
         # pooled sub-bands: their nearly independent slopes' spread is the pooled
         # slope's error (:func:`_sub_band_halfwidth`)
         half = max(0.5 * (q_hi - q_lo), _sub_band_halfwidth(slopes))

@@ -527,11 +527,11 @@ def test_committed_fixture_cases_short_clips(fixtures_dir, material):
     # ~50 / ~38 px. Its motion edge wanders by +-1-2 px with the grains (thrown ahead of
     # sand, starting one by one ahead of beads) and stays correlated over 10-20 frames,
     # so a clip holds only a few independent samples of the wander. On seeds 1-12 of
-    # each case (/work/scratch/s14/fix_seeds.py, 2026-12-24) u_f scatters with sd 1.82 %
-    # (sand, mean +0.63 %) and 1.26 % (beads, -0.38 %); the 95 % interval held the truth
-    # 23 times in 24 (median half-widths 3.9 % and 2.7 %). Hence 4 % (about 2 sd) on u_f
+    # each case (synthetic.fixtures.CASES with another seed, 2026-12-24) u_f scatters
+    # with sd 1.70 % (sand, mean +0.76 %) and 1.26 % (beads, -0.38 %); the interval held
+    # the truth 23 times in 24 (median half-widths 3.7 % and 2.7 %). Hence 4 % (~2 sd) on u_f
     # here, and the interval must be at least as wide as that scatter's sd (half-width
-    # >= 1.8 %) and hold the truth within 1 % (its width comes from a handful of samples
+    # >= 1.7 %) and hold the truth within 1 % (its width comes from a handful of samples
     # itself). (Before the sub-bands' speed edges the scatter was 3.5-3.8 %: 8 % and 3 %.)
     import granimg
 
@@ -542,7 +542,7 @@ def test_committed_fixture_cases_short_clips(fixtures_dir, material):
     res = st.measure(frames)
     u_f, lo, hi = (float(res[k][0]) for k in ("u_f", "u_f_low", "u_f_high"))
     assert u_f == pytest.approx(truth["u_f"], rel=0.04)
-    assert 0.5 * (hi - lo) >= 0.018 * truth["u_f"]
+    assert 0.5 * (hi - lo) >= 0.017 * truth["u_f"]
     assert lo - 0.01 * truth["u_f"] <= truth["u_f"] <= hi + 0.01 * truth["u_f"]
     # u_p behind the front averages many streaks: 3 % (measured -2.2 % beads, +0.2 % sand)
     assert float(res.u_p[0]) == pytest.approx(truth["u_p"], rel=0.03)
