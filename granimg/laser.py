@@ -41,6 +41,15 @@ or of a quadratic in ``y`` (without). The points within ``k_sigma`` sigmas of it
 quiet points; ``h_s`` is from their median shift from the reference. This works when the
 avalanche covers the line during the whole video, as long as some of the line's length
 stays on the static layer.
+
+Shake
+-----
+Camera shake or a wobbling sheet moves the whole line from frame to frame. On the static
+layer that common shift is all there is, so it is measured there in each frame (the
+lowest tight cluster of the frame's raised positions, :func:`_frame_offsets`) and taken
+out before the heights; a frame with too little of the line on the static layer takes it
+from the frames around. The shifts are ``line_offset(t)`` [m], their robust sd
+``attrs["line_jitter_m"]``.
 """
 
 from __future__ import annotations
@@ -430,11 +439,17 @@ def measure(
 
     noise = _centre_noise(pos)
     base_rel = pos - x_ref[None, :] if x_ref is not None else pos
-    baseline, quiet = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma,
-                                       degree=0 if x_ref is not None else 2)
+    degree = 0 if x_ref is not None else 2
+    baseline, _ = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
     dev = base_rel - baseline[None, :]
     sign, h_s_source = _shift_sign(dev, baseline if x_ref is not None else None,
                                    noise=noise, k_sigma=k_sigma)
+    # the line's common shift in each frame (camera shake, a wobbling sheet), measured on
+    # its static part, is taken out before the heights (see _frame_offsets)
+    offset = _frame_offsets(dev, sign=sign, noise=noise, k_sigma=k_sigma)
+    base_rel = base_rel - offset[:, None]
+    baseline, quiet = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
+    dev = base_rel - baseline[None, :]
     mpp_h = tan_phi  # x in metres already: dh = dx [m] * tan(phi)
     if x_ref is not None:
         h_s_meas = abs(float(np.median(baseline))) * mpp_h
@@ -470,6 +485,8 @@ def measure(
     if x_ref is not None:
         ds["x_reference"] = ("y", x_ref, {"units": "m", "long_name": "laser line on the bare plane"})
     ds["quiet"] = (("t", "y"), quiet, {"units": "1", "long_name": "line on the static layer"})
+    ds["line_offset"] = ("t", offset, {"units": "m", "long_name": "the line's common shift "
+                                       "along x on the static layer, taken out"})
     ds["h_s"] = ((), hs, {"units": "m", "long_name": "static-layer thickness"})
     ds["h_m"] = ((), h_m, {"units": "m", "long_name": "maximum avalanche height (smoothed, total)"})
     ds["h_m_over_h_s"] = ((), h_m / hs, {"units": "1", "long_name": "h_m / h_s"})
@@ -480,7 +497,8 @@ def measure(
     ds.attrs.update(shift_sign=int(sign), phi_deg=phi, h_s_source=source,
                     frames_without_line=int(xl.attrs["frames_without_line"]),
                     line_sigma_px=xl.attrs["line_sigma_px"],
-                    centre_noise_m=float(noise), sign_source=h_s_source)
+                    centre_noise_m=float(noise), sign_source=h_s_source,
+                    line_jitter_m=float(mad_sigma(offset)))
     if h_s_meas is not None:
         ds.attrs["h_s_measured"] = h_s_meas
     return ds
@@ -550,6 +568,81 @@ def _static_baseline(rel: np.ndarray, y: np.ndarray, *, noise: float, k_sigma: f
     quiet = np.zeros(rel.shape, bool)
     quiet[ok] = np.abs(rel[ok] - base[yy]) <= k_sigma * noise
     return base, quiet
+
+
+_MIN_STATIC = 0.05
+"""Least fraction of a frame's columns (and at least 8) on the static layer for its
+common shift to be measured (:func:`_frame_offsets`); other frames take it from their
+neighbours in time."""
+
+
+def _frame_offsets(dev: np.ndarray, *, sign: int, noise: float, k_sigma: float) -> np.ndarray:
+    """The line's common shift along x [m] in each frame, (n_t,): the location of the
+    frame's static points in `dev` (line centres minus the static baseline, (n_t, n_y)
+    [m], NaN in gaps).
+
+    Camera shake or a wobbling sheet moves the whole line from frame to frame; on the
+    static layer that shift is all there is, and the maximum over frames of the heights
+    (h_m) picks the frame shifted furthest up. On the bead preset under heavy noise,
+    flicker and jitter (seed 100) the shift had an sd of 4.8e-5 m (lag-1 correlation
+    0.67), 4 x the centres' own noise, and h_m read +4.7 %; taken out, +1.9 %.
+
+    The static points differ only by the centres' noise, and an avalanche only raises
+    the surface (`sign` is the direction along x in which a raised surface moves the
+    line: :func:`_shift_sign`): they are the frame's lowest tight cluster of raised
+    positions ``sign * dev``, the first run of m sorted ones within ``2 k_sigma`` noise
+    sigmas (m = :data:`_MIN_STATIC` of the columns, at least 8; a flat crest is a tight
+    cluster too, but above them), refined by a Tukey biweight location at ``k_sigma``
+    noise sigmas (all frames at once). A frame without such a run, or whose location
+    leaves its course in time (:func:`_off_course`), takes the shift interpolated from
+    the frames around it (0 when no frame has one). `noise` is the
+    centres' robust sigma [m] (:func:`_centre_noise`).
+    """
+    nt, ny = dev.shape
+    m = max(8, math.ceil(_MIN_STATIC * ny))
+    if ny < m:
+        return np.zeros(nt)
+    scale = k_sigma * noise
+    raised = sign * dev
+    v = np.sort(np.where(np.isfinite(raised), raised, np.inf), axis=1)   # gaps sort last
+    with np.errstate(invalid="ignore"):
+        tight = (v[:, m - 1:] - v[:, : ny - m + 1]) <= 2.0 * scale       # inf - inf: False
+    has = tight.any(axis=1)
+    start = np.argmax(tight, axis=1)                                     # the first run
+    loc = np.where(has, v[np.arange(nt), start + m // 2], 0.0)
+    ok = np.isfinite(raised)
+    x = np.where(ok, raised, 0.0)
+    for _ in range(10):
+        r = (x - loc[:, None]) / scale
+        w = np.where(ok, np.clip(1.0 - r * r, 0.0, None) ** 2, 0.0)
+        sw = w.sum(axis=1)
+        new = np.where(sw > 0, (w * x).sum(axis=1) / np.where(sw > 0, sw, 1.0), loc)
+        done = np.allclose(new, loc, rtol=0.0, atol=1e-3 * scale)
+        loc = new
+        if done:
+            break
+    has &= ~_off_course(loc, has, floor=2.0 * scale)
+    if not has.any():
+        return np.zeros(nt)
+    t = np.arange(nt, dtype=float)
+    return sign * np.interp(t, t[has], loc[has])
+
+
+def _off_course(loc: np.ndarray, has: np.ndarray, *, floor: float,
+                window: int = 31) -> np.ndarray:
+    """Frames whose static location `loc` [m] (valid where `has`) leaves its course in
+    time: farther from the running median over `window` valid frames than 6 robust
+    sigmas of those departures (and `floor` [m]). A frame where the avalanche covers
+    nearly the whole line leaves no run of static points, and the crest's own tight
+    cluster would be taken for the static layer."""
+    out = np.zeros(loc.size, bool)
+    idx = np.flatnonzero(has)
+    if idx.size < 8:
+        return out
+    size = min(window, idx.size - (1 - idx.size % 2))          # odd, <= the valid frames
+    dep = loc[idx] - ndimage.median_filter(loc[idx], size=size, mode="nearest")
+    out[idx] = np.abs(dep) > max(6.0 * mad_sigma(dep), floor)
+    return out
 
 
 def _shift_sign(dev: np.ndarray, baseline: np.ndarray | None, *, noise: float,

@@ -157,6 +157,72 @@ def test_heights_without_reference_from_given_h_s(sign):
     assert abs(float(res.h_m) / h_m - 1) <= 0.03
 
 
+def _shaken(sign: int, seed: int = 7):
+    """_bump_case with the whole line shifted from frame to frame (camera shake): an
+    AR(1) shift of 0.4 px sd (lag-1 correlation 0.7, as the generator's jitter gives)."""
+    rng = np.random.default_rng(seed)
+    nt = 120
+    e = rng.normal(size=nt) * 0.4 * math.sqrt(1 - 0.7**2)
+    shift = np.zeros(nt)
+    shift[0] = 0.4 * rng.normal()
+    for i in range(1, nt):
+        shift[i] = 0.7 * shift[i - 1] + e[i]
+    tp = math.tan(math.radians(PHI))
+    h_s, h_m = 1.2e-3, 3.0e-3
+    t, y = np.arange(nt), np.arange(90)
+    xref = 45 + 0.02 * (y - 45)
+    prof_t = np.where(t >= 40, np.exp(-(t - 40) / 30.0) * (1 - np.exp(-(t - 40) / 4.0)), 0.0)
+    prof_t /= prof_t.max()
+    h = h_s + (h_m - h_s) * prof_t[:, None] * np.clip(1 - ((y - 45) / 20.0) ** 2, 0, None)[None, :]
+    xc = xref[None, :] + sign * h / tp / MPP + shift[:, None]
+    frames = _line_frames(xc, nx=100, noise=2.0, seed=2)
+    ref = _line_frames(np.repeat(xref[None], 8, 0), nx=100, noise=2.0, seed=3)
+    return frames, ref, h, shift * MPP
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_shaken_line_heights(sign, monkeypatch):
+    # Known answer: the line's common shift in each frame is measured on its static part
+    # and taken out. 0.4 px of shake is 5.4e-5 m of height here, 3 % of the crest's rise;
+    # the maximum over frames picked the frame shaken furthest up. Bounds: h_m within the
+    # issue's 3 %; the heights along the line within 3e-5 m rms (as on a still line:
+    # test_heights_with_reference_infer_the_sign); the shifts recovered to 0.03 px rms
+    # (the centres' noise, ~0.05 px, over the >= 50 static columns of a frame)
+    frames, ref, h, shift = _shaken(sign)
+    res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert abs(float(res.h_m) / float(h.max()) - 1) <= 0.03
+    assert np.sqrt(np.nanmean((res.h_line.values - h) ** 2)) <= 3e-5
+    err = res.line_offset.values - shift
+    assert np.sqrt(np.mean((err - err.mean()) ** 2)) <= 0.03 * MPP
+    assert res.attrs["line_jitter_m"] == pytest.approx(0.4 * MPP, rel=0.3)
+    # the premise: left in, the shake (5.4e-5 m sd of height) is in every height
+    monkeypatch.setattr(laser, "_frame_offsets", lambda dev, **kw: np.zeros(dev.shape[0]))
+    res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert np.sqrt(np.nanmean((res.h_line.values - h) ** 2)) > 4e-5
+
+
+def test_frame_offsets_of_frames_without_static_points_are_interpolated():
+    # known answer: offsets 1e-5 * t on a line whose columns 0-89 are static; in frames
+    # 50-59 an avalanche raises all but 4 columns (fewer than 8 static) by 5e-4 m, a flat
+    # crest (a tight cluster too, far off the course of the frames around): those frames
+    # take the offset interpolated between frames 49 and 60, exact for a linear drift
+    nt, ny = 100, 90
+    rng = np.random.default_rng(0)
+    noise = 1e-6
+    off = 1e-5 * np.arange(nt)
+    dev = off[:, None] + noise * rng.normal(size=(nt, ny))
+    dev[50:60, 4:] += 5e-4
+    for sign in (1, -1):
+        got = sign * laser._frame_offsets(sign * dev, sign=sign, noise=noise, k_sigma=5.0)
+        ok = np.r_[0:50, 60:nt]
+        # the other frames: their 90 static points' mean, to ~noise / sqrt(90) (4 sigma)
+        assert np.max(np.abs(got[ok] - off[ok])) <= 4 * noise / math.sqrt(90)
+        np.testing.assert_allclose(got[50:60], np.interp(np.arange(50, 60), ok, got[ok]))
+    # no frame with static points: no shift
+    assert not laser._frame_offsets(np.full((5, 4), 1e-3), sign=1, noise=noise,
+                                    k_sigma=5.0).any()
+
+
 def test_frozen_profile_map():
     frames, ref, _, _, h_m = _bump_case(1)
     u_f = 0.2
@@ -171,6 +237,20 @@ def test_frozen_profile_map():
     i_t0 = round(float(res.t0) * FPS)
     np.testing.assert_allclose(x[::-1][i_t0], x_line, atol=1e-12)
     assert abs(float(np.nanmax(hmap.values)) / h_m - 1) <= 0.03
+
+
+def test_synthetic_shaken_beads_h_m():
+    # the bead preset under heavy noise, flicker and jitter (benchmarks/accuracy.py's
+    # case, seed 100): the laser line shakes with the camera (sd 4.8e-5 m, 4 x the
+    # centres' own noise) and h_m read +4.7 %; with each frame's common shift taken out,
+    # +1.9 %. The issue's 3 %
+    synthetic = pytest.importorskip("synthetic")
+    case = synthetic.make_case("beads", seed=100, noise="heavy", flicker=True, jitter=True)
+    cal = case.calibration
+    setup = LaserSetup(phi_deg=case.experiment["laser"]["phi_deg"])
+    res = laser.measure(cal.apply(case.laser), setup, reference=cal.apply(case.reference))
+    assert abs(float(res.h_s) / case.truth["h_s"] - 1) <= 0.03
+    assert abs(float(res.h_m) / case.truth["h_m"] - 1) <= 0.03
 
 
 def test_synthetic_laser_against_truth():
