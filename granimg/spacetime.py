@@ -2193,8 +2193,34 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     return ds, strips
 
 
+_SYSTEMATIC = 0.003
+"""Relative 95 % half-width [1] of the estimators' systematic error, combined in
+quadrature with each resampled interval of u_f and u_p (:func:`_with_systematic`).
+
+The bootstraps measure how the estimate scatters with the footage's grains and noise,
+not how far the estimator's definition of a speed (the front's edge at a level of the
+motion, the streaks' coherence in windows just behind it) lies from a renderer's. On
+clean footage of two independent renderers those offsets reach 0.2-0.3 %: u_p -0.06 to
+-0.23 % on this package's generator (13 set-ups, `benchmarks/accuracy.py`) and +0.07 to
++0.27 % on `tests/altgen.py` (sand, 6 looks x 3 seeds), where the streak bootstrap's
+half-width was 0.02-0.16 %, so that no interval held the truth; u_f of a centre band
+read -0.38 to +0.74 % with half-widths of 0.15-0.37 % (29 of 36 held it). With 0.3 %:
+u_p 18 of 18 (sand), u_f 35 of 36. (The bead streaks of altgen read 1-3.4 % off, its
+point-sampled bead texture: see tests/test_generalisation.py.)"""
+
+
+def _with_systematic(u: float, lo: float, hi: float) -> tuple[float, float]:
+    """The interval (lo, hi) about `u` [any speed unit] widened on each side by
+    :data:`_SYSTEMATIC` of ``|u|`` in quadrature; NaN stays NaN."""
+    if not (np.isfinite(u) and np.isfinite(lo) and np.isfinite(hi)):
+        return lo, hi
+    sys_ = _SYSTEMATIC * abs(u)
+    return (u - math.hypot(u - lo, sys_), u + math.hypot(hi - u, sys_))
+
+
 def _front_dataset(kymo, u, lo, hi, u_fit, x0, tf, tl, length, front_x, *, found, method=""):
     ms = "m s-1"
+    lo, hi = _with_systematic(u, lo, hi)
     ds = xr.Dataset(
         {
             "u_f": ((), u, _attrs(ms, "front speed")),
@@ -2653,6 +2679,7 @@ def _spline_rows_at(a: np.ndarray, x0: np.ndarray, n: int, *, step: int) -> np.n
 
 def _particle_dataset(u, lo, hi, u_f, win) -> xr.Dataset:
     ms = "m s-1"
+    lo, hi = _with_systematic(u, lo, hi)
     ratio = u / u_f if np.isfinite(u) and np.isfinite(u_f) and u_f != 0 else math.nan
     ds = xr.Dataset(
         {

@@ -211,6 +211,19 @@ def test_particle_speed(look, kind):
     assert _rel(got, truth["u_p"]) < TOL_UP, f"u_p {got:.4g} vs truth {truth['u_p']:.4g}"
 
 
+@pytest.mark.parametrize("look", LOOK_NAMES)
+def test_speed_intervals_hold_the_truth(look):
+    # The 95 % intervals are the resampled ones widened by the estimators' systematic
+    # 0.3 % in quadrature (spacetime._SYSTEMATIC). The streaks' bootstrap alone gave sand
+    # u_p +-0.02-0.16 % on this renderer, whose truth the streak stage reads +0.07 to
+    # +0.27 % off (6 looks x seeds 0-2, 2026-12-24): no interval held it. Sand only: the
+    # beads' u_p reads 1-3.4 % off here, this renderer's aliased bead texture (above)
+    truth, _, speeds = _measured(look, "sand")
+    for v in ("u_f", "u_p"):
+        lo, hi = (float(speeds[f"{v}_{e}"].isel(avalanche=0)) for e in ("low", "high"))
+        assert lo <= truth[v] <= hi, f"{v}: truth {truth[v]:.5g} outside [{lo:.5g}, {hi:.5g}]"
+
+
 @pytest.mark.parametrize(("look", "kind"), _cases("side"))
 def test_side_of_u_p_over_u_f(look, kind):
     _, _, speeds = _measured(look, kind)
