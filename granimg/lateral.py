@@ -669,14 +669,17 @@ class _Maps:
     st: int              # sampling step of the noise statistics
     k_sigma: float
     min_gap: float = 0.5  # smallest threshold - level [map units: counts]
+    quiet: bool = True    # the static level and noise of a covered frame from its quiet tiles
     _noise: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, init=False)
 
     @classmethod
     def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float,
-           min_gap: float = 0.5) -> _Maps:
+           min_gap: float = 0.5, *, quiet: bool = True) -> _Maps:
         """The maps `c`, their levels and thresholds from every `st`-th pixel; the
-        threshold stands at least `min_gap` [counts] above the level."""
-        return cls(c, div, st, k_sigma, min_gap)
+        threshold stands at least `min_gap` [counts] above the level. With `quiet`, a
+        frame that the avalanche covers mostly takes its quiet tiles' level and noise
+        (:func:`_static_median_mad`); else each frame's median and MAD."""
+        return cls(c, div, st, k_sigma, min_gap, quiet)
 
     @property
     def lev(self) -> np.ndarray:
@@ -695,7 +698,10 @@ class _Maps:
 
     def _levels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._noise is None:
-            med, mad = _median_mad_rows(_sample(self.c, self.st))
+            samp = _sample(self.c, self.st)
+            med, mad = (_static_median_mad(samp, _grid(self.c.shape[1:], self.st),
+                                           self.k_sigma, 0.5 * self.div) if self.quiet
+                        else _median_mad_rows(samp))
             gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
             self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5)
         return self._noise
@@ -843,7 +849,8 @@ class _Detector:
         raw = _sample(d, st)                       # the unaveraged maps' noise samples
         if raw.dtype.kind in "ui":
             raw = raw.astype(np.int32)
-        sep = _median_rows(raw)                    # their static levels: the separators
+        grid = _grid(d.shape[1:], st)
+        sep = self._static_levels(raw, grid)       # their static levels: the separators
         tall, unit = _box_mosaic(d, sep, s, pad, 2 * self.n_int + 1, work)
         i0 = p0 - lo
         area = unit * s * s                        # a box sum per unit of the mean map
@@ -879,7 +886,7 @@ class _Detector:
                 count += ok
         if fresh:
             np.copyto(total, tall[i0 : i0 + n])
-        level = _median_rows(samp)               # the summed maps' medians
+        level = self._static_levels(samp, grid, count)  # the summed maps' static levels
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
         return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap)
 
@@ -893,7 +900,21 @@ class _Detector:
         tall, unit = _box_mosaic(d, _median_rows(_sample(d, st)), self.smooth, pad, 1,
                                  self._work, name="bg")
         return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st,
-                        self.k_sigma, self.min_gap)
+                        self.k_sigma, self.min_gap, quiet=False)
+
+    def _static_levels(self, samp: np.ndarray, grid: tuple[int, int],
+                       terms: np.ndarray | float = 1.0) -> np.ndarray:
+        """Static levels (n,) [counts] of unaveraged maps (sums of `terms` maps) from their
+        noise samples (n, k) on `grid`: the level of the rows that continue each map above
+        and below in :func:`_box_mosaic`.
+
+        See :func:`_static_median_mad`; the quiet tiles' gap is taken as at least that of
+        a MAD of half a count per term: the maps are integers, or nearly (differences of
+        integer counts less their medians), mostly 0 or 1 where the noise is about a count,
+        and a tile of 8 x 8 of them may show no spread where the frame shows 1.
+        """
+        floor = 0.5 * self.k_sigma * MAD_TO_SIGMA * terms
+        return _static_median_mad(samp, grid, self.k_sigma, floor)[0]
 
     def _window(self, proj: np.ndarray
                 ) -> tuple[slice, slice, tuple[int, int, int, int]] | None:
@@ -1142,6 +1163,68 @@ def _noise_step(shape: tuple[int, int]) -> int:
 def _sample(maps: np.ndarray, st: int) -> np.ndarray:
     """Every `st`-th pixel of each map (n, ny, nx) -> (n, k): the noise samples."""
     return maps[:, ::st, ::st].reshape(len(maps), -1)
+
+
+def _grid(shape: tuple[int, int], st: int) -> tuple[int, int]:
+    """Rows and columns of the noise samples (:func:`_sample`) of a map of `shape`."""
+    return -(-shape[0] // st), -(-shape[1] // st)
+
+
+#: side of the tiles of noise samples [samples] whose quietest ones give a frame's static
+#: level and noise when the avalanche covers most of it (:func:`_static_median_mad`)
+_TILE = 8
+
+#: the quietest 1 / _QUIET of the tiles are pooled (at least one)
+_QUIET = 16
+
+#: a frame's own median and MAD are its static level and noise unless its threshold stands
+#: more than this many of its quiet tiles' noise gaps above their level (see
+#: :func:`_static_median_mad`)
+_CONTAMINATED = 4.0
+
+
+def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
+                       floor: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Static level and noise (median, MAD) of each row of noise samples (n, k), laid out
+    on a `grid` (gy, gx) of the frame, float64, in the samples' units.
+
+    The median and MAD of a frame hold while the static pixels are its majority; an
+    avalanche covering most of the frame sets them itself (its map's level and spread)
+    and the threshold rises above it. The frame's quietest tiles (:data:`_TILE` samples
+    square, the 1 / :data:`_QUIET` of them with the lowest medians, pooled) are static
+    while the avalanche leaves some of the frame uncovered. A frame whose own threshold
+    (``median + k_sigma x 1.4826 x MAD``) stands more than :data:`_CONTAMINATED` of their
+    gaps (``k_sigma x 1.4826 x MAD``, at least `floor`) above their median takes theirs;
+    any other keeps its own, so that a frame whose avalanche covers less than about a
+    third of it is measured as before (there the excess is 1-1.5 gaps).
+    """
+    med, mad = _median_mad_rows(samp)
+    q_med, q_mad = _quiet_median_mad(samp, grid)
+    g = k_sigma * MAD_TO_SIGMA
+    bad = (med - q_med) + g * mad > _CONTAMINATED * np.maximum(g * q_mad, floor)
+    if not bad.any():
+        return med, mad
+    return np.where(bad, q_med, med), np.where(bad, q_mad, mad)
+
+
+def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Median and MAD (:func:`_median_mad_rows`) of each row's quietest tiles: the
+    samples (n, k) on `grid` cut into tiles of about :data:`_TILE` x :data:`_TILE` (the
+    last partial rows and columns left out), the 1 / :data:`_QUIET` of them with the
+    lowest medians pooled (ties in tile order: deterministic)."""
+    n = len(samp)
+    gy, gx = grid
+    ty, tx = max(1, gy // _TILE), max(1, gx // _TILE)
+    hy, hx = gy // ty, gx // tx
+    tiles = (samp.reshape(n, gy, gx)[:, : ty * hy, : tx * hx]
+             .reshape(n, ty, hy, tx, hx).transpose(0, 1, 3, 2, 4).reshape(n, ty * tx, hy * hx))
+    n_q = max(1, (ty * tx) // _QUIET)
+    if n_q < ty * tx:
+        med_t = _median_rows(tiles.reshape(n * ty * tx, -1)).reshape(n, ty * tx)
+        pick = np.argsort(med_t, axis=1, kind="stable")[:, :n_q]
+        tiles = np.take_along_axis(tiles, pick[:, :, None], axis=1)
+    return _median_mad_rows(tiles.reshape(n, -1))
 
 
 def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:

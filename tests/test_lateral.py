@@ -271,16 +271,46 @@ def test_a_video_shorter_than_min_frames_keeps_its_avalanche():
     assert res.sizes["avalanche"] == 1
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the static level and noise come from each frame's median and MAD, which hold while "
-    "the avalanche covers less than half the frame: at 51 % (and 62 %) the threshold is "
-    "set by the avalanche itself and nothing is found (at 35 %: area +1.4 %; 2026-12-22)"))
-def test_an_avalanche_covering_half_the_frame_is_found():
-    da, masks = _frames([(85, 42, 48, 1.0, 40, 0)], ny=100, nx=220, nt=120, noise=3.0)
+@pytest.mark.parametrize("blob", [
+    (70, 35, 48, 1.0, 40, 0),     # up to 35 % of the frame (the frame's own MAD holds)
+    (85, 42, 48, 1.0, 40, 0),     # 51 %
+    (92, 47, 48, 1.0, 40, 0),     # 62 %
+    (120, 50, 49.5, 0.5, 80, 0),  # 76-83 %, touching the top and bottom edges
+    (88, 44, 48, 0.5, 110, 0),    # 55 % from the first frame to the last
+], ids=["35%", "51%", "62%", "80%", "55%-throughout"])
+def test_an_avalanche_covering_most_of_the_frame_is_found(blob):
+    # the static level and noise of a frame that the avalanche covers mostly come from its
+    # quiet tiles (_static_median_mad): its own median and MAD are the avalanche's (before
+    # 2026-12-24 nothing was found from ~45 % on). Tolerance 3 %: over seeds 0-2 of these
+    # five clips the area reads +0.1 to +2.6 % large (at 35 % with the frame's own
+    # threshold, inflated ~2.4x by the avalanche's pixels: +1.4 %); the same analytic
+    # clips read +6.7 % at 11 % coverage and -1.1 % at 21 % before and after the change
+    da, masks = _frames([blob], ny=100, nx=220, nt=120, noise=3.0)
     res = lateral.measure(da)
     assert res.sizes["avalanche"] == 1
     true_area = masks[0].sum(axis=(1, 2)).max() * MPP**2
-    assert float(res["area_max"][0]) == pytest.approx(true_area, rel=0.02)
+    assert float(res["area_max"][0]) == pytest.approx(true_area, rel=0.03)
+
+
+def test_static_level_of_a_mostly_covered_frame_comes_from_its_quiet_tiles(rng):
+    # known answer: unit Gaussian noise about 10 (median 10, MAD 0.674) on a 64 x 64
+    # sample grid; a frame keeps its own median and MAD (exactly) until an avalanche's
+    # far higher values make its threshold stand > _CONTAMINATED quiet gaps above the
+    # quiet level: then the quiet tiles' values, whatever the avalanche's own spread
+    noise = 10 + rng.standard_normal((3, 64 * 64))
+    grid = (64, 64)
+    med, mad = lateral._static_median_mad(noise.copy(), grid, 6.0, 0.5)
+    want_med, want_mad = lateral._median_mad_rows(noise)
+    np.testing.assert_array_equal(med, want_med)
+    np.testing.assert_array_equal(mad, want_mad)
+    covered = noise.reshape(3, 64, 64).copy()
+    covered[:, :, :45] = 60 + 15 * rng.standard_normal((3, 64, 45))  # 70 % of the frame
+    covered = covered.reshape(3, -1)
+    own_med, _ = lateral._median_mad_rows(covered)
+    assert (own_med > 20).all()  # the premise: the frame's own median is the avalanche's
+    med, mad = lateral._static_median_mad(covered, grid, 6.0, 0.5)
+    np.testing.assert_allclose(med, 10.0, atol=0.3)
+    np.testing.assert_allclose(mad, 0.674, rtol=0.2)
 
 
 def test_maxima_are_not_set_by_one_end_frame():
