@@ -3,8 +3,9 @@
 Calibrated top-view frames ``(t, y, x)`` are differenced between frames (the motion of
 the grains) and, optionally, against a rolling static background; the differences are
 box-averaged over a grain scale and thresholded at a level set from the measured noise
-(``median + k_sigma x 1.4826 x MAD`` of each frame's map: its static majority), cleaned by
-morphology and split into connected components. A tracker keeps avalanche identities
+(``median + k_sigma x 1.4826 x MAD`` of each frame's map: its static majority; of its
+quietest tiles when an avalanche covers most of the frame, see
+:func:`_static_median_mad`), cleaned by morphology and split into connected components. A tracker keeps avalanche identities
 across frames. The result is one time series per avalanche of its area, down-slope
 length, cross-slope width, centroid and bounding box, and their maxima.
 
@@ -700,7 +701,7 @@ class _Maps:
         if self._noise is None:
             samp = _sample(self.c, self.st)
             med, mad = (_static_median_mad(samp, _grid(self.c.shape[1:], self.st),
-                                           self.k_sigma, 0.5 * self.div) if self.quiet
+                                           self.k_sigma, 0.5 * self.div)[:2] if self.quiet
                         else _median_mad_rows(samp))
             gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
             self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5)
@@ -849,11 +850,12 @@ class _Detector:
         raw = _sample(d, st)                       # the unaveraged maps' noise samples
         if raw.dtype.kind in "ui":
             raw = raw.astype(np.int32)
-        grid = _grid(d.shape[1:], st)
-        sep = self._static_levels(raw, grid)       # their static levels: the separators
+        sep = _median_rows(raw)                    # their static levels: the separators
         tall, unit = _box_mosaic(d, sep, s, pad, 2 * self.n_int + 1, work)
         i0 = p0 - lo
         area = unit * s * s                        # a box sum per unit of the mean map
+        grid = _grid(d.shape[1:], st)
+        covered, sep = self._covered(tall, raw, sep, st, grid, unit, area)
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
                        self.min_gap)
         if self.n_int == 0:
@@ -867,6 +869,7 @@ class _Detector:
         sep_below = _below(sep)                  # level of the pad rows under each frame
         top, bottom = sep[i0 : i0 + n].copy(), sep_below[i0 : i0 + n].copy()
         count = np.ones(n)
+        any_covered = covered[i0 : i0 + n].copy()  # a term of the mean is covered
         t = np.arange(i0, i0 + n)
         for k in range(1, self.n_int + 1):
             for j in (t - k, t + k):
@@ -883,10 +886,13 @@ class _Detector:
                 samp[ok] += raw[j[0] : j[-1] + 1] if ok.all() else raw[j[ok]]
                 top[ok] += sep[j[ok]]
                 bottom[ok] += sep_below[j[ok]]
+                any_covered[ok] |= covered[j[ok]]
                 count += ok
         if fresh:
             np.copyto(total, tall[i0 : i0 + n])
-        level = self._static_levels(samp, grid, count)  # the summed maps' static levels
+        level = _median_rows(samp)               # the summed maps' static levels
+        if any_covered.any():
+            level[any_covered] = _quiet_median_mad(samp[any_covered], grid)[0]
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
         return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap)
 
@@ -902,19 +908,30 @@ class _Detector:
         return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st,
                         self.k_sigma, self.min_gap, quiet=False)
 
-    def _static_levels(self, samp: np.ndarray, grid: tuple[int, int],
-                       terms: np.ndarray | float = 1.0) -> np.ndarray:
-        """Static levels (n,) [counts] of unaveraged maps (sums of `terms` maps) from their
-        noise samples (n, k) on `grid`: the level of the rows that continue each map above
-        and below in :func:`_box_mosaic`.
+    def _covered(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, st: int,
+                 grid: tuple[int, int], unit: float, area: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Which frames of a box mosaic an avalanche covers mostly, (m,) bool, and the
+        levels of their separator rows.
 
-        See :func:`_static_median_mad`; the quiet tiles' gap is taken as at least that of
-        a MAD of half a count per term: the maps are integers, or nearly (differences of
-        integer counts less their medians), mostly 0 or 1 where the noise is about a count,
-        and a tile of 8 x 8 of them may show no spread where the frame shows 1.
+        `tall` is :func:`_box_mosaic`'s of maps whose noise samples (every `st`-th pixel,
+        on `grid`) are `raw`, separated by rows at their medians `sep`; `unit` its units
+        per count, `area` per count of the box average. The test
+        (:func:`_static_median_mad`) is made on the box sums, where the noise is resolved
+        (the unaveraged maps are mostly 0 or 1 where it is about a count). A covered
+        frame's median is the avalanche's, and its separators would add that level to the
+        rows next to them: they are put at its quiet tiles' median of the unaveraged map
+        instead, and those rows' sums corrected in place (:func:`_reseparate`); the other
+        frames' are left as they are.
         """
-        floor = 0.5 * self.k_sigma * MAD_TO_SIGMA * terms
-        return _static_median_mad(samp, grid, self.k_sigma, floor)[0]
+        maps = tall[:, self.smooth + 1 :]
+        covered = _static_median_mad(_sample(maps, st), grid, self.k_sigma, 0.5 * area)[2]
+        if not covered.any():
+            return covered, sep
+        new = sep.copy()
+        new[covered] = _quiet_median_mad(raw[covered], grid)[0]
+        _reseparate(maps, unit * (new - sep), unit * (_below(new) - _below(sep)), self.smooth)
+        return covered, new
 
     def _window(self, proj: np.ndarray
                 ) -> tuple[slice, slice, tuple[int, int, int, int]] | None:
@@ -1171,22 +1188,31 @@ def _grid(shape: tuple[int, int], st: int) -> tuple[int, int]:
 
 
 #: side of the tiles of noise samples [samples] whose quietest ones give a frame's static
-#: level and noise when the avalanche covers most of it (:func:`_static_median_mad`)
+#: level and noise when the avalanche covers most of it (:func:`_static_median_mad`): a
+#: tile of 8 x 8 samples is 8 x 8 pixels of a binned map up to 128 x 128 and 32 x 32 of a
+#: 512 x 512 one; at 16 the static corners of a frame covered 76-83 % (tests) were too
+#: small to hold a whole tile and nothing was found
 _TILE = 8
 
-#: the quietest 1 / _QUIET of the tiles are pooled (at least one)
+#: the quietest 1 / _QUIET of the tiles are pooled (at least one): 4 tiles (256 samples)
+#: of a 64 x 64 sample grid, whose static part must hold at least 4 whole tiles (6 %)
 _QUIET = 16
 
 #: a frame's own median and MAD are its static level and noise unless its threshold stands
 #: more than this many of its quiet tiles' noise gaps above their level (see
-#: :func:`_static_median_mad`)
-_CONTAMINATED = 4.0
+#: :func:`_static_median_mad`): above the 3.5 measured at 20 % coverage (where the frame's
+#: own values hold; 3.1 on the independent renderer's looks, tests/altgen.py), below the 39 measured (median) at 46 % (where they already fail:
+#: area -9 %); at 4 the frames at 35 % coverage switched to the quiet tiles' threshold
+#: (2.4 x lower) and read 0.9 % larger: 6 leaves them as they were
+_CONTAMINATED = 6.0
 
 
 def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
-                       floor: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+                       floor: np.ndarray | float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Static level and noise (median, MAD) of each row of noise samples (n, k), laid out
-    on a `grid` (gy, gx) of the frame, float64, in the samples' units.
+    on a `grid` (gy, gx) of the frame, float64, in the samples' units, and which rows took
+    their quiet tiles' (bool).
 
     The median and MAD of a frame hold while the static pixels are its majority; an
     avalanche covering most of the frame sets them itself (its map's level and spread)
@@ -1195,16 +1221,33 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     while the avalanche leaves some of the frame uncovered. A frame whose own threshold
     (``median + k_sigma x 1.4826 x MAD``) stands more than :data:`_CONTAMINATED` of their
     gaps (``k_sigma x 1.4826 x MAD``, at least `floor`) above their median takes theirs;
-    any other keeps its own, so that a frame whose avalanche covers less than about a
-    third of it is measured as before (there the excess is 1-1.5 gaps).
+    any other keeps its own. Measured (2026-12-24, box-averaged motion maps): the excess
+    is at most 2.4 gaps on avalanche-free analytic clips, 2.1 on the project's presets (2
+    materials x 3 noise levels x 2 seeds: sizes unchanged to the bit), 3.0 at 11 % and
+    3.5 at 18-21 % coverage, 4.8 (median; at most 7.8) at 35 %, 39 and 74 (medians) at
+    46 and 51 %, where the frame's own threshold lies in the avalanche's map. A frame
+    that the avalanche covers wholly (no static tile) is not recognised. The tiles are
+    only cut for frames that could pass the test (an excess over their lowest sample
+    of more than `_CONTAMINATED` floors).
     """
     med, mad = _median_mad_rows(samp)
-    q_med, q_mad = _quiet_median_mad(samp, grid)
     g = k_sigma * MAD_TO_SIGMA
-    bad = (med - q_med) + g * mad > _CONTAMINATED * np.maximum(g * q_mad, floor)
+    floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), med.shape)
+    # the quiet tiles' median is at least the lowest sample: a frame under this bound
+    # keeps its own values whatever its tiles
+    maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
+    bad = np.zeros(len(med), bool)
+    if not maybe.any():
+        return med, mad, bad
+    q_med, q_mad = _quiet_median_mad(samp[maybe], grid)
+    bad[maybe] = ((med[maybe] - q_med) + g * mad[maybe]
+                  > _CONTAMINATED * np.maximum(g * q_mad, floor[maybe]))
     if not bad.any():
-        return med, mad
-    return np.where(bad, q_med, med), np.where(bad, q_mad, mad)
+        return med, mad, bad
+    med, mad = med.copy(), mad.copy()
+    pick = bad[maybe]
+    med[bad], mad[bad] = q_med[pick], q_mad[pick]
+    return med, mad, bad
 
 
 def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]

@@ -299,16 +299,18 @@ def test_static_level_of_a_mostly_covered_frame_comes_from_its_quiet_tiles(rng):
     # quiet level: then the quiet tiles' values, whatever the avalanche's own spread
     noise = 10 + rng.standard_normal((3, 64 * 64))
     grid = (64, 64)
-    med, mad = lateral._static_median_mad(noise.copy(), grid, 6.0, 0.5)
+    med, mad, covered = lateral._static_median_mad(noise.copy(), grid, 6.0, 0.5)
     want_med, want_mad = lateral._median_mad_rows(noise)
     np.testing.assert_array_equal(med, want_med)
     np.testing.assert_array_equal(mad, want_mad)
+    assert not covered.any()
     covered = noise.reshape(3, 64, 64).copy()
     covered[:, :, :45] = 60 + 15 * rng.standard_normal((3, 64, 45))  # 70 % of the frame
     covered = covered.reshape(3, -1)
     own_med, _ = lateral._median_mad_rows(covered)
     assert (own_med > 20).all()  # the premise: the frame's own median is the avalanche's
-    med, mad = lateral._static_median_mad(covered, grid, 6.0, 0.5)
+    med, mad, flags = lateral._static_median_mad(covered, grid, 6.0, 0.5)
+    assert flags.all()
     np.testing.assert_allclose(med, 10.0, atol=0.3)
     np.testing.assert_allclose(mad, 0.674, rtol=0.2)
 
