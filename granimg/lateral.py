@@ -356,6 +356,7 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
         background = _bin(_initial_background(frames, n_background, span=block,
                                               smooth=smooth_px, k_sigma=k_sigma), b)
     det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate,
+                    lossy=_interframe_lossy(frames.attrs.get("codec")),
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
     ctx = lag + n_integrate  # frames each block's maps need on either side
@@ -671,16 +672,18 @@ class _Maps:
     k_sigma: float
     min_gap: float = 0.5  # smallest threshold - level [map units: counts]
     quiet: bool = True    # the static level and noise of a covered frame from its quiet tiles
+    lossy: bool = False   # a lossy inter-frame codec's: noise-free tiles are no quiet ones
     _noise: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, init=False)
 
     @classmethod
     def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float,
-           min_gap: float = 0.5, *, quiet: bool = True) -> _Maps:
+           min_gap: float = 0.5, *, quiet: bool = True, lossy: bool = False) -> _Maps:
         """The maps `c`, their levels and thresholds from every `st`-th pixel; the
         threshold stands at least `min_gap` [counts] above the level. With `quiet`, a
         frame that the avalanche covers mostly takes its quiet tiles' level and noise
-        (:func:`_static_median_mad`); else each frame's median and MAD."""
-        return cls(c, div, st, k_sigma, min_gap, quiet)
+        (:func:`_static_median_mad`, `lossy` footage's); else each frame's median and
+        MAD."""
+        return cls(c, div, st, k_sigma, min_gap, quiet, lossy)
 
     @property
     def lev(self) -> np.ndarray:
@@ -701,7 +704,8 @@ class _Maps:
         if self._noise is None:
             samp = _sample(self.c, self.st)
             med, mad = (_static_median_mad(samp, _grid(self.c.shape[1:], self.st),
-                                           self.k_sigma, 0.5 * self.div)[:2] if self.quiet
+                                           self.k_sigma, 0.5 * self.div,
+                                           lossy=self.lossy)[:2] if self.quiet
                         else _median_mad_rows(samp))
             gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
             self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5)
@@ -747,6 +751,7 @@ class _Detector:
     min_area: int
     background: np.ndarray | None = None     # binned rolling background (cue "both")
     min_gap: float = 0.5                     # the maps' threshold floor [counts] (_Maps)
+    lossy: bool = False                      # footage from a lossy inter-frame codec
     prev_last: np.ndarray | None = None      # last binned frame of the previous block
     _k_close: np.ndarray = field(init=False)
     _k_open: np.ndarray = field(init=False)
@@ -857,7 +862,7 @@ class _Detector:
         grid = _grid(d.shape[1:], st)
         covered, sep = self._covered(tall, raw, sep, st, grid, unit, area)
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
-                       self.min_gap)
+                       self.min_gap, lossy=self.lossy)
         if self.n_int == 0:
             return one, one
         period, n_x = tall.shape[1:]
@@ -894,7 +899,8 @@ class _Detector:
         if any_covered.any():
             level[any_covered] = _quiet_median_mad(samp[any_covered], grid)[0]
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
-        return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap)
+        return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap,
+                             lossy=self.lossy)
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -925,7 +931,8 @@ class _Detector:
         frames' are left as they are.
         """
         maps = tall[:, self.smooth + 1 :]
-        covered = _static_median_mad(_sample(maps, st), grid, self.k_sigma, 0.5 * area)[2]
+        covered = _static_median_mad(_sample(maps, st), grid, self.k_sigma, 0.5 * area,
+                                     lossy=self.lossy)[2]
         if not covered.any():
             return covered, sep
         new = sep.copy()
@@ -1208,7 +1215,7 @@ _CONTAMINATED = 6.0
 
 
 def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
-                       floor: np.ndarray | float
+                       floor: np.ndarray | float, *, lossy: bool = False
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Static level and noise (median, MAD) of each row of noise samples (n, k), laid out
     on a `grid` (gy, gx) of the frame, float64, in the samples' units, and which rows took
@@ -1229,6 +1236,12 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     that the avalanche covers wholly (no static tile) is not recognised. The tiles are
     only cut for frames that could pass the test (an excess over their lowest sample
     of more than `_CONTAMINATED` floors).
+
+    With `lossy` (footage from a lossy inter-frame codec) quiet tiles without noise (MAD
+    0) do not count: the codec leaves static blocks unchanged where the sensor noise was
+    and refines others now and then, also around the avalanche (see :data:`_PEAK_MIN`),
+    so the frame's own noise is the codec's, not the avalanche's (measured: H.264 crf 20,
+    sand, 54 -> 76 % of the frames at the floor and area +2.5 -> +4.8 % without this).
     """
     med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
@@ -1242,6 +1255,8 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     q_med, q_mad = _quiet_median_mad(samp[maybe], grid)
     bad[maybe] = ((med[maybe] - q_med) + g * mad[maybe]
                   > _CONTAMINATED * np.maximum(g * q_mad, floor[maybe]))
+    if lossy:  # noise-free tiles are the codec's static blocks, not a quiet part
+        bad[maybe] &= q_mad > 0
     if not bad.any():
         return med, mad, bad
     med, mad = med.copy(), mad.copy()
