@@ -5,9 +5,10 @@ the grains) and, optionally, against a rolling static background; the difference
 box-averaged over a grain scale and thresholded at a level set from the measured noise
 (``median + k_sigma x 1.4826 x MAD`` of each frame's map: its static majority; of its
 quietest tiles when an avalanche covers most of the frame, see
-:func:`_static_median_mad`), cleaned by morphology and split into connected components. A tracker keeps avalanche identities
-across frames. The result is one time series per avalanche of its area, down-slope
-length, cross-slope width, centroid and bounding box, and their maxima.
+:func:`_static_median_mad`), cleaned by morphology and split into connected components.
+A tracker keeps avalanche identities across frames. The result is one time series per
+avalanche of its area, down-slope length, cross-slope width, centroid and bounding box,
+and their maxima.
 
 What is measured
 ----------------
@@ -1195,10 +1196,11 @@ def _grid(shape: tuple[int, int], st: int) -> tuple[int, int]:
 
 
 #: side of the tiles of noise samples [samples] whose quietest ones give a frame's static
-#: level and noise when the avalanche covers most of it (:func:`_static_median_mad`): a
-#: tile of 8 x 8 samples is 8 x 8 pixels of a binned map up to 128 x 128 and 32 x 32 of a
-#: 512 x 512 one; at 16 the static corners of a frame covered 76-83 % (tests) were too
-#: small to hold a whole tile and nothing was found
+#: level and noise when the avalanche covers most of it (:func:`_static_median_mad`): the
+#: samples are every st-th pixel, ~4096 a frame (:func:`_noise_step`), so a tile is 8 x 8
+#: binned pixels of a map of 64 x 64 or less, 32 x 32 of a 256 x 256 one; at 16 the static
+#: corners of a frame covered 76-83 % (tests) were too small to hold whole tiles and
+#: nothing was found
 _TILE = 8
 
 #: the quietest 1 / _QUIET of the tiles are pooled (at least one): 4 tiles (256 samples)
@@ -1208,9 +1210,10 @@ _QUIET = 16
 #: a frame's own median and MAD are its static level and noise unless its threshold stands
 #: more than this many of its quiet tiles' noise gaps above their level (see
 #: :func:`_static_median_mad`): above the 3.5 measured at 20 % coverage (where the frame's
-#: own values hold; 3.1 on the independent renderer's looks, tests/altgen.py), below the 39 measured (median) at 46 % (where they already fail:
-#: area -9 %); at 4 the frames at 35 % coverage switched to the quiet tiles' threshold
-#: (2.4 x lower) and read 0.9 % larger: 6 leaves them as they were
+#: own values hold; 3.1 on the independent renderer's looks, tests/altgen.py), below the
+#: 39 measured (median) at 46 % (where they already fail: area -9 %); at 4 the frames at
+#: 35 % coverage switched to the quiet tiles' threshold (~2.4 x lower) and read 0.9 %
+#: larger: 6 leaves them as they were
 _CONTAMINATED = 6.0
 
 
