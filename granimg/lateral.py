@@ -674,7 +674,7 @@ class _Maps:
     min_gap: float = 0.5  # smallest threshold - level [map units: counts]
     quiet: bool = True    # the static level and noise of a covered frame from its quiet tiles
     lossy: bool = False   # a lossy inter-frame codec's: noise-free tiles are no quiet ones
-    _noise: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, init=False)
+    _noise: tuple[np.ndarray, ...] | None = field(default=None, init=False)
 
     @classmethod
     def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float,
@@ -701,15 +701,27 @@ class _Maps:
         """(n,) bool: the map shows no noise (its noise-set gap is under half a count)."""
         return self._levels()[2]
 
-    def _levels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def covered(self) -> np.ndarray:
+        """(n,) bool: the level and noise are the quiet tiles' (an avalanche covers most
+        of the map, :func:`_static_median_mad`)."""
+        return self._levels()[3]
+
+    def forget(self) -> None:
+        """Drop the levels and thresholds (the maps `c` were changed)."""
+        self._noise = None
+
+    def _levels(self) -> tuple[np.ndarray, ...]:
         if self._noise is None:
             samp = _sample(self.c, self.st)
-            med, mad = (_static_median_mad(samp, _grid(self.c.shape[1:], self.st),
-                                           self.k_sigma, 0.5 * self.div,
-                                           lossy=self.lossy)[:2] if self.quiet
-                        else _median_mad_rows(samp))
+            if self.quiet:
+                med, mad, covered = _static_median_mad(
+                    samp, _grid(self.c.shape[1:], self.st), self.k_sigma, 0.5 * self.div,
+                    lossy=self.lossy)
+            else:
+                (med, mad), covered = _median_mad_rows(samp), np.zeros(len(samp), bool)
             gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
-            self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5)
+            self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5, covered)
         return self._noise
 
     def above(self) -> np.ndarray:
@@ -860,11 +872,12 @@ class _Detector:
         tall, unit = _box_mosaic(d, sep, s, pad, 2 * self.n_int + 1, work)
         i0 = p0 - lo
         area = unit * s * s                        # a box sum per unit of the mean map
-        grid = _grid(d.shape[1:], st)
-        covered, sep = self._covered(tall, raw, sep, st, grid, unit, area)
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
                        self.min_gap, lossy=self.lossy)
         if self.n_int == 0:
+            if one.covered.any():
+                self._uncover(tall, raw, sep, st, unit, area)
+                one.forget()
             return one, one
         period, n_x = tall.shape[1:]
         c = tall.reshape(-1, n_x)
@@ -875,7 +888,6 @@ class _Detector:
         sep_below = _below(sep)                  # level of the pad rows under each frame
         top, bottom = sep[i0 : i0 + n].copy(), sep_below[i0 : i0 + n].copy()
         count = np.ones(n)
-        any_covered = covered[i0 : i0 + n].copy()  # a term of the mean is covered
         t = np.arange(i0, i0 + n)
         for k in range(1, self.n_int + 1):
             for j in (t - k, t + k):
@@ -892,16 +904,22 @@ class _Detector:
                 samp[ok] += raw[j[0] : j[-1] + 1] if ok.all() else raw[j[ok]]
                 top[ok] += sep[j[ok]]
                 bottom[ok] += sep_below[j[ok]]
-                any_covered[ok] |= covered[j[ok]]
                 count += ok
         if fresh:
             np.copyto(total, tall[i0 : i0 + n])
-        level = _median_rows(samp)               # the summed maps' static levels
-        if any_covered.any():
-            level[any_covered] = _quiet_median_mad(samp[any_covered], grid)[0]
+        level = _median_rows(samp)               # the summed maps' medians
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
-        return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap,
-                             lossy=self.lossy)
+        mean = _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap,
+                        lossy=self.lossy)
+        cov = mean.covered
+        if cov.any():  # their medians are the avalanche's: the separators go to the quiet ones
+            self._uncover(tall, raw, sep, st, unit, area)
+            quiet = level.copy()
+            quiet[cov] = _quiet_median_mad(samp[cov], _grid(d.shape[1:], st))[0]
+            _reseparate(total[:, pad:], unit * (quiet - level),
+                        unit * (_below(quiet) - _below(level)), s)
+            mean.forget()
+        return one, mean
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -915,31 +933,31 @@ class _Detector:
         return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st,
                         self.k_sigma, self.min_gap, quiet=False)
 
-    def _covered(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, st: int,
-                 grid: tuple[int, int], unit: float, area: float
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """Which frames of a box mosaic an avalanche covers mostly, (m,) bool, and the
-        levels of their separator rows.
+    def _uncover(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, st: int,
+                 unit: float, area: float) -> None:
+        """Put the separator rows of the frames of a box mosaic that an avalanche covers
+        mostly at their quiet tiles' level, in place.
 
-        `tall` is :func:`_box_mosaic`'s of maps whose noise samples (every `st`-th pixel,
-        on `grid`) are `raw`, separated by rows at their medians `sep`; `unit` its units
-        per count, `area` per count of the box average. The test
-        (:func:`_static_median_mad`) is made on the box sums, where the noise is resolved
-        (the unaveraged maps are mostly 0 or 1 where it is about a count). A covered
-        frame's median is the avalanche's, and its separators would add that level to the
-        rows next to them: they are put at its quiet tiles' median of the unaveraged map
-        instead, and those rows' sums corrected in place (:func:`_reseparate`); the other
-        frames' are left as they are.
+        `tall` is :func:`_box_mosaic`'s of maps whose noise samples (every `st`-th pixel)
+        are `raw`, separated by rows at their medians `sep`; `unit` its units per count,
+        `area` per count of the box average. A covered frame's median is the avalanche's
+        (:func:`_static_median_mad`, decided on the box sums, where the noise is resolved:
+        the unaveraged maps are mostly 0 or 1 where it is about a count), and its
+        separators would add that level to the rows next to them: they are put at the
+        quiet tiles' median of its unaveraged map instead (the sums of those rows
+        corrected, :func:`_reseparate`); `sep` is updated. Only called for a block that
+        holds a covered frame: other blocks are left as they are.
         """
         maps = tall[:, self.smooth + 1 :]
+        grid = _grid(maps.shape[1:], st)
         covered = _static_median_mad(_sample(maps, st), grid, self.k_sigma, 0.5 * area,
                                      lossy=self.lossy)[2]
         if not covered.any():
-            return covered, sep
+            return
         new = sep.copy()
         new[covered] = _quiet_median_mad(raw[covered], grid)[0]
         _reseparate(maps, unit * (new - sep), unit * (_below(new) - _below(sep)), self.smooth)
-        return covered, new
+        sep[:] = new
 
     def _window(self, proj: np.ndarray
                 ) -> tuple[slice, slice, tuple[int, int, int, int]] | None:
