@@ -278,15 +278,18 @@ def test_a_video_shorter_than_min_frames_keeps_its_avalanche():
     (120, 50, 49.5, 0.5, 80, 0),  # 76-83 %, touching the top and bottom edges
     (88, 44, 48, 0.5, 110, 0),    # 55 % from the first frame to the last
 ], ids=["35%", "51%", "62%", "80%", "55%-throughout"])
-def test_an_avalanche_covering_most_of_the_frame_is_found(blob):
+@pytest.mark.parametrize("cue", ["motion", "both"])
+def test_an_avalanche_covering_most_of_the_frame_is_found(blob, cue):
     # the static level and noise of a frame that the avalanche covers mostly come from its
     # quiet tiles (_static_median_mad): its own median and MAD are the avalanche's (before
     # 2026-12-24 nothing was found from ~45 % on). Tolerance 3 %: over seeds 0-2 of these
     # five clips the area reads +0.1 to +2.6 % large (at 35 % with the frame's own
     # threshold, inflated ~2.4x by the avalanche's pixels: +1.4 %); the same analytic
-    # clips read +6.7 % at 11 % coverage and -1.1 % at 21 % before and after the change
+    # clips read +6.7 % at 11 % coverage and -1.1 % at 21 % before and after the change.
+    # With cue "both" the background maps keep each frame's own level and noise (where
+    # the avalanche has always been the background is unknown): the motion maps find it
     da, masks = _frames([blob], ny=100, nx=220, nt=120, noise=3.0)
-    res = lateral.measure(da)
+    res = lateral.measure(da, cue=cue)
     assert res.sizes["avalanche"] == 1
     true_area = masks[0].sum(axis=(1, 2)).max() * MPP**2
     assert float(res["area_max"][0]) == pytest.approx(true_area, rel=0.03)
