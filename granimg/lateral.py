@@ -3,10 +3,12 @@
 Calibrated top-view frames ``(t, y, x)`` are differenced between frames (the motion of
 the grains) and, optionally, against a rolling static background; the differences are
 box-averaged over a grain scale and thresholded at a level set from the measured noise
-(``median + k_sigma x 1.4826 x MAD`` of each frame's map: its static majority), cleaned by
-morphology and split into connected components. A tracker keeps avalanche identities
-across frames. The result is one time series per avalanche of its area, down-slope
-length, cross-slope width, centroid and bounding box, and their maxima.
+(``median + k_sigma x 1.4826 x MAD`` of each frame's map: its static majority; of its
+quietest tiles when an avalanche covers most of the frame, see
+:func:`_static_median_mad`), cleaned by morphology and split into connected components.
+A tracker keeps avalanche identities across frames. The result is one time series per
+avalanche of its area, down-slope length, cross-slope width, centroid and bounding box,
+and their maxima.
 
 What is measured
 ----------------
@@ -355,6 +357,7 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
         background = _bin(_initial_background(frames, n_background, span=block,
                                               smooth=smooth_px, k_sigma=k_sigma), b)
     det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate,
+                    lossy=_interframe_lossy(frames.attrs.get("codec")),
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
     ctx = lag + n_integrate  # frames each block's maps need on either side
@@ -669,14 +672,19 @@ class _Maps:
     st: int              # sampling step of the noise statistics
     k_sigma: float
     min_gap: float = 0.5  # smallest threshold - level [map units: counts]
-    _noise: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, init=False)
+    quiet: bool = True    # the static level and noise of a covered frame from its quiet tiles
+    lossy: bool = False   # a lossy inter-frame codec's: noise-free tiles are no quiet ones
+    _noise: tuple[np.ndarray, ...] | None = field(default=None, init=False)
 
     @classmethod
     def of(cls, c: np.ndarray, div: np.ndarray, st: int, k_sigma: float,
-           min_gap: float = 0.5) -> _Maps:
+           min_gap: float = 0.5, *, quiet: bool = True, lossy: bool = False) -> _Maps:
         """The maps `c`, their levels and thresholds from every `st`-th pixel; the
-        threshold stands at least `min_gap` [counts] above the level."""
-        return cls(c, div, st, k_sigma, min_gap)
+        threshold stands at least `min_gap` [counts] above the level. With `quiet`, a
+        frame that the avalanche covers mostly takes its quiet tiles' level and noise
+        (:func:`_static_median_mad`, `lossy` footage's); else each frame's median and
+        MAD."""
+        return cls(c, div, st, k_sigma, min_gap, quiet, lossy)
 
     @property
     def lev(self) -> np.ndarray:
@@ -693,11 +701,27 @@ class _Maps:
         """(n,) bool: the map shows no noise (its noise-set gap is under half a count)."""
         return self._levels()[2]
 
-    def _levels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def covered(self) -> np.ndarray:
+        """(n,) bool: the level and noise are the quiet tiles' (an avalanche covers most
+        of the map, :func:`_static_median_mad`)."""
+        return self._levels()[3]
+
+    def forget(self) -> None:
+        """Drop the levels and thresholds (the maps `c` were changed)."""
+        self._noise = None
+
+    def _levels(self) -> tuple[np.ndarray, ...]:
         if self._noise is None:
-            med, mad = _median_mad_rows(_sample(self.c, self.st))
+            samp = _sample(self.c, self.st)
+            if self.quiet:
+                med, mad, covered = _static_median_mad(
+                    samp, _grid(self.c.shape[1:], self.st), self.k_sigma, 0.5 * self.div,
+                    lossy=self.lossy)
+            else:
+                (med, mad), covered = _median_mad_rows(samp), np.zeros(len(samp), bool)
             gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
-            self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5)
+            self._noise = (med / self.div, np.maximum(gap, self.min_gap), gap < 0.5, covered)
         return self._noise
 
     def above(self) -> np.ndarray:
@@ -740,6 +764,7 @@ class _Detector:
     min_area: int
     background: np.ndarray | None = None     # binned rolling background (cue "both")
     min_gap: float = 0.5                     # the maps' threshold floor [counts] (_Maps)
+    lossy: bool = False                      # footage from a lossy inter-frame codec
     prev_last: np.ndarray | None = None      # last binned frame of the previous block
     _k_close: np.ndarray = field(init=False)
     _k_open: np.ndarray = field(init=False)
@@ -848,8 +873,11 @@ class _Detector:
         i0 = p0 - lo
         area = unit * s * s                        # a box sum per unit of the mean map
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
-                       self.min_gap)
+                       self.min_gap, lossy=self.lossy)
         if self.n_int == 0:
+            if one.covered.any():
+                self._uncover(tall, raw, sep, st, unit, area)
+                one.forget()
             return one, one
         period, n_x = tall.shape[1:]
         c = tall.reshape(-1, n_x)
@@ -881,7 +909,17 @@ class _Detector:
             np.copyto(total, tall[i0 : i0 + n])
         level = _median_rows(samp)               # the summed maps' medians
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
-        return one, _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap)
+        mean = _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap,
+                        lossy=self.lossy)
+        cov = mean.covered
+        if cov.any():  # their medians are the avalanche's: the separators go to the quiet ones
+            self._uncover(tall, raw, sep, st, unit, area)
+            quiet = level.copy()
+            quiet[cov] = _quiet_median_mad(samp[cov], _grid(d.shape[1:], st))[0]
+            _reseparate(total[:, pad:], unit * (quiet - level),
+                        unit * (_below(quiet) - _below(level)), s)
+            mean.forget()
+        return one, mean
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -893,7 +931,33 @@ class _Detector:
         tall, unit = _box_mosaic(d, _median_rows(_sample(d, st)), self.smooth, pad, 1,
                                  self._work, name="bg")
         return _Maps.of(tall[:, pad:], np.full(len(f), unit * self.smooth**2), st,
-                        self.k_sigma, self.min_gap)
+                        self.k_sigma, self.min_gap, quiet=False)
+
+    def _uncover(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, st: int,
+                 unit: float, area: float) -> None:
+        """Put the separator rows of the frames of a box mosaic that an avalanche covers
+        mostly at their quiet tiles' level, in place.
+
+        `tall` is :func:`_box_mosaic`'s of maps whose noise samples (every `st`-th pixel)
+        are `raw`, separated by rows at their medians `sep`; `unit` its units per count,
+        `area` per count of the box average. A covered frame's median is the avalanche's
+        (:func:`_static_median_mad`, decided on the box sums, where the noise is resolved:
+        the unaveraged maps are mostly 0 or 1 where it is about a count), and its
+        separators would add that level to the rows next to them: they are put at the
+        quiet tiles' median of its unaveraged map instead (the sums of those rows
+        corrected, :func:`_reseparate`); `sep` is updated. Only called for a block that
+        holds a covered frame: other blocks are left as they are.
+        """
+        maps = tall[:, self.smooth + 1 :]
+        grid = _grid(maps.shape[1:], st)
+        covered = _static_median_mad(_sample(maps, st), grid, self.k_sigma, 0.5 * area,
+                                     lossy=self.lossy)[2]
+        if not covered.any():
+            return
+        new = sep.copy()
+        new[covered] = _quiet_median_mad(raw[covered], grid)[0]
+        _reseparate(maps, unit * (new - sep), unit * (_below(new) - _below(sep)), self.smooth)
+        sep[:] = new
 
     def _window(self, proj: np.ndarray
                 ) -> tuple[slice, slice, tuple[int, int, int, int]] | None:
@@ -1142,6 +1206,104 @@ def _noise_step(shape: tuple[int, int]) -> int:
 def _sample(maps: np.ndarray, st: int) -> np.ndarray:
     """Every `st`-th pixel of each map (n, ny, nx) -> (n, k): the noise samples."""
     return maps[:, ::st, ::st].reshape(len(maps), -1)
+
+
+def _grid(shape: tuple[int, int], st: int) -> tuple[int, int]:
+    """Rows and columns of the noise samples (:func:`_sample`) of a map of `shape`."""
+    return -(-shape[0] // st), -(-shape[1] // st)
+
+
+#: side of the tiles of noise samples [samples] whose quietest ones give a frame's static
+#: level and noise when the avalanche covers most of it (:func:`_static_median_mad`): the
+#: samples are every st-th pixel, ~4096 a frame (:func:`_noise_step`), so a tile is 8 x 8
+#: binned pixels of a map of 64 x 64 or less, 32 x 32 of a 256 x 256 one; at 16 the static
+#: corners of a frame covered 76-83 % (tests) were too small to hold whole tiles and
+#: nothing was found
+_TILE = 8
+
+#: the quietest 1 / _QUIET of the tiles are pooled (at least one): 4 tiles (256 samples)
+#: of a 64 x 64 sample grid, whose static part must hold at least 4 whole tiles (6 %)
+_QUIET = 16
+
+#: a frame's own median and MAD are its static level and noise unless its threshold stands
+#: more than this many of its quiet tiles' noise gaps above their level (see
+#: :func:`_static_median_mad`): above the 3.5 measured at 20 % coverage (where the frame's
+#: own values hold; 3.1 on the independent renderer's looks, tests/altgen.py), below the
+#: 39 measured (median) at 46 % (where they already fail: area -9 %); at 4 the frames at
+#: 35 % coverage switched to the quiet tiles' threshold (~2.4 x lower) and read 0.9 %
+#: larger: 6 leaves them as they were
+_CONTAMINATED = 6.0
+
+
+def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
+                       floor: np.ndarray | float, *, lossy: bool = False
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Static level and noise (median, MAD) of each row of noise samples (n, k), laid out
+    on a `grid` (gy, gx) of the frame, float64, in the samples' units, and which rows took
+    their quiet tiles' (bool).
+
+    The median and MAD of a frame hold while the static pixels are its majority; an
+    avalanche covering most of the frame sets them itself (its map's level and spread)
+    and the threshold rises above it. The frame's quietest tiles (:data:`_TILE` samples
+    square, the 1 / :data:`_QUIET` of them with the lowest medians, pooled) are static
+    while the avalanche leaves some of the frame uncovered. A frame whose own threshold
+    (``median + k_sigma x 1.4826 x MAD``) stands more than :data:`_CONTAMINATED` of their
+    gaps (``k_sigma x 1.4826 x MAD``, at least `floor`) above their median takes theirs;
+    any other keeps its own. Measured (2026-12-24, box-averaged motion maps): the excess
+    is at most 2.4 gaps on avalanche-free analytic clips, 2.1 on the project's presets (2
+    materials x 3 noise levels x 2 seeds: sizes unchanged to the bit), 3.0 at 11 % and
+    3.5 at 18-21 % coverage, 4.8 (median; at most 7.8) at 35 %, 39 and 74 (medians) at
+    46 and 51 %, where the frame's own threshold lies in the avalanche's map. A frame
+    that the avalanche covers wholly (no static tile) is not recognised. The tiles are
+    only cut for frames that could pass the test (an excess over their lowest sample
+    of more than `_CONTAMINATED` floors).
+
+    With `lossy` (footage from a lossy inter-frame codec) quiet tiles without noise (MAD
+    0) do not count: the codec leaves static blocks unchanged where the sensor noise was
+    and refines others now and then, also around the avalanche (see :data:`_PEAK_MIN`),
+    so the frame's own noise is the codec's, not the avalanche's (measured: H.264 crf 20,
+    sand, 54 -> 76 % of the frames at the floor and area +2.5 -> +4.8 % without this).
+    """
+    med, mad = _median_mad_rows(samp)
+    g = k_sigma * MAD_TO_SIGMA
+    floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), med.shape)
+    # the quiet tiles' median is at least the lowest sample: a frame under this bound
+    # keeps its own values whatever its tiles
+    maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
+    bad = np.zeros(len(med), bool)
+    if not maybe.any():
+        return med, mad, bad
+    q_med, q_mad = _quiet_median_mad(samp[maybe], grid)
+    bad[maybe] = ((med[maybe] - q_med) + g * mad[maybe]
+                  > _CONTAMINATED * np.maximum(g * q_mad, floor[maybe]))
+    if lossy:  # noise-free tiles are the codec's static blocks, not a quiet part
+        bad[maybe] &= q_mad > 0
+    if not bad.any():
+        return med, mad, bad
+    med, mad = med.copy(), mad.copy()
+    pick = bad[maybe]
+    med[bad], mad[bad] = q_med[pick], q_mad[pick]
+    return med, mad, bad
+
+
+def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Median and MAD (:func:`_median_mad_rows`) of each row's quietest tiles: the
+    samples (n, k) on `grid` cut into tiles of about :data:`_TILE` x :data:`_TILE` (the
+    last partial rows and columns left out), the 1 / :data:`_QUIET` of them with the
+    lowest medians pooled (ties in tile order: deterministic)."""
+    n = len(samp)
+    gy, gx = grid
+    ty, tx = max(1, gy // _TILE), max(1, gx // _TILE)
+    hy, hx = gy // ty, gx // tx
+    tiles = (samp.reshape(n, gy, gx)[:, : ty * hy, : tx * hx]
+             .reshape(n, ty, hy, tx, hx).transpose(0, 1, 3, 2, 4).reshape(n, ty * tx, hy * hx))
+    n_q = max(1, (ty * tx) // _QUIET)
+    if n_q < ty * tx:
+        med_t = _median_rows(tiles.reshape(n * ty * tx, -1)).reshape(n, ty * tx)
+        pick = np.argsort(med_t, axis=1, kind="stable")[:, :n_q]
+        tiles = np.take_along_axis(tiles, pick[:, :, None], axis=1)
+    return _median_mad_rows(tiles.reshape(n, -1))
 
 
 def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:

@@ -1298,7 +1298,7 @@ def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
     On the sand preset's default clip (9 sub-bands) one to three sub-bands near the
     track's lateral edges read 8-20 % off the others (seeds 3, 4), whose slopes agree
     within ~0.5 %: pooled, they moved u_f by Hough -2.8 / +3.4 % and by Radon -0.01 /
-    +0.71 %; without them Hough -0.26 / +0.39 %, Radon -0.08 / +0.13 %. The bead
+    +0.71 %; without them Hough -0.26 / +0.39 %, Radon -0.08 / +0.54 %. The bead
     sub-bands scatter by ~2.5 % each, well inside the bound."""
     slopes = np.asarray(slopes, dtype=float)
     out = np.zeros(slopes.size, bool)
@@ -1686,6 +1686,14 @@ def _correlated_slope_halfwidth(t: np.ndarray, x: np.ndarray, w: np.ndarray, *,
     stt = float((w * (t - tm) ** 2).sum()) / sw * n
     var = c0 * n / max(n - 2, 1) * tau / stt
     return float(1.959964 * math.sqrt(var))
+
+
+_MIN_SPREAD_BANDS = 6
+"""Fewest pooled sub-bands whose slopes' spread sets the u_f interval
+(:func:`_sub_band_halfwidth`); with fewer, one outlier (none is taken out:
+:func:`_outlying_slopes`) dominates their sd: on the 64-frame sand fixture case's 4
+sub-bands (seeds 1-12) the half-width reached 22 %, median 7.0 %, against a u_f sd of
+1.7 %; the residuals' autocorrelation time is used instead."""
 
 
 def _sub_band_halfwidth(slopes: np.ndarray) -> float:
@@ -2298,7 +2306,7 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     # least that of the slope with the residuals' autocorrelation (the block bootstrap's
     # blocks are shorter than the wander of the edge on a short clip)
     q_lo, q_hi = np.percentile(boot, [2.5, 97.5])
-    if slopes is not None and slopes.size >= 3:
+    if slopes is not None and slopes.size >= _MIN_SPREAD_BANDS:
         # pooled sub-bands: their nearly independent slopes' spread is the pooled
         # slope's error (:func:`_sub_band_halfwidth`)
         half = max(0.5 * (q_hi - q_lo), _sub_band_halfwidth(slopes))
@@ -2325,8 +2333,34 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     return ds, strips
 
 
+_SYSTEMATIC = 0.003
+"""Relative 95 % half-width [1] of the estimators' systematic error, combined in
+quadrature with each resampled interval of u_f and u_p (:func:`_with_systematic`).
+
+The bootstraps measure how the estimate scatters with the footage's grains and noise,
+not how far the estimator's definition of a speed (the front's edge at a level of the
+motion, the streaks' coherence in windows just behind it) lies from a renderer's. On
+clean footage of two independent renderers those offsets reach 0.2-0.3 %: u_p -0.06 to
+-0.23 % on this package's generator (13 set-ups, `benchmarks/accuracy.py`) and +0.07 to
++0.27 % on `tests/altgen.py` (sand, 6 looks x 3 seeds), where the streak bootstrap's
+half-width was 0.02-0.16 %, so that no interval held the truth; u_f of a centre band
+read -0.38 to +0.74 % with half-widths of 0.15-0.37 % (29 of 36 held it). With 0.3 %:
+u_p 18 of 18 (sand), u_f 35 of 36. (The bead streaks of altgen read 1-3.4 % off, its
+point-sampled bead texture: see tests/test_generalisation.py.)"""
+
+
+def _with_systematic(u: float, lo: float, hi: float) -> tuple[float, float]:
+    """The interval (lo, hi) about `u` [any speed unit] widened on each side by
+    :data:`_SYSTEMATIC` of ``|u|`` in quadrature; NaN stays NaN."""
+    if not (np.isfinite(u) and np.isfinite(lo) and np.isfinite(hi)):
+        return lo, hi
+    sys_ = _SYSTEMATIC * abs(u)
+    return (u - math.hypot(u - lo, sys_), u + math.hypot(hi - u, sys_))
+
+
 def _front_dataset(kymo, u, lo, hi, u_fit, x0, tf, tl, length, front_x, *, found, method=""):
     ms = "m s-1"
+    lo, hi = _with_systematic(u, lo, hi)
     ds = xr.Dataset(
         {
             "u_f": ((), u, _attrs(ms, "front speed")),
@@ -2785,6 +2819,7 @@ def _spline_rows_at(a: np.ndarray, x0: np.ndarray, n: int, *, step: int) -> np.n
 
 def _particle_dataset(u, lo, hi, u_f, win) -> xr.Dataset:
     ms = "m s-1"
+    lo, hi = _with_systematic(u, lo, hi)
     ratio = u / u_f if np.isfinite(u) and np.isfinite(u_f) and u_f != 0 else math.nan
     ds = xr.Dataset(
         {
