@@ -296,6 +296,23 @@ _BODY_MIN = 2.5
 #: areas read -7.3..-2.0 % at 3 px, -0.7..+2.8 % at 5 px, +1.5..+4.9 % at 7 px
 _MORE_SCALES = 1
 
+#: footprints grow (hysteresis) into the pixels connected to them whose map, averaged
+#: over _GROW_FRAMES more maps on either side, stands this many robust noise sigmas above
+#: its static level, and never under the maps' floor (half a count; the codec floor) --
+#: see :func:`_edge_mask`. The edge of a flow whose map fades gradually (a sand tail, a
+#: slow bead flow's margins) is set by where the map meets the threshold, so that a
+#: noise-set threshold moved it with the noise (measured 2026-12-24, presets, seeds 100,
+#: 101, areas against the footprint: sand clean +1.2/+2.9 %, realistic -6.0/-5.8 %, heavy
+#: -13 %; beads -1.8/-1.2, -9.9/-12.7, -32 %); noise-free maps, whose threshold is the
+#: floor already, do not grow
+_GROW_SIGMA = 2.0
+
+#: half-width [maps] of the temporal mean that the growth is decided on (the mean maps of
+#: frames t - _GROW_FRAMES .. t + _GROW_FRAMES, fewer within as many frames of a block's
+#: ends: symmetric about t): its noise is ~0.6 of a mean map's, and a gradual edge
+#: moving at u px/frame is smeared by ~u _GROW_FRAMES px, symmetrically
+_GROW_FRAMES = 3
+
 #: a footprint is kept only if its peak (the largest value of its detection map) reaches
 #: this fraction of the video's body level (:meth:`_Detector.body_level`, the median over
 #: the footprints' cores); in footage from a lossy inter-frame codec the maps' threshold
@@ -830,7 +847,9 @@ class _Detector:
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
         body: list[tuple[float, int]] = []
-        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work, body=body)
+        grow = self._growth(mean, mosaic, n, period, pad, st, work)
+        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work, body=body,
+                       grow=grow)
         gap = float(np.median(mean.gap))  # counts per threshold, typically, in this block
         self._body.extend((lv, k, gap) for lv, k in body)  # atomic: blocks share it
         # texture patches that happen to match leave dents and holes (closing); grains
@@ -848,6 +867,28 @@ class _Detector:
                           origin=(xs.start, ys.start), level=mosaic)
         self._finish_block(f)
         return out
+
+    def _growth(self, mean: _Maps, mosaic: np.ndarray, n: int, period: int, pad: int, st: int,
+                work: _Scratch) -> tuple[np.ndarray, np.ndarray] | None:
+        """What the footprints grow into (:func:`_edge_mask`): the normalised mean maps
+        `mosaic` (`n` frames of `period` rows, `pad` of them zeros) averaged over
+        :data:`_GROW_FRAMES` maps on either side (:func:`_temporal_mean`), and the level
+        of each frame's rows above which they grow, (rows, 1): :data:`_GROW_SIGMA`
+        robust sigmas of that average above its median (from the frames' noise samples,
+        every `st`-th pixel, averaged alike), and never under the maps' floor
+        (``min_gap``); None when every frame's maps are at their floor (noise-free: the
+        threshold is the floor already, nothing lies between)."""
+        floor = self.min_gap / mean.gap  # the floor [noise thresholds]
+        if not np.any(floor < 1.0) or _GROW_SIGMA >= self.k_sigma:
+            return None
+        k = np.arange(n)
+        r = np.minimum(np.minimum(k, n - 1 - k), _GROW_FRAMES)  # symmetric about t
+        grown = _temporal_mean(mosaic, n, period, pad, r, work)
+        samp = (_sample(mean.c, st) / mean.div[:, None] - mean.lev[:, None]) / mean.gap[:, None]
+        med, mad = _median_mad_rows(_temporal_mean_rows(samp, r))
+        low = np.maximum(med + _GROW_SIGMA * MAD_TO_SIGMA * mad, floor)
+        low[floor >= 1.0] = np.inf  # a noise-free frame: no growth
+        return grown, _mosaic_levels(low, period, pad, len(mosaic))
 
     def _motion_maps(self, seq: np.ndarray, samp_seq: np.ndarray, p0: int, n: int, st: int
                      ) -> tuple[_Maps, _Maps]:
@@ -1410,7 +1451,8 @@ def _bin_block(blk: np.ndarray, b: int) -> np.ndarray:
 
 def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
                level: np.ndarray | None = None, work: _Scratch | None = None,
-               body: list | None = None) -> np.ndarray:
+               body: list | None = None,
+               grow: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Footprints at half their local contrast, from a noise-normalised averaged map.
 
     `norm` is a box-averaged difference in units of its noise threshold (0 at the static
@@ -1424,11 +1466,24 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     is the map the half-contrast test uses (the single-frame map, when `norm` is its
     temporal mean: detection from the quieter mean, edges from the unsmeared map). `work`
     holds the arrays. When `body` is given, ``(median of norm over the core, number of
-    core samples)`` is appended to it (every 4th pixel's; nothing when there is no core).
+    core samples)`` is appended to it (every 4th pixel's; nothing when there is no core;
+    the core of the region above threshold, before any growth).
+
+    `grow`, when given, is a map and its levels per row ``(rows, 1)``: the region above
+    threshold first grows into the 8-connected pixels where that map exceeds its level
+    (hysteresis, :func:`_grow`; see :data:`_GROW_SIGMA`), and its core is that region's.
+    Where a flow's map fades gradually, the core and the edge follow the region down to
+    where the noise lets it be seen: the lower level brings a noisy map's edge to
+    where a quieter one's is.
     """
     work = _Scratch() if work is None else work
     shape = norm.shape
     coarse = np.greater(norm, 1.0, out=work.get("edge-coarse", shape, np.bool_)).view(np.uint8)
+    seed_core = None
+    if grow is not None:
+        if body is not None:
+            seed_core = cv2.erode(coarse, kernel, iterations=2)
+        coarse = _grow(coarse, *grow, work)
     core = cv2.erode(coarse, kernel, dst=work.get("edge-core", shape, np.uint8), iterations=2)
     lv = norm if level is None else level
     size = local.shape[::-1]
@@ -1440,10 +1495,12 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     sub_core = core[::4, ::4] > 0
     if sub_core.any():
         fallback = float(np.median(lv[::4, ::4][sub_core]))
-        if body is not None:  # list.append is atomic: blocks on two threads may share it
-            body.append((float(np.median(norm[::4, ::4][sub_core])), int(np.count_nonzero(sub_core))))
     else:  # footprints too small for a core: their upper values
         fallback = float(np.percentile(lv[coarse > 0], 90)) if coarse.any() else 1.0
+    if body is not None:  # list.append is atomic: blocks on two threads may share it
+        at = sub_core if seed_core is None else seed_core[::4, ::4] > 0
+        if at.any():
+            body.append((float(np.median(norm[::4, ::4][at])), int(np.count_nonzero(at))))
     # above half the mean core level around (where there is no core, den = num = 0 and the
     # test fails), or, with no core around, above half the footprints' typical level
     twice = cv2.multiply(lv, den, dst=on_core, scale=2.0)
@@ -1454,6 +1511,49 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     cv2.bitwise_or(keep, alone, dst=keep)
     cv2.bitwise_or(keep, core, dst=keep)
     return cv2.bitwise_and(keep, coarse)  # 0 or 1: coarse is
+
+
+def _grow(seed: np.ndarray, grow: np.ndarray, low: np.ndarray, work: _Scratch) -> np.ndarray:
+    """The 8-connected regions of ``seed | (grow > low)`` that hold a pixel of `seed`
+    (uint8 0 / 1; `low` (rows, 1) levels): hysteresis, uint8 0 / 1."""
+    weak = np.greater(grow, low, out=work.get("grow-weak", grow.shape, np.bool_)).view(np.uint8)
+    cv2.bitwise_or(weak, seed, dst=weak)
+    n, lab = cv2.connectedComponents(weak, connectivity=8, ltype=cv2.CV_32S)
+    keep = np.zeros(n, np.uint8)
+    keep[lab[seed.view(np.bool_)]] = 1
+    keep[0] = 0
+    return keep[lab]
+
+
+def _temporal_mean(mosaic: np.ndarray, n: int, period: int, pad: int, r: np.ndarray,
+                   work: _Scratch) -> np.ndarray:
+    """A mosaic (:func:`_mosaic`, `n` frames of `period` rows, the first `pad` of each
+    zeros) whose frame k is the mean of frames ``k - r[k] .. k + r[k]`` (float32)."""
+    tiles = mosaic[: n * period].reshape(n, period, -1)[:, pad:]
+    csum = work.get("grow-csum", (n + 1,) + tiles.shape[1:])
+    csum[0] = 0
+    np.cumsum(tiles, axis=0, out=csum[1:])
+    out, o = _mosaic_of(n, tiles.shape[1], tiles.shape[2], pad, work=work, name="grow-mean")
+    k = np.arange(n)
+    np.subtract(csum[k + r + 1], csum[k - r], out=o)
+    o *= (1.0 / (2 * r + 1)).astype(np.float32)[:, None, None]
+    return out
+
+
+def _temporal_mean_rows(samp: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Row k of `samp` (n, m) replaced by the mean of rows ``k - r[k] .. k + r[k]``."""
+    csum = np.concatenate([np.zeros((1, samp.shape[1])), np.cumsum(samp, axis=0)])
+    k = np.arange(len(samp))
+    return (csum[k + r + 1] - csum[k - r]) / (2 * r + 1)[:, None]
+
+
+def _mosaic_levels(per_frame: np.ndarray, period: int, pad: int, rows: int) -> np.ndarray:
+    """(rows, 1) float32: each frame's value on its rows of a mosaic (:func:`_mosaic`),
+    +inf on the pads and below the last frame."""
+    out = np.full((rows, 1), np.inf, np.float32)
+    n = len(per_frame)
+    out[: n * period, 0].reshape(n, period)[:, pad:] = np.asarray(per_frame, np.float32)[:, None]
+    return out
 
 
 #: columns of a component table: area [px], x0, x1, y0, y1 [px, inclusive], cx, cy [px],
