@@ -895,7 +895,7 @@ class _Detector:
         lo, hi = max(self.lag, p0 - self.n_int), min(n_seq - self.lag, p0 + n + self.n_int)
         if hi <= lo:
             return None
-        s, m = self.smooth, hi - lo
+        s = self.smooth
         st = _noise_step((ys.stop - ys.start, xs.stop - xs.start))
         here = seq[lo:hi, ys, xs]
         sides, at_samples = [], []

@@ -220,14 +220,15 @@ def test_maxima_come_from_the_frames_in_view():
 def test_a_faint_body_is_measured_at_a_larger_scale(seed):
     # a fine texture (texture_scale 3) under noise: at smooth_px 3 the body's detection map
     # stands only ~2.3 thresholds above the static level, its edges fall under the
-    # threshold in patches and the area reads 9-11 % low. measure() then measures the video
-    # again at the next scale (5: binned by 2), where the body stands at ~3.7
+    # threshold in patches (without the growth to 2 sigma, _GROW_SIGMA, the area read 9-11
+    # % low; with it 0.5 % low to 0.3 % high). measure() then measures the video again at
+    # the next scale (5: binned by 2), where the body stands at ~3.7
     da, masks = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=6.0,
                         contrast=0.0, grain=0.8, seed=seed)
     want = _truth(masks[0])["area"].max()
     fixed = lateral.measure(da, smooth_px=3)
     assert fixed.attrs["body_level"] < lateral._BODY_MIN          # the premise
-    assert float(fixed.area_max[0]) < 0.95 * want                  # ... and what it costs
+    assert abs(float(fixed.area_max[0]) / want - 1) <= 0.03        # the growth's doing
     res = lateral.measure(da)
     assert res.sizes["avalanche"] == 1
     assert res.attrs["smooth_px"] > 3 and res.attrs["body_level"] >= lateral._BODY_MIN
@@ -579,3 +580,26 @@ def test_generator_avalanche_entering_the_view_is_one_track(seed):
     assert first > 0
     assert abs(float(res.t_start[0]) * fps - first) <= res.attrs["lag"]
     assert float(res.t_end[0]) == pytest.approx(float(frames.t[-1]))
+
+
+@pytest.mark.parametrize("preset", ["sand", "beads"])
+def test_camera_noise_does_not_change_the_size(preset):
+    # issue #6: the same scene (seed 101) at clean and realistic camera noise. Where a
+    # flow's map fades gradually (the sand's tail, the slow beads' margins) the edge lies
+    # where the map meets the threshold, and a noise-set threshold moved it in: areas 8.5 %
+    # (sand) and 11.7 % (beads) smaller, lengths 5.5 / 6.6 %, at realistic noise. The
+    # footprints now grow into what is connected to them down to 2 sigma of a quieter
+    # (two-sided, box-first) map, no lower than the floor that bounds the noise-free maps:
+    # measured (seeds 0, 1, 100, 101) -2.4..-0.8 % area, -0.4..+5.2 % length (sand
+    # seed 1), -0.7..+0.8 % width. 2 % for area and width, 3 % for length here (seed 101:
+    # -1.4 / -1.1 % area, +0.5 / -0.1 % length); heavy noise is not there yet (-7 to -16 %)
+    import synthetic
+
+    res = {}
+    for noise in ("clean", "realistic"):
+        case = synthetic.make_case(preset, seed=101, noise=noise, laser=False)
+        res[noise] = lateral.measure(case.calibration.apply(case.frames))
+        assert res[noise].sizes["avalanche"] == 1
+    for var, tol in (("area", 0.02), ("length", 0.03), ("width", 0.02)):
+        clean, noisy = (float(res[k][f"{var}_max"][0]) for k in ("clean", "realistic"))
+        assert abs(noisy / clean - 1) <= tol, (var, noisy / clean - 1)
