@@ -296,21 +296,6 @@ _BODY_MIN = 2.5
 #: areas read -7.3..-2.0 % at 3 px, -0.7..+2.8 % at 5 px, +1.5..+4.9 % at 7 px
 _MORE_SCALES = 1
 
-#: footprints grow (hysteresis, :func:`_edge_mask`) into the pixels connected to them
-#: whose detection map stands this many robust noise sigmas above its static level (1/3
-#: of the threshold at k_sigma 6), never under the maps' floor (half a count; the codec
-#: floor). A flow whose map fades gradually (a sand tail; the margins of a slow bead flow)
-#: has its edge where the map meets the threshold: a noise-set threshold moved it with the
-#: noise. Measured (2026-12-24, presets, seeds 100 / 101, area against the footprint; 6
-#: sigma -> with growth): sand clean +1.2 / +2.9 % (unchanged: noise-free maps, whose
-#: threshold is the floor already, do not grow), realistic -6.0 / -5.8 -> -2.5 / -0.9 %,
-#: heavy -13 -> -9 / -7 %; beads clean -1.8 / -1.2 %, realistic -9.9 / -12.7 -> -4.8 /
-#: -4.6 %, heavy -32 -> -19 / -20 %. The growth decides no footprint (each needs a pixel
-#: above threshold): no more false detections; it runs on the mean map itself (a longer
-#: temporal mean, quieter, smears a front moving at u px/frame by u px per frame of it,
-#: and the core grew out with the smear: +4 to +5 % on a 1 px/frame ellipse at 3 maps)
-_GROW_SIGMA = 2.0
-
 #: a footprint is kept only if its peak (the largest value of its detection map) reaches
 #: this fraction of the video's body level (:meth:`_Detector.body_level`, the median over
 #: the footprints' cores); in footage from a lossy inter-frame codec the maps' threshold
@@ -845,9 +830,7 @@ class _Detector:
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
         body: list[tuple[float, int]] = []
-        grow = self._growth(seq, samp, p0, n, mean, ys, xs, pad)
-        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work, body=body,
-                       grow=grow)
+        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work, body=body)
         gap = float(np.median(mean.gap))  # counts per threshold, typically, in this block
         self._body.extend((lv, k, gap) for lv, k in body)  # atomic: blocks share it
         # texture patches that happen to match leave dents and holes (closing); grains
@@ -864,76 +847,6 @@ class _Detector:
         out = _components(m, self.min_area, mv, self.bin, period=period, offset=pad, n=n,
                           origin=(xs.start, ys.start), level=mosaic)
         self._finish_block(f)
-        return out
-
-    def _growth(self, seq: np.ndarray, samp: np.ndarray, p0: int, n: int, mean: _Maps,
-                ys: slice, xs: slice, pad: int) -> np.ndarray | None:
-        """What the footprints of frames ``seq[p0:p0 + n]`` grow into (:func:`_edge_mask`,
-        :data:`_GROW_SIGMA`), over rows `ys` and columns `xs`, as a mosaic (`pad` rows of
-        zeros before each frame and after the last) in units of each frame's growth level
-        (grow where > 1); None when no frame's maps stand above their floor (noise-free:
-        the threshold is the floor already).
-
-        The map is ``min(B|F_t - F_{t-lag}|, B|F_t - F_{t+lag}|)``, ``B`` the box sum of
-        the detection maps (``smooth``), averaged over the same ``2 n_int + 1`` frames,
-        less its static level: the detection map takes the minimum per pixel, and where
-        only one side differs (the band the avalanche sweeps within `lag` frames ahead of
-        its front and behind it) its noise is that of one difference, about 2 x 0.66
-        sigma per binned pixel above the static level in box units (several sigma of the
-        box average, up to about a threshold): growth at a few sigma would take the band.
-        Here the box average comes first, so the one-sided band stands only about half
-        a sigma above the static level. The growth level is :data:`_GROW_SIGMA` robust
-        sigmas of this map above its static level (median and MAD of the window's
-        samples, their quiet tiles' where the avalanche covers most of it:
-        :func:`_static_median_mad`), and at least the maps' floor (``min_gap``). Frames
-        without two full-lag partners on each side (within ``lag + n_int`` of the
-        video's ends) and frames at their floor do not grow.
-        """
-        if not np.any(mean.gap > self.min_gap) or _GROW_SIGMA >= self.k_sigma:
-            return None
-        n_seq = len(seq)
-        lo, hi = max(self.lag, p0 - self.n_int), min(n_seq - self.lag, p0 + n + self.n_int)
-        if hi <= lo:
-            return None
-        s = self.smooth
-        st = _noise_step((ys.stop - ys.start, xs.stop - xs.start))
-        here = seq[lo:hi, ys, xs]
-        sides, at_samples = [], []
-        for l in (-self.lag, self.lag):
-            other = seq[lo + l : hi + l, ys, xs]
-            off = _difference_medians(samp[lo:hi], samp[lo + l : hi + l])
-            at_samples.append(_box_at_samples(seq, lo, hi, l, off, s, _noise_step(seq.shape[1:])))
-            d = np.empty(here.shape, np.float32)
-            cv2.subtract(np.ascontiguousarray(here).reshape(-1, here.shape[-1]),
-                         np.ascontiguousarray(other).reshape(-1, here.shape[-1]),
-                         dst=d.reshape(-1, here.shape[-1]), dtype=cv2.CV_32F)
-            _abs_centred(d, off)
-            tall, _ = _box_mosaic(d, _median_rows(_sample(d, st)), s, pad, 1, _Scratch(),
-                                  name="grow")
-            sides.append(tall[:, pad:])
-        w = np.minimum(sides[0], sides[1])
-        # the temporal mean of the detection maps: frames t - n_int .. t + n_int
-        csum = np.concatenate([np.zeros((1,) + w.shape[1:], np.float64),
-                               np.cumsum(w, axis=0, dtype=np.float64)])
-        t = np.arange(p0, p0 + n)
-        a, b = t - self.n_int, t + self.n_int + 1
-        full = (a >= lo) & (b <= hi) & (mean.gap > self.min_gap)
-        out, tiles = _mosaic_of(n, *w.shape[1:], pad)
-        if not full.any():
-            return None
-        k = np.flatnonzero(full)
-        tiles[k] = (csum[b[k] - lo] - csum[a[k] - lo]) / (2 * self.n_int + 1)
-        area = float(s * s)
-        # the static level and noise from the whole frames' samples
-        ws = np.minimum(*at_samples)                          # (m, gy, gx)
-        wsum = np.concatenate([np.zeros((1,) + ws.shape[1:]), np.cumsum(ws, axis=0)])
-        samp_w = ((wsum[b[k] - lo] - wsum[a[k] - lo]) / (2 * self.n_int + 1))
-        med, mad, _ = _static_median_mad(samp_w.reshape(len(k), -1), samp_w.shape[1:],
-                                         self.k_sigma, 0.5 * area)
-        level = np.maximum(_GROW_SIGMA * MAD_TO_SIGMA * mad, self.min_gap * area)
-        tiles[k] -= med[:, None, None].astype(np.float32)
-        tiles[k] /= level[:, None, None].astype(np.float32)
-        tiles[~full] = 0.0
         return out
 
     def _motion_maps(self, seq: np.ndarray, samp_seq: np.ndarray, p0: int, n: int, st: int
@@ -1497,8 +1410,7 @@ def _bin_block(blk: np.ndarray, b: int) -> np.ndarray:
 
 def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
                level: np.ndarray | None = None, work: _Scratch | None = None,
-               body: list | None = None,
-               grow: np.ndarray | None = None) -> np.ndarray:
+               body: list | None = None) -> np.ndarray:
     """Footprints at half their local contrast, from a noise-normalised averaged map.
 
     `norm` is a box-averaged difference in units of its noise threshold (0 at the static
@@ -1512,25 +1424,11 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     is the map the half-contrast test uses (the single-frame map, when `norm` is its
     temporal mean: detection from the quieter mean, edges from the unsmeared map). `work`
     holds the arrays. When `body` is given, ``(median of norm over the core, number of
-    core samples)`` is appended to it (every 4th pixel's; nothing when there is no core;
-    the core of the region above threshold, before any growth).
-
-    `grow`, when given, is a map like `norm` in units of a lower level
-    (:meth:`_Detector._growth`): the region above threshold first grows into the
-    8-connected pixels where it exceeds 1 (hysteresis, :func:`_grow`; see
-    :data:`_GROW_SIGMA`), and the core is that region's.
-    Where a flow's map fades gradually, the core and the half-contrast edge follow it down
-    to where it is seen: a lower level brings a noisy map's edge to where a quieter
-    one's is.
+    core samples)`` is appended to it (every 4th pixel's; nothing when there is no core).
     """
     work = _Scratch() if work is None else work
     shape = norm.shape
     coarse = np.greater(norm, 1.0, out=work.get("edge-coarse", shape, np.bool_)).view(np.uint8)
-    seed_core = None
-    if grow is not None:
-        if body is not None:
-            seed_core = cv2.erode(coarse, kernel, iterations=2)
-        coarse = _grow(coarse, grow, work)
     core = cv2.erode(coarse, kernel, dst=work.get("edge-core", shape, np.uint8), iterations=2)
     lv = norm if level is None else level
     size = local.shape[::-1]
@@ -1542,12 +1440,10 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     sub_core = core[::4, ::4] > 0
     if sub_core.any():
         fallback = float(np.median(lv[::4, ::4][sub_core]))
+        if body is not None:  # list.append is atomic: blocks on two threads may share it
+            body.append((float(np.median(norm[::4, ::4][sub_core])), int(np.count_nonzero(sub_core))))
     else:  # footprints too small for a core: their upper values
         fallback = float(np.percentile(lv[coarse > 0], 90)) if coarse.any() else 1.0
-    if body is not None:  # list.append is atomic: blocks on two threads may share it
-        at = sub_core if seed_core is None else seed_core[::4, ::4] > 0
-        if at.any():
-            body.append((float(np.median(norm[::4, ::4][at])), int(np.count_nonzero(at))))
     # above half the mean core level around (where there is no core, den = num = 0 and the
     # test fails), or, with no core around, above half the footprints' typical level
     twice = cv2.multiply(lv, den, dst=on_core, scale=2.0)
@@ -1558,40 +1454,6 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     cv2.bitwise_or(keep, alone, dst=keep)
     cv2.bitwise_or(keep, core, dst=keep)
     return cv2.bitwise_and(keep, coarse)  # 0 or 1: coarse is
-
-
-def _box_at_samples(seq: np.ndarray, lo: int, hi: int, l: int, off: np.ndarray, s: int,
-                    st: int) -> np.ndarray:
-    """Box sums (`s` x `s`) of ``|F_i - F_{i+l}| - off`` for frames ``lo .. hi - 1`` of
-    `seq` at every `st`-th pixel (their centres at least ``s // 2`` from the edges),
-    (hi - lo, gy, gx) float64: the s**2 pixels of each box are gathered by strided views
-    (no whole-frame filter)."""
-    r = s // 2
-    n_y, n_x = seq.shape[1:]
-    ry = range(r, n_y - r, st)
-    rx = range(r, n_x - r, st)
-    out = np.zeros((hi - lo, len(ry), len(rx)))
-    o = off.astype(np.float32)[:, None, None]
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            ya, xa = ry.start + dy, rx.start + dx
-            u = seq[lo:hi, ya : ya + st * (len(ry) - 1) + 1 : st, xa : xa + st * (len(rx) - 1) + 1 : st]
-            v = seq[lo + l : hi + l, ya : ya + st * (len(ry) - 1) + 1 : st,
-                    xa : xa + st * (len(rx) - 1) + 1 : st]
-            out += np.abs(u.astype(np.float32) - v - o)
-    return out
-
-
-def _grow(seed: np.ndarray, grow: np.ndarray, work: _Scratch) -> np.ndarray:
-    """The 8-connected regions of ``seed | (grow > 1)`` that hold a pixel of `seed`
-    (uint8 0 / 1): hysteresis, uint8 0 / 1."""
-    weak = np.greater(grow, 1.0, out=work.get("grow-weak", grow.shape, np.bool_)).view(np.uint8)
-    cv2.bitwise_or(weak, seed, dst=weak)
-    n, lab = cv2.connectedComponents(weak, connectivity=8, ltype=cv2.CV_32S)
-    keep = np.zeros(n, np.uint8)
-    keep[lab[seed.view(np.bool_)]] = 1
-    keep[0] = 0
-    return keep[lab]
 
 
 #: columns of a component table: area [px], x0, x1, y0, y1 [px, inclusive], cx, cy [px],

@@ -220,15 +220,14 @@ def test_maxima_come_from_the_frames_in_view():
 def test_a_faint_body_is_measured_at_a_larger_scale(seed):
     # a fine texture (texture_scale 3) under noise: at smooth_px 3 the body's detection map
     # stands only ~2.3 thresholds above the static level, its edges fall under the
-    # threshold in patches (without the growth to 2 sigma, _GROW_SIGMA, the area read 9-11
-    # % low; with it 0.5 % low to 0.3 % high). measure() then measures the video again at
-    # the next scale (5: binned by 2), where the body stands at ~3.7
+    # threshold in patches and the area reads 9-11 % low. measure() then measures the video
+    # again at the next scale (5: binned by 2), where the body stands at ~3.7
     da, masks = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=6.0,
                         contrast=0.0, grain=0.8, seed=seed)
     want = _truth(masks[0])["area"].max()
     fixed = lateral.measure(da, smooth_px=3)
     assert fixed.attrs["body_level"] < lateral._BODY_MIN          # the premise
-    assert abs(float(fixed.area_max[0]) / want - 1) <= 0.03        # the growth's doing
+    assert float(fixed.area_max[0]) < 0.95 * want                  # ... and what it costs
     res = lateral.measure(da)
     assert res.sizes["avalanche"] == 1
     assert res.attrs["smooth_px"] > 3 and res.attrs["body_level"] >= lateral._BODY_MIN
@@ -582,17 +581,24 @@ def test_generator_avalanche_entering_the_view_is_one_track(seed):
     assert float(res.t_end[0]) == pytest.approx(float(frames.t[-1]))
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "issue #6, open: on gradual edges (the sand's tail, the slow beads' margins) the edge "
+    "follows the noise-set threshold; realistic vs clean, same scene: area -8.5 % (sand), "
+    "-11.7 % (beads). See the notes in the test."))
 @pytest.mark.parametrize("preset", ["sand", "beads"])
 def test_camera_noise_does_not_change_the_size(preset):
-    # issue #6: the same scene (seed 101) at clean and realistic camera noise. Where a
-    # flow's map fades gradually (the sand's tail, the slow beads' margins) the edge lies
-    # where the map meets the threshold, and a noise-set threshold moved it in: areas 8.5 %
-    # (sand) and 11.7 % (beads) smaller, lengths 5.5 / 6.6 %, at realistic noise. The
-    # footprints now grow into what is connected to them down to 2 sigma of a quieter
-    # (two-sided, box-first) map, no lower than the floor that bounds the noise-free maps:
-    # measured (seeds 0, 1, 100, 101) -2.4..-0.8 % area, -0.4..+5.2 % length (sand
-    # seed 1), -0.7..+0.8 % width. 2 % for area and width, 3 % for length here (seed 101:
-    # -1.4 / -1.1 % area, +0.5 / -0.1 % length); heavy noise is not there yet (-7 to -16 %)
+    # The same scene (seed 101) at clean and realistic camera noise should measure the same
+    # (2 % area and width, 3 % length). Measured (2026-12-24, seeds 0, 1, 100, 101):
+    # realistic vs clean area -6.4..-8.5 % (sand), -8.2..-11.7 % (beads); lengths -5.5..-8.9
+    # %. The lost pixels are mostly above the threshold (84 %, sand) but under half the
+    # local core level: the core (the region above threshold, eroded) starts further in
+    # when the threshold is higher, on a gradual edge where the map is higher. Clean maps
+    # are at the floor (half a count), which sets their edge too. A hysteresis growth to 2
+    # sigma (on a box-first two-sided map: growing on the per-pixel minimum takes the band
+    # an avalanche sweeps within `lag` frames, +47 % on a 3 px/frame blob) brought these
+    # to -0.8..-2.4 % but moved sharp edges out on the independent renderer (area median
+    # 0.97 -> 1.32 %, length 0.72 -> 1.11 %) and cost 1.7x the CPU; keeping the growth's
+    # core a window away from the threshold's region removed both the bias and the gain
     import synthetic
 
     res = {}
