@@ -579,3 +579,33 @@ def test_generator_avalanche_entering_the_view_is_one_track(seed):
     assert first > 0
     assert abs(float(res.t_start[0]) * fps - first) <= res.attrs["lag"]
     assert float(res.t_end[0]) == pytest.approx(float(frames.t[-1]))
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "issue #6, open: on gradual edges (the sand's tail, the slow beads' margins) the edge "
+    "follows the noise-set threshold; realistic vs clean, same scene: area -8.5 % (sand), "
+    "-11.7 % (beads). See the notes in the test."))
+@pytest.mark.parametrize("preset", ["sand", "beads"])
+def test_camera_noise_does_not_change_the_size(preset):
+    # The same scene (seed 101) at clean and realistic camera noise should measure the same
+    # (2 % area and width, 3 % length). Measured (2026-12-24, seeds 0, 1, 100, 101):
+    # realistic vs clean area -6.4..-8.5 % (sand), -8.2..-11.7 % (beads); lengths -5.5..-8.9
+    # %. The lost pixels are mostly above the threshold (84 %, sand) but under half the
+    # local core level: the core (the region above threshold, eroded) starts further in
+    # when the threshold is higher, on a gradual edge where the map is higher. Clean maps
+    # are at the floor (half a count), which sets their edge too. A hysteresis growth to 2
+    # sigma (on a box-first two-sided map: growing on the per-pixel minimum takes the band
+    # an avalanche sweeps within `lag` frames, +47 % on a 3 px/frame blob) brought these
+    # to -0.8..-2.4 % but moved sharp edges out on the independent renderer (area median
+    # 0.97 -> 1.32 %, length 0.72 -> 1.11 %) and cost 1.7x the CPU; keeping the growth's
+    # core a window away from the threshold's region removed both the bias and the gain
+    import synthetic
+
+    res = {}
+    for noise in ("clean", "realistic"):
+        case = synthetic.make_case(preset, seed=101, noise=noise, laser=False)
+        res[noise] = lateral.measure(case.calibration.apply(case.frames))
+        assert res[noise].sizes["avalanche"] == 1
+    for var, tol in (("area", 0.02), ("length", 0.03), ("width", 0.02)):
+        clean, noisy = (float(res[k][f"{var}_max"][0]) for k in ("clean", "realistic"))
+        assert abs(noisy / clean - 1) <= tol, (var, noisy / clean - 1)
