@@ -290,11 +290,18 @@ def _interframe_lossy(codec: str | None) -> bool:
 #: (defocus), 3.6-4.7 (speckle, flicker, 12-bit) and 6-50 (the project's presets)
 _BODY_MIN = 2.5
 
-#: larger scales tried at most (each one more pass over the video). One: each larger
-#: window moves the edge out (~0.1 px per px of it), and the second step costs more than
-#: it gains: on a low-contrast flow (independent renderer, flow contrast 0.5, 8 cases)
-#: areas read -7.3..-2.0 % at 3 px, -0.7..+2.8 % at 5 px, +1.5..+4.9 % at 7 px
-_MORE_SCALES = 1
+#: larger scales tried at most (each one more pass over the video, only while the bodies
+#: still stand under _BODY_MIN). Each larger window moves the edge out (~0.1 px per px of
+#: it): on a low-contrast flow (independent renderer, flow contrast 0.5, 8 cases) areas
+#: read -7.3..-2.0 % at 3 px, -0.7..+2.8 % at 5 px, +1.5..+4.9 % at 7 px. But a faint,
+#: noisy or motion-blurred body still under _BODY_MIN after one step breaks into
+#: fragments: on 200 cases of the randomized sweep (benchmarks/sweep.py, ids 0-199,
+#: 2026-12-24) a second step took the cases with more than one track for one avalanche
+#: from 23 to 14 (e.g. ids 34, 25, 175: 7, 9, 4 tracks, the largest 68-88 % small; now
+#: one each, within 6 %) and those with area / length / width > 10 % off from 32 / 16 / 9
+#: to 18 / 8 / 1 (median |area| 2.21 -> 1.92 %; 6 cases went +6 to +15 % large);
+#: benchmarks/generalisation.py and codecs.py: worsts unchanged (2 of 96 cases moved)
+_MORE_SCALES = 2
 
 #: a footprint is kept only if its peak (the largest value of its detection map) reaches
 #: this fraction of the video's body level (:meth:`_Detector.body_level`, the median over
