@@ -999,11 +999,11 @@ def _front_in_view(ind: np.ndarray, band: np.ndarray, c: np.ndarray, sgn: float,
     sweep whose front leaves (benchmarks/sweep.py), that frame was the exit's
     to within 5 frames or later in 108, > 10 frames late in 13, never seen in 9; with
     half of the 6 px, > 10 frames late in 6 but the sand clips' points ended earlier
-    (three read u_f 1-4.5 points worse). In the frames after that, the dense edge (:func:`_dense_edge`)
-    finds only the drops at streaks inside the body that still passes (a bead body whose
-    texture shows streaks, a clip that ends after its front has left: the line fitted
-    through them ran at the grains' speed, -30 %). All True when the body's level is 0
-    or no such frames are seen. `sgn` is +1 (down-slope = +x) or -1."""
+    (three read u_f 1-4.5 points worse). In the frames after that, the dense edge
+    (:func:`_dense_edge`) finds only the drops at streaks inside the body that still
+    passes (a bead body whose texture shows streaks, a clip that ends after its front
+    has left: the line fitted through them ran at the grains' speed, -30 %). All True
+    when the body's level is 0 or no such frames are seen. `sgn` is +1 (down-slope = +x) or -1."""
     nt, nx = ind.shape
     keep = np.ones(nt, bool)
     body = band & _strip_mask(c, sgn, -max(30.0, 0.5 * length), -5, nx)
@@ -1292,8 +1292,8 @@ def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
     """Which of the sub-bands' `slopes` [px/frame] are outliers: farther from their
     median than :data:`_OUTLIER_SIGMAS` robust sigmas and :data:`_OUTLIER_FLOOR` of the
     median, repeated on the others until none is left (two strong outliers in nine
-    inflate the MAD enough to hide a third, weaker one). With fewer than 6 sub-bands none is (their MAD is too uncertain: 2.5 % of
-    5 normal draws would be flagged).
+    inflate the MAD enough to hide a third, weaker one). With fewer than 6 sub-bands
+    none is (their MAD is too uncertain: 2.5 % of 5 normal draws would be flagged).
 
     On the sand preset's default clip (9 sub-bands) one to three sub-bands near the
     track's lateral edges read 8-20 % off the others (seeds 3, 4), whose slopes agree
@@ -2034,8 +2034,9 @@ def front_speed(
         sub-bands are pooled, their slopes' standard error (Student's t), else the
         slope error with the residuals' autocorrelation time, at least the detector's
         own smoothing; on a short clip the edge's grain-scale wander dominates),
-        ``u_f_fit`` [m s-1] (robust fit), ``front_x0`` [m] (front position at ``t = 0`` of the plot's time axis),
-        ``front_t_first``/``front_t_last`` [s] (time span of the edge seen in the frame),
+        ``u_f_fit`` [m s-1] (robust fit), ``front_x0`` [m] (front position at ``t = 0``
+        of the plot's time axis), ``front_t_first``/``front_t_last`` [s] (time span of
+        the edge seen in the frame),
         ``avalanche_length`` [m] (median extent of the moving region), ``front_x`` (t)
         [m] (the edge points, NaN where not seen). All NaN when no moving region (no
         avalanche) is found; then ``attrs["front_found"] == 0``. Attrs: ``method``;
