@@ -740,6 +740,41 @@ def test_sand_front_not_pulled_by_an_outlying_sub_band(seed):
         assert float(res.u_f[0]) == pytest.approx(case.truth["u_f"], rel=0.0075), method
 
 
+def test_radon_peak_height_is_exact_for_a_gaussian_at_any_phase():
+    # known answer: a sampled Gaussian of height 1 (sigma 0.7 bins) has its log-parabola
+    # vertex at height 1 whatever its centre's phase on the bins (to round-off); the plain
+    # parabola's height, which the Radon angle search used before, depends on the phase
+    x = np.arange(21, dtype=float)
+    heights = [st._peak_height(np.exp(-0.5 * ((x - 10.0 - ph) / 0.7) ** 2))
+               for ph in np.linspace(0.0, 0.5, 6)]
+    np.testing.assert_allclose(heights, 1.0, rtol=1e-12)
+    # a zero bin falls back to the parabola (finite, at most the top bin's 1.3 x)
+    assert 0.0 < st._peak_height(np.array([0.0, 1.0, 0.5, 0.0])) < 1.3
+
+
+def test_radon_slope_does_not_ripple_with_the_crop():
+    # A ridge line 0.8 px wide (1/e^2 half-width 1.6 px) whose points wander 0.3 px rms,
+    # moving 0.37 px/frame over 300 frames (the sand preset's front). Its image cropped
+    # one column wider or narrower (a 1e-12 pixel further out) must give the same slope:
+    # the parabola's peak height rippled with the projection's sub-bin phase as the angle
+    # turned, and the slope spread over 0.25-0.28 % of itself across 10 crops (3 seeds);
+    # the log-parabola's 0.12-0.14 %. Bound 0.18 % per seed
+    rng = np.random.default_rng(20261224)
+    nt, nx, b = 300, 400, 0.37
+    t, x = np.arange(nt)[:, None], np.arange(nx)[None, :]
+    for _ in range(3):
+        xc = 20.0 + b * t + 0.3 * rng.normal(size=(nt, 1))
+        ridge = np.exp(-0.5 * ((x - xc) / 0.8) ** 2) * (np.abs(x - xc) < 6)
+        last = np.flatnonzero(ridge.any(axis=0)).max()
+        slopes = []
+        for pad in range(10):
+            r = ridge.copy()
+            r[0, last + pad] = 1e-12
+            slopes.append(st._slope_radon(r, np.arange(nt, dtype=float), b))
+        assert np.ptp(slopes) / np.mean(slopes) <= 0.0018
+        assert np.mean(slopes) == pytest.approx(b, rel=0.002)
+
+
 def test_radon_slope_not_leaned_by_the_ends_of_a_wide_line():
     # The Radon slope maximises the projection's peak height over the angle. The first
     # and last frames cut a ridge line some px wide across at a slant to it, and the
