@@ -1299,8 +1299,8 @@ def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
     track's lateral edges read 8-20 % off the others (seeds 3, 4), whose slopes agree
     within ~0.5 %: pooled, they moved u_f by Hough -2.8 / +3.4 % and by Radon -0.01 /
     +0.71 %; without them Hough -0.26 / +0.39 %, Radon -0.08 / +0.54 % (+0.12 / +0.32 %
-    with :func:`_peak_height`). The bead
-    sub-bands scatter by ~2.5 % each, well inside the bound."""
+    with :func:`_peak_height`). The bead sub-bands scatter by ~2.5 % each, well inside
+    the bound."""
     slopes = np.asarray(slopes, dtype=float)
     out = np.zeros(slopes.size, bool)
     while (~out).sum() >= 6:
