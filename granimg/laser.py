@@ -595,8 +595,8 @@ def _frame_offsets(dev: np.ndarray, *, sign: int, noise: float, k_sigma: float) 
     cluster too, but above them), refined by a Tukey biweight location at ``k_sigma``
     noise sigmas (all frames at once). A frame without such a run, or whose location
     leaves its course in time (:func:`_off_course`), takes the shift interpolated from
-    the frames around it (0 when no frame has one). `noise` is the
-    centres' robust sigma [m] (:func:`_centre_noise`).
+    the frames around it (0 when no frame has one). `noise` is the centres' robust sigma
+    [m] (:func:`_centre_noise`).
     """
     nt, ny = dev.shape
     m = max(8, math.ceil(_MIN_STATIC * ny))

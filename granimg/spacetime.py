@@ -141,17 +141,16 @@ def _median_select(a: np.ndarray):
     return _median(np.ravel(a)[None, :], axis=1)[0]   # _median's partition, on one row
 
 
-def _nonneg_robust_sigma(a: np.ndarray, *, background: bool = False) -> tuple[float, float]:
+def _nonneg_robust_sigma(a: np.ndarray) -> tuple[float, float]:
     """:func:`_robust_sigma` of values >= 0 (and NaN), bit for bit: (0, 0) without a sort
     when more than half of the (subsampled) values are exactly 0 (the sorted middle
     value(s) are then 0, and so are those of the absolute deviations from 0, which are
     the values themselves): a still scene of integer counts, whose frame differences are
-    mostly exactly 0. With `background`, :func:`_background_sigma` instead (the zeros'
-    shortcut is the same: a majority of exact zeros is a still background)."""
+    mostly exactly 0."""
     a = _subsample(a)
     if a.size - np.count_nonzero(a) > a.size // 2:
         return 0.0, 0.0
-    return _background_sigma(a) if background else _robust_sigma(a)
+    return _robust_sigma(a)
 
 
 def _half_sample_mode(srt: np.ndarray) -> float:
@@ -1243,11 +1242,7 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
         i0 = np.minimum(np.floor(xs).astype(np.intp), nx - 2)
         f = xs - i0
         r_on = r[on]
-        part = r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f
-        if sign > 0:
-            ridge[on] += part
-        else:
-            ridge[on] -= part
+        ridge[on] += sign * (r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f)
 
     kept = []                                   # (group, slope) of each sub-band's edge
     for g, edge in zip(groups, edges()):
