@@ -8,11 +8,12 @@ cannot tell one scatter from another; this prints, for seeds ``--first`` ..
 tracks=lateral.measure(frames))``'s u_f against the truth, then the mean, sd, rms and
 median absolute error over them. ``--noise heavy`` (the camera preset of
 ``synthetic.make_case``) for the heavy-noise clip, e.g. ``--noise heavy --first 100
---seeds 3``.
+--seeds 3``. ``--frames N`` renders N frames instead of the preset's 400 (the front then
+crosses ~0.114 N px): how the scatter falls with the distance the front is seen to travel.
 
 Not a test: it records the figure the tests' tolerances rest on.
 
-    python benchmarks/bead_front.py [--seeds 32] [--first 0] [--noise clean]
+    python benchmarks/bead_front.py [--seeds 32] [--first 0] [--noise clean] [--frames 400]
 """
 
 from __future__ import annotations
@@ -34,11 +35,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=32)
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--noise", default="clean", choices=["clean", "realistic", "heavy"])
+    ap.add_argument("--frames", type=int, default=None, help="frames rendered (default: the preset's)")
     args = ap.parse_args()
     errs = []
     t0 = time.perf_counter()
     for seed in range(args.first, args.first + args.seeds):
-        case = synthetic.make_case("beads", seed=seed, noise=args.noise, laser=False)
+        case = synthetic.make_case("beads", seed=seed, noise=args.noise, laser=False,
+                                   n_frames=args.frames)
         frames = case.calibration.apply(case.frames).compute()
         res = spacetime.measure(frames, tracks=lateral.measure(frames))
         e = 100.0 * (float(res.u_f[0]) / case.truth["u_f"] - 1.0)
