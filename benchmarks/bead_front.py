@@ -1,4 +1,4 @@
-"""Scatter of the bead front speed over seeds of the preset's default clip.
+"""Scatter of the front speed over seeds of a preset's clip (the bead preset by default).
 
 The bead preset's default clip (400 frames at 1000 fps, 0.61 mm/px) is the hard case for
 u_f: the front moves 0.114 px/frame and crosses ~46 px, and its edge wanders with the
@@ -10,10 +10,11 @@ median absolute error over them. ``--noise heavy`` (the camera preset of
 ``synthetic.make_case``) for the heavy-noise clip, e.g. ``--noise heavy --first 100
 --seeds 3``. ``--frames N`` renders N frames instead of the preset's 400 (the front then
 crosses ~0.114 N px): how the scatter falls with the distance the front is seen to travel.
+``--preset sand`` does the same for the sand preset (300 frames, front 0.37 px/frame: ~110 px).
 
 Not a test: it records the figure the tests' tolerances rest on.
 
-    python benchmarks/bead_front.py [--seeds 32] [--first 0] [--noise clean] [--frames 400]
+    python benchmarks/bead_front.py [--seeds 32] [--first 0] [--noise clean] [--frames 400] [--preset beads]
 """
 
 from __future__ import annotations
@@ -35,12 +36,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=32)
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--noise", default="clean", choices=["clean", "realistic", "heavy"])
+    ap.add_argument("--preset", default="beads", choices=["beads", "sand"])
     ap.add_argument("--frames", type=int, default=None, help="frames rendered (default: the preset's)")
     args = ap.parse_args()
     errs = []
     t0 = time.perf_counter()
     for seed in range(args.first, args.first + args.seeds):
-        case = synthetic.make_case("beads", seed=seed, noise=args.noise, laser=False,
+        case = synthetic.make_case(args.preset, seed=seed, noise=args.noise, laser=False,
                                    n_frames=args.frames)
         frames = case.calibration.apply(case.frames).compute()
         res = spacetime.measure(frames, tracks=lateral.measure(frames))
