@@ -2403,6 +2403,14 @@ def _front_dataset(kymo, u, lo, hi, u_fit, x0, tf, tl, length, front_x, *, found
 
 
 # ----------------------------------------------------------------------------- particles
+_NO_FRONT = "no front found"
+_NO_PASSAGE = "front in view for fewer than 8 steps of 0.5 px"
+_NO_BODY = "too little body behind the front for a streak window"
+_NO_PEAK = "no streak peak in the speeds searched"
+"""Why u_p is NaN (``particle_speed(...).attrs["status"]``, ``measure``'s
+``particle_status``); "ok" when it is measured."""
+
+
 def particle_speed(
     kymo: xr.DataArray,
     *,
@@ -2423,7 +2431,9 @@ def particle_speed(
     each row's grains are its own) and cut into windows of `window_px` x
     `window_steps` (shorter for fronts faster than 0.5 px/frame), overlapping by half
     along ``xi``, from one window behind the detected edge (the front's own transition:
-    thrown grains, the acceleration zone) to `depth`. For every candidate speed u
+    thrown grains, the acceleration zone) to `depth`; where the front is too little in
+    view for one such window, the windows end at the last frame and are shortened (to
+    8 steps at least) until some fit in the body seen (:func:`_streak_grid`). For every candidate speed u
     (u/u_f in 0.15-3) each window is sampled along lines of that slope (cubic splines)
     and its coherence is the energy of the line-aligned mean over the window's energy:
     1 for streaks of exactly that slope, whatever the window's edges (a slope-
@@ -2465,7 +2475,12 @@ def particle_speed(
         along dim ``window``: ``window_t`` [s], ``window_x`` [m] (centre of each window
         in the lab frame), ``window_xi`` [m] (distance behind the front), ``window_u``
         [m s-1] (the window's own streak speed: the distribution). NaN (and no windows)
-        when the front is not found or no window fits.
+        when the front is not found or no window fits, and ``attrs["status"]`` says why
+        (``"ok"`` when measured); measured, ``attrs`` also hold ``window_frames``,
+        ``window_s`` [s] (the windows' duration), ``window_blocks`` (time blocks with a
+        window) and ``window_fallback`` (1 when the front was too little in view for
+        the default windows and shorter or later ones were used, see
+        :func:`_streak_grid`).
 
     Raises
     ------
@@ -2480,7 +2495,8 @@ def particle_speed(
         raise MeasurementError(f"window_px, window_steps = {window_px}, {window_steps}; both must be >= 8")
     u_f = float(front["u_f"])
     if not np.isfinite(u_f) or u_f == 0:
-        return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)))
+        return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)),
+                                 status=_NO_FRONT)
     k = np.asarray(kymo.values, dtype=np.float64)
     raw = _slab_array(slab, kymo, "particle_speed")
     k, gain, shift = _steady(k)
@@ -2493,7 +2509,8 @@ def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_
     """particle_speed on a steady plot (nt, nx) or on the band's rows (:class:`_Rows`)."""
     u_f = float(front["u_f"])
     if not np.isfinite(u_f) or u_f == 0:
-        return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)))
+        return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)),
+                                 status=_NO_FRONT)
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     b = u_f * dt / dx                                       # px / frame
     a = (float(front["front_x0"]) - x00) / dx + b * t0 / dt  # px at row 0
@@ -2511,16 +2528,18 @@ def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_
         sub = k[r0:r1]
     res = _particle_kernel(sub, a + b * r0, b, depth_px=depth_px, wx=window_px,
                            wt=window_steps, n_boot=n_boot, rng=rng)
-    if res is None:
-        return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)))
-    u, lo, hi, win = res
+    if isinstance(res, str):
+        return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)), status=res)
+    u, lo, hi, win, geo = res
     s = dx / dt
     win = win.copy()
     win[:, 0] = t0 + (win[:, 0] + r0) * dt
     win[:, 1] = x00 + win[:, 1] * dx
     win[:, 2] = win[:, 2] * dx
     win[:, 3] = win[:, 3] * s
-    return _particle_dataset(u * s, lo * s, hi * s, u_f, win)
+    ds = _particle_dataset(u * s, lo * s, hi * s, u_f, win)
+    ds.attrs.update(geo, window_s=geo["window_frames"] * dt)
+    return ds
 
 
 def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
@@ -2528,8 +2547,12 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
 
     `k` is (nt, nx), or (nt, n_rows, nx) for the rows of a band (their coherences are
     added: each row holds its own grains, and each (time block, row) is a unit of the
-    bootstrap). Returns (u, lo, hi, windows) or None, with window rows = (t [frames
-    from row 0], x [px], xi [px], u [px/frame], used).
+    bootstrap). Returns (u, lo, hi, windows, geometry), with window rows = (t [frames
+    from row 0], x [px], xi [px], u [px/frame], used) and geometry a dict of the
+    windows' ``window_frames``, ``window_blocks`` (time blocks with a window) and
+    ``window_fallback`` (1 where the front was too little in view for the default
+    windows, :func:`_streak_grid`); or, with no measurement, why (a str:
+    :data:`_NO_PASSAGE`, :data:`_NO_BODY`, :data:`_NO_PEAK`).
     """
     if k.ndim == 2:
         k = k[:, None, :]
@@ -2539,23 +2562,21 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     f = max(1, int(round(0.5 / abs(b))))                     # front moves ~0.5 px per step
     # a fast front (> 0.5 px/frame, f = 1) gets shorter windows, so that it still moves
     # <= wt/2 px per window and the shear of the fastest streaks searched stays small
-    wt = int(np.clip(round(wt * 0.5 / (abs(b) * f)), 8, wt))
+    wt = wt0 = int(np.clip(round(wt * 0.5 / (abs(b) * f)), 8, wt))
     nb = nt // f
-    if nb < wt:
-        return None
+    if nb < 8:
+        return _NO_PASSAGE
     kb = k[: nb * f].reshape(nb, f, nr, nx).mean(axis=1)
     tb = np.arange(nb) * f + 0.5 * (f - 1)                   # frame of each step
     xf = a + b * tb                                          # front [px] at each step
     # the strip in the frame of the front: S(j, xi) = kb(j, xf(j) - sgn xi)
     lo_r, hi_r = _U_RATIO_RANGE
     vmax = abs(b) * f * max(abs(1 - lo_r), abs(1 - hi_r))     # |d xi / d step| searched
-    pad = int(math.ceil(vmax * wt / 2)) + 2
     n_wx = int(min(depth_px, nx)) // wx + 1
-    if n_wx < 2:
-        return None
-    xi = np.arange(-pad, n_wx * wx + pad, dtype=float)
-    xx = xf[:, None] - sgn * xi[None, :]
-    inside = (xx >= 0) & (xx <= nx - 1)
+    grid = _streak_grid(xf, nx, sgn, vmax, wx=wx, wt=wt, n_wx=n_wx) if n_wx >= 2 else None
+    if grid is None:
+        return _NO_BODY
+    wt, off, pad, xi, inside, blk_i, j2_i = grid
     cnt = np.maximum(inside.sum(axis=0), 1)
     # each step is one row of the plot: cubic-spline interpolation along x only, at
     # xf - sgn xi (xi = -pad, -pad + 1, ...)
@@ -2578,19 +2599,12 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
         coefs.append(_spline_coefs(strip, mode="mirror").astype(np.float32))
     del strips
     ncoef = coefs[0].shape[1]                                # padded row length
-    # windows: wt steps x wx px, non-overlapping in time, every sample inside the frame.
-    # The first wx px behind the detected edge are left out: there the front's own
-    # transition (grains thrown ahead of a sand front, the acceleration zone of beads)
-    # mixes with the body. Windows overlap by half along xi (a finer speed profile)
-    n_blk = nb // wt
-    col_in = inside[: n_blk * wt].reshape(n_blk, wt, -1).all(axis=1)   # (block, xi column)
-    out_cum = np.concatenate([np.zeros((n_blk, 1), int), np.cumsum(~col_in, axis=1)], axis=1)
+    # windows: wt steps x wx px, non-overlapping in time, every sample inside the frame
+    # (_streak_grid). The first wx px behind the detected edge are left out: there the
+    # front's own transition (grains thrown ahead of a sand front, the acceleration zone
+    # of beads) mixes with the body. Windows overlap by half along xi (a finer profile)
     lo_x = np.arange(1, 2 * n_wx - 1) * (wx // 2)               # j2 = 1 .. 2 n_wx - 2
-    ok = (out_cum[:, lo_x + wx + 2 * pad] - out_cum[:, lo_x]) == 0   # (block, j2)
-    blk_i, j2_i = np.nonzero(ok)                              # block-major, as listed
-    if blk_i.size == 0:
-        return None
-    jc = blk_i * wt + 0.5 * (wt - 1)                           # step of window centres
+    jc = off + blk_i * wt + 0.5 * (wt - 1)                     # step of window centres
     xc = lo_x[j2_i] + 0.5 * wx                                 # xi of window centres
     block = blk_i                                              # time block of each window
 
@@ -2634,7 +2648,7 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     if not lo_r * math.exp(dlog) < ratio < hi_r * math.exp(-dlog):
         # the coherence is largest at an end of the speeds searched: no streak peak (a
         # clip cut before the body's streaks, or a wrong front), not a measurement
-        return None
+        return _NO_PEAK
     # 95 % interval: bootstrap over the plateau's units (time block, row)
     blocks = np.unique(block[sel])
     uid = (np.searchsorted(blocks, block[isel])[:, None] * nr + np.arange(nr)[None, :]).ravel()
@@ -2651,7 +2665,73 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     tw = np.interp(jc, np.arange(nb), tb)
     xw = a + b * tw - sgn * xc
     win = np.column_stack([tw, xw, xc, rw * b, sel.astype(float)])
-    return ratio * b, lo * b, hi * b, win
+    geo = dict(window_frames=int(wt * f), window_blocks=int(np.unique(block).size),
+               window_fallback=int(off > 0 or wt < wt0))
+    return ratio * b, lo * b, hi * b, win, geo
+
+
+def _window_fit(xf: np.ndarray, nx: int, sgn: float, vmax: float, *, wx: int, wt: int,
+                n_wx: int, off: int):
+    """The streak windows of `wt` steps x `wx` px that fit in the view, in time blocks
+    from step `off` on: (pad, xi, inside, blk_i, j2_i).
+
+    `xf` (n_steps,) is the front [px] at each step, `sgn` the down-slope direction and
+    `vmax` [px per step] the largest speed relative to the front searched; a window's
+    samples along every slope searched reach `pad` px either side of it along ``xi``
+    (distance behind the front, ``xi`` (n_xi,) from -pad). ``inside`` (n_steps, n_xi)
+    marks the samples in the view; window (block, j2) covers steps off + block wt ..
+    off + (block + 1) wt - 1 and ``xi`` from j2 wx / 2, j2 = 1 .. 2 n_wx - 2, and is
+    listed (block-major) only if every one of its samples lies in the view.
+    """
+    pad = int(math.ceil(vmax * wt / 2)) + 2
+    xi = np.arange(-pad, n_wx * wx + pad, dtype=float)
+    xx = xf[:, None] - sgn * xi[None, :]
+    inside = (xx >= 0) & (xx <= nx - 1)
+    n_blk = (xf.size - off) // wt
+    col_in = inside[off:off + n_blk * wt].reshape(n_blk, wt, -1).all(axis=1)   # (block, xi column)
+    out_cum = np.concatenate([np.zeros((n_blk, 1), int), np.cumsum(~col_in, axis=1)], axis=1)
+    lo_x = np.arange(1, 2 * n_wx - 1) * (wx // 2)
+    ok = (out_cum[:, lo_x + wx + 2 * pad] - out_cum[:, lo_x]) == 0   # (block, j2)
+    blk_i, j2_i = np.nonzero(ok)
+    return pad, xi, inside, blk_i, j2_i
+
+
+def _streak_grid(xf: np.ndarray, nx: int, sgn: float, vmax: float, *, wx: int, wt: int,
+                 n_wx: int):
+    """The streak windows' geometry: (wt, off, pad, xi, inside, blk_i, j2_i) of
+    :func:`_window_fit`, or None when no window fits in the view.
+
+    First the windows of `wt` steps in blocks from the first step (where they fit, as
+    before: the results where the front is well into view are unchanged). Where none
+    fits (the front only a little way into the view: a window's samples along the
+    fastest slopes searched reach ~1.5 wt px of front travel behind its core), the
+    blocks end at the last step instead (the front furthest into view; the steps left
+    over come first), and then windows of half as many steps (down to 8; the shear of
+    the slopes searched, and so `pad`, halves with them), with the depth searched no
+    deeper than the body seen: the first such geometry whose windows span at least two
+    time blocks (so that the bootstrap resamples the grains' passage in time, not only
+    the band's rows), else the first with any window. Fewer and shorter windows give a
+    wider bootstrap interval of their own.
+    """
+    n = xf.size
+    fit = _window_fit(xf, nx, sgn, vmax, wx=wx, wt=wt, n_wx=n_wx, off=0)
+    if fit[3].size:
+        return (wt, 0) + fit
+    seen = float(xf.max() if sgn > 0 else nx - 1 - xf.min())    # body in view [px]
+    n_wx = min(n_wx, max(2, int(seen) // wx + 1))
+    first = None
+    w = wt
+    while True:
+        if w <= n:
+            off = n - (n // w) * w
+            fit = _window_fit(xf, nx, sgn, vmax, wx=wx, wt=w, n_wx=n_wx, off=off)
+            if fit[3].size:
+                if np.unique(fit[3]).size >= 2:
+                    return (w, off) + fit
+                first = first or (w, off) + fit
+        if w == 8:
+            return first
+        w = max(8, w // 2)
 
 
 def _profile_units(c: np.ndarray, ibin: np.ndarray, iblk: np.ndarray, n_bins: int,
@@ -2840,7 +2920,7 @@ def _spline_rows_at(a: np.ndarray, x0: np.ndarray, n: int, *, step: int) -> np.n
 
 
 
-def _particle_dataset(u, lo, hi, u_f, win) -> xr.Dataset:
+def _particle_dataset(u, lo, hi, u_f, win, *, status: str = "ok") -> xr.Dataset:
     ms = "m s-1"
     lo, hi = _with_systematic(u, lo, hi)
     ratio = u / u_f if np.isfinite(u) and np.isfinite(u_f) and u_f != 0 else math.nan
@@ -2858,6 +2938,7 @@ def _particle_dataset(u, lo, hi, u_f, win) -> xr.Dataset:
                             _attrs("1", "window in the fastest part of the profile (gives u_p)")),
         }
     )
+    ds.attrs["status"] = status
     return ds
 
 
@@ -3052,8 +3133,10 @@ def measure(
         ``t = 0``) with slope ``u_f``; ``kymograph`` (avalanche, t, x) [counts], NaN
         outside each avalanche's time window; ``front_x`` (avalanche, t) [m], the
         detected front points; ``front_status`` (avalanche): ``"ok"``, or why u_f is
-        NaN (``"no front found"``, ``"window shorter than 16 frames"``); the streak
-        windows (avalanche, window): ``window_t`` [s],
+        NaN (``"no front found"``, ``"window shorter than 16 frames"``);
+        ``particle_status`` (avalanche): ``"ok"``, or why u_p is NaN (as
+        ``front_status``, or the ``attrs["status"]`` of :func:`particle_speed`); the
+        streak windows (avalanche, window): ``window_t`` [s],
         ``window_x`` [m], ``window_xi`` [m], ``window_u`` [m s-1], ``window_used``.
         With no avalanche the dim ``avalanche`` has length 0 and
         ``attrs["status"] == "no avalanche"``; no velocity is invented.
@@ -3269,11 +3352,14 @@ def _result(frames, lines, kymos, ys, windows, per) -> xr.Dataset:
     win = {k: np.full((n, nwin), np.nan) for k in ("window_t", "window_x", "window_xi", "window_u")}
     used = np.zeros((n, nwin), bool)
     status = []
+    p_status = []
     for i, (kymo, front, part) in enumerate(per):
         i0, i1 = windows[i]
         kym_rows.append((i0, i1, np.asarray(kymo.values, dtype=np.float32)))
         status.append("window shorter than 16 frames" if front is None else
                       "ok" if front.attrs.get("front_found") else "no front found")
+        p_status.append(status[-1] if part is None or status[-1] != "ok"
+                        else part.attrs.get("status", "ok"))
         if front is not None and front.attrs.get("front_found"):
             for k in ("u_f", "u_f_low", "u_f_high", "u_f_fit", "front_x0"):
                 data[k][i] = float(front[k])
@@ -3297,6 +3383,8 @@ def _result(frames, lines, kymos, ys, windows, per) -> xr.Dataset:
     ds["front_x"] = (("avalanche", "t"), front_x, _attrs("m", "detected front position"))
     ds["front_status"] = ("avalanche", np.array(status, dtype=str).reshape(n),
                           _attrs("1", "why u_f is or is not measured"))
+    ds["particle_status"] = ("avalanche", np.array(p_status, dtype=str).reshape(n),
+                             _attrs("1", "why u_p is or is not measured"))
     long = {"window_t": ("s", "streak window centre time"), "window_x": ("m", "streak window centre position"),
             "window_xi": ("m", "streak window distance behind the front"),
             "window_u": ("m s-1", "streak speed of the window")}
