@@ -2655,7 +2655,10 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     n_u = blocks.size * nr
     counts = rng.multinomial(n_u, np.full(n_u, 1.0 / n_u), size=n_boot).astype(float)
     rb = peak(counts[:, uid] @ cf.reshape(-1, fine.size), fine, dfl)
-    lo, hi = np.percentile(rb, [2.5, 97.5])
+    # (with fewer units the percentiles are too narrow: _few_units; with one, nothing
+    # to resample, no interval)
+    lo, hi = (ratio + _few_units(n_u) * (np.percentile(rb, [2.5, 97.5]) - ratio) if n_u > 1
+              else (math.nan, math.nan))
     # each window's own speed (the distribution): fine where it was searched, else coarse
     rw = np.full(jc.size, np.nan)
     rw[ic] = peak(c.sum(axis=1), ratios, dlog)
@@ -2668,6 +2671,16 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     geo = dict(window_frames=int(wt * f), window_blocks=int(np.unique(block).size),
                window_fallback=int(off > 0 or wt < wt0))
     return ratio * b, lo * b, hi * b, win, geo
+
+
+def _few_units(n: int) -> float:
+    """Widening of a percentile bootstrap's 95 % interval over `n` units: Student's t
+    with n - 1 degrees of freedom over the normal's 1.96, times sqrt(n / (n - 1)) (the
+    bootstrap's variance of a mean is (n - 1) / n of the unbiased one): 1.03 for 48
+    units (8 time blocks x 6 band rows), 1.11 for 18, 1.44 for 6 (one block); n >= 2."""
+    from scipy.stats import t as student_t
+
+    return float(student_t.ppf(0.975, n - 1) / 1.959963984540054 * math.sqrt(n / (n - 1)))
 
 
 def _window_fit(xf: np.ndarray, nx: int, sgn: float, vmax: float, *, wx: int, wt: int,

@@ -160,6 +160,71 @@ def test_particle_speed_ignores_what_moves_with_the_front():
     assert np.abs(shaded - plain).max() < 0.1, (plain, shaded)
 
 
+@pytest.mark.parametrize("ratio", [1.4, 0.7])
+def test_particle_speed_front_little_way_into_view(ratio):
+    # a front at 0.15 px/frame entering 5 px before the view and 55 px into it at the
+    # end (400 frames): the default windows (32 steps of 3 frames) ask for ~41 px of body
+    # behind the front over a whole block, which it never has there (u_p was NaN). The
+    # windows now end at the last frame and are shortened (16 steps) to fit the body
+    # seen: 3 time blocks, 3-4 windows. Every grain within 25 px of the front at exactly
+    # u_p: each plot within 2 % (the noise of 18 units of streaks ~3 px long relative to
+    # the front: sd ~0.7 %), their mean within 1 %, and the 95 % interval holds the
+    # truth on at least 7 of the 8 plots (46 of 48 over 40-55 px fronts and both ratios)
+    err, held = [], []
+    for seed in range(8):
+        slab, u_p, front = band_kymo(b=0.15, ratio=ratio, x0=-5.0, nt=400, seed=seed,
+                                     plateau_px=25.0)
+        res = st.particle_speed(slab.mean("y"), front=front, slab=slab)
+        assert res.attrs["status"] == "ok" and res.attrs["window_fallback"] == 1
+        assert res.attrs["window_frames"] < 96 and res.attrs["window_blocks"] >= 2
+        err.append(100.0 * (float(res.u_p) / u_p - 1.0))
+        held.append(float(res.u_p_low) <= u_p <= float(res.u_p_high))
+    err = np.array(err)
+    assert np.abs(err).max() < 2.0 and abs(err.mean()) < 1.0, err
+    assert sum(held) >= 7, (err, held)
+
+
+def test_particle_speed_too_little_body_says_so():
+    # the front only 17 px into the view at the end: no window of 8 steps fits behind it
+    slab, _, front = band_kymo(b=0.15, ratio=1.4, x0=-5.0, nt=150)
+    res = st.particle_speed(slab.mean("y"), front=front, slab=slab)
+    assert math.isnan(float(res.u_p)) and res.sizes["window"] == 0
+    assert res.attrs["status"] == st._NO_BODY
+    # well into the view: the default windows, and the status says it is measured
+    slab, u_p, front = band_kymo(b=0.15, ratio=1.4, x0=60.0, nt=400)
+    res = st.particle_speed(slab.mean("y"), front=front, slab=slab)
+    assert res.attrs["status"] == "ok" and res.attrs["window_fallback"] == 0
+    assert res.attrs["window_frames"] == 96 and res.attrs["window_blocks"] == 4
+
+
+def test_streak_grid_keeps_the_default_windows_where_they_fit():
+    # a front 0.5 px per step from 60 px over 256 steps: the default windows, blocks
+    # from step 0 (the results where they fit are those of before); from -10 px over 128
+    # steps (54 px at the end): none fits (a window of 32 steps asks for 42 px of body
+    # over its whole block), so blocks ending at the last step, and shorter windows
+    # until they span two blocks
+    xf = 60.0 + 0.5 * np.arange(256)
+    wt, off, pad, xi, inside, blk, j2 = st._streak_grid(xf, 512, 1.0, 1.0, wx=16, wt=32, n_wx=6)
+    assert (wt, off) == (32, 0) and pad == 18 and np.unique(blk).size == 8
+    xf = -10.0 + 0.5 * np.arange(128)
+    wt, off, pad, xi, inside, blk, j2 = st._streak_grid(xf, 512, 1.0, 1.0, wx=16, wt=32, n_wx=6)
+    assert wt == 16 and off == 0 and pad == 10 and np.unique(blk).size >= 2
+    # every listed window's samples (xi from j2 wx/2 - pad to j2 wx/2 + wx + pad) are in
+    # the view over its block
+    for b_, j_ in zip(blk, j2):
+        rows = slice(off + b_ * wt, off + (b_ + 1) * wt)
+        cols = slice((j_ + 1) * 8, (j_ + 1) * 8 + 16 + 2 * pad + 1)
+        assert inside[rows, cols].all()
+    assert st._streak_grid(-5.0 + 0.5 * np.arange(40), 512, 1.0, 1.0, wx=16, wt=32, n_wx=6) is None
+
+
+def test_few_units_is_students_t():
+    # the percentile interval of a mean over n units widened to Student's t with n - 1
+    # degrees of freedom (and the bootstrap's (n - 1) / n variance): known values
+    assert st._few_units(6) == pytest.approx(2.5706 / 1.96 * math.sqrt(6 / 5), rel=1e-4)
+    assert st._few_units(48) == pytest.approx(2.0117 / 1.96 * math.sqrt(48 / 47), rel=1e-4)
+
+
 def test_plateau_keeps_the_flat_top_and_leaves_the_slower_surface_out():
     # a speed profile behind the front: accelerating (bead front), flat over three bins,
     # slowing down further behind, then a bin without windows and a tail bin nearly as
@@ -485,6 +550,31 @@ def test_2000_fps_downslope_minus_y(measured):
     # down-slope along -y of the raw image: the calibration turns it into +x
     av, res = measured("sand_2000fps_-y")
     _check(res, 0, av, tol_f=0.005, tol_p=0.005)
+
+
+@pytest.mark.parametrize("preset, noise, n_frames, into, tol", [
+    ("sand", "clean", 500, 70.0, 0.005), ("beads", "realistic", 700, 60.0, 0.03)])
+def test_front_little_way_into_view(preset, noise, n_frames, into, tol):
+    # the avalanche enters the view during the clip, which ends when its front is only
+    # 60-70 px in (u_p was NaN: the default streak windows ask for ~60 px of body behind
+    # the front over a whole time block). The tolerance: 0.5 % on clean footage,
+    # 3 % on noisy; the interval holds the truth. (Not every such clip is as close: of
+    # 13 clips of seeds 0-5 cut at 60-70 px that were NaN, sand and beads, all read
+    # within 1.2 %, median 0.4 %, and 11 of their intervals held the truth; sand clean
+    # seed 3 cut at 60 px reads -0.76 %, interval -1.30 to -0.07 %)
+    from granimg import lateral
+
+    case = synthetic.make_case(preset, seed=1 if preset == "beads" else 0, n_frames=n_frames,
+                               shape=(128, 512), noise=noise, enter=True, laser=False)
+    frames = case.calibration.apply(case.frames)
+    av = case.truth["avalanches"][0]
+    x0, dx = float(frames.x[0]), float(frames.x[1] - frames.x[0])
+    front_px = (av["front_x0"] + av["u_f"] * frames.t.values - x0) / dx
+    clip = frames.isel(t=slice(0, int(np.searchsorted(front_px, into)))).compute()
+    res = st.measure(clip, tracks=lateral.measure(clip))
+    assert res.sizes["avalanche"] == 1 and str(res.particle_status[0].values) == "ok"
+    assert float(res.u_p[0]) == pytest.approx(av["u_p"], rel=tol)
+    assert float(res.u_p_low[0]) <= av["u_p"] <= float(res.u_p_high[0])
 
 
 def test_no_avalanche_says_so():
