@@ -185,6 +185,10 @@ def run_case(p: dict) -> dict:
             out["e_u_p"] = rel(sp.u_p.values[j], tr["u_p"])
             out["ratio"] = float(sp.u_p_over_u_f.values[j])
             out["front_status"] = str(sp.front_status.values[j])
+            for k in ("u_f_low", "u_f_high", "u_p_low", "u_p_high"):
+                out[k] = float(sp[k].values[j])
+            if "particle_status" in sp:
+                out["particle_status"] = str(sp.particle_status.values[j])
     except Exception as exc:  # noqa: BLE001
         out["error"] = f"{type(exc).__name__}: {exc}"
         out["tb"] = traceback.format_exc()[-2000:]

@@ -559,9 +559,10 @@ def test_front_little_way_into_view(preset, noise, n_frames, into, tol):
     # 60-70 px in (u_p was NaN: the default streak windows ask for ~60 px of body behind
     # the front over a whole time block). The tolerance: 0.5 % on clean footage,
     # 3 % on noisy; the interval holds the truth. (Not every such clip is as close: of
-    # 13 clips of seeds 0-5 cut at 60-70 px that were NaN, sand and beads, all read
-    # within 1.2 %, median 0.4 %, and 11 of their intervals held the truth; sand clean
-    # seed 3 cut at 60 px reads -0.76 %, interval -1.30 to -0.07 %)
+    # 13 clips of seeds 0-5 cut at 60-70 px that were NaN, sand and beads rendered
+    # with enough frames for 150 px, all read within 1.2 %, median 0.4 %, and 11 of
+    # their intervals held the truth; sand clean seed 3 rendered as here and cut at
+    # 60 px reads -0.76 %, interval -1.30 to -0.07 %)
     from granimg import lateral
 
     case = synthetic.make_case(preset, seed=1 if preset == "beads" else 0, n_frames=n_frames,
