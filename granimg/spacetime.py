@@ -2701,7 +2701,7 @@ def _window_fit(xf: np.ndarray, nx: int, sgn: float, vmax: float, *, wx: int, wt
     xx = xf[:, None] - sgn * xi[None, :]
     inside = (xx >= 0) & (xx <= nx - 1)
     n_blk = (xf.size - off) // wt
-    col_in = inside[off:off + n_blk * wt].reshape(n_blk, wt, -1).all(axis=1)   # (block, xi column)
+    col_in = inside[off:off + n_blk * wt].reshape(n_blk, wt, xi.size).all(axis=1)  # (block, xi column)
     out_cum = np.concatenate([np.zeros((n_blk, 1), int), np.cumsum(~col_in, axis=1)], axis=1)
     lo_x = np.arange(1, 2 * n_wx - 1) * (wx // 2)
     ok = (out_cum[:, lo_x + wx + 2 * pad] - out_cum[:, lo_x]) == 0   # (block, j2)

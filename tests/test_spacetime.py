@@ -195,6 +195,14 @@ def test_particle_speed_too_little_body_says_so():
     res = st.particle_speed(slab.mean("y"), front=front, slab=slab)
     assert res.attrs["status"] == "ok" and res.attrs["window_fallback"] == 0
     assert res.attrs["window_frames"] == 96 and res.attrs["window_blocks"] == 4
+    # a plot of 30 frames (10 steps, shorter than one default window of 32), the front
+    # well in view: one block of 8-step windows (was NaN); 6 units (the band's rows),
+    # so a wide interval (+-2.6 %) that holds the truth, the error within 3 %
+    slab, u_p, front = band_kymo(b=0.15, ratio=1.4, x0=60.0, nt=30)
+    res = st.particle_speed(slab.mean("y"), front=front, slab=slab)
+    assert res.attrs["status"] == "ok" and res.attrs["window_blocks"] == 1
+    assert float(res.u_p) == pytest.approx(u_p, rel=0.03)
+    assert float(res.u_p_low) <= u_p <= float(res.u_p_high)
 
 
 def test_streak_grid_keeps_the_default_windows_where_they_fit():
