@@ -15,7 +15,8 @@ on calibrated footage (dims ``t``, ``y``, ``x``; ``x`` [m] down-slope, ``t`` [s]
    absolute deviation) and measures its slope by Radon or Hough transform, with a robust
    line fit as cross-check;
 4. :func:`particle_speed` follows the front, cuts the region just behind it into windows
-   and finds the dominant slope of the grain streaks in each (the coherence of the window
+   (shorter ones, in time blocks ending at the last frame, where the front is only a
+   little way into the view) and finds the dominant slope of the grain streaks in each (the coherence of the window
    sheared along each candidate slope: a slope-parametrised Radon transform of the
    high-passed window), takes the fastest part of the resulting speed profile (the
    plateau right behind the front) and bootstraps over time blocks for its 95 % interval.
@@ -2433,11 +2434,11 @@ def particle_speed(
     along ``xi``, from one window behind the detected edge (the front's own transition:
     thrown grains, the acceleration zone) to `depth`; where the front is too little in
     view for one such window, the windows end at the last frame and are shortened (to
-    8 steps at least) until some fit in the body seen (:func:`_streak_grid`). For every candidate speed u
-    (u/u_f in 0.15-3) each window is sampled along lines of that slope (cubic splines)
-    and its coherence is the energy of the line-aligned mean over the window's energy:
-    1 for streaks of exactly that slope, whatever the window's edges (a slope-
-    parametrised Radon transform; the rows' coherences are added). The peaks of the
+    8 steps at least) until some fit in the body seen (:func:`_streak_grid`). For
+    every candidate speed u (u/u_f in 0.15-3) each window is sampled along lines of
+    that slope (cubic splines) and its coherence is the energy of the line-aligned mean
+    over the window's energy: 1 for streaks of exactly that slope, whatever the window's
+    edges (a slope-parametrised Radon transform; the rows' coherences are added). The peaks of the
     summed coherence per ``xi`` give the speed profile behind the front; u_p is the
     dominant slope of its fastest part (the paper's "right behind the front": the
     fastest bin and its neighbours, on either side, while they lie within one standard
@@ -2445,7 +2446,8 @@ def particle_speed(
     or speeding up through a bead front's acceleration zone is not averaged in, see
     :func:`_plateau`), refined on a fine grid with parabolic interpolation; a bootstrap
     over the units (time block, band row) gives its 95 % interval and the standard
-    errors. Sub-pixel throughout; no threshold is tuned to a renderer.
+    errors, widened for few units (:func:`_few_units`). Sub-pixel throughout; no
+    threshold is tuned to a renderer.
 
     Parameters
     ----------
@@ -2668,8 +2670,8 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     tw = np.interp(jc, np.arange(nb), tb)
     xw = a + b * tw - sgn * xc
     win = np.column_stack([tw, xw, xc, rw * b, sel.astype(float)])
-    geo = dict(window_frames=int(wt * f), window_blocks=int(np.unique(block).size),
-               window_fallback=int(off > 0 or wt < wt0))
+    geo = {"window_frames": int(wt * f), "window_blocks": int(np.unique(block).size),
+           "window_fallback": int(off > 0 or wt < wt0)}
     return ratio * b, lo * b, hi * b, win, geo
 
 
@@ -2701,7 +2703,8 @@ def _window_fit(xf: np.ndarray, nx: int, sgn: float, vmax: float, *, wx: int, wt
     xx = xf[:, None] - sgn * xi[None, :]
     inside = (xx >= 0) & (xx <= nx - 1)
     n_blk = (xf.size - off) // wt
-    col_in = inside[off:off + n_blk * wt].reshape(n_blk, wt, xi.size).all(axis=1)  # (block, xi column)
+    # (block, xi column): the column in the view over the whole block
+    col_in = inside[off:off + n_blk * wt].reshape(n_blk, wt, xi.size).all(axis=1)
     out_cum = np.concatenate([np.zeros((n_blk, 1), int), np.cumsum(~col_in, axis=1)], axis=1)
     lo_x = np.arange(1, 2 * n_wx - 1) * (wx // 2)
     ok = (out_cum[:, lo_x + wx + 2 * pad] - out_cum[:, lo_x]) == 0   # (block, j2)

@@ -212,10 +212,10 @@ def test_streak_grid_keeps_the_default_windows_where_they_fit():
     # over its whole block), so blocks ending at the last step, and shorter windows
     # until they span two blocks
     xf = 60.0 + 0.5 * np.arange(256)
-    wt, off, pad, xi, inside, blk, j2 = st._streak_grid(xf, 512, 1.0, 1.0, wx=16, wt=32, n_wx=6)
+    wt, off, pad, _, _, blk, _ = st._streak_grid(xf, 512, 1.0, 1.0, wx=16, wt=32, n_wx=6)
     assert (wt, off) == (32, 0) and pad == 18 and np.unique(blk).size == 8
     xf = -10.0 + 0.5 * np.arange(128)
-    wt, off, pad, xi, inside, blk, j2 = st._streak_grid(xf, 512, 1.0, 1.0, wx=16, wt=32, n_wx=6)
+    wt, off, pad, _, inside, blk, j2 = st._streak_grid(xf, 512, 1.0, 1.0, wx=16, wt=32, n_wx=6)
     assert wt == 16 and off == 0 and pad == 10 and np.unique(blk).size >= 2
     # every listed window's samples (xi from j2 wx/2 - pad to j2 wx/2 + wx + pad) are in
     # the view over its block
