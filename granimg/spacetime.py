@@ -16,10 +16,11 @@ on calibrated footage (dims ``t``, ``y``, ``x``; ``x`` [m] down-slope, ``t`` [s]
    line fit as cross-check;
 4. :func:`particle_speed` follows the front, cuts the region just behind it into windows
    (shorter ones, in time blocks ending at the last frame, where the front is only a
-   little way into the view) and finds the dominant slope of the grain streaks in each (the coherence of the window
-   sheared along each candidate slope: a slope-parametrised Radon transform of the
-   high-passed window), takes the fastest part of the resulting speed profile (the
-   plateau right behind the front) and bootstraps over time blocks for its 95 % interval.
+   little way into the view) and finds the dominant slope of the grain streaks in each
+   (the coherence of the window sheared along each candidate slope: a slope-parametrised
+   Radon transform of the high-passed window), takes the fastest part of the resulting
+   speed profile (the plateau right behind the front) and bootstraps over time blocks
+   for its 95 % interval.
 
 :func:`measure` chains them for every avalanche in a video.
 
