@@ -153,6 +153,44 @@ def _nonneg_robust_sigma(a: np.ndarray) -> tuple[float, float]:
     return _robust_sigma(a)
 
 
+def _still_level_sigma(a: np.ndarray) -> tuple[float, float]:
+    """Level and sigma of the still background of motion energies `a` (values >= 0:
+    motion only raises them): the half-sample mode (:func:`_half_sample_mode`, the
+    densest point: the still background's peak) and 1.4826 x the median distance to it
+    of the values below it (that side of the peak holds still values only, however much
+    of the plot moves); :func:`_robust_sigma` when fewer than 16 values lie below the
+    mode; (0, 0) without a sort when more than half of the (subsampled) values are
+    exactly 0 (:func:`_nonneg_robust_sigma`'s still scene of integer counts).
+
+    The plot's median and MAD (:func:`_nonneg_robust_sigma`) take the still background
+    for the majority, far below the moving energies. On a short or late clip the body
+    is 30-40 % of the plot, and a blurred, low-contrast or noisy body's energies lie
+    just above the still ones: they pull the median up and the MAD out (2.2-3.2 times
+    the still pixels' own MAD on four clips of benchmarks/sweep.py whose u_f read u_p),
+    the body's z-scores fall under 5 and the indicator sees only its strongest streaks.
+    Against the peak, 57-100 % of those bodies' pixels exceed 5 sigmas (0-88 % before;
+    the still pixels' false alarms rise from 0-0.15 % to 0.01-1.2 %). The peak's level
+    scatters by ~0.1-0.3 sigma and its sigma by ~10-17 % over 60000 values (a mode is a
+    noisier estimate than a median), and the still energies are skewed (|dK| of noise,
+    brighter columns noisier): their lower side is narrower than the MAD, by 1.2-1.8
+    times on this package's generator. Hence only the centre band's front search uses
+    it (:func:`_ridge`)."""
+    a = _subsample(a)
+    if a.size - np.count_nonzero(a) > a.size // 2:
+        return 0.0, 0.0
+    srt = np.sort(a)
+    if np.isnan(srt[-1]):
+        return _robust_sigma(a)
+    mode = _half_sample_mode(srt)
+    j = int(np.searchsorted(srt, mode, side="left"))
+    if j < 16:
+        return _robust_sigma(a)
+    dev = mode - srt[:j][::-1]                  # ascending: the median by index
+    h = j // 2
+    mad = float(dev[h]) if j % 2 else 0.5 * (float(dev[h]) + float(dev[h - 1]))
+    return float(mode), MAD_TO_SIGMA * mad
+
+
 def _half_sample_mode(srt: np.ndarray) -> float:
     """The half-sample mode of sorted finite values (Bickel & Fruhwirth 2006): the
     shortest interval holding half of them, again and again, down to <= 3 values,
@@ -755,15 +793,21 @@ band's sum (its steps over a block stay in the cache: 256 kB of float32)."""
 
 
 def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
-               add_to: np.ndarray | None = None) -> np.ndarray:
+               add_to: np.ndarray | None = None, still_peak: bool = False,
+               add_plot: np.ndarray | None = None) -> np.ndarray:
     """Motion indicator in [0, 1], (n_pairs, nx) float32, row t for the frame pair
     (t, t + L) (of the pairs `pairs`; all nt - L by default); with `add_to` (n_pairs,
     nx) float64, added to that instead (the same values, block by block of
     :data:`_BLOCK_VALUES`, without making the whole float32 array): the motion energy
     |K(t + L) - K(t)|, smoothed over L frames and 5 px, as a robust z-score against its
     median and 1.4826 MAD over the whole plot (the static background is the majority),
-    saturated between 5 and 10 sigmas (:func:`_saturate`), and capped by the energy over
-    a quarter of its median where the z-score exceeds 10 (see the comment in the code).
+    or with `still_peak` against the still background's own peak and the spread below
+    it (:func:`_still_level_sigma`, which the moving body does not reach however much
+    of the plot it is), saturated between 5 and 10 sigmas (:func:`_saturate`), and
+    capped by the energy over a quarter of its median where the z-score exceeds 10 (see
+    the comment in the code). With `still_peak` and `add_plot` (as `add_to`), the
+    indicator against the plot's median and MAD is added to `add_plot` as well (the
+    energies are computed once).
     A change from each column's earlier static state was tried and left out: grains
     thrown ahead of a sand front land and stay changed. Intensities need no more than
     float32 (counts of <= 16 bits, deflickered).
@@ -774,7 +818,30 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
     m = _box(cv2.absdiff(k[lag:], k[:-lag]), max(3, lag), 5)
     # the box's running sums may leave -1e-7 where all is still: 0 for the statistics
     # (below, a negative m only ever gives an indicator of 0, as 0 does)
-    med, sig = _nonneg_robust_sigma(np.maximum(_subsample(m), 0.0))
+    sub = np.maximum(_subsample(m), 0.0)
+    stats = _still_level_sigma if still_peak else _nonneg_robust_sigma
+    sets = [_indicator_scale(m, k, stats(sub))]
+    outs = [add_to]
+    if still_peak and add_plot is not None:
+        sets.append(_indicator_scale(m, k, _nonneg_robust_sigma(sub)))
+        outs.append(add_plot)
+    m = m[pairs]
+    if add_to is None:
+        off, scale, cap = sets[0]
+        return _saturated(m, off, scale, cap, np.empty(m.shape, np.float32))
+    step = max(1, _BLOCK_VALUES // max(1, m.shape[1]))
+    buf = np.empty((min(step, m.shape[0]),) + m.shape[1:], np.float32)
+    for b0 in range(0, m.shape[0], step):
+        b1 = min(m.shape[0], b0 + step)
+        for (off, scale, cap), out in zip(sets, outs):
+            out[b0:b1] += _saturated(m[b0:b1], off, scale, cap, buf[:b1 - b0])
+    return add_to
+
+
+def _indicator_scale(m: np.ndarray, k: np.ndarray, stats: tuple[float, float]):
+    """(off, scale, cap) of :func:`_saturated` for the energies `m` of the plot `k`
+    (float32) against the noise level and sigma `stats` (:func:`_indicator`)."""
+    med, sig = stats
     # at least 1e-3 x the texture's sigma (a noise-free plot): that sigma is at most
     # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that. When
     # sig is 0 the range need not be computed: a (finite) plot of range 0 has a texture
@@ -789,16 +856,8 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
     strong = m[m > med + 2 * _Z_THRESHOLD * sig]
     cap = (np.float32(1.0 / (0.25 * float(_median_select(strong)))) if strong.size > 16
            else None)
-    m = m[pairs]
-    off, scale = np.float32(med + _Z_THRESHOLD * sig), np.float32(1.0 / (_Z_THRESHOLD * sig))
-    if add_to is None:
-        return _saturated(m, off, scale, cap, np.empty(m.shape, np.float32))
-    step = max(1, _BLOCK_VALUES // max(1, m.shape[1]))
-    buf = np.empty((min(step, m.shape[0]),) + m.shape[1:], np.float32)
-    for b0 in range(0, m.shape[0], step):
-        b1 = min(m.shape[0], b0 + step)
-        add_to[b0:b1] += _saturated(m[b0:b1], off, scale, cap, buf[:b1 - b0])
-    return add_to
+    return (np.float32(med + _Z_THRESHOLD * sig), np.float32(1.0 / (_Z_THRESHOLD * sig)),
+            cap)
 
 
 def _saturated(m: np.ndarray, off: np.float32, scale: np.float32, cap: np.float32 | None,
@@ -817,27 +876,34 @@ def _saturated(m: np.ndarray, off: np.float32, scale: np.float32, cap: np.float3
 
 
 def _indicator_mean(k: np.ndarray, lag: int, rows: _Rows | None,
-                    frames: slice = slice(None)) -> np.ndarray:
+                    frames: slice = slice(None), still_peak: bool = False):
     """The indicator (:func:`_indicator`) of the plot, or the mean of those of the
     band's rows (made steady :data:`_ROW_CHUNK` at a time), (nt, nx) float64; frame pair (t, t + L) at frame
     t + L // 2 (its middle), 0 in the L frames at the ends without a pair. Only the
-    frames `frames` are filled (0 elsewhere); the noise statistics are the whole plot's."""
+    frames `frames` are filled (0 elsewhere); the noise statistics are the whole plot's.
+    With `still_peak`, (the indicator against the still background's peak, the one
+    against the plot's statistics) (:func:`_indicator`)."""
     nt, nx = k.shape
     f0, f1, _ = frames.indices(nt)
     p0, p1 = max(0, f0 - lag // 2), max(0, min(nt - lag, f1 - lag // 2))
     ind = np.zeros((nt, nx))
-    if p1 <= p0:
-        return ind
-    inner = ind[p0 + lag // 2: p1 + lag // 2]
-    if rows is None:
-        _indicator(k, lag, slice(p0, p1), add_to=inner)
-        return ind
-    n = rows.raw.shape[1]
-    for r0 in range(0, n, _ROW_CHUNK):                  # the rows' sum in their order
-        for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
-            _indicator(row, lag, slice(p0, p1), add_to=inner)
-    ind /= n
-    return ind
+    plot = np.zeros((nt, nx)) if still_peak else None
+    if p1 > p0:
+        inner = ind[p0 + lag // 2: p1 + lag // 2]
+        inner_plot = None if plot is None else plot[p0 + lag // 2: p1 + lag // 2]
+        if rows is None:
+            _indicator(k, lag, slice(p0, p1), add_to=inner, still_peak=still_peak,
+                       add_plot=inner_plot)
+        else:
+            n = rows.raw.shape[1]
+            for r0 in range(0, n, _ROW_CHUNK):          # the rows' sum in their order
+                for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
+                    _indicator(row, lag, slice(p0, p1), add_to=inner,
+                               still_peak=still_peak, add_plot=inner_plot)
+            ind /= n
+            if plot is not None:
+                plot /= n
+    return (ind, plot) if still_peak else ind
 
 
 def _saturate(z: np.ndarray) -> np.ndarray:
@@ -884,7 +950,12 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     # beyond them (filled there, its values in the band are those of the whole plot)
     box_t = max(3, lag)
     fill = slice(max(0, on[0] - box_t), min(nt, on[-1] + box_t + 1))
-    ind = _box(_indicator_mean(k, lag, band_rows, fill), box_t, 3)
+    # against the still background's own peak (:func:`_still_level_sigma`): on a short
+    # or late clip the body is a third of the plot, and the plot's median and MAD would
+    # hide a faint body but for its strongest streaks, whose edge is then the front's.
+    # The sub-bands, searched about this edge's line, keep the plot's statistics
+    ind, ind_plot = _indicator_mean(k, lag, band_rows, fill, still_peak=True)
+    ind, ind_plot = _box(ind, box_t, 3), _box(ind_plot, box_t, 3)
     sgn = 1.0 if b1 > 0 else -1.0
     # frames after the front has left the view hold no front, only the body's streaks:
     # no edge points there
@@ -921,7 +992,9 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if not abs(b) * (rows.max() - rows.min()) >= 2.0:
         return empty        # an edge that moves < 2 px while it is seen is no front
     rows = rows.astype(float)
-    ahead, behind = _strip_means(ind, a, b, length, edge)
+    # the verdicts on the line (_rows_line_ok, _front_kernel) from the indicator against
+    # the plot's statistics, on which their thresholds were measured
+    ahead, behind = _strip_means(ind_plot, a, b, length, edge)
     # the rows' edge is taken for the front unless it looks like a streak inside the
     # body or the rows do not see the body move (see _front_kernel); only then are the
     # sub-bands, whose rows see no more than the band's, pooled
@@ -2011,7 +2084,8 @@ def front_speed(
     majority; and the same z-score of the change |K(t + L) - K(t)| over lags of 1 to
     nt/4 frames, which a residual camera shake does not blur) at 5 sigmas and takes the
     leading edge of the largest moving region: a rough line. Pass 2 builds a motion indicator in [0, 1] (|K(t + L) - K(t)| with a lag
-    L of ~3 px of front travel, as a robust z-score saturated between 5 and 10 sigmas),
+    L of ~3 px of front travel, as a z-score against the still background's peak and
+    the spread below it, saturated between 5 and 10 sigmas),
     averaged over the band's rows when `slab` is given (the fraction of the band that
     moves), and takes in every frame the dense edge of the moving body: where the
     indicator last stays >= 85 % of the body's level for 6 px, scanning down-slope

@@ -531,6 +531,27 @@ def test_issue_faint_noisy_body_is_one_avalanche(case_id):
     assert _rel(float(tracks["area_max"][0]), truth["area_max"]) < 0.10
 
 
+@pytest.mark.parametrize("case_id", [41, 100, 97])
+def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
+    # sweep cases 41 (beads, the clip ending before the avalanche leaves: its front in
+    # view 60 frames), 100 (beads, 54 frames) and 97 (sand, starting mid-passage, 40
+    # frames), blurred or noisy: the moving body is a third of the space-time plot, so
+    # it pulled the plot's median and MAD of the motion energies 2-3 times above the
+    # still bed's, the body's z-scores fell under 5 but for its strongest streaks, and
+    # the front line followed one: u_f -30.6, -31.0 and -37.4 % (u_f = u_p, regime
+    # wrong on both bead clips). The centre band's indicator is now scored against the
+    # still background's own peak (spacetime._still_level_sigma): -0.4, -0.1, -0.6 %.
+    # u_f within TOL_CUT; the side of u_p / u_f as the material's
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import sweep
+
+    p = sweep.draw(case_id)
+    frames, truth = sweep.render(p)
+    u_f, ratio = _front_of(frames)
+    assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
+    assert (ratio > 1.0) == (p["kind"] == "sand")
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "space-time (issue 5): on this clip the front is right only for band widths of 61-67 "
     "px (u_f -2.4..+0.9 %), a streak at +26..+41 % outside them; with the lateral stage's "

@@ -281,6 +281,25 @@ def test_robust_statistics_are_numpys(rng):
         assert st._median_select(a.ravel()) == np.median(a)
 
 
+@pytest.mark.parametrize("moving", [0.0, 0.2, 0.35, 0.45])
+def test_still_level_sigma_is_the_still_peak_however_much_moves(moving):
+    # motion energies: a still background N(10, 1) and a moving share of the plot
+    # 1-6 sigma above it (a short clip's faint body). The still peak's level and sigma
+    # stay put; the whole plot's median and MAD (the indicator's old noise level) read
+    # sigma 1.36 / 1.82 / 2.25 at 20 / 35 / 45 % moving. Tolerances: 0.4 sigma and 25 %,
+    # 1.5 x the worst of 12 seeds x these 4 shares (0.27 sigma, 17 %: the half-sample
+    # mode's scatter over 60000 values)
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        n_body = int(60000 * moving)
+        a = np.r_[rng.normal(10.0, 1.0, 60000 - n_body), rng.uniform(11.0, 16.0, n_body)]
+        level, sig = st._still_level_sigma(rng.permutation(np.maximum(a, 0.0)))
+        assert abs(level - 10.0) < 0.4 and abs(sig - 1.0) < 0.25, (seed, level, sig)
+    # a still scene of integer counts (mostly exact zeros): (0, 0), as the MAD's
+    z = np.r_[np.zeros(40), np.ones(21)]
+    assert st._still_level_sigma(z) == st._nonneg_robust_sigma(z) == (0.0, 0.0)
+
+
 def test_strip_mask_is_the_float_arrays(rng):
     # the per-frame runs of columns give the masks of the float64 (nt, nx) test bit for
     # bit, ends that fall on a column (an integer line offset) and non-finite lines too
