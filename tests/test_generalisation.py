@@ -540,7 +540,7 @@ def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
     # still bed's, the body's z-scores fell under 5 but for its strongest streaks, and
     # the front line followed one: u_f -30.6, -31.0 and -37.4 % (u_f = u_p, regime
     # wrong on both bead clips). The centre band's indicator is now scored against the
-    # still background's own peak (spacetime._still_level_sigma): -0.4, -0.1, -0.6 %.
+    # still background's own peak (spacetime._still_level_sigma): -0.4, -0.3, -1.0 %.
     # u_f within TOL_CUT; the side of u_p / u_f as the material's
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import sweep
