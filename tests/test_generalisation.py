@@ -556,7 +556,10 @@ def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
     "space-time (issue 5): on this clip the front is right only for band widths of 61-67 "
     "px (u_f -2.4..+0.9 %), a streak at +26..+41 % outside them; with the lateral stage's "
     "second larger scale (lateral._MORE_SCALES = 2, which joins faint bodies' fragments) "
-    "its track's width moves out of that window: +26.9 % (2026-12-24)"))
+    "its track's width moves out of that window: +26.9 % (2026-12-24). With the centre "
+    "band's indicator against the still background's peak every band of 21-87 px reads "
+    "-3.6..+4.0 %, but the default band (a quarter of the track's 64 px: 16 px) +15.2 %, "
+    "and 5-19 px bands scatter -0.3..+40 % (2026-12-24, branch front)"))
 def test_issue_clip_mostly_avalanche():
     # sand, the clip cut to 117 frames and a window in which the body fills most of the
     # space-time plot (sweep case 37): pass 1's statistics (the plot's median and MAD)
