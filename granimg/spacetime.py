@@ -165,11 +165,11 @@ def _still_level_sigma(a: np.ndarray) -> tuple[float, float]:
     The plot's median and MAD (:func:`_nonneg_robust_sigma`) take the still background
     for the majority, far below the moving energies. On a short or late clip the body
     is 30-40 % of the plot, and a blurred, low-contrast or noisy body's energies lie
-    just above the still ones: they pull the median up and the MAD out (2.2-3.2 times
+    just above the still ones: they pull the median up and the MAD out (1.9-3.2 times
     the still pixels' own MAD on four clips of benchmarks/sweep.py whose u_f read u_p),
     the body's z-scores fall under 5 and the indicator sees only its strongest streaks.
     Against the peak, 57-100 % of those bodies' pixels exceed 5 sigmas (0-88 % before;
-    the still pixels' false alarms rise from 0-0.15 % to 0.01-1.2 %). The peak's level
+    the still pixels' false alarms rise from 0-0.06 % to 0.04-1.2 %). The peak's level
     scatters by ~0.1-0.3 sigma and its sigma by ~10-17 % over 60000 values (a mode is a
     noisier estimate than a median), and the still energies are skewed (|dK| of noise,
     brighter columns noisier): their lower side is narrower than the MAD, by 1.2-1.8
