@@ -1633,7 +1633,8 @@ def _front_points(score: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray
 
     Returns rows, x [px] and the region's median length behind the front [px]; empty
     arrays when no region is large enough to be an avalanche (>= 16 frames of edge
-    spanning >= 16 px and >= 5 % of the plot's width).
+    spanning >= 16 px, and >= 5 % of the plot's width unless the edge is seen in at
+    least half of the frames).
     """
     nx = score.shape[1]
     mask = score > thr
@@ -1660,7 +1661,10 @@ def _front_points(score: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray
     frac = np.clip((z0 - thr) / np.maximum(z0 - z1, 1e-12), 0.0, 1.0)
     x = c + frac
     length = float(np.median((lead - tail)[has])) + 1.0
-    if np.ptp(x) < max(16.0, 0.05 * nx):
+    # an edge that moves >= 16 px is an avalanche's if it spans 5 % of the plot's width
+    # or is seen in half of its frames (a short clip of a wide view: a 150-frame sand
+    # clip's front crosses ~55 px of a 1024 px view)
+    if np.ptp(x) < 16.0 or (np.ptp(x) < 0.05 * nx and rows.size < 0.5 * score.shape[0]):
         return empty
     return rows, x, length
 

@@ -858,6 +858,25 @@ def test_sand_front_not_pulled_by_an_outlying_sub_band(seed):
         assert float(res.u_f[0]) == pytest.approx(case.truth["u_f"], rel=0.0075), method
 
 
+
+@pytest.mark.parametrize("seed", [1, 8])
+def test_short_clip_of_a_wide_view_has_a_front(seed):
+    # The sand preset's first 150 frames: the front crosses ~55 px of the 1024 px view.
+    # Pass 1 wanted an edge spanning 5 % of the plot's width (51 px) and found no front on
+    # 4 of 16 seeds (1, 2, 8, 11: u_f NaN); an edge seen in half of the frames now counts
+    # too. Over seeds 0-15 u_f then scatters with rms 0.74 %, largest 1.36 % (2026-12-24),
+    # so 2 % here (clean footage; the 0.5 % needs a longer passage), the truth
+    # inside the interval, and u_p to the 0.5 %
+    from granimg import lateral
+
+    case = synthetic.make_case("sand", seed=seed, laser=False, n_frames=150)
+    frames = case.calibration.apply(case.frames).compute()
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    u_f, u_p = case.truth["u_f"], case.truth["u_p"]
+    assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.02)
+    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+    assert float(res.u_p[0]) == pytest.approx(u_p, rel=0.005)
+
 def test_radon_peak_height_is_exact_for_a_gaussian_at_any_phase():
     # known answer: a sampled Gaussian of height 1 (sigma 0.7 bins) has its log-parabola
     # vertex at height 1 whatever its centre's phase on the bins (to round-off); the plain
