@@ -82,6 +82,7 @@ def measure(
     cue: Literal["motion", "both"] = "motion",
     k_sigma: float = 6.0,
     lag: int = 8,
+    lag_factors: tuple[int, ...] = (4,),
     n_integrate: int = 1,
     bin_px: int | None = None,
     smooth_px: int | None = None,
@@ -211,6 +212,11 @@ def measure(
                     ("n_background", n_background)):
         if int(v) != v or v < 1:
             raise MeasurementError(f"lateral.measure: {name} = {v!r} must be an integer >= 1")
+    lag_factors = tuple(lag_factors)
+    if any(int(f) != f or f < 2 for f in lag_factors):
+        raise MeasurementError(
+            f"lateral.measure: lag_factors = {lag_factors!r} must be integers >= 2")
+    lag_factors = tuple(sorted({int(f) for f in lag_factors}))
     if int(n_integrate) != n_integrate or n_integrate < 0:
         raise MeasurementError(f"lateral.measure: n_integrate = {n_integrate!r} must be an integer >= 0")
     for name, v in (("bin_px", bin_px), ("smooth_px", smooth_px), ("min_area_px", min_area_px)):
@@ -227,7 +233,8 @@ def measure(
         first = np.asarray(frames.isel(t=0).values, dtype=np.float32) if n_t else None
         smooth_px = texture_scale(first) if first is not None else 5
     smooth_px = int(smooth_px) | 1
-    opts = dict(cue=cue, k_sigma=float(k_sigma), lag=int(lag), n_integrate=int(n_integrate),
+    opts = dict(cue=cue, k_sigma=float(k_sigma), lag=int(lag), lag_factors=lag_factors,
+                n_integrate=int(n_integrate),
                 min_frames=int(min_frames), max_gap=int(max_gap), block=int(block),
                 n_background=int(n_background))
     for attempt in range(1 + _MORE_SCALES):
@@ -251,7 +258,8 @@ def measure(
     ny, nx = frames.sizes["y"], frames.sizes["x"]
     shape = ((ny // b) * b, (nx // b) * b)
     meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
-            "min_area_px": int(used), "lag": int(lag), "n_integrate": int(n_integrate),
+            "min_area_px": int(used), "lag": int(lag), "lag_factors": list(lag_factors),
+            "n_integrate": int(n_integrate),
             "body_level": float(body), "noise_free": float(noise_free),
             "codec_floor": float(codec_floor)}
     if noise_free > 0.5 and codec_floor > 0.5:
@@ -350,7 +358,8 @@ class _Pass(NamedTuple):
 
 
 def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px: int | None,
-          *, cue: str, k_sigma: float, lag: int, n_integrate: int, min_frames: int,
+          *, cue: str, k_sigma: float, lag: int, lag_factors: tuple[int, ...],
+          n_integrate: int, min_frames: int,
           max_gap: int, block: int, n_background: int, min_gap: float = 0.5) -> _Pass:
     """One streaming pass of :func:`measure` at one scale, the maps' threshold at least
     `min_gap` [counts] above their static level."""
@@ -363,11 +372,12 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
     if cue == "both" and n_t:
         background = _bin(_initial_background(frames, n_background, span=block,
                                               smooth=smooth_px, k_sigma=k_sigma), b)
-    det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate,
+    long = tuple(lag * f for f in lag_factors)
+    det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate, long=long,
                     lossy=_interframe_lossy(frames.attrs.get("codec")),
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
-    ctx = lag + n_integrate  # frames each block's maps need on either side
+    ctx = max((lag,) + long) + n_integrate  # frames each block's maps need on either side
     windows = _windows(_binned_pieces(frames, b), n_t, block, ctx, ctx)
     # the blocks are independent but for the rolling background: two at a time without it
     workers = 1 if background is not None else _WORKERS
@@ -769,6 +779,7 @@ class _Detector:
     lag: int
     n_int: int
     min_area: int
+    long: tuple[int, ...] = ()               # the longer lags [frames] (_gradient_motion)
     background: np.ndarray | None = None     # binned rolling background (cue "both")
     min_gap: float = 0.5                     # the maps' threshold floor [counts] (_Maps)
     lossy: bool = False                      # footage from a lossy inter-frame codec
@@ -877,6 +888,8 @@ class _Detector:
             raw = raw.astype(np.int32)
         sep = _median_rows(raw)                    # their static levels: the separators
         tall, unit = _box_mosaic(d, sep, s, pad, 2 * self.n_int + 1, work)
+        if self.long:  # the longer lags' texture changes, where they stand higher
+            self._add_long(tall[:, pad:], seq, lo, m, unit * s * s, st)
         i0 = p0 - lo
         area = unit * s * s                        # a box sum per unit of the mean map
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
@@ -927,6 +940,42 @@ class _Detector:
                         unit * (_below(quiet) - _below(level)), s)
             mean.forget()
         return one, mean
+
+    def _add_long(self, maps: np.ndarray, seq: np.ndarray, lo: int, m: int, div: float,
+                  st: int) -> None:
+        """Raise the box-summed short-lag maps `maps` (m, ny, nx; `div` units per count of
+        their box average) of frames ``seq[lo:lo + m]`` to the long lags' box-averaged
+        texture-change maps (:func:`_gradient_motion`) where these stand higher, in place.
+
+        The long maps are first brought to the short ones' noise: each frame's static
+        level (median) and noise gap (``k_sigma`` robust sigmas, at least the threshold
+        floor; a covered frame's from its quiet tiles, :func:`_static_median_mad`) of the
+        one are mapped on the other's, so that a pixel is as far above the static level,
+        in noise thresholds, as the higher of the two says; the threshold itself is then
+        set from the combined maps' own noise (:class:`_Maps`).
+        """
+        s = self.smooth
+        work = self._work
+        per_px = _gradient_motion(seq, lo, m, self.long, work)
+        box = work.get("grad-box", per_px.shape)
+        for q in range(m):
+            cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s), dst=box[q])
+        grid = _grid(maps.shape[1:], st)
+        g = self.k_sigma * MAD_TO_SIGMA
+        med_s, mad_s, _ = _static_median_mad(_sample(maps, st), grid, self.k_sigma,
+                                             self.min_gap * div, lossy=self.lossy)
+        floor = max(self.min_gap, _LONG_FLOOR)
+        med_l, mad_l, _ = _static_median_mad(_sample(box, st), grid, self.k_sigma, floor,
+                                             lossy=self.lossy)
+        ratio = np.maximum(g * mad_s, self.min_gap * div) / np.maximum(g * mad_l, floor)
+        box -= med_l.astype(np.float32)[:, None, None]
+        box *= ratio.astype(np.float32)[:, None, None]
+        box += med_s.astype(np.float32)[:, None, None]
+        np.maximum(box, 0.0, out=box)
+        if maps.dtype.kind == "u":
+            np.minimum(np.rint(box, out=box), np.iinfo(maps.dtype).max // (2 * self.n_int + 1),
+                       out=box)
+        np.maximum(maps, box, out=maps, casting="unsafe")
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -1082,6 +1131,62 @@ def _motion_singles(seq: np.ndarray, samp: np.ndarray, lo: int, m: int, lag: int
     for q, pq in partners.items():
         d[q] = _motion_near_end(seq, lo + q, pq, off[q], native)
     return d
+
+
+#: the long lags' threshold floor [counts above the static level] (see _Detector._add_long)
+_LONG_FLOOR = 2.0
+
+
+def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
+                     work: _Scratch) -> np.ndarray:
+    """Per-pixel texture-change maps of frames ``seq[lo:lo + m]`` at the long `lags`, (m,
+    ny, nx) float32 [counts].
+
+    For a partner frame j, ``D = F_i - F_j`` and the pixel's change is the smaller of
+    ``|D|`` and ``|dx D| + |dy D|`` (forward differences; 0 across the last column and
+    row). Frame i's map is, over the `lags`, the largest of the smaller over its two
+    partners (:func:`_motion_partners`: ``i -+ l``, fewer frames near the ends of `seq`,
+    one neighbour at its first and last frame). A texture that moved changes both its
+    grey levels and its gradients (at the grain scale by about as much); a still surface
+    whose brightness changed smoothly (the light a thickening or thinning layer scatters,
+    a shadow, flicker, illumination drift: changes that grow with the lag while the
+    texture's own decorrelation saturates) changes its gradients only by the gain, a few
+    per cent; the gradient of a contrast step reaches a pixel outside a region whose grey
+    levels did not change, which ``|D|`` leaves out. The minimum over the two partners
+    keeps a translating front and a stopping tail unsmeared at any lag (a pixel the front
+    reaches between i and i + l equals F_{i - l} at i; one that stopped before i equals
+    F_{i + l}). `work` holds the arrays.
+    """
+    n_seq, n_y, n_x = seq.shape
+    out = work.get("grad-out", (m, n_y, n_x))
+    d = work.get("grad-d", (n_y, n_x))
+    g = work.get("grad-g", (n_y, n_x))
+    side = work.get("grad-side", (n_y, n_x))
+    best = work.get("grad-best", (n_y, n_x))
+    for q in range(m):
+        i = lo + q
+        for k, l in enumerate(lags):
+            partners = _motion_partners(n_seq, i, l)
+            dst = out[q] if k == 0 else best
+            if not partners:
+                dst[:] = 0.0
+            for n, j in enumerate(partners):
+                v = dst if n == 0 else side
+                cv2.subtract(seq[i], seq[j], dst=d, dtype=cv2.CV_32F)
+                np.subtract(d[:, 1:], d[:, :-1], out=g[:, :-1])
+                g[:, -1] = 0.0
+                cv2.absdiff(g, 0.0, dst=g)
+                np.subtract(d[1:], d[:-1], out=v[:-1])
+                v[-1] = 0.0
+                cv2.absdiff(v, 0.0, dst=v)
+                cv2.add(v, g, dst=v)
+                cv2.absdiff(d, 0.0, dst=d)
+                cv2.min(v, d, dst=v)
+                if n:
+                    cv2.min(dst, side, dst=dst)
+            if k:
+                cv2.max(out[q], best, dst=out[q])
+    return out
 
 
 def _motion_partners(n_seq: int, i: int, lag: int) -> list[int]:

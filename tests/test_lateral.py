@@ -225,7 +225,9 @@ def test_a_faint_body_is_measured_at_a_larger_scale(seed):
     da, masks = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=6.0,
                         contrast=0.0, grain=0.8, seed=seed)
     want = _truth(masks[0])["area"].max()
-    fixed = lateral.measure(da, smooth_px=3)
+    # (the premise with the short lag alone: the long lag's map lifts the body's patches,
+    # 0.963 and 0.975 of the area at smooth_px 3 with it)
+    fixed = lateral.measure(da, smooth_px=3, lag_factors=())
     assert fixed.attrs["body_level"] < lateral._BODY_MIN          # the premise
     assert float(fixed.area_max[0]) < 0.95 * want                  # ... and what it costs
     res = lateral.measure(da)
@@ -581,10 +583,6 @@ def test_generator_avalanche_entering_the_view_is_one_track(seed):
     assert float(res.t_end[0]) == pytest.approx(float(frames.t[-1]))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue #6, open: on gradual edges (the sand's tail, the slow beads' margins) the edge "
-    "follows the noise-set threshold; realistic vs clean, same scene: area -8.5 % (sand), "
-    "-11.7 % (beads). See the notes in the test."))
 @pytest.mark.parametrize("preset", ["sand", "beads"])
 def test_camera_noise_does_not_change_the_size(preset):
     # The same scene (seed 101) at clean and realistic camera noise should measure the same
