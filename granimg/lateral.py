@@ -888,12 +888,12 @@ class _Detector:
             raw = raw.astype(np.int32)
         sep = _median_rows(raw)                    # their static levels: the separators
         tall, unit = _box_mosaic(d, sep, s, pad, 2 * self.n_int + 1, work)
-        if self.long:  # the longer lags' texture changes, where they stand higher
-            self._add_long(tall[:, pad:], seq, lo, m, unit * s * s, st)
         i0 = p0 - lo
         area = unit * s * s                        # a box sum per unit of the mean map
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
                        self.min_gap, lossy=self.lossy)
+        if self.long and self._add_long(tall[:, pad:], one, seq, lo, i0, st):
+            one.forget()
         if self.n_int == 0:
             if one.covered.any():
                 self._uncover(tall, raw, sep, st, unit, area)
@@ -941,41 +941,64 @@ class _Detector:
             mean.forget()
         return one, mean
 
-    def _add_long(self, maps: np.ndarray, seq: np.ndarray, lo: int, m: int, div: float,
-                  st: int) -> None:
-        """Raise the box-summed short-lag maps `maps` (m, ny, nx; `div` units per count of
-        their box average) of frames ``seq[lo:lo + m]`` to the long lags' box-averaged
-        texture-change maps (:func:`_gradient_motion`) where these stand higher, in place.
+    def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
+                  st: int) -> bool:
+        """Raise the box-summed short-lag maps `maps` (m, ny, nx) of frames ``seq[lo:lo +
+        m]`` to the long lags' box-averaged texture-change maps (:func:`_gradient_motion`)
+        where these stand higher, in place; whether any was.
 
-        The long maps are first brought to the short ones' noise: each frame's static
-        level (median) and noise gap (``k_sigma`` robust sigmas, at least the threshold
-        floor; a covered frame's from its quiet tiles, :func:`_static_median_mad`) of the
-        one are mapped on the other's, so that a pixel is as far above the static level,
-        in noise thresholds, as the higher of the two says; the threshold itself is then
-        set from the combined maps' own noise (:class:`_Maps`).
+        `one` holds the block's frames' maps (``maps[i0:i0 + n]``) with their static
+        levels and noise gaps. The long maps are brought to the short ones' noise: each
+        pixel is put as far above the short map's static level, in the short map's noise
+        gaps, as it stands above its own static level in its own gaps (those of the
+        block's middle frame over the whole frame, at least :data:`_LONG_FLOOR`: on
+        noise-free footage a still surface whose brightness changes flips the rounding of
+        some grey levels, which changes their gradients by a count or two); the threshold
+        is then set from the combined maps' own noise (:class:`_Maps`). They are formed
+        only in the window of the block's frames (:meth:`_window`) where the short maps
+        stand above their threshold in some frame: a part that only they see must lie
+        within the window's margin (~3 windows) of one that the short lag sees.
         """
-        s = self.smooth
+        n = len(one.c)
+        window = self._window(np.logical_or.reduce(one.above(), axis=0))
+        if window is None:
+            return False
+        ys, xs, _ = window
         work = self._work
-        per_px = _gradient_motion(seq, lo, m, self.long, work)
-        box = work.get("grad-box", per_px.shape)
-        for q in range(m):
-            cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s), dst=box[q])
-        grid = _grid(maps.shape[1:], st)
+        n_seq, n_y, n_x = seq.shape
+        m, s, r = len(maps), self.smooth, self.smooth // 2
         g = self.k_sigma * MAD_TO_SIGMA
-        med_s, mad_s, _ = _static_median_mad(_sample(maps, st), grid, self.k_sigma,
-                                             self.min_gap * div, lossy=self.lossy)
         floor = max(self.min_gap, _LONG_FLOOR)
-        med_l, mad_l, _ = _static_median_mad(_sample(box, st), grid, self.k_sigma, floor,
-                                             lossy=self.lossy)
-        ratio = np.maximum(g * mad_s, self.min_gap * div) / np.maximum(g * mad_l, floor)
-        box -= med_l.astype(np.float32)[:, None, None]
-        box *= ratio.astype(np.float32)[:, None, None]
-        box += med_s.astype(np.float32)[:, None, None]
-        np.maximum(box, 0.0, out=box)
-        if maps.dtype.kind == "u":
-            np.minimum(np.rint(box, out=box), np.iinfo(maps.dtype).max // (2 * self.n_int + 1),
-                       out=box)
-        np.maximum(maps, box, out=maps, casting="unsafe")
+        # static levels and noise: the block's middle frame's quietest tiles (those of
+        # the static surface whatever the avalanche covers, :func:`_quiet_median_mad`)
+        qm = n // 2
+        grid = _grid((n_y, n_x), st)
+        mid = _gradient_motion(seq, lo + i0 + qm, 1, self.long, work)[0]
+        med_l, mad_l = _quiet_median_mad(
+            _sample(cv2.boxFilter(mid, cv2.CV_32F, (s, s))[None], st), grid)
+        div = float(one.div[qm])
+        med_s, mad_s = _quiet_median_mad(_sample(one.c[qm : qm + 1], st), grid)
+        ratio = max(g * float(mad_s[0]), self.min_gap * div) / max(g * float(mad_l[0]), floor)
+        offset = float(med_s[0]) - ratio * float(med_l[0])
+        integer = maps.dtype.kind == "u"
+        if integer:  # rounded to the nearest unit (truncation of non-negative values)
+            offset += 0.5
+        # the maps: the window and the box's reach around it, then cut to the window
+        a, b = max(0, lo - max(self.long)), min(n_seq, lo + m + max(self.long))
+        y0, y1 = max(0, ys.start - r), min(n_y, ys.stop + r)
+        x0, x1 = max(0, xs.start - r), min(n_x, xs.stop + r)
+        crop = np.ascontiguousarray(seq[a:b, y0:y1, x0:x1])  # its ends are seq's where
+        per_px = _gradient_motion(crop, lo - a, m, self.long, work)  # seq's are
+        cut = (slice(ys.start - y0, ys.stop - y0), slice(xs.start - x0, xs.stop - x0))
+        top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
+        for q in range(m):
+            v = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
+            v *= np.float32(ratio)
+            v += np.float32(offset)
+            np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
+            target = maps[q, ys, xs]
+            np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)
+        return True
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -1140,7 +1163,7 @@ _LONG_FLOOR = 2.0
 def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
                      work: _Scratch) -> np.ndarray:
     """Per-pixel texture-change maps of frames ``seq[lo:lo + m]`` at the long `lags`, (m,
-    ny, nx) float32 [counts].
+    ny, nx) [counts]: int16 for 8-bit frames (exact), else float32.
 
     For a partner frame j, ``D = F_i - F_j`` and the pixel's change is the smaller of
     ``|D|`` and ``|dx D| + |dy D|`` (forward differences; 0 across the last column and
@@ -1158,35 +1181,59 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
     F_{i + l}). `work` holds the arrays.
     """
     n_seq, n_y, n_x = seq.shape
-    out = work.get("grad-out", (m, n_y, n_x))
-    d = work.get("grad-d", (n_y, n_x))
-    g = work.get("grad-g", (n_y, n_x))
-    side = work.get("grad-side", (n_y, n_x))
-    best = work.get("grad-best", (n_y, n_x))
-    for q in range(m):
-        i = lo + q
-        for k, l in enumerate(lags):
-            partners = _motion_partners(n_seq, i, l)
-            dst = out[q] if k == 0 else best
+    small = seq.dtype == np.uint8
+    dtype, depth = (np.int16, cv2.CV_16S) if small else (np.float32, cv2.CV_32F)
+    name = np.dtype(dtype).name
+    out = work.get(f"grad-out-{name}", (m, n_y, n_x), dtype)
+    for k, l in enumerate(lags):
+        dst = out if k == 0 else work.get(f"grad-best-{name}", (m, n_y, n_x), dtype)
+        j = np.arange(lo, lo + m)
+        full = np.minimum(j, n_seq - 1 - j) >= l
+        inner = np.flatnonzero(full)  # a run: both partners `l` away
+        if len(inner):
+            a0, b0 = lo + inner[0], lo + inner[-1] + 1
+            run = dst[inner[0] : inner[-1] + 1]
+            _texture_change(seq, a0, b0, -l, run, depth, work, "grad-one")
+            other = work.get(f"grad-two-{name}", run.shape, dtype)
+            _texture_change(seq, a0, b0, l, other, depth, work, "grad-one")
+            cv2.min(run.reshape(-1, n_x), other.reshape(-1, n_x), dst=run.reshape(-1, n_x))
+        for q in np.flatnonzero(~full):
+            partners = _motion_partners(n_seq, lo + q, l)
             if not partners:
-                dst[:] = 0.0
-            for n, j in enumerate(partners):
-                v = dst if n == 0 else side
-                cv2.subtract(seq[i], seq[j], dst=d, dtype=cv2.CV_32F)
-                np.subtract(d[:, 1:], d[:, :-1], out=g[:, :-1])
-                g[:, -1] = 0.0
-                cv2.absdiff(g, 0.0, dst=g)
-                np.subtract(d[1:], d[:-1], out=v[:-1])
-                v[-1] = 0.0
-                cv2.absdiff(v, 0.0, dst=v)
-                cv2.add(v, g, dst=v)
-                cv2.absdiff(d, 0.0, dst=d)
-                cv2.min(v, d, dst=v)
+                dst[q] = 0
+                continue
+            for n, p in enumerate(partners):
+                v = dst[q : q + 1] if n == 0 else work.get(f"grad-end-{name}", (1, n_y, n_x), dtype)
+                _texture_change(seq, lo + q, lo + q + 1, p - lo - q, v, depth, work, "grad-e")
                 if n:
-                    cv2.min(dst, side, dst=dst)
-            if k:
-                cv2.max(out[q], best, dst=out[q])
+                    cv2.min(dst[q], v[0], dst=dst[q])
+        if k:
+            cv2.max(out.reshape(-1, n_x), dst.reshape(-1, n_x), dst=out.reshape(-1, n_x))
     return out
+
+
+def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray,
+                    depth: int, work: _Scratch, name: str) -> None:
+    """``min(|D|, |dx D| + |dy D|)`` of ``D = seq[i] - seq[i + shift]`` for frames ``a <= i
+    < b`` into `out` (b - a, ny, nx) (see :func:`_gradient_motion`); `depth` the OpenCV
+    depth of `out`."""
+    n, n_y, n_x = out.shape
+    d = work.get(f"{name}-d-{out.dtype.name}", out.shape, out.dtype.type)
+    g = work.get(f"{name}-g-{out.dtype.name}", out.shape, out.dtype.type)
+    d2, g2, o2 = (x.reshape(-1, n_x) for x in (d, g, out))
+    cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
+                 dst=d2, dtype=depth)
+    # forward differences on the flat arrays (contiguous); the last column and each
+    # frame's last row, which would difference across a row's or frame's end, set to 0
+    df, gf, of = d.reshape(-1), g.reshape(-1), out.reshape(-1)
+    np.subtract(df[1:], df[:-1], out=gf[:-1])
+    g[:, :, -1] = 0
+    np.subtract(df[n_x:], df[:-n_x], out=of[:-n_x])
+    out[:, -1] = 0
+    for x in (g2, o2, d2):
+        cv2.absdiff(x, 0, dst=x) if depth == cv2.CV_32F else np.abs(x, out=x)
+    np.add(o2, g2, out=o2)  # (cv2.add saturates int16 several times slower)
+    np.minimum(o2, d2, out=o2)
 
 
 def _motion_partners(n_seq: int, i: int, lag: int) -> list[int]:

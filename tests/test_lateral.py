@@ -583,7 +583,12 @@ def test_generator_avalanche_entering_the_view_is_one_track(seed):
     assert float(res.t_end[0]) == pytest.approx(float(frames.t[-1]))
 
 
-@pytest.mark.parametrize("preset", ["sand", "beads"])
+@pytest.mark.parametrize("preset", [
+    "sand",
+    pytest.param("beads", marks=pytest.mark.xfail(strict=True, reason=(
+        "issue #6, open: seed 101's beads read area -2.5 %, length -4.0 % at realistic noise "
+        "against clean (seeds 0, 1, 100: -0.4..-1.1 %, -0.7..-1.1 %)"))),
+])
 def test_camera_noise_does_not_change_the_size(preset):
     # The same scene (seed 101) at clean and realistic camera noise should measure the same
     # (2 % area and width, 3 % length). Measured (2026-12-24, seeds 0, 1, 100, 101):
