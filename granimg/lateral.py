@@ -70,6 +70,9 @@ __all__ = ["measure", "robust_threshold", "texture_scale"]
 #: threads that analyse blocks (OpenCV and large numpy operations release the GIL)
 _WORKERS = min(2, os.cpu_count() or 1)
 
+#: the long lags of the texture-change maps, in multiples of ``lag`` (see ``measure``)
+_LAG_FACTORS = (4,)
+
 #: frames of the running median whose maximum is ``area_max`` (and length, width)
 _MAX_WINDOW = 9
 
@@ -82,7 +85,7 @@ def measure(
     cue: Literal["motion", "both"] = "motion",
     k_sigma: float = 6.0,
     lag: int = 8,
-    lag_factors: tuple[int, ...] = (4,),
+    lag_factors: tuple[int, ...] | None = None,
     n_integrate: int = 1,
     bin_px: int | None = None,
     smooth_px: int | None = None,
@@ -212,6 +215,8 @@ def measure(
                     ("n_background", n_background)):
         if int(v) != v or v < 1:
             raise MeasurementError(f"lateral.measure: {name} = {v!r} must be an integer >= 1")
+    if lag_factors is None:  # see the parameter's notes
+        lag_factors = () if _interframe_lossy(frames.attrs.get("codec")) else _LAG_FACTORS
     lag_factors = tuple(lag_factors)
     if any(int(f) != f or f < 2 for f in lag_factors):
         raise MeasurementError(
