@@ -17,7 +17,16 @@ The footprint is the region where the surface grains *move*: the three-frame dif
 both sides of frame t, so it marks the moving region at t itself, with no smear from the
 frames before or after. The maps are averaged over ``2 n_integrate + 1`` frames centred
 on t (noise / sqrt(2 n_integrate + 1); the smear is symmetric about the position at t).
-Its edge is put at half the local contrast of the averaged map
+Slow parts (a tail creeping at a few hundredths of a pixel per frame, slow bead margins)
+move their texture too little over ``lag`` to stand above the noise; a second map at a
+lag 4 x longer (``lag_factors``) sees them: its noise is that of two frames' difference
+at any lag, while the texture's change grows with the lag until it decorrelates. It
+compares the frames' gradients as well as their grey levels (``min(|D|, |dx D| + |dy
+D|)``, see :func:`_gradient_motion`), so that a still surface whose brightness changes
+(the light a thickening layer scatters, which grows with the lag too) is not taken for
+motion; it is brought to the short map's noise (in noise gaps above the static level)
+and the two are combined by their maximum, only in the window where the short map sees
+motion somewhere in the block. Its edge is put at half the local contrast of the averaged map
 (see :func:`_edge_mask`), which is where the edge of a step lies whatever the averaging
 window. With ``cue="both"`` the difference from a rolling static background is added
 (it also sees texture that moved long ago and has stopped, and so reaches further into
@@ -31,7 +40,7 @@ sizes are converted back to pixels of the input. The next chunk is read and binn
 background thread while the current one is analysed, and the blocks of ``block`` frames
 are analysed two at a time on worker threads (OpenCV and large numpy operations release
 the GIL); the tracker takes their results in frame order. Each block is analysed from its
-own binned frames and the ``lag + n_integrate`` frames on either side (with
+own binned frames and the ``4 lag + n_integrate`` frames on either side (with
 ``cue="both"`` the rolling background makes the blocks depend on each other: they are
 analysed in order, one at a time), so memory stays bounded by two binned chunks, a few
 blocks' work arrays and the open tracks. The whole frames are differenced, box-averaged
@@ -116,6 +125,18 @@ def measure(
         Frame spacing of the three-frame difference: slow flows must move their texture
         by about a grain over it (8 frames at 0.1 px per frame is 0.8 px), and it must be
         short next to an avalanche's passage.
+    lag_factors : tuple of int, optional
+        Longer lags [multiples of `lag`, each >= 2] of a second motion map that sees the
+        slow parts (see the module notes and :meth:`_Detector._add_long`); default
+        ``(4,)``, or ``()`` for footage from a lossy inter-frame codec (H.264, ...:
+        ``frames.attrs["codec"]``), whose refinements of static blocks accumulate over
+        the lag. ``()`` for the short lag alone. Measured on the project's presets
+        (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera noise
+        reads area -1.3..+0.6 % (sand) and -0.4..-2.5 % (beads) against clean, before
+        -6.4..-8.5 % and -8.2..-11.7 %; at heavy noise -4.2..-8.3 % and -8.3..-11.1 %,
+        before -12.5..-15.6 % and -30.4..-32.2 %. A factor of 16 also took the still,
+        thinning end of the sand's tail, whose brightness changes over 128 frames (+8 to
+        +16 % length), and costs more.
     n_integrate : int, default: 1
         Half-width [frames] of the temporal mean of the motion maps: frame t's map is the
         mean of the three-frame differences of frames ``t - n_integrate .. t +
@@ -198,7 +219,9 @@ def measure(
     parts that one track claims are summed. Within `lag` frames of the video's ends the
     motion difference spans fewer frames (slow parts may be missed), and in the first and
     last frame it is one-sided (it also holds the region the avalanche covers in the next
-    or previous frame); the maxima leave these two frames out.
+    or previous frame); the maxima leave these two frames out. The long lags shorten in
+    the same way within ``4 lag`` frames of the ends (the slow parts are then seen less
+    far).
 
     Examples
     --------
