@@ -18,8 +18,9 @@ both sides of frame t, so it marks the moving region at t itself, with no smear 
 frames before or after. The maps are averaged over ``2 n_integrate + 1`` frames centred
 on t (noise / sqrt(2 n_integrate + 1); the smear is symmetric about the position at t).
 Slow parts (a tail creeping at a few hundredths of a pixel per frame, slow bead margins)
-move their texture too little over ``lag`` to stand above the noise; a second map at a
-lag 4 x longer (``lag_factors``) sees them: its noise is that of two frames' difference
+move their texture too little over ``lag`` to stand above the noise. Optionally
+(``lag_factors``, not the default: see that parameter) a second map at a lag 4 x longer
+sees them: its noise is that of two frames' difference
 at any lag, while the texture's change grows with the lag until it decorrelates. It
 compares the frames' gradients as well as their grey levels (``min(|D|, |dx D| + |dy
 D|)``, see :func:`_gradient_motion`), so that a still surface whose brightness changes
@@ -40,7 +41,8 @@ sizes are converted back to pixels of the input. The next chunk is read and binn
 background thread while the current one is analysed, and the blocks of ``block`` frames
 are analysed two at a time on worker threads (OpenCV and large numpy operations release
 the GIL); the tracker takes their results in frame order. Each block is analysed from its
-own binned frames and the ``4 lag + n_integrate`` frames on either side (with
+own binned frames and the ``lag + n_integrate`` frames on either side (``4 lag`` with
+``lag_factors=(4,)``; with
 ``cue="both"`` the rolling background makes the blocks depend on each other: they are
 analysed in order, one at a time), so memory stays bounded by two binned chunks, a few
 blocks' work arrays and the open tracks. The whole frames are differenced, box-averaged
@@ -80,7 +82,7 @@ __all__ = ["measure", "robust_threshold", "texture_scale"]
 _WORKERS = min(2, os.cpu_count() or 1)
 
 #: the long lags of the texture-change maps, in multiples of ``lag`` (see ``measure``)
-_LAG_FACTORS = (4,)
+_LAG_FACTORS: tuple[int, ...] = ()
 
 #: frames of the running median whose maximum is ``area_max`` (and length, width)
 _MAX_WINDOW = 9
@@ -127,16 +129,16 @@ def measure(
         short next to an avalanche's passage.
     lag_factors : tuple of int, optional
         Longer lags [multiples of `lag`, each >= 2] of a second motion map that sees the
-        slow parts (see the module notes and :meth:`_Detector._add_long`); default
-        ``(4,)``, or ``()`` for footage from a lossy inter-frame codec (H.264, ...:
-        ``frames.attrs["codec"]``), whose refinements of static blocks accumulate over
-        the lag. ``()`` for the short lag alone. Measured on the project's presets
-        (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera noise
-        reads area -1.3..+0.6 % (sand) and -0.4..-2.5 % (beads) against clean, before
-        -6.4..-8.5 % and -8.2..-11.7 %; at heavy noise -4.2..-8.3 % and -8.3..-11.1 %,
-        before -12.5..-15.6 % and -30.4..-32.2 %. A factor of 16 also took the still,
-        thinning end of the sand's tail, whose brightness changes over 128 frames (+8 to
-        +16 % length), and costs more.
+        slow parts (see the module notes and :meth:`_Detector._add_long`); default ``()``:
+        the short lag alone (``()`` always for footage from a lossy inter-frame codec,
+        H.264...: ``frames.attrs["codec"]``, whose refinements of static blocks
+        accumulate over the lag). ``(4,)`` on the project's presets (2026-12-24, seeds 0,
+        1, 100, 101): the same scene at realistic camera noise reads area -1.0..+0.0 %
+        (sand) and -1.2..+0.3 % (beads) against clean, before -6.4..-8.5 % and
+        -8.2..-11.7 %; at heavy noise -4.1..-8.4 % and -8.6..-11.7 %, before
+        -12.5..-15.6 % and -30.4..-32.2 %. But not the default: on the randomized sweep
+        of the independent renderer (``benchmarks/sweep.py``) it reads some fast, short or
+        motion-blurred clips 30-110 % large (see docs/methods.md, section 2).
     n_integrate : int, default: 1
         Half-width [frames] of the temporal mean of the motion maps: frame t's map is the
         mean of the three-frame differences of frames ``t - n_integrate .. t +
@@ -219,9 +221,8 @@ def measure(
     parts that one track claims are summed. Within `lag` frames of the video's ends the
     motion difference spans fewer frames (slow parts may be missed), and in the first and
     last frame it is one-sided (it also holds the region the avalanche covers in the next
-    or previous frame); the maxima leave these two frames out. The long lags shorten in
-    the same way within ``4 lag`` frames of the ends (the slow parts are then seen less
-    far).
+    or previous frame); the maxima leave these two frames out. Long lags
+    (`lag_factors`) shorten in the same way near the ends.
 
     Examples
     --------
@@ -997,20 +998,21 @@ class _Detector:
         m, s, r = len(maps), self.smooth, self.smooth // 2
         g = self.k_sigma * MAD_TO_SIGMA
         floor = max(self.min_gap, _LONG_FLOOR)
-        # static levels and noise: the block's middle frame's quietest tiles (those of
-        # the static surface whatever the avalanche covers, :func:`_quiet_median_mad`)
+        # static levels and noise: the short maps' per frame (the block's nearest frame's
+        # for its neighbours); the long maps' of the block's middle frame, whole (a covered
+        # frame's from its quiet tiles, :func:`_static_median_mad`)
         qm = n // 2
-        grid = _grid((n_y, n_x), st)
         mid = _gradient_motion(seq, lo + i0 + qm, 1, self.long, work)[0]
-        med_l, mad_l = _quiet_median_mad(
-            _sample(cv2.boxFilter(mid, cv2.CV_32F, (s, s))[None], st), grid)
-        div = float(one.div[qm])
-        med_s, mad_s = _quiet_median_mad(_sample(one.c[qm : qm + 1], st), grid)
-        ratio = max(g * float(mad_s[0]), self.min_gap * div) / max(g * float(mad_l[0]), floor)
-        offset = float(med_s[0]) - ratio * float(med_l[0])
+        med, mad, _ = _static_median_mad(
+            _sample(cv2.boxFilter(mid, cv2.CV_32F, (s, s))[None], st), _grid((n_y, n_x), st),
+            self.k_sigma, floor, lossy=self.lossy)
+        gap_l = max(g * float(mad[0]), floor)
+        k = np.clip(np.arange(m) - i0, 0, n - 1)
+        ratio = (one.gap[k] * one.div[k] / gap_l).astype(np.float32)      # box-sum units
+        offset = (one.lev[k] * one.div[k] - ratio * float(med[0])).astype(np.float32)
         integer = maps.dtype.kind == "u"
         if integer:  # rounded to the nearest unit (truncation of non-negative values)
-            offset += 0.5
+            offset += np.float32(0.5)
         # the maps: the window and the box's reach around it, then cut to the window
         a, b = max(0, lo - max(self.long)), min(n_seq, lo + m + max(self.long))
         y0, y1 = max(0, ys.start - r), min(n_y, ys.stop + r)
@@ -1021,8 +1023,8 @@ class _Detector:
         top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
         for q in range(m):
             v = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
-            v *= np.float32(ratio)
-            v += np.float32(offset)
+            v *= ratio[q]
+            v += offset[q]
             np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
             target = maps[q, ys, xs]
             np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)

@@ -225,9 +225,7 @@ def test_a_faint_body_is_measured_at_a_larger_scale(seed):
     da, masks = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=6.0,
                         contrast=0.0, grain=0.8, seed=seed)
     want = _truth(masks[0])["area"].max()
-    # (the premise with the short lag alone: the long lag's map lifts the body's patches,
-    # 0.963 and 0.975 of the area at smooth_px 3 with it)
-    fixed = lateral.measure(da, smooth_px=3, lag_factors=())
+    fixed = lateral.measure(da, smooth_px=3)
     assert fixed.attrs["body_level"] < lateral._BODY_MIN          # the premise
     assert float(fixed.area_max[0]) < 0.95 * want                  # ... and what it costs
     res = lateral.measure(da)
@@ -240,13 +238,13 @@ def test_a_faint_body_is_measured_at_a_larger_scale(seed):
 
 def test_a_slow_avalanche_is_seen_at_the_long_lag():
     # texture stepping by one pixel every 12.5 frames (0.08 px/frame, as the bead preset's
-    # grains) under noise: over the short lag (8 frames) most pixels did not move, and
-    # nothing was found (2026-12-24); over 4 x 8 frames every pixel of the region moved on
-    # both sides of t. Area measured +6.0 % (the steps smear the region over the lag's
-    # displacement, ~2.5 px along its 80 px); tolerance 10 %
+    # grains) under noise: over the short lag (8 frames, the default) most pixels did not
+    # move, and nothing is found; over 4 x 8 frames (lag_factors=(4,)) every pixel of the
+    # region moved on both sides of t. Area measured +6.0 % (the steps smear the region
+    # over the lag's displacement, ~2.5 px along its 80 px); tolerance 10 %
     da, masks = _frames([(40, 20, 48, 0.08, 80, 0)], ny=96, nx=200, nt=200, noise=2.0)
-    assert lateral.measure(da, lag_factors=()).sizes["avalanche"] == 0   # the premise
-    res = lateral.measure(da)
+    assert lateral.measure(da).sizes["avalanche"] == 0   # the premise
+    res = lateral.measure(da, lag_factors=(4,))
     assert res.sizes["avalanche"] == 1
     want = masks[0].sum(axis=(1, 2)).max() * MPP**2
     assert abs(float(res.area_max[0]) / want - 1) <= 0.10
@@ -256,7 +254,8 @@ def test_lag_factors_are_checked():
     da, _ = _frames([(20, 10, 48, 1.0, 60, 0)], ny=96, nx=200, nt=20)
     with pytest.raises(MeasurementError, match="lag_factors"):
         lateral.measure(da, lag_factors=(1,))
-    assert lateral.measure(da).attrs["lag_factors"] == [4]
+    assert lateral.measure(da).attrs["lag_factors"] == []
+    assert lateral.measure(da, lag_factors=(4, 4)).attrs["lag_factors"] == [4]
 
 
 def test_a_given_scale_is_kept():
@@ -517,15 +516,13 @@ def test_synthetic_sand_sizes_against_truth(sand_cases):
     assert abs(err["width"]) * av["width_moving_max"] <= max(0.02 * av["width_moving_max"], mpp)
     # area and length: the slow tail (u_s -> 0 as a raised cosine over ~110 px; the last
     # ~15 px move < 0.03 px/frame, < 0.25 px over the lag) is under the noise-set
-    # threshold, so both come out short (seed 3: -7.1 %, -5.1 % with the short lag alone,
-    # -5.6 %, -2.3 % with the long lag's map: its end creeps at a few thousandths of a
-    # px/frame); bounded here so that a regression fails; the issue's 2 % is the xfail
-    # below
+    # threshold, so both come out short (seed 3: -7.1 %, -5.1 %; with lag_factors=(4,)
+    # -5.6 %, -2.3 %: the tail's end creeps at a few thousandths of a px/frame); bounded
+    # here so that a regression fails; the issue's 2 % is the xfail below
     assert -0.09 <= err["area"] <= 0.02 and -0.06 <= err["length"] <= 0.02, err
     np.testing.assert_allclose(float(res.A_max[0]), float(res.area_max[0]) / case.truth["h_s"] ** 2)
     # the series in view (away from the video's ends): against the moving area per frame,
-    # the same tail loss (seed 3: mean 7.1 %, max 10.7 %; 8.7 %, 12 % with the short lag
-    # alone)
+    # the same tail loss (seed 3: mean 8.7 %, max 12 %)
     area = res.area[0].values
     want = case.truth_ds["area_moving"].values[0]
     ok = res.in_view[0].values & (want > 0)
@@ -535,8 +532,9 @@ def test_synthetic_sand_sizes_against_truth(sand_cases):
     assert np.mean(np.abs(rel)) <= 0.10 and np.max(np.abs(rel)) <= 0.14
 
 
-@pytest.mark.xfail(strict=True, reason="slow tail (u_s -> 0) under the threshold even at "
-                   "the long lag: area -5.6 %, length -2.3 % against the moving region")
+@pytest.mark.xfail(strict=True, reason="slow tail (u_s < ~0.03 px/frame) under the "
+                   "threshold: area -7 %, length -5 % against the moving region (with "
+                   "lag_factors=(4,): -5.6 %, -2.3 %)")
 def test_synthetic_sand_area_and_length_within_two_percent(sand_cases):
     case = sand_cases[1]
     res = lateral.measure(case.calibration.apply(case.frames))
@@ -607,20 +605,19 @@ def test_generator_avalanche_entering_the_view_is_one_track(seed):
     assert float(res.t_end[0]) == pytest.approx(float(frames.t[-1]))
 
 
-@pytest.mark.parametrize("preset", [
-    "sand",
-    pytest.param("beads", marks=pytest.mark.xfail(strict=True, reason=(
-        "issue #6, open: seed 101's beads read area -2.5 %, length -4.0 % at realistic noise "
-        "against clean (seeds 0, 1, 100: -0.4..-1.1 %, -0.7..-1.1 %)"))),
-])
+@pytest.mark.xfail(strict=True, reason=(
+    "issue #6, open: on gradual edges (the sand's tail, the slow beads' margins) the edge "
+    "follows the noise-set threshold; realistic vs clean, same scene: area -8.5 % (sand), "
+    "-11.7 % (beads). The long lag (lag_factors=(4,), not the default: see "
+    "test_camera_noise_with_the_long_lag) passes. See the notes in the test."))
+@pytest.mark.parametrize("preset", ["sand", "beads"])
 def test_camera_noise_does_not_change_the_size(preset):
     # The same scene (seed 101) at clean and realistic camera noise should measure the same
     # (2 % area and width, 3 % length). With the short lag alone (2026-12-24, seeds 0, 1,
     # 100, 101): realistic vs clean area -6.4..-8.5 % (sand), -8.2..-11.7 % (beads);
     # lengths -5.5..-8.9 %: on a gradual edge (a speed ramp) the core starts further in
-    # when the threshold is higher. The long lag's map (lag_factors, 4 x lag) stands
-    # the slow parts higher above the noise: sand -1.3..+0.6 %, beads -0.4..-1.1 % and
-    # -2.5 % at seed 101 (lengths -0.8..-3.7 %). Earlier, a hysteresis growth to 2 sigma
+    # when the threshold is higher. The long lag's map (lag_factors=(4,), see the next
+    # test) stands the slow parts higher above the noise. Earlier, a hysteresis growth to 2 sigma
     # brought these to -0.8..-2.4 % but moved sharp edges out on the independent renderer
     # (area median 0.97 -> 1.32 %) and cost 1.7x the CPU
     import synthetic
@@ -629,6 +626,25 @@ def test_camera_noise_does_not_change_the_size(preset):
     for noise in ("clean", "realistic"):
         case = synthetic.make_case(preset, seed=101, noise=noise, laser=False)
         res[noise] = lateral.measure(case.calibration.apply(case.frames))
+        assert res[noise].sizes["avalanche"] == 1
+    for var, tol in (("area", 0.02), ("length", 0.03), ("width", 0.02)):
+        clean, noisy = (float(res[k][f"{var}_max"][0]) for k in ("clean", "realistic"))
+        assert abs(noisy / clean - 1) <= tol, (var, noisy / clean - 1)
+
+
+@pytest.mark.parametrize("preset", ["sand", "beads"])
+def test_camera_noise_with_the_long_lag(preset):
+    # the previous test's scene and tolerances (2 % area and width, 3 % length) with the
+    # long lag's map (lag_factors=(4,)). Measured (2026-12-24, realistic vs clean, seeds 0,
+    # 1, 100, 101): area -1.0..+0.0 % (sand), -1.2..+0.3 % (beads), lengths -0.7..-1.2 %,
+    # widths -0.2..+2.0 % (seed 101: sand -1.0 / -0.8 / +1.1 %, beads -1.2 / -1.2 /
+    # +1.9 %); with the short lag alone -6.4..-8.5 % and -8.2..-11.7 % area
+    import synthetic
+
+    res = {}
+    for noise in ("clean", "realistic"):
+        case = synthetic.make_case(preset, seed=101, noise=noise, laser=False)
+        res[noise] = lateral.measure(case.calibration.apply(case.frames), lag_factors=(4,))
         assert res[noise].sizes["avalanche"] == 1
     for var, tol in (("area", 0.02), ("length", 0.03), ("width", 0.02)):
         clean, noisy = (float(res[k][f"{var}_max"][0]) for k in ("clean", "realistic"))
