@@ -1247,7 +1247,7 @@ def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray
     """``min(|D|, |dx D| + |dy D|)`` of ``D = seq[i] - seq[i + shift]`` for frames ``a <= i
     < b`` into `out` (b - a, ny, nx) (see :func:`_gradient_motion`); `depth` the OpenCV
     depth of `out`."""
-    n, n_y, n_x = out.shape
+    n_x = out.shape[2]
     d = work.get(f"{name}-d-{out.dtype.name}", out.shape, out.dtype.type)
     g = work.get(f"{name}-g-{out.dtype.name}", out.shape, out.dtype.type)
     d2, g2, o2 = (x.reshape(-1, n_x) for x in (d, g, out))
