@@ -980,7 +980,9 @@ class _Detector:
         levels and noise gaps. The long maps are brought to the short ones' noise: each
         pixel is put as far above the short map's static level, in the short map's noise
         gaps, as it stands above its own static level in its own gaps (those of the
-        block's middle frame over the whole frame, at least :data:`_LONG_FLOOR`: on
+        block's middle frame over the whole frame; the match never makes a count of the
+        long map worth more than one of the short map, and the gap is at least
+        :data:`_LONG_FLOOR`: on
         noise-free footage a still surface whose brightness changes flips the rounding of
         some grey levels, which changes their gradients by a count or two); the threshold
         is then set from the combined maps' own noise (:class:`_Maps`). They are formed
@@ -1008,7 +1010,8 @@ class _Detector:
             self.k_sigma, floor, lossy=self.lossy)
         gap_l = max(g * float(mad[0]), floor)
         k = np.clip(np.arange(m) - i0, 0, n - 1)
-        ratio = (one.gap[k] * one.div[k] / gap_l).astype(np.float32)      # box-sum units
+        # never amplified: a count of the long map is at most a count of the short one
+        ratio = (np.minimum(one.gap[k] / gap_l, 1.0) * one.div[k]).astype(np.float32)
         offset = (one.lev[k] * one.div[k] - ratio * float(med[0])).astype(np.float32)
         integer = maps.dtype.kind == "u"
         if integer:  # rounded to the nearest unit (truncation of non-negative values)
