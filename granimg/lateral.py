@@ -17,7 +17,17 @@ The footprint is the region where the surface grains *move*: the three-frame dif
 both sides of frame t, so it marks the moving region at t itself, with no smear from the
 frames before or after. The maps are averaged over ``2 n_integrate + 1`` frames centred
 on t (noise / sqrt(2 n_integrate + 1); the smear is symmetric about the position at t).
-Its edge is put at half the local contrast of the averaged map
+Slow parts (a tail creeping at a few hundredths of a pixel per frame, slow bead margins)
+move their texture too little over ``lag`` to stand above the noise. Optionally
+(``lag_factors``, not the default: see that parameter) a second map at a lag 4 x longer
+sees them: its noise is that of two frames' difference
+at any lag, while the texture's change grows with the lag until it decorrelates. It
+compares the frames' gradients as well as their grey levels (``min(|D|, |dx D| + |dy
+D|)``, see :func:`_gradient_motion`), so that a still surface whose brightness changes
+(the light a thickening layer scatters, which grows with the lag too) is not taken for
+motion; it is brought to the short map's noise (in noise gaps above the static level)
+and the two are combined by their maximum, only in the window where the short map sees
+motion somewhere in the block. Its edge is put at half the local contrast of the averaged map
 (see :func:`_edge_mask`), which is where the edge of a step lies whatever the averaging
 window. With ``cue="both"`` the difference from a rolling static background is added
 (it also sees texture that moved long ago and has stopped, and so reaches further into
@@ -31,7 +41,8 @@ sizes are converted back to pixels of the input. The next chunk is read and binn
 background thread while the current one is analysed, and the blocks of ``block`` frames
 are analysed two at a time on worker threads (OpenCV and large numpy operations release
 the GIL); the tracker takes their results in frame order. Each block is analysed from its
-own binned frames and the ``lag + n_integrate`` frames on either side (with
+own binned frames and the ``lag + n_integrate`` frames on either side (``4 lag`` with
+``lag_factors=(4,)``; with
 ``cue="both"`` the rolling background makes the blocks depend on each other: they are
 analysed in order, one at a time), so memory stays bounded by two binned chunks, a few
 blocks' work arrays and the open tracks. The whole frames are differenced, box-averaged
@@ -70,6 +81,9 @@ __all__ = ["measure", "robust_threshold", "texture_scale"]
 #: threads that analyse blocks (OpenCV and large numpy operations release the GIL)
 _WORKERS = min(2, os.cpu_count() or 1)
 
+#: the long lags of the texture-change maps, in multiples of ``lag`` (see ``measure``)
+_LAG_FACTORS: tuple[int, ...] = ()
+
 #: frames of the running median whose maximum is ``area_max`` (and length, width)
 _MAX_WINDOW = 9
 
@@ -82,6 +96,7 @@ def measure(
     cue: Literal["motion", "both"] = "motion",
     k_sigma: float = 6.0,
     lag: int = 8,
+    lag_factors: tuple[int, ...] | None = None,
     n_integrate: int = 1,
     bin_px: int | None = None,
     smooth_px: int | None = None,
@@ -112,6 +127,18 @@ def measure(
         Frame spacing of the three-frame difference: slow flows must move their texture
         by about a grain over it (8 frames at 0.1 px per frame is 0.8 px), and it must be
         short next to an avalanche's passage.
+    lag_factors : tuple of int, optional
+        Longer lags [multiples of `lag`, each >= 2] of a second motion map that sees the
+        slow parts (see the module notes and :meth:`_Detector._add_long`); default ``()``:
+        the short lag alone (``()`` always for footage from a lossy inter-frame codec,
+        H.264...: ``frames.attrs["codec"]``, whose refinements of static blocks
+        accumulate over the lag). ``(4,)`` on the project's presets (2026-12-24, seeds 0,
+        1, 100, 101): the same scene at realistic camera noise reads area -1.0..+0.0 %
+        (sand) and -1.2..+0.3 % (beads) against clean, before -6.4..-8.5 % and
+        -8.2..-11.7 %; at heavy noise -4.1..-8.4 % and -8.6..-11.7 %, before
+        -12.5..-15.6 % and -30.4..-32.2 %. But not the default: on the randomized sweep
+        of the independent renderer (``benchmarks/sweep.py``) it reads some fast, short or
+        motion-blurred clips 30-110 % large (see docs/methods.md, section 2).
     n_integrate : int, default: 1
         Half-width [frames] of the temporal mean of the motion maps: frame t's map is the
         mean of the three-frame differences of frames ``t - n_integrate .. t +
@@ -194,7 +221,8 @@ def measure(
     parts that one track claims are summed. Within `lag` frames of the video's ends the
     motion difference spans fewer frames (slow parts may be missed), and in the first and
     last frame it is one-sided (it also holds the region the avalanche covers in the next
-    or previous frame); the maxima leave these two frames out.
+    or previous frame); the maxima leave these two frames out. Long lags
+    (`lag_factors`) shorten in the same way near the ends.
 
     Examples
     --------
@@ -211,6 +239,13 @@ def measure(
                     ("n_background", n_background)):
         if int(v) != v or v < 1:
             raise MeasurementError(f"lateral.measure: {name} = {v!r} must be an integer >= 1")
+    if lag_factors is None:  # see the parameter's notes
+        lag_factors = () if _interframe_lossy(frames.attrs.get("codec")) else _LAG_FACTORS
+    lag_factors = tuple(lag_factors)
+    if any(int(f) != f or f < 2 for f in lag_factors):
+        raise MeasurementError(
+            f"lateral.measure: lag_factors = {lag_factors!r} must be integers >= 2")
+    lag_factors = tuple(sorted({int(f) for f in lag_factors}))
     if int(n_integrate) != n_integrate or n_integrate < 0:
         raise MeasurementError(f"lateral.measure: n_integrate = {n_integrate!r} must be an integer >= 0")
     for name, v in (("bin_px", bin_px), ("smooth_px", smooth_px), ("min_area_px", min_area_px)):
@@ -227,7 +262,8 @@ def measure(
         first = np.asarray(frames.isel(t=0).values, dtype=np.float32) if n_t else None
         smooth_px = texture_scale(first) if first is not None else 5
     smooth_px = int(smooth_px) | 1
-    opts = dict(cue=cue, k_sigma=float(k_sigma), lag=int(lag), n_integrate=int(n_integrate),
+    opts = dict(cue=cue, k_sigma=float(k_sigma), lag=int(lag), lag_factors=lag_factors,
+                n_integrate=int(n_integrate),
                 min_frames=int(min_frames), max_gap=int(max_gap), block=int(block),
                 n_background=int(n_background))
     for attempt in range(1 + _MORE_SCALES):
@@ -251,7 +287,8 @@ def measure(
     ny, nx = frames.sizes["y"], frames.sizes["x"]
     shape = ((ny // b) * b, (nx // b) * b)
     meta = {"cue": cue, "k_sigma": float(k_sigma), "smooth_px": smooth_px, "bin_px": b,
-            "min_area_px": int(used), "lag": int(lag), "n_integrate": int(n_integrate),
+            "min_area_px": int(used), "lag": int(lag), "lag_factors": list(lag_factors),
+            "n_integrate": int(n_integrate),
             "body_level": float(body), "noise_free": float(noise_free),
             "codec_floor": float(codec_floor)}
     if noise_free > 0.5 and codec_floor > 0.5:
@@ -350,7 +387,8 @@ class _Pass(NamedTuple):
 
 
 def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px: int | None,
-          *, cue: str, k_sigma: float, lag: int, n_integrate: int, min_frames: int,
+          *, cue: str, k_sigma: float, lag: int, lag_factors: tuple[int, ...],
+          n_integrate: int, min_frames: int,
           max_gap: int, block: int, n_background: int, min_gap: float = 0.5) -> _Pass:
     """One streaming pass of :func:`measure` at one scale, the maps' threshold at least
     `min_gap` [counts] above their static level."""
@@ -363,11 +401,12 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
     if cue == "both" and n_t:
         background = _bin(_initial_background(frames, n_background, span=block,
                                               smooth=smooth_px, k_sigma=k_sigma), b)
-    det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate,
+    long = tuple(lag * f for f in lag_factors)
+    det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate, long=long,
                     lossy=_interframe_lossy(frames.attrs.get("codec")),
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
-    ctx = lag + n_integrate  # frames each block's maps need on either side
+    ctx = max((lag,) + long) + n_integrate  # frames each block's maps need on either side
     windows = _windows(_binned_pieces(frames, b), n_t, block, ctx, ctx)
     # the blocks are independent but for the rolling background: two at a time without it
     workers = 1 if background is not None else _WORKERS
@@ -769,6 +808,7 @@ class _Detector:
     lag: int
     n_int: int
     min_area: int
+    long: tuple[int, ...] = ()               # the longer lags [frames] (_gradient_motion)
     background: np.ndarray | None = None     # binned rolling background (cue "both")
     min_gap: float = 0.5                     # the maps' threshold floor [counts] (_Maps)
     lossy: bool = False                      # footage from a lossy inter-frame codec
@@ -881,6 +921,8 @@ class _Detector:
         area = unit * s * s                        # a box sum per unit of the mean map
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
                        self.min_gap, lossy=self.lossy)
+        if self.long and self._add_long(tall[:, pad:], one, seq, lo, i0, st):
+            one.forget()
         if self.n_int == 0:
             if one.covered.any():
                 self._uncover(tall, raw, sep, st, unit, area)
@@ -927,6 +969,69 @@ class _Detector:
                         unit * (_below(quiet) - _below(level)), s)
             mean.forget()
         return one, mean
+
+    def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
+                  st: int) -> bool:
+        """Raise the box-summed short-lag maps `maps` (m, ny, nx) of frames ``seq[lo:lo +
+        m]`` to the long lags' box-averaged texture-change maps (:func:`_gradient_motion`)
+        where these stand higher, in place; whether any was.
+
+        `one` holds the block's frames' maps (``maps[i0:i0 + n]``) with their static
+        levels and noise gaps. The long maps are brought to the short ones' noise: each
+        pixel is put as far above the short map's static level, in the short map's noise
+        gaps, as it stands above its own static level in its own gaps (those of the
+        block's middle frame over the whole frame; the match never makes a count of the
+        long map worth more than one of the short map, and the gap is at least
+        :data:`_LONG_FLOOR`: on
+        noise-free footage a still surface whose brightness changes flips the rounding of
+        some grey levels, which changes their gradients by a count or two); the threshold
+        is then set from the combined maps' own noise (:class:`_Maps`). They are formed
+        only in the window of the block's frames (:meth:`_window`) where the short maps
+        stand above their threshold in some frame: a part that only they see must lie
+        within the window's margin (~3 windows) of one that the short lag sees.
+        """
+        n = len(one.c)
+        window = self._window(np.logical_or.reduce(one.above(), axis=0))
+        if window is None:
+            return False
+        ys, xs, _ = window
+        work = self._work
+        n_seq, n_y, n_x = seq.shape
+        m, s, r = len(maps), self.smooth, self.smooth // 2
+        g = self.k_sigma * MAD_TO_SIGMA
+        floor = max(self.min_gap, _LONG_FLOOR)
+        # static levels and noise: the short maps' per frame (the block's nearest frame's
+        # for its neighbours); the long maps' of the block's middle frame, whole (a covered
+        # frame's from its quiet tiles, :func:`_static_median_mad`)
+        qm = n // 2
+        mid = _gradient_motion(seq, lo + i0 + qm, 1, self.long, work)[0]
+        med, mad, _ = _static_median_mad(
+            _sample(cv2.boxFilter(mid, cv2.CV_32F, (s, s))[None], st), _grid((n_y, n_x), st),
+            self.k_sigma, floor, lossy=self.lossy)
+        gap_l = max(g * float(mad[0]), floor)
+        k = np.clip(np.arange(m) - i0, 0, n - 1)
+        # never amplified: a count of the long map is at most a count of the short one
+        ratio = (np.minimum(one.gap[k] / gap_l, 1.0) * one.div[k]).astype(np.float32)
+        offset = (one.lev[k] * one.div[k] - ratio * float(med[0])).astype(np.float32)
+        integer = maps.dtype.kind == "u"
+        if integer:  # rounded to the nearest unit (truncation of non-negative values)
+            offset += np.float32(0.5)
+        # the maps: the window and the box's reach around it, then cut to the window
+        a, b = max(0, lo - max(self.long)), min(n_seq, lo + m + max(self.long))
+        y0, y1 = max(0, ys.start - r), min(n_y, ys.stop + r)
+        x0, x1 = max(0, xs.start - r), min(n_x, xs.stop + r)
+        crop = np.ascontiguousarray(seq[a:b, y0:y1, x0:x1])  # its ends are seq's where
+        per_px = _gradient_motion(crop, lo - a, m, self.long, work)  # seq's are
+        cut = (slice(ys.start - y0, ys.stop - y0), slice(xs.start - x0, xs.stop - x0))
+        top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
+        for q in range(m):
+            v = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
+            v *= ratio[q]
+            v += offset[q]
+            np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
+            target = maps[q, ys, xs]
+            np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)
+        return True
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -1082,6 +1187,86 @@ def _motion_singles(seq: np.ndarray, samp: np.ndarray, lo: int, m: int, lag: int
     for q, pq in partners.items():
         d[q] = _motion_near_end(seq, lo + q, pq, off[q], native)
     return d
+
+
+#: the long lags' threshold floor [counts above the static level] (see _Detector._add_long)
+_LONG_FLOOR = 2.0
+
+
+def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
+                     work: _Scratch) -> np.ndarray:
+    """Per-pixel texture-change maps of frames ``seq[lo:lo + m]`` at the long `lags`, (m,
+    ny, nx) [counts]: int16 for 8-bit frames (exact), else float32.
+
+    For a partner frame j, ``D = F_i - F_j`` and the pixel's change is the smaller of
+    ``|D|`` and ``|dx D| + |dy D|`` (forward differences; 0 across the last column and
+    row). Frame i's map is, over the `lags`, the largest of the smaller over its two
+    partners (:func:`_motion_partners`: ``i -+ l``, fewer frames near the ends of `seq`,
+    one neighbour at its first and last frame). A texture that moved changes both its
+    grey levels and its gradients (at the grain scale by about as much); a still surface
+    whose brightness changed smoothly (the light a thickening or thinning layer scatters,
+    a shadow, flicker, illumination drift: changes that grow with the lag while the
+    texture's own decorrelation saturates) changes its gradients only by the gain, a few
+    per cent; the gradient of a contrast step reaches a pixel outside a region whose grey
+    levels did not change, which ``|D|`` leaves out. The minimum over the two partners
+    keeps a translating front and a stopping tail unsmeared at any lag (a pixel the front
+    reaches between i and i + l equals F_{i - l} at i; one that stopped before i equals
+    F_{i + l}). `work` holds the arrays.
+    """
+    n_seq, n_y, n_x = seq.shape
+    small = seq.dtype == np.uint8
+    dtype, depth = (np.int16, cv2.CV_16S) if small else (np.float32, cv2.CV_32F)
+    name = np.dtype(dtype).name
+    out = work.get(f"grad-out-{name}", (m, n_y, n_x), dtype)
+    for k, l in enumerate(lags):
+        dst = out if k == 0 else work.get(f"grad-best-{name}", (m, n_y, n_x), dtype)
+        j = np.arange(lo, lo + m)
+        full = np.minimum(j, n_seq - 1 - j) >= l
+        inner = np.flatnonzero(full)  # a run: both partners `l` away
+        if len(inner):
+            a0, b0 = lo + inner[0], lo + inner[-1] + 1
+            run = dst[inner[0] : inner[-1] + 1]
+            _texture_change(seq, a0, b0, -l, run, depth, work, "grad-one")
+            other = work.get(f"grad-two-{name}", run.shape, dtype)
+            _texture_change(seq, a0, b0, l, other, depth, work, "grad-one")
+            cv2.min(run.reshape(-1, n_x), other.reshape(-1, n_x), dst=run.reshape(-1, n_x))
+        for q in np.flatnonzero(~full):
+            partners = _motion_partners(n_seq, lo + q, l)
+            if not partners:
+                dst[q] = 0
+                continue
+            for n, p in enumerate(partners):
+                v = dst[q : q + 1] if n == 0 else work.get(f"grad-end-{name}", (1, n_y, n_x), dtype)
+                _texture_change(seq, lo + q, lo + q + 1, p - lo - q, v, depth, work, "grad-e")
+                if n:
+                    cv2.min(dst[q], v[0], dst=dst[q])
+        if k:
+            cv2.max(out.reshape(-1, n_x), dst.reshape(-1, n_x), dst=out.reshape(-1, n_x))
+    return out
+
+
+def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray,
+                    depth: int, work: _Scratch, name: str) -> None:
+    """``min(|D|, |dx D| + |dy D|)`` of ``D = seq[i] - seq[i + shift]`` for frames ``a <= i
+    < b`` into `out` (b - a, ny, nx) (see :func:`_gradient_motion`); `depth` the OpenCV
+    depth of `out`."""
+    n_x = out.shape[2]
+    d = work.get(f"{name}-d-{out.dtype.name}", out.shape, out.dtype.type)
+    g = work.get(f"{name}-g-{out.dtype.name}", out.shape, out.dtype.type)
+    d2, g2, o2 = (x.reshape(-1, n_x) for x in (d, g, out))
+    cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
+                 dst=d2, dtype=depth)
+    # forward differences on the flat arrays (contiguous); the last column and each
+    # frame's last row, which would difference across a row's or frame's end, set to 0
+    df, gf, of = d.reshape(-1), g.reshape(-1), out.reshape(-1)
+    np.subtract(df[1:], df[:-1], out=gf[:-1])
+    g[:, :, -1] = 0
+    np.subtract(df[n_x:], df[:-n_x], out=of[:-n_x])
+    out[:, -1] = 0
+    for x in (g2, o2, d2):
+        cv2.absdiff(x, 0, dst=x) if depth == cv2.CV_32F else np.abs(x, out=x)
+    np.add(o2, g2, out=o2)  # (cv2.add saturates int16 several times slower)
+    np.minimum(o2, d2, out=o2)
 
 
 def _motion_partners(n_seq: int, i: int, lag: int) -> list[int]:
