@@ -7,7 +7,9 @@ between labs -- camera noise, flicker and shake, frame rate, the image axis poin
 down-slope, the file format, bit depth -- writes each as footage with its experiment.toml,
 runs ``granimg.campaign.analyze_file`` on the files (as ``granimg analyze`` does) and
 prints, per case, the relative errors [%] of u_f, u_p, h_s, h_m against the truth, of
-area/length/width at their maxima against the moving region's truth, whether the
+area/length/width at their maxima against the moving region's truth (where grains move at
+all) and, as ``*_fp``, against the footprint's (where the surface stands >= 10 % of the
+avalanche's height above the static layer), whether the
 observed regime is right, and the analysis time. Ends with the median and worst absolute
 error of each quantity over the cases.
 
@@ -76,6 +78,7 @@ def run_case(label: str, preset: str, options: dict, fmt: str, seed: int, folder
         row[name] = 100 * (float(r[name]) / truth[name] - 1)
     for name, key in SIZES:
         row[name.removesuffix("_max")] = 100 * (float(r[name]) / truth[key] - 1)
+        row[name.removesuffix("_max") + "_fp"] = 100 * (float(r[name]) / truth[name] - 1)
     expect = "shock" if truth["u_p_over_u_f"] > 1 else "continuous"
     row["regime"] = "ok" if r["regime_observed"] == expect else str(r["regime_observed"])
     return row
@@ -87,23 +90,24 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1, help="seeds per case")
     args = ap.parse_args()
     cases = [c for i, c in enumerate(CASES) if not args.quick or i in QUICK]
-    cols = ("u_f", "u_p", "h_s", "h_m", "area", "length", "width")
-    print(f"{'case':34s} rows " + " ".join(f"{c:>7s}" for c in cols) + "  regime   s  (errors in %)")
+    cols = ("u_f", "u_p", "h_s", "h_m", "area", "length", "width", "area_fp", "length_fp",
+            "width_fp")
+    print(f"{'case':34s} rows " + " ".join(f"{c:>9s}" for c in cols) + "  regime   s  (errors in %)")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for k, (label, preset, options, fmt) in enumerate(cases):
             for seed in range(args.seeds):
                 row = run_case(label, preset, options, fmt, 100 + seed, Path(tmp) / f"{k}-{seed}")
                 rows.append(row)
-                vals = " ".join(f"{row[c]:+7.2f}" if c in row and np.isfinite(row[c]) else f"{'-':>7s}"
+                vals = " ".join(f"{row[c]:+9.2f}" if c in row and np.isfinite(row[c]) else f"{'-':>9s}"
                                 for c in cols)
                 print(f"{row['case']:34s} {row['rows']:4d} {vals}  {row.get('regime', '-'):8s} "
                       f"{row['seconds']:4.0f}", flush=True)
-    print("-" * 100)
+    print("-" * 140)
     for c in cols:
         v = [abs(r[c]) for r in rows if c in r and np.isfinite(r[c])]
         if v:
-            print(f"{c:7s} |error| median {statistics.median(v):5.2f} %, worst {max(v):5.2f} % "
+            print(f"{c:9s} |error| median {statistics.median(v):5.2f} %, worst {max(v):5.2f} % "
                   f"over {len(v)} cases")
     wrong = [r["case"] for r in rows if r.get("regime", "ok") != "ok"]
     print(f"regime observed right in {len(rows) - len(wrong)} of {len(rows)}"
