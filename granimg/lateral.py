@@ -1459,6 +1459,12 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
     floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), med.shape)
+    # without the samples above the threshold (an avalanche covering part of the frame)
+    part = (mad > 0) & (samp.max(axis=1) > med + np.maximum(g * mad, floor))
+    if part.any():
+        med, mad = med.copy(), mad.copy()
+        med[part], mad[part] = _clipped_median_mad(samp[part], med[part], mad[part], g,
+                                                   floor[part])
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
     maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
@@ -1476,6 +1482,56 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     pick = bad[maybe]
     med[bad], mad[bad] = q_med[pick], q_mad[pick]
     return med, mad, bad
+
+
+#: most rounds of :func:`_clipped_median_mad` (it stops as soon as no sample changes side)
+_CLIP_ROUNDS = 8
+
+
+def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray, g: float,
+                        floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Median and MAD of each row of noise samples (n, k), float64, without the samples
+    above the threshold they set: from the rows' own `med`, `mad` (n,), the samples above
+    ``med + max(g mad, floor)`` are left out and the median and MAD taken again from the
+    rest, until no sample changes side (at most :data:`_CLIP_ROUNDS` rounds).
+
+    An avalanche's map only stands above the static level. While its footprint covers a
+    small part of the frame its samples barely move the frame's median and MAD, but as
+    it grows their spread inflates the MAD: on the independent renderer
+    (tests/altgen.py) the threshold rose 2-6x above that of the frame's noise alone at
+    25-45 % coverage, where the quiet tiles' test of :func:`_static_median_mad` does not
+    take over, so that a body 3-7 thresholds above the level at first fell under it in
+    those frames, and its track broke in two to four with gaps of 10-20 frames. Each
+    round leaves out what stands above the threshold, so the threshold only falls, and
+    it stops where the static majority's median and spread hold it. A frame without
+    samples above its threshold is not passed here (pure noise: ~1e-9 of them at 6
+    sigma) and keeps its values to the bit. Measured (2026-12-24) on the randomized
+    sweep (``benchmarks/sweep.py``, 400 cases): one avalanche read as several tracks in
+    24 -> 8 cases, area / length / width > 10 % off in 41 / 17 / 7 -> 14 / 3 / 0, median
+    |area| 1.92 -> 1.48 %. Started from the quiet tiles' values instead (a threshold
+    rising to its lowest fixed point) it also joined 4 of the other 8, but read the
+    blurred sand of case 350 +32 % (area) and +71 % (length) large: the quietest tiles
+    are quieter than the frame's static majority where the lighting varies.
+    """
+    s = np.sort(samp.astype(np.float64), axis=1)
+    n, k = s.shape
+    idx, col = np.arange(n), np.arange(k)[None, :]
+    med, mad = med.copy(), mad.copy()
+    thr = med + np.maximum(g * mad, floor)
+    kept = np.full(n, -1)
+    for _ in range(_CLIP_ROUNDS):
+        new = np.maximum((s <= thr[:, None]).sum(axis=1), 1)
+        if np.array_equal(new, kept):
+            break
+        kept = new
+        lo, hi = (kept - 1) // 2, kept // 2
+        med = 0.5 * (s[idx, lo] + s[idx, hi])
+        dev = np.abs(s - med[:, None])
+        dev[col >= kept[:, None]] = np.inf
+        dev.sort(axis=1)
+        mad = 0.5 * (dev[idx, lo] + dev[idx, hi])
+        thr = med + np.maximum(g * mad, floor)
+    return med, mad
 
 
 def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]

@@ -220,9 +220,12 @@ def test_maxima_come_from_the_frames_in_view():
 def test_a_faint_body_is_measured_at_a_larger_scale(seed):
     # a fine texture (texture_scale 3) under noise: at smooth_px 3 the body's detection map
     # stands only ~2.3 thresholds above the static level, its edges fall under the
-    # threshold in patches and the area reads 9-11 % low. measure() then measures the video
-    # again at the next scale (5: binned by 2), where the body stands at ~3.7
-    da, masks = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=6.0,
+    # threshold in patches and the area reads 20-28 % low. measure() then measures the
+    # video again at the next scale (5: binned by 2), where the body stands at ~3.6 (area
+    # -1.9, -1.6 %). Noise 8.5 counts: at the 6 of before 2026-12-24 the body stood at 2.3
+    # only because its own samples raised the threshold (20 % of the frame); without them
+    # (_clipped_median_mad) it stands at 3.0 at smooth_px 3 and reads -2.4 / -1.7 %
+    da, masks = _frames([(60, 30, 48, 1.0, 70, 0)], ny=96, nx=300, nt=100, noise=8.5,
                         contrast=0.0, grain=0.8, seed=seed)
     want = _truth(masks[0])["area"].max()
     fixed = lateral.measure(da, smooth_px=3)
@@ -338,6 +341,25 @@ def test_static_level_of_a_mostly_covered_frame_comes_from_its_quiet_tiles(rng):
     assert flags.all()
     np.testing.assert_allclose(med, 10.0, atol=0.3)
     np.testing.assert_allclose(mad, 0.674, rtol=0.2)
+
+
+def test_static_level_of_a_partly_covered_frame_leaves_the_avalanche_out(rng):
+    # known answer: unit Gaussian noise about 10 (median 10, MAD 0.674) on a 64 x 64
+    # sample grid, 40 % of it covered by an avalanche whose map stands 6-36 sigmas above
+    # the static level (a body at 1-6 thresholds). Too little for the quiet tiles' test
+    # (not `covered`), but its samples inflate the frame's own MAD 3x (2.0: the
+    # threshold rises 3x, and a body under 3 thresholds falls under it); without them
+    # the static majority's values. Tolerances: median 0.1 sigma, MAD 8 % (~3 standard
+    # errors of a MAD of ~2400 samples; measured -1.7..+2.7 % on seed 0)
+    frame = 10 + rng.standard_normal((3, 64, 64))
+    frame[:, :, :26] = 16 + 30 * rng.random((3, 64, 26))
+    samp = frame.reshape(3, -1)
+    _, own_mad = lateral._median_mad_rows(samp)
+    assert (own_mad > 1.5).all()  # the premise: the avalanche inflates the MAD
+    med, mad, covered = lateral._static_median_mad(samp, (64, 64), 6.0, 0.5)
+    assert not covered.any()
+    np.testing.assert_allclose(med, 10.0, atol=0.1)
+    np.testing.assert_allclose(mad, 0.674, rtol=0.08)
 
 
 def test_maxima_are_not_set_by_one_end_frame():
