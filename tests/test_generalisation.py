@@ -531,6 +531,26 @@ def test_issue_faint_noisy_body_is_one_avalanche(case_id):
     assert _rel(float(tracks["area_max"][0]), truth["area_max"]) < 0.10
 
 
+@pytest.mark.parametrize("case_id", [73, 256, 110])
+def test_issue_large_avalanche_is_one_track(case_id):
+    # sweep cases 73 (beads, 3-subframe blur, flicker 0.1), 256 (sand, read noise 0.04)
+    # and 110 (beads, defocused): the avalanche spans the view's width and covers 25-45 %
+    # of the frame in mid-passage. Its samples inflated the frame's MAD (the threshold
+    # 2-6x that of the noise alone) while too little of the frame was covered for the
+    # quiet tiles' test, the body fell under the threshold for 10-20 frames and the track
+    # broke: 3, 2 and 2 tracks, the largest -1.2, -78 and -3.6 % (the sweep's "spurious").
+    # The static level and noise now leave out the samples above the threshold
+    # (lateral._clipped_median_mad): one track each, area +0.3, +3.4, -3.6 %. Tolerance
+    # 10 %, the sweep's "size off" mark (a fragment is off by 30-90 %)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import sweep
+
+    frames, truth = sweep.render(sweep.draw(case_id))
+    tracks = lateral.measure(frames)
+    assert tracks.sizes["avalanche"] == 1
+    assert _rel(float(tracks["area_max"][0]), truth["area_max"]) < 0.10
+
+
 @pytest.mark.parametrize("case_id", [41, 100, 97])
 def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
     # sweep cases 41 (beads, the clip ending before the avalanche leaves: its front in
