@@ -3,9 +3,9 @@
 Calibrated top-view frames ``(t, y, x)`` are differenced between frames (the motion of
 the grains) and, optionally, against a rolling static background; the differences are
 box-averaged over a grain scale and thresholded at a level set from the measured noise
-(``median + k_sigma x 1.4826 x MAD`` of each frame's map: its static majority; of its
-quietest tiles when an avalanche covers most of the frame, see
-:func:`_static_median_mad`), cleaned by morphology and split into connected components.
+(``median + k_sigma x 1.4826 x MAD`` of each frame's map without the samples above that
+threshold: its static majority; of its quietest tiles when an avalanche covers most of
+the frame, see :func:`_static_median_mad`), cleaned by morphology and split into connected components.
 A tracker keeps avalanche identities across frames. The result is one time series per
 avalanche of its area, down-slope length, cross-slope width, centroid and bounding box,
 and their maxima.
