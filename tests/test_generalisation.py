@@ -572,19 +572,15 @@ def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
     assert (ratio > 1.0) == (p["kind"] == "sand")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "space-time (issue 5): on this clip the front is right only for band widths of 61-67 "
-    "px (u_f -2.4..+0.9 %), a streak at +26..+41 % outside them; with the lateral stage's "
-    "second larger scale (lateral._MORE_SCALES = 2, which joins faint bodies' fragments) "
-    "its track's width moves out of that window: +26.9 % (2026-12-24). With the centre "
-    "band's indicator against the still background's peak every band of 21-87 px reads "
-    "-3.6..+4.0 %, but the default band (a quarter of the track's 64 px: 16 px) +15.2 %, "
-    "and 5-19 px bands scatter -0.3..+40 % (2026-12-24, branch front)"))
 def test_issue_clip_mostly_avalanche():
     # sand, the clip cut to 117 frames and a window in which the body fills most of the
     # space-time plot (sweep case 37): pass 1's statistics (the plot's median and MAD)
     # were the body's, its z-scores near 0, and no front was found: u_f NaN. The
     # background's own peak (spacetime._background_sigma) when no front is found so
+    # Was a strict xfail (2026-12-24): the front is right only for band widths of 61-67
+    # px, and the lateral stage's second larger scale had moved the track's width out of
+    # that window (u_f +26.9 %); with the threshold that leaves the avalanche's own
+    # samples out (lateral._clipped_median_mad) the track reads it right again
     look = altgen.Look(grain_px=1.95, flow_gain=1.3, flow_contrast=0.79, gradient=0.18,
                        flicker=0.05, blur_px=1.5, subframes=3, read_noise=0.005,
                        downslope="+y")
