@@ -522,6 +522,27 @@ def test_issue_front_on_a_bright_streak(kind, seed, look, geometry):
     assert (ratio > 1.0) == (kind == "sand")
 
 
+def _sweep():
+    """benchmarks/sweep.py as a module (its ``draw`` and ``render`` rebuild a case by id)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import sweep
+
+    return sweep
+
+
+def _sweep_clip(case_id: int):
+    """The calibrated clip and truth of sweep case `case_id`, as the sweep draws them."""
+    sweep = _sweep()
+    return sweep.render(sweep.draw(case_id))
+
+
+def _assert_one_track_of_its_size(frames, truth) -> None:
+    """One track, its area_max within 10 % (the sweep's "size off" mark)."""
+    tracks = lateral.measure(frames)
+    assert tracks.sizes["avalanche"] == 1
+    assert _rel(float(tracks["area_max"][0]), truth["area_max"]) < 0.10
+
+
 @pytest.mark.parametrize("case_id", [34, 25])
 def test_issue_faint_noisy_body_is_one_avalanche(case_id):
     # sweep cases 34 (sand, read noise 0.04, 3-subframe blur, 500 fps) and 25 (beads, the
@@ -529,13 +550,7 @@ def test_issue_faint_noisy_body_is_one_avalanche(case_id):
     # broke into 7 and 9 tracks, the largest 88 % and 76 % small. A second larger scale:
     # one track each, area -4.3 % and -1.8 % (tolerance 10 %, the sweep's "size off"
     # mark: a fragment is off by 70-90 %). The clip and its truth as the sweep draws them
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import sweep
-
-    frames, truth = sweep.render(sweep.draw(case_id))
-    tracks = lateral.measure(frames)
-    assert tracks.sizes["avalanche"] == 1
-    assert _rel(float(tracks["area_max"][0]), truth["area_max"]) < 0.10
+    _assert_one_track_of_its_size(*_sweep_clip(case_id))
 
 
 @pytest.mark.parametrize("case_id", [73, 256, 110])
@@ -549,13 +564,7 @@ def test_issue_large_avalanche_is_one_track(case_id):
     # The static level and noise now leave out the samples above the threshold
     # (lateral._clipped_median_mad): one track each, area +0.3, +3.4, -3.6 %. Tolerance
     # 10 %, the sweep's "size off" mark (a fragment is off by 30-90 %)
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import sweep
-
-    frames, truth = sweep.render(sweep.draw(case_id))
-    tracks = lateral.measure(frames)
-    assert tracks.sizes["avalanche"] == 1
-    assert _rel(float(tracks["area_max"][0]), truth["area_max"]) < 0.10
+    _assert_one_track_of_its_size(*_sweep_clip(case_id))
 
 
 @pytest.mark.parametrize("case_id", [41, 100, 97])
@@ -569,9 +578,7 @@ def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
     # wrong on both bead clips). The centre band's indicator is now scored against the
     # still background's own peak (spacetime._still_level_sigma): -0.4, -0.3, -1.0 %.
     # u_f within TOL_CUT; the side of u_p / u_f as the material's
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import sweep
-
+    sweep = _sweep()
     p = sweep.draw(case_id)
     frames, truth = sweep.render(p)
     u_f, ratio = _front_of(frames)
