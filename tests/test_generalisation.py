@@ -590,11 +590,14 @@ def test_issue_clip_mostly_avalanche():
     # sand, the clip cut to 117 frames and a window in which the body fills most of the
     # space-time plot (sweep case 37): pass 1's statistics (the plot's median and MAD)
     # were the body's, its z-scores near 0, and no front was found: u_f NaN. The
-    # background's own peak (spacetime._background_sigma) when no front is found so
-    # Was a strict xfail (2026-12-24): the front is right only for band widths of 61-67
-    # px, and the lateral stage's second larger scale had moved the track's width out of
-    # that window (u_f +26.9 %); with the threshold that leaves the avalanche's own
-    # samples out (lateral._clipped_median_mad) the track reads it right again
+    # background's own peak (spacetime._background_sigma) is tried when no front is
+    # found so. Was a strict xfail (2026-12-24): the front was right only for band widths
+    # of 61-67 px, and the lateral stage's second larger scale had moved the track's
+    # width out of that window (u_f +26.9 %); with the centre band's indicator against
+    # the still peak every width of 21-87 px reads -3.6..+4.0 % (the 16 px a quarter of
+    # a narrower track would give: +15.2 %), and with the threshold that leaves the
+    # avalanche's own samples out (lateral._clipped_median_mad) the track's band reads
+    # -0.42 %
     look = altgen.Look(grain_px=1.95, flow_gain=1.3, flow_contrast=0.79, gradient=0.18,
                        flicker=0.05, blur_px=1.5, subframes=3, read_noise=0.005,
                        downslope="+y")
