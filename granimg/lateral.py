@@ -4,7 +4,8 @@ Calibrated top-view frames ``(t, y, x)`` are differenced between frames (the mot
 the grains) and, optionally, against a rolling static background; the differences are
 box-averaged over a grain scale and thresholded at a level set from the measured noise
 (``median + k_sigma x 1.4826 x MAD`` of each frame's map without the samples above that
-threshold: its static majority; of its quietest tiles when an avalanche covers most of
+threshold, or above 3 sigma when they spread far more above the median than below it:
+its static majority; of its quietest tiles when an avalanche covers most of
 the frame, see :func:`_static_median_mad`), cleaned by morphology and split into connected components.
 A tracker keeps avalanche identities across frames. The result is one time series per
 avalanche of its area, down-slope length, cross-slope width, centroid and bounding box,
@@ -1450,6 +1451,11 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     only cut for frames that could pass the test (an excess over their lowest sample
     of more than `_CONTAMINATED` floors).
 
+    A frame whose samples spread above their median more than :data:`_SKEW` times as
+    far as below it (:func:`_upper_heavy`) holds an avalanche that its own threshold
+    already clears; it is clipped at :data:`_SKEW_CLIP` sigma instead, down to the
+    static majority's spread.
+
     With `lossy` (footage from a lossy inter-frame codec) quiet tiles without noise (MAD
     0) do not count: the codec leaves static blocks unchanged where the sensor noise was
     and refines others now and then, also around the avalanche (see :data:`_PEAK_MIN`),
@@ -1461,10 +1467,18 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), med.shape)
     # without the samples above the threshold (an avalanche covering part of the frame)
     part = (mad > 0) & (samp.max(axis=1) > med + np.maximum(g * mad, floor))
-    if part.any():
+    # an avalanche covering much of the frame whose map does not reach above the
+    # threshold it inflates: the upper side spread far wider than the lower one
+    skew = (mad > 0) & _upper_heavy(samp, med, floor)
+    part &= ~skew
+    if part.any() or skew.any():
         med, mad = med.copy(), mad.copy()
+    if part.any():
         med[part], mad[part] = _clipped_median_mad(samp[part], med[part], mad[part], g,
                                                    floor[part])
+    if skew.any():
+        med[skew], mad[skew] = _clipped_median_mad(samp[skew], med[skew], mad[skew],
+                                                   _SKEW_CLIP * MAD_TO_SIGMA, floor[skew])
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
     maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
@@ -1482,6 +1496,42 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     pick = bad[maybe]
     med[bad], mad[bad] = q_med[pick], q_mad[pick]
     return med, mad, bad
+
+
+#: a frame's noise samples hold an avalanche's besides the static ones when the median
+#: of their deviations above their median exceeds this many times that of those below
+#: (:func:`_upper_heavy`). An avalanche covering ~40 % of the frame whose map spreads
+#: from the static level upward lifts the frame's median and MAD until its threshold
+#: stands above all of the avalanche's samples: leaving out those above the threshold
+#: (:func:`_clipped_median_mad` at k_sigma) removes none. Measured (2026-12-24): the
+#: ratio is 1.0 for Gaussian noise, 1.1-1.3 on the motion maps of static frames (sweep
+#: case 134 before its avalanche enters; analytic avalanche-free clips at noise 2-6
+#: counts: <= 1.67), 2.0 exactly on quantised maps of clean 8-bit footage (noise 0.5:
+#: at a 0.04-count difference, which the floor test leaves out), and 2.2-6.5 in the
+#: frames of case 134 where the threshold rose from 4.9 to 20 gaps
+_SKEW = 2.0
+
+#: such frames are clipped at this many sigma of their MAD, not k_sigma (the
+#: threshold is still ``k_sigma`` sigma above the clipped level): the avalanche's samples
+#: above 3 sigma of the inflated spread go first, and each round's spread is narrower
+#: (the static samples above 3 sigma go too: 0.13 % of Gaussian noise)
+_SKEW_CLIP = 3.0
+
+
+def _upper_heavy(samp: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Whether each row of noise samples (n, k) spreads above its median `med` (n,)
+    more than :data:`_SKEW` times as far as below it (the medians of the deviations on
+    either side), and by more than `floor` (n,), the least gap of a threshold above the
+    level (quantised maps of clean footage: ratios of 2 at a 0.04-count difference)."""
+    s = np.sort(samp, axis=1).astype(np.float64)
+    k = s.shape[1]
+    h = k // 2
+    if not h:
+        return np.zeros(len(s), bool)
+    a, b = (h - 1) // 2, h // 2  # the medians of the lower and upper halves
+    lo = med - 0.5 * (s[:, a] + s[:, b])
+    up = 0.5 * (s[:, k - h + a] + s[:, k - h + b]) - med
+    return (lo > 0) & (up > _SKEW * lo) & (up - lo > floor)
 
 
 #: most rounds of :func:`_clipped_median_mad` (it stops as soon as no sample changes side)

@@ -607,3 +607,17 @@ def test_issue_clip_mostly_avalanche():
     u_f, ratio = _front_of(frames)
     assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
     assert ratio > 1.0
+
+
+@pytest.mark.parametrize("case_id", [134, 22, 341])
+def test_issue_avalanche_under_its_inflated_threshold_is_one_track(case_id):
+    # sweep cases 134 (beads, a 63 px strip the avalanche fills across, 3-subframe blur),
+    # 22 (beads, read noise 0.04, 3-subframe blur) and 341 (beads, JPEG q75, flow contrast
+    # 0.64): ~40 % covered in mid-passage, the avalanche's map spreads from the static
+    # level upward and lifts the frame's threshold 3-4x, above all of its own samples, so
+    # that leaving out the samples above the threshold removes none, the body fell under
+    # it and the track broke: 2 tracks each, areas -2.4, -13.7, -16.0 %. Such frames
+    # (the samples' upper side spread > lateral._SKEW x the lower one) are now clipped at
+    # lateral._SKEW_CLIP sigmas: one track each, areas -3.2, -1.2, -1.5 %. Tolerance
+    # 10 %, the sweep's "size off" mark (a fragment is off by 30-90 %)
+    _assert_one_track_of_its_size(*_sweep_clip(case_id))

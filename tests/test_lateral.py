@@ -362,6 +362,27 @@ def test_static_level_of_a_partly_covered_frame_leaves_the_avalanche_out(rng):
     np.testing.assert_allclose(mad, 0.674, rtol=0.08)
 
 
+def test_static_level_of_a_frame_whose_avalanche_stays_under_its_threshold(rng):
+    # known answer: unit Gaussian noise about 10 (median 10, MAD 0.674, threshold at 6
+    # sigma 16.0) on a 64 x 64 sample grid, 40 % of it covered by an avalanche whose map
+    # spreads from the static level to 12 above it (a body reaching down into the noise).
+    # Its samples lift the frame's own threshold to ~23.4, above all of them: nothing to
+    # leave out at k_sigma, and a body of 1-2 static thresholds fell under it. The upper
+    # side of the samples spreads ~4x as far as the lower one (static noise: 1; the
+    # motion maps' 1.1-1.3): clipped at 3 sigma the threshold falls to ~17.0 (the
+    # avalanche's samples under 3 sigma stay in). Tolerance: the gap above the level
+    # within 1.35x the noise's own (measured 1.15-1.19x on seed 0; was 2.2x)
+    frame = 10 + rng.standard_normal((3, 64, 64))
+    frame[:, :, :26] = 10 + 12 * rng.random((3, 64, 26))
+    samp = frame.reshape(3, -1)
+    g = 6.0 * lateral.MAD_TO_SIGMA
+    own_med, own_mad = lateral._median_mad_rows(samp)
+    assert (samp.max(axis=1) < own_med + g * own_mad).all()  # the premise
+    med, mad, covered = lateral._static_median_mad(samp, (64, 64), 6.0, 0.5)
+    assert not covered.any()
+    assert (med + g * mad - 10.0 < 1.35 * g * 0.674).all()
+
+
 def test_maxima_are_not_set_by_one_end_frame():
     # known answer: a plateau of 100 with one frame of 150 at either end. The 9-frame
     # running median is 100 everywhere, so its maximum is 100; repeating the end frame
