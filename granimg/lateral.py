@@ -1555,7 +1555,8 @@ def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray, g: f
     round leaves out what stands above the threshold, so the threshold only falls, and
     it stops where the static majority's median and spread hold it. A frame without
     samples above its threshold is not passed here (pure noise: ~1e-9 of them at 6
-    sigma) and keeps its values to the bit. Measured (2026-12-24) on the randomized
+    sigma) and keeps its values to the bit, unless its samples are skewed (:data:`_SKEW`:
+    then `g` is :data:`_SKEW_CLIP` sigmas). Measured (2026-12-24) on the randomized
     sweep (``benchmarks/sweep.py``, 400 cases): one avalanche read as several tracks in
     24 -> 8 cases, area / length / width > 10 % off in 41 / 17 / 7 -> 14 / 3 / 0, median
     |area| 1.92 -> 1.48 %. Started from the quiet tiles' values instead (a threshold
