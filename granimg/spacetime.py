@@ -1052,7 +1052,16 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
             pooled = _pooled_edges(k, got[0], got[1], edge_of)
             if pooled is not None:
                 p_rows, p_xp, p_ridge, slopes = pooled
-                return p_rows, p_xp, p_ridge, length, strips, slopes
+                # only the frames in which the band's own front is in view: a sub-band
+                # whose body's speed is too faint to tell when its front has left
+                # (_front_in_view) keeps edge points after the front's exit, at the end
+                # of the view, and the pooled means of those frames run at the speed
+                # of whatever still moves there (a bead clip of the sweep whose front
+                # leaves after 22 frames read u_f -33 % so, the band's own edge +0.6 %)
+                in_view = seen[p_rows.astype(np.intp), 0]
+                if np.count_nonzero(in_view) >= 16:
+                    p_ridge[~seen[:, 0]] = 0.0
+                    return p_rows[in_view], p_xp[in_view], p_ridge, length, strips, slopes
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips, None
 
 
@@ -2249,8 +2258,9 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     in their cloud (off by 3-19 % on coarse sand passages where the rows' is right).
     When neither is a front (a defocused, featureless bead body where both follow
     streaks), the robust line through pass 1's leading edge of all that moves
-    (:func:`_rough_edge`) is used if it has static material ahead (``attrs["front_from"]
-    == "rough"``); it is coarse, and ahead of a sand front it lies in the cloud of thrown
+    (:func:`_rough_edge`) is used if it has static material ahead in every stretch of the
+    clip (:func:`_static_ahead`: a line slower than the front crosses it, and can pass on
+    average) (``attrs["front_from"] == "rough"``); it is coarse, and ahead of a sand front it lies in the cloud of thrown
     grains, so it is the last resort.
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
@@ -2270,12 +2280,9 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     # _front_edge, coarse but never on a streak behind the front), if it has static
     # material ahead
     rough, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=_rough_edge(k - k.mean()))
-    if rough.attrs.get("front_found"):
-        ahead, behind = _plot_strips(k, *_line_px(kymo, rough, dt, dx),
-                                     float(rough["avalanche_length"]) / dx, lag_px=lag_px)
-        if ahead < _PLOT_AHEAD * behind:
-            rough.attrs["front_from"] = "rough"
-            return rough
+    if rough.attrs.get("front_found") and _static_ahead(k, rough, kymo, dt, dx, lag_px=lag_px):
+        rough.attrs["front_from"] = "rough"
+        return rough
     return res
 
 
@@ -2334,7 +2341,8 @@ def _line_px(kymo: xr.DataArray, front: xr.Dataset, dt: float, dx: float) -> tup
     return (float(front["front_x0"]) - x00) / dx + b * t0 / dt, b
 
 
-def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int = 0):
+def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int = 0,
+                 stretches: int = 1):
     """Means of a motion indicator (nt, nx) over strips 3 .. 3 + w px ahead of and behind
     the line x = a + b t [px] (w = a tenth of the avalanche's `length` [px], at least 8),
     in the frames where both lie inside the plot, `margin` frames from either end.
@@ -2342,7 +2350,10 @@ def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int
     and the slow start of beads ahead of theirs are sparse or weak), behind it high; a
     line along a streak inside the body has the moving body on both sides. Returns
     (ahead, behind); (0, 1) when fewer than 8 frames allow the test (no evidence
-    against the line)."""
+    against the line). With `stretches` > 1, (ahead, behind) are arrays of the means over
+    that many consecutive stretches of those frames (fewer when a stretch would hold
+    fewer than 8 frames): a line that crosses the front, ahead of it early and behind
+    it late, has static material ahead on average but not in every stretch."""
     nt, nx = ind.shape
     w = int(max(8.0, 0.1 * length if np.isfinite(length) else 8.0))
     sgn = 1.0 if b > 0 else -1.0
@@ -2352,25 +2363,56 @@ def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int
     ok[max(0, nt - margin):] = False
     r = np.flatnonzero(ok)
     if r.size < 8:
-        return 0.0, 1.0
+        return (0.0, 1.0) if stretches <= 1 else (np.zeros(1), np.ones(1))
     offs = np.arange(3, 3 + w + 1, dtype=float)
-    ahead = ind[r[:, None], np.rint(xf[r, None] + sgn * offs).astype(np.intp)]
-    behind = ind[r[:, None], np.rint(xf[r, None] - sgn * offs).astype(np.intp)]
-    return float(ahead.mean()), float(behind.mean())
+    ahead = ind[r[:, None], np.rint(xf[r, None] + sgn * offs).astype(np.intp)].mean(axis=1)
+    behind = ind[r[:, None], np.rint(xf[r, None] - sgn * offs).astype(np.intp)].mean(axis=1)
+    if stretches <= 1:
+        return float(ahead.mean()), float(behind.mean())
+    parts = np.array_split(np.arange(r.size), max(1, min(stretches, r.size // 8)))
+    return (np.array([ahead[i].mean() for i in parts]),
+            np.array([behind[i].mean() for i in parts]))
 
 
 def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
-                 lag_px: float = _LAG_PX) -> tuple[float, float]:
+                 lag_px: float = _LAG_PX, stretches: int = 1) -> tuple:
     """:func:`_strip_means` of the plot's own motion indicator (:func:`_indicator`, lag
-    of ~`lag_px` of front travel, as in :func:`_ridge`) about the line x = a + b t [px]."""
+    of ~`lag_px` of front travel, as in :func:`_ridge`) about the line x = a + b t [px]
+    (per stretch of the clip with `stretches` > 1)."""
     nt = k.shape[0]
+    none = (0.0, 1.0) if stretches <= 1 else (np.zeros(1), np.ones(1))
     if not abs(b) > 1e-6:
-        return 0.0, 1.0
+        return none
     lag = _lag_frames(lag_px, b)
     if nt <= 4 * lag + 16:
-        return 0.0, 1.0
+        return none
     ind = _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3)
-    return _strip_means(ind, a, b, length, _pair_margin(lag))
+    return _strip_means(ind, a, b, length, _pair_margin(lag), stretches)
+
+
+_STRETCHES = 3
+"""Consecutive stretches of the clip (thirds of the frames the strips are tested in, each
+at least 8 frames) in each of which pass 1's rough line must have static material ahead
+to replace the band rows' line (:func:`_static_ahead`, :func:`_front_kernel`). A line
+slower than the front (along a bead streak) crosses it: static material on both sides
+early in the clip, the moving body on both sides late, and its means over the whole clip
+can still pass: two bead clips of the randomized sweep of tests/altgen.py (cases 43 and
+109) read ahead / behind 0.26 and 0.37 on the whole clip, 0.00-0.04 in the first third
+and 0.46-202 in a later one, u_f -39.9 and -32.8 %, where the rows' lines they replaced
+were right to 1 %. On the 400 cases of that sweep (2026-12-24) the test in thirds moved
+no other case's u_f by more than 1 point (other numbers of stretches were not tried)."""
+
+
+def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, *,
+                  lag_px: float = _LAG_PX) -> bool:
+    """Has `front`'s line static material ahead of it in every stretch of the clip
+    (:data:`_STRETCHES`): the plot's motion indicator just ahead below :data:`_PLOT_AHEAD`
+    of that just behind, stretch by stretch (:func:`_plot_strips`)? The front is the
+    leading edge of all that moves, in every frame it is in view."""
+    ahead, behind = _plot_strips(k, *_line_px(kymo, front, dt, dx),
+                                 float(front["avalanche_length"]) / dx, lag_px=lag_px,
+                                 stretches=_STRETCHES)
+    return bool(np.all(ahead < _PLOT_AHEAD * behind))
 
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,

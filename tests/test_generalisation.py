@@ -586,6 +586,41 @@ def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
     assert (ratio > 1.0) == (p["kind"] == "sand")
 
 
+@pytest.mark.parametrize("case_id", [43, 109])
+def test_issue_rough_line_that_crosses_the_front(case_id):
+    # sweep cases 43 and 109 (beads, the front in view 57 and 38 frames): the band rows'
+    # lines were right (u_f +1.0, -0.6 %) but the rows barely saw the body
+    # (spacetime._rows_line_ok), the plot found no line or one with moving grains ahead,
+    # and pass 1's rough line replaced them: it runs along a streak at the grains'
+    # speed, ahead of the front early in the clip and behind it late, with static
+    # material ahead on average (the plot's indicator ahead / behind 0.26, 0.37) but not
+    # in its later stretches (0.00, 0.045 and 202 in the thirds of 43, 0.043, 0.51 and 0.46 in
+    # those of 109, the test's bound 0.45): u_f -39.9 and -32.8 %, regime wrong.
+    # A replacement line needs static material ahead in every stretch of the clip
+    # (spacetime._static_ahead). u_f within TOL_CUT; the side of u_p / u_f as beads'
+    sweep = _sweep()
+    p = sweep.draw(case_id)
+    frames, truth = sweep.render(p)
+    u_f, ratio = _front_of(frames)
+    assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
+    assert ratio < 1.0
+
+
+def test_issue_pooled_edges_after_the_front_left():
+    # sweep case 396 (beads, the clip starting mid-passage, its front in view 22 frames
+    # before it leaves): the band's own edge ended when the body reached the end of the
+    # view (spacetime._front_in_view), but the sub-bands pooled, whose speed is too faint
+    # to tell that, kept edge points for 8 frames more at the view's end, and the pooled
+    # line ran at the grains' speed: u_f -33.3 %, regime wrong. The pooled points are
+    # kept in the band's frames with its front in view only: +2.6 % (the band's own edge
+    # +0.6 %). u_f within 5 % (the sweep's "u_f off" mark; a line at the grains' speed
+    # is 30 % off), the side of u_p / u_f as beads'
+    frames, truth = _sweep_clip(396)
+    u_f, ratio = _front_of(frames)
+    assert _rel(u_f, truth["u_f"]) < 0.05, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
+    assert ratio < 1.0
+
+
 def test_issue_clip_mostly_avalanche():
     # sand, the clip cut to 117 frames and a window in which the body fills most of the
     # space-time plot (sweep case 37): pass 1's statistics (the plot's median and MAD)
