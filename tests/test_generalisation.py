@@ -536,6 +536,17 @@ def _sweep_clip(case_id: int):
     return sweep.render(sweep.draw(case_id))
 
 
+def _assert_front_of_sweep_case(case_id: int, tol: float) -> None:
+    """Sweep case `case_id`'s u_f within `tol` of the truth, and the side of u_p / u_f
+    that of its material (sand > 1, beads < 1)."""
+    sweep = _sweep()
+    p = sweep.draw(case_id)
+    frames, truth = sweep.render(p)
+    u_f, ratio = _front_of(frames)
+    assert _rel(u_f, truth["u_f"]) < tol, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
+    assert (ratio > 1.0) == (p["kind"] == "sand")
+
+
 def _assert_one_track_of_its_size(frames, truth) -> None:
     """One track, its area_max within 10 % (the sweep's "size off" mark)."""
     tracks = lateral.measure(frames)
@@ -578,12 +589,7 @@ def test_issue_faint_body_of_a_short_clip_is_seen(case_id):
     # wrong on both bead clips). The centre band's indicator is now scored against the
     # still background's own peak (spacetime._still_level_sigma): -0.4, -0.3, -1.0 %.
     # u_f within TOL_CUT; the side of u_p / u_f as the material's
-    sweep = _sweep()
-    p = sweep.draw(case_id)
-    frames, truth = sweep.render(p)
-    u_f, ratio = _front_of(frames)
-    assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
-    assert (ratio > 1.0) == (p["kind"] == "sand")
+    _assert_front_of_sweep_case(case_id, TOL_CUT)
 
 
 @pytest.mark.parametrize("case_id", [43, 109])
@@ -598,12 +604,7 @@ def test_issue_rough_line_that_crosses_the_front(case_id):
     # those of 109, the test's bound 0.45): u_f -39.9 and -32.8 %, regime wrong.
     # A replacement line needs static material ahead in every stretch of the clip
     # (spacetime._static_ahead). u_f within TOL_CUT; the side of u_p / u_f as beads'
-    sweep = _sweep()
-    p = sweep.draw(case_id)
-    frames, truth = sweep.render(p)
-    u_f, ratio = _front_of(frames)
-    assert _rel(u_f, truth["u_f"]) < TOL_CUT, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
-    assert ratio < 1.0
+    _assert_front_of_sweep_case(case_id, TOL_CUT)
 
 
 def test_issue_pooled_edges_after_the_front_left():
@@ -615,10 +616,7 @@ def test_issue_pooled_edges_after_the_front_left():
     # kept in the band's frames with its front in view only: +2.6 % (the band's own edge
     # +0.6 %). u_f within 5 % (the sweep's "u_f off" mark; a line at the grains' speed
     # is 30 % off), the side of u_p / u_f as beads'
-    frames, truth = _sweep_clip(396)
-    u_f, ratio = _front_of(frames)
-    assert _rel(u_f, truth["u_f"]) < 0.05, f"u_f {u_f:.4g} vs truth {truth['u_f']:.4g}"
-    assert ratio < 1.0
+    _assert_front_of_sweep_case(396, 0.05)
 
 
 def test_issue_clip_mostly_avalanche():
