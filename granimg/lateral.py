@@ -1468,17 +1468,14 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     # without the samples above the threshold (an avalanche covering part of the frame)
     part = (mad > 0) & (samp.max(axis=1) > med + np.maximum(g * mad, floor))
     # an avalanche covering much of the frame whose map does not reach above the
-    # threshold it inflates: the upper side spread far wider than the lower one
+    # threshold it inflates: the upper side spread far wider than the lower one, clipped
+    # at _SKEW_CLIP sigma
     skew = (mad > 0) & _upper_heavy(samp, med, floor)
-    part &= ~skew
-    if part.any() or skew.any():
-        med, mad = med.copy(), mad.copy()
-    if part.any():
-        med[part], mad[part] = _clipped_median_mad(samp[part], med[part], mad[part], g,
-                                                   floor[part])
-    if skew.any():
-        med[skew], mad[skew] = _clipped_median_mad(samp[skew], med[skew], mad[skew],
-                                                   _SKEW_CLIP * MAD_TO_SIGMA, floor[skew])
+    clip = part | skew
+    if clip.any():
+        g_clip = np.where(skew[clip], _SKEW_CLIP * MAD_TO_SIGMA, g)
+        med[clip], mad[clip] = _clipped_median_mad(samp[clip], med[clip], mad[clip],
+                                                   g_clip, floor[clip])
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
     maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
@@ -1538,11 +1535,12 @@ def _upper_heavy(samp: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.nda
 _CLIP_ROUNDS = 8
 
 
-def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray, g: float,
-                        floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray,
+                        g: float | np.ndarray, floor: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
     """Median and MAD of each row of noise samples (n, k), float64, without the samples
     above the threshold they set: from the rows' own `med`, `mad` (n,), the samples above
-    ``med + max(g mad, floor)`` are left out and the median and MAD taken again from the
+    ``med + max(g mad, floor)`` (`g` a scalar or one per row) are left out and the median and MAD taken again from the
     rest, until no sample changes side (at most :data:`_CLIP_ROUNDS` rounds).
 
     An avalanche's map only stands above the static level. While its footprint covers a
