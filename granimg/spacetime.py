@@ -183,10 +183,19 @@ def _still_level_sigma(a: np.ndarray) -> tuple[float, float]:
     srt = np.sort(a)
     if np.isnan(srt[-1]):
         return _robust_sigma(a)
+    peak = _peak_below(srt)
+    return _robust_sigma(a) if peak is None else peak
+
+
+def _peak_below(srt: np.ndarray) -> tuple[float, float] | None:
+    """The densest peak of sorted finite values and the spread of the values below it:
+    the half-sample mode (:func:`_half_sample_mode`) and 1.4826 x the median distance to
+    it of the values below it; None when fewer than 16 lie below (for
+    :func:`_still_level_sigma` and :func:`_background_sigma`)."""
     mode = _half_sample_mode(srt)
     j = int(np.searchsorted(srt, mode, side="left"))
     if j < 16:
-        return _robust_sigma(a)
+        return None
     dev = mode - srt[:j][::-1]                  # ascending: the median by index
     h = j // 2
     mad = float(dev[h]) if j % 2 else 0.5 * (float(dev[h]) + float(dev[h - 1]))
@@ -229,11 +238,10 @@ def _background_sigma(a: np.ndarray) -> tuple[float, float]:
     srt = srt[np.isfinite(srt)]
     if srt.size < 64:
         return med, sig
-    mode = _half_sample_mode(srt)
-    below = srt[:int(np.searchsorted(srt, mode, side="left"))]
-    if below.size < 16:
+    peak = _peak_below(srt)
+    if peak is None:
         return med, sig
-    sig_lo = MAD_TO_SIGMA * float(_median(mode - below))
+    mode, sig_lo = peak
     if sig_lo > 0 and med - mode > _Z_THRESHOLD * sig_lo:
         return mode, sig_lo
     return med, sig
