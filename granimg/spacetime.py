@@ -2160,8 +2160,8 @@ def front_speed(
         [m] (the edge points, NaN where not seen). All NaN when no moving region (no
         avalanche) is found; then ``attrs["front_found"] == 0``. Attrs: ``method``;
         ``rough_slope_px`` [px/frame] (the rough first pass's slope, which sets the motion
-        indicator's lag of 3 px of front travel); ``front_from`` ("plot" or "rough") when
-        the band rows' line was replaced (see :func:`_front_kernel`).
+        indicator's lag of 3 px of front travel); ``front_from`` ("fit", "plot" or
+        "rough") when the band rows' line was replaced (see :func:`_front_kernel`).
 
     Raises
     ------
@@ -2270,12 +2270,38 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     clip (:func:`_static_ahead`: a line slower than the front crosses it, and can pass on
     average) (``attrs["front_from"] == "rough"``); it is coarse, and ahead of a sand front it lies in the cloud of thrown
     grains, so it is the last resort.
+
+    A rows' line that passes those tests must also have static material ahead in every
+    stretch of the clip (:func:`_static_ahead`): the Radon slope of its ridge image can
+    follow a streak's drop across the front while the edge points lie on the front (five
+    sand clips of the sweep read u_f +10 to +28 % and -18 % so; by thirds of the clip
+    the line had the plot's indicator ahead / behind 0.8-3.1 at one end; the lines that
+    replace it read within 2.9 %). It is then replaced by the robust line through its edge
+    points (``attrs["front_from"] == "fit"``), else by the plot's line, whichever first
+    has static material ahead in every stretch; else kept.
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                        band_rows=band_rows, front_rows=front_rows,
                                        lag_px=lag_px, median_level=median_level)
     found = bool(res.attrs.get("front_found"))
-    if band_rows is None or (found and rows_ok):
+    if band_rows is None:
+        return res
+    if found and rows_ok:
+        if _static_ahead(k, res, kymo, dt, dx, lag_px=lag_px):
+            return res
+        # the rows' line passed its tests but has the moving body ahead in part of the
+        # clip (it crosses the front): the robust line through the same edge points,
+        # then the plot's line, replace it if they have static material ahead in every
+        # stretch
+        for alt, kind in ((_front_line(kymo, k, dt, dx, method="fit", rng=rng,
+                                       band_rows=band_rows, front_rows=front_rows,
+                                       lag_px=lag_px, median_level=median_level)[0], "fit"),
+                          (_front_line(kymo, k, dt, dx, method=method, rng=rng, lag_px=lag_px,
+                                       median_level=median_level)[0], "plot")):
+            if alt.attrs.get("front_found") and _static_ahead(k, alt, kymo, dt, dx,
+                                                              lag_px=lag_px):
+                alt.attrs["front_from"] = kind
+                return alt
         return res
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                           lag_px=lag_px, median_level=median_level)
@@ -2387,15 +2413,24 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
     """:func:`_strip_means` of the plot's own motion indicator (:func:`_indicator`, lag
     of ~`lag_px` of front travel, as in :func:`_ridge`) about the line x = a + b t [px]
     (per stretch of the clip with `stretches` > 1)."""
+    plot = _plot_indicator(k, b, lag_px=lag_px)
+    if plot is None:
+        return (0.0, 1.0) if stretches <= 1 else (np.zeros(1), np.ones(1))
+    return _strip_means(plot[0], a, b, length, plot[1], stretches)
+
+
+def _plot_indicator(k: np.ndarray, b: float, *, lag_px: float = _LAG_PX
+                    ) -> tuple[np.ndarray, int] | None:
+    """The plot's own motion indicator (nt, nx) for a line of slope `b` [px/frame] (lag
+    of ~`lag_px` of front travel, boxed as in :func:`_ridge`) and the margin [frames] of
+    its lag pairs at either end; None when the slope or the clip allows no test."""
     nt = k.shape[0]
-    none = (0.0, 1.0) if stretches <= 1 else (np.zeros(1), np.ones(1))
     if not abs(b) > 1e-6:
-        return none
+        return None
     lag = _lag_frames(lag_px, b)
     if nt <= 4 * lag + 16:
-        return none
-    ind = _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3)
-    return _strip_means(ind, a, b, length, _pair_margin(lag), stretches)
+        return None
+    return _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3), _pair_margin(lag)
 
 
 _STRETCHES = 3
