@@ -607,6 +607,22 @@ def test_issue_rough_line_that_crosses_the_front(case_id):
     _assert_front_of_sweep_case(case_id, TOL_CUT)
 
 
+@pytest.mark.parametrize("case_id", [21, 81, 266, 291, 375])
+def test_issue_radon_line_that_crosses_the_front(case_id):
+    # sweep cases 21, 81, 266, 291, 375 (sand, the front in view 40-82 frames): the band
+    # rows' edge points lay on the front (their robust line +2.2, -0.7, +7.7, +2.9,
+    # -17.5 %), but the Radon slope of the ridge image followed a streak's drop across
+    # it: u_f +10.1, +28.0, +12.5, +13.6, -17.8 %, and the line passed the rows' tests
+    # (spacetime._rows_line_ok). By thirds of the clip it had the moving body ahead at
+    # one end (the plot's indicator ahead / behind 0.83, 1.30, 3.10, 0.94, 1.03 in one
+    # third, the bound 0.45). A rows' line needs static material ahead in every stretch
+    # of the clip (spacetime._static_ahead), else the robust line through its points or
+    # the plot's line replaces it: +2.2, -0.7, +2.9, -0.2, -1.0 %. u_f within 5 % (the
+    # sweep's "u_f off" mark: the streak lines were 10-28 % off), the side of u_p / u_f
+    # as sand's
+    _assert_front_of_sweep_case(case_id, 0.05)
+
+
 def test_issue_pooled_edges_after_the_front_left():
     # sweep case 396 (beads, the clip starting mid-passage, its front in view 22 frames
     # before it leaves): the band's own edge ended when the body reached the end of the
