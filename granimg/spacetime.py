@@ -2339,11 +2339,15 @@ def _rows_line_ok(rows: tuple[float, float], plot: tuple[float, float]) -> bool:
     about it. Not when (i) the rows' indicator ahead is at least :data:`_ROWS_AHEAD` of
     that behind (a streak inside the body has the body on both sides), (ii) the rows'
     behind is below :data:`_ROWS_SEE` of the plot's (the rows do not see the body move)
-    or (iii) the plot's indicator is :data:`_PLOT_REVERSED` times higher ahead than
-    behind (the line runs through the body)."""
+    or (iii) the plot's indicator is more than :data:`_PLOT_REVERSED` times higher
+    ahead than behind (the line runs through the body). A plot's indicator that is 0 on
+    both sides is no evidence against the line: where the body fills most of the plot
+    (a short clip cut mid-passage), the plot's median and MAD are the body's and its
+    indicator, scored against them, is 0 about the front (a sand clip of the sweep read
+    u_f -13.1 % from the plot's line so, the rows' +3.9 %)."""
     (r_ahead, r_behind), (p_ahead, p_behind) = rows, plot
     return (r_ahead < _ROWS_AHEAD * r_behind and r_behind >= _ROWS_SEE * p_behind
-            and p_ahead < _PLOT_REVERSED * p_behind)
+            and not p_ahead > _PLOT_REVERSED * p_behind)
 
 
 # The thresholds below separate measured ranges on two renderers: the project's own

@@ -623,6 +623,17 @@ def test_issue_radon_line_that_crosses_the_front(case_id):
     _assert_front_of_sweep_case(case_id, 0.05)
 
 
+def test_issue_plot_indicator_zero_on_both_sides():
+    # sweep case 213 (sand, 65 frames of a clip cut in time and across, the body most of
+    # the plot): about the band rows' line (-0.8 %) the plot's indicator, scored against
+    # the plot's median and MAD (the body's), was 0 ahead and behind, and test (iii) of
+    # spacetime._rows_line_ok (ahead < 1.5 x behind) failed on 0 < 0: the plot's line
+    # replaced the rows', u_f -13.1 %. 0 on both sides is no evidence against the rows'
+    # line: +3.9 % (its sub-bands pooled). u_f within 5 % (the sweep's "u_f off" mark),
+    # the side of u_p / u_f as sand's
+    _assert_front_of_sweep_case(213, 0.05)
+
+
 def test_issue_pooled_edges_after_the_front_left():
     # sweep case 396 (beads, the clip starting mid-passage, its front in view 22 frames
     # before it leaves): the band's own edge ended when the body reached the end of the
