@@ -2260,8 +2260,8 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     (:func:`_rows_line_ok`), and then the plot's own line is used (``attrs["front_from"]
     == "plot"``) if it has static material ahead (its indicator just ahead below
     :data:`_PLOT_AHEAD` of that just behind, :func:`_strip_means`) and leads the rows'
-    line (:func:`_leads`): the front is the leading edge of all that moves, and a line
-    along a streak lies behind it. The plot's line is not the first choice because grains
+    line where both were seen (:func:`_front_leads`): the front is the leading edge of
+    all that moves, and a line along a streak lies behind it. The plot's line is not the first choice because grains
     thrown ahead of a sand front raise the plot's indicator there, and its edge can lie
     in their cloud (off by 3-19 % on coarse sand passages where the rows' is right).
     When neither is a front (a defocused, featureless bead body where both follow
@@ -2306,8 +2306,7 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                           lag_px=lag_px, median_level=median_level)
     if (alt.attrs.get("front_found") and ahead < _PLOT_AHEAD * behind
-            and (not found or _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx),
-                                     k.shape))):
+            and (not found or _front_leads(kymo, alt, res, dt, dx, k.shape))):
         alt.attrs["front_from"] = "plot"
         return alt
     # neither line is a front: the leading edge of all that moves (pass 1 of
@@ -2320,14 +2319,36 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     return res
 
 
-def _leads(line: tuple[float, float], other: tuple[float, float], shape: tuple[int, int]) -> bool:
+def _front_leads(kymo: xr.DataArray, front: xr.Dataset, other: xr.Dataset, dt: float,
+                 dx: float, shape: tuple[int, int]) -> bool:
+    """Does `front`'s line lead `other`'s (:func:`_leads`) over the frames where both
+    lines were measured (between their ``front_t_first`` and ``front_t_last``; where
+    those overlap by fewer than 8 frames, the frames where either was)? Two lines of
+    different slopes cross; extrapolated beyond its edge points a line is no evidence
+    of where the front is (a bead clip of the sweep whose rows' edge, along a streak,
+    was seen in the clip's last 30 of 56 frames only, lay ahead of the true front's
+    line extrapolated to the first frames and behind it where it was seen)."""
+    t0 = float(kymo["t"].values[0])
+    spans = [((float(f["front_t_first"]) - t0) / dt, (float(f["front_t_last"]) - t0) / dt)
+             for f in (front, other)]
+    lo, hi = max(spans[0][0], spans[1][0]), min(spans[0][1], spans[1][1])
+    if not hi - lo >= 8:
+        lo, hi = min(spans[0][0], spans[1][0]), max(spans[0][1], spans[1][1])
+    return _leads(_line_px(kymo, front, dt, dx), _line_px(kymo, other, dt, dx), shape,
+                  frames=(lo, hi))
+
+
+def _leads(line: tuple[float, float], other: tuple[float, float], shape: tuple[int, int],
+           *, frames: tuple[float, float] | None = None) -> bool:
     """Is `line` (a [px at row 0], b [px/frame]) down-slope of `other` on average over
-    the frames where both are inside a plot of `shape` (nt, nx)? Down-slope is the
-    direction `line` moves in."""
+    the frames where both are inside a plot of `shape` (nt, nx) (and within `frames`,
+    (first, last), when given)? Down-slope is the direction `line` moves in."""
     nt, nx = shape
     tt = np.arange(nt, dtype=float)
     x1, x2 = line[0] + line[1] * tt, other[0] + other[1] * tt
     both = (x1 >= 0) & (x1 <= nx - 1) & (x2 >= 0) & (x2 <= nx - 1)
+    if frames is not None and np.all(np.isfinite(frames)):
+        both &= (tt >= frames[0]) & (tt <= frames[1])
     if not both.any():
         return False
     return float(np.mean(np.sign(line[1]) * (x1 - x2)[both])) > 0.0
@@ -3406,8 +3427,7 @@ def measure(
                                           band_rows=rows, front_rows=front_rows,
                                           median_level=True)
                     if (again.attrs.get("front_found") and not _streak_like(again, part)
-                            and _leads(_line_px(kymo, again, dt, dx),
-                                       _line_px(kymo, front, dt, dx), k.shape)):
+                            and _front_leads(kymo, again, front, dt, dx, k.shape)):
                         front, median_level = again, True
                         front.attrs["median_level"] = 1
                         part = particles(front)
@@ -3427,8 +3447,8 @@ def measure(
                 again = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0),
                                       band_rows=rows, front_rows=front_rows, lag_px=lag_px,
                                       median_level=median_level)
-                if again.attrs.get("front_found") and _leads(
-                        _line_px(kymo, again, dt, dx), _line_px(kymo, front, dt, dx), k.shape):
+                if again.attrs.get("front_found") and _front_leads(kymo, again, front, dt, dx,
+                                                                   k.shape):
                     front = again
                     front.attrs["lag_px"] = lag_px
                     if median_level:

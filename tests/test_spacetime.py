@@ -373,6 +373,41 @@ def test_still_level_sigma_is_the_still_peak_however_much_moves(moving):
     assert st._still_level_sigma(z) == st._nonneg_robust_sigma(z) == (0.0, 0.0)
 
 
+def _line_front(kymo: xr.DataArray, a: float, b: float, first: int, last: int) -> xr.Dataset:
+    """A found front of line x = a + b t [px, frames] on `kymo`, its edge points seen in
+    frames first .. last."""
+    dt = float(kymo["t"][1] - kymo["t"][0])
+    dx = float(kymo["x"][1] - kymo["x"][0])
+    t0, x00 = float(kymo["t"][0]), float(kymo["x"][0])
+    nan = math.nan
+    return st._front_dataset(kymo, b * dx / dt, nan, nan, nan, x00 + (a - b * t0 / dt) * dx,
+                             t0 + first * dt, t0 + last * dt, 40 * dx,
+                             np.full(kymo.sizes["t"], nan), found=True)
+
+
+def test_front_leads_where_both_lines_were_seen():
+    # sweep case 50's lines (beads, 56 frames, 259 px): the band rows' edge along a
+    # streak (x = 92.6 + 1.675 t, seen in frames 24-53) and the plot's front (73.5 +
+    # 2.322 t, frames 4-52). Extrapolated over the whole plot the streak's line is ahead
+    # (it crosses the front at frame 30); where both were seen the front leads
+    nt, nx = 56, 259
+    kymo = xr.DataArray(np.zeros((nt, nx)), dims=("t", "x"),
+                        coords={"t": 0.017 + 5e-4 * np.arange(nt),
+                                "x": 3e-4 * np.arange(nx)})
+    streak = _line_front(kymo, 92.6, 1.675, 24, 53)
+    front = _line_front(kymo, 73.5, 2.322, 4, 52)
+    dt, dx = 5e-4, 3e-4
+    line = st._line_px(kymo, front, dt, dx)
+    assert np.allclose(line, (73.5, 2.322))
+    assert not st._leads(line, st._line_px(kymo, streak, dt, dx), (nt, nx))
+    assert st._front_leads(kymo, front, streak, dt, dx, (nt, nx))
+    assert not st._front_leads(kymo, streak, front, dt, dx, (nt, nx))
+    # spans that overlap by fewer than 8 frames: the frames where either was seen
+    early = _line_front(kymo, 92.6, 1.675, 0, 10)
+    assert st._front_leads(kymo, early, _line_front(kymo, 73.5, 2.322, 5, 12), dt, dx,
+                           (nt, nx))
+
+
 def test_strip_mask_is_the_float_arrays(rng):
     # the per-frame runs of columns give the masks of the float64 (nt, nx) test bit for
     # bit, ends that fall on a column (an integer line offset) and non-finite lines too
