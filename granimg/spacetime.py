@@ -2268,8 +2268,12 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     streaks), the robust line through pass 1's leading edge of all that moves
     (:func:`_rough_edge`) is used if it has static material ahead in every stretch of the
     clip (:func:`_static_ahead`: a line slower than the front crosses it, and can pass on
-    average) (``attrs["front_from"] == "rough"``); it is coarse, and ahead of a sand front it lies in the cloud of thrown
-    grains, so it is the last resort.
+    average) (``attrs["front_from"] == "rough"``); it is coarse, and ahead of a sand
+    front it lies in the cloud of thrown grains, so it is the last resort. Where it has
+    static material ahead and the plot's line (the dense edge searched about it) stays
+    behind it within that search's narrow band (:func:`_near_behind`), the plot's line
+    is used instead, its own verdict failed on grains thrown ahead (a sand clip of the
+    sweep: plot's line +1.0 %, ahead / behind 0.67; the rough line +5.8 %).
 
     A rows' line that passes those tests must also have static material ahead in every
     stretch of the clip (:func:`_static_ahead`): the Radon slope of its ridge image can
@@ -2314,9 +2318,40 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     # material ahead
     rough, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=_rough_edge(k - k.mean()))
     if rough.attrs.get("front_found") and _static_ahead(k, rough, kymo, dt, dx, lag_px=lag_px):
+        # the plot's line, the dense edge found about this rough line, refines it where
+        # it stays within the narrow band of that search behind it (:func:`_near_behind`):
+        # its verdict failed on the moving grains ahead, which the rough line, the
+        # leading edge of all that moves, has vouched for
+        if alt.attrs.get("front_found") and _near_behind(kymo, alt, rough, dt, dx, k.shape):
+            alt.attrs["front_from"] = "plot"
+            return alt
         rough.attrs["front_from"] = "rough"
         return rough
     return res
+
+
+def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: float,
+                 dx: float, shape: tuple[int, int]) -> bool:
+    """Does `front`'s line stay behind pass 1's `rough` line, within the half-width of
+    :func:`_ridge`'s narrow band (a quarter of the avalanche's length, at least 12 px),
+    in every frame where both were measured (at least 8; both inside the plot)? The
+    rough line is the leading edge of all that moves: the front lies on or behind it; a
+    line along a streak, at another speed, leaves that band. Up to :data:`_LAG_PX` ahead
+    of it is allowed (the indicator's lag, over which its frame pairs smear an edge)."""
+    nt, nx = shape
+    t0 = float(kymo["t"].values[0])
+    lo = max((float(f["front_t_first"]) - t0) / dt for f in (front, rough))
+    hi = min((float(f["front_t_last"]) - t0) / dt for f in (front, rough))
+    tt = np.arange(nt, dtype=float)
+    (a1, b1), (a2, b2) = _line_px(kymo, front, dt, dx), _line_px(kymo, rough, dt, dx)
+    x1, x2 = a1 + b1 * tt, a2 + b2 * tt
+    both = ((tt >= lo) & (tt <= hi) & (x1 >= 0) & (x1 <= nx - 1) & (x2 >= 0)
+            & (x2 <= nx - 1))
+    if np.count_nonzero(both) < 8 or not b1 * b2 > 0:
+        return False
+    half_w = max(12.0, 0.25 * float(rough["avalanche_length"]) / dx)
+    lag = np.sign(b2) * (x2 - x1)[both]             # px behind the rough line
+    return bool(np.all((lag >= -_LAG_PX) & (lag <= half_w)))
 
 
 def _front_leads(kymo: xr.DataArray, front: xr.Dataset, other: xr.Dataset, dt: float,

@@ -487,20 +487,17 @@ def test_issue_front_after_it_left_the_view():
 
 @pytest.mark.parametrize(("kind", "seed", "look", "geometry"), [
     # sand under a defocused, motion-blurred, flickering lamp, the clip starting with
-    # the avalanche in view (sweep case 9): u_f +40.2 % (= u_p)
+    # the avalanche in view (sweep case 9): u_f +40.2 % (= u_p). Was a strict xfail
+    # (2026-12-24): with the track's centre 0.4 px off, both the band rows' line (+39 %)
+    # and the plot's (+1.0 %, ahead / behind 0.67: grains thrown ahead) were rejected
+    # and pass 1's coarse line was used (+5.98 %); the plot's line, which stays within
+    # the narrow band behind that line (spacetime._near_behind), now refines it
     pytest.param("sand", 870249,
                  altgen.Look(grain_px=3.1, flow_gain=1.15, flow_contrast=1.03, gradient=0.37,
                              flicker=0.05, blur_px=1.5, subframes=3, read_noise=0.04,
                              downslope="-y"),
                  dict(n_s=259, n_c=69, n_frames=118, fps=2000.0, m_per_px=5.7e-5,
-                      t=slice(17, None)), id="sand-defocus",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "issue 5, open: the front search's verdicts on this clip flip with "
-                     "0.4 px of the track's centreline; since the lateral threshold leaves "
-                     "the avalanche's own samples out (2026-12-24) the centre reads 32.1 px "
-                     "instead of 32.5, both the band rows' and the plot's lines are "
-                     "rejected and pass 1's coarse line is used: u_f +5.98 % (the old track "
-                     "moved by -0.4 px gives the same; +0.4 px: -1.04 %)"))),
+                      t=slice(17, None)), id="sand-defocus"),
     # beads, defocused and JPEG-compressed (sweep case 33, its look as drawn: rounded to
     # two digits the old code happened to read it right): u_f -29.8 % (= u_p)
     pytest.param("beads", 443642,
@@ -621,6 +618,18 @@ def test_issue_radon_line_that_crosses_the_front(case_id):
     # sweep's "u_f off" mark: the streak lines were 10-28 % off), the side of u_p / u_f
     # as sand's
     _assert_front_of_sweep_case(case_id, 0.05)
+
+
+def test_issue_line_behind_a_streak_where_both_were_seen():
+    # sweep case 50 (beads, 56 frames, a window across, flicker 0.1): the band rows'
+    # line along a streak (u_f -28.5 %, seen in the clip's last 30 frames) was rejected;
+    # the plot's line (-0.9 %, static ahead) was not taken because, the two lines
+    # extrapolated over the whole plot, it did not lead the streak's, and pass 1's
+    # coarse line was used: -10.2 %. The lines are compared where both were seen
+    # (spacetime._front_leads), and the plot's line refines the coarse one
+    # (spacetime._near_behind): -0.85 %. u_f within TOL_CUT, the side of u_p / u_f as
+    # beads'
+    _assert_front_of_sweep_case(50, TOL_CUT)
 
 
 def test_issue_plot_indicator_zero_on_both_sides():

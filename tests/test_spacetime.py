@@ -408,6 +408,29 @@ def test_front_leads_where_both_lines_were_seen():
                            (nt, nx))
 
 
+def test_near_behind_is_the_narrow_band_behind_the_rough_line():
+    # a rough line x = 50 + 3.4 t (frames 0-57, avalanche 120 px long: the band is 30 px)
+    # and lines of the plot: the front 8-16 px behind it (slope -4.7 %) passes; a line
+    # at the sand grains' speed (x 1.4, from 20 px behind) leaves the band, and so does
+    # one ahead of the rough line by more than the indicator's lag (3 px); too few
+    # frames seen in common: no verdict for it
+    nt, nx = 101, 259
+    kymo = xr.DataArray(np.zeros((nt, nx)), dims=("t", "x"),
+                        coords={"t": 1e-3 * np.arange(nt), "x": 1e-4 * np.arange(nx)})
+    dt, dx = 1e-3, 1e-4
+    rough = _line_front(kymo, 50.0, 3.4, 0, 57)
+    rough["avalanche_length"] = 120 * dx
+    shape = (nt, nx)
+    assert st._near_behind(kymo, _line_front(kymo, 42.0, 3.24, 6, 60), rough, dt, dx, shape)
+    assert not st._near_behind(kymo, _line_front(kymo, 30.0, 4.76, 6, 40), rough, dt, dx,
+                               shape)
+    assert not st._near_behind(kymo, _line_front(kymo, 55.0, 3.4, 6, 60), rough, dt, dx,
+                               shape)
+    assert st._near_behind(kymo, _line_front(kymo, 52.0, 3.4, 6, 60), rough, dt, dx, shape)
+    assert not st._near_behind(kymo, _line_front(kymo, 42.0, 3.24, 52, 60), rough, dt, dx,
+                               shape)
+
+
 def test_strip_mask_is_the_float_arrays(rng):
     # the per-frame runs of columns give the masks of the float64 (nt, nx) test bit for
     # bit, ends that fall on a column (an integer line offset) and non-finite lines too
