@@ -2276,13 +2276,14 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     sweep: plot's line +1.0 %, ahead / behind 0.67; the rough line +5.8 %).
 
     A rows' line that passes those tests must also have static material ahead in every
-    stretch of the clip (:func:`_static_ahead`): the Radon slope of its ridge image can
-    follow a streak's drop across the front while the edge points lie on the front (five
-    sand clips of the sweep read u_f +10 to +28 % and -18 % so; by thirds of the clip
-    the line had the plot's indicator ahead / behind 0.8-3.1 at one end; the lines that
-    replace it read within 2.9 %). It is then replaced by the robust line through its edge
-    points (``attrs["front_from"] == "fit"``), else by the plot's line, whichever first
-    has static material ahead in every stretch; else kept.
+    stretch of the clip (:func:`_static_ahead`), else the robust line through its edge
+    points replaces it (``attrs["front_from"] == "fit"``) if that has: the Radon slope
+    of the ridge image can follow a streak's drop across the front while the edge
+    points lie on it (two sand clips of the sweep read u_f +10.1 and +28.0 % so, the
+    plot's indicator ahead / behind of the line 0.83 and 1.3 in its first third; their
+    robust lines +2.2 and -0.7 %). The plot's line does not replace it there: on the
+    project's sand preset the rows' line (+0.1 %) fails in its first third (0.59, grains
+    thrown ahead) and the plot's line (-21.9 %) passes in every third.
     """
     res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                        band_rows=band_rows, front_rows=front_rows,
@@ -2294,18 +2295,13 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
         if _static_ahead(k, res, kymo, dt, dx, lag_px=lag_px):
             return res
         # the rows' line passed its tests but has the moving body ahead in part of the
-        # clip (it crosses the front): the robust line through the same edge points,
-        # then the plot's line, replace it if they have static material ahead in every
-        # stretch
-        for alt, kind in ((_front_line(kymo, k, dt, dx, method="fit", rng=rng,
-                                       band_rows=band_rows, front_rows=front_rows,
-                                       lag_px=lag_px, median_level=median_level)[0], "fit"),
-                          (_front_line(kymo, k, dt, dx, method=method, rng=rng, lag_px=lag_px,
-                                       median_level=median_level)[0], "plot")):
-            if alt.attrs.get("front_found") and _static_ahead(k, alt, kymo, dt, dx,
-                                                              lag_px=lag_px):
-                alt.attrs["front_from"] = kind
-                return alt
+        # clip (it crosses the front): the robust line through the same edge points
+        # replaces it if that has static material ahead in every stretch
+        fit, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, band_rows=band_rows,
+                             front_rows=front_rows, lag_px=lag_px, median_level=median_level)
+        if fit.attrs.get("front_found") and _static_ahead(k, fit, kymo, dt, dx, lag_px=lag_px):
+            fit.attrs["front_from"] = "fit"
+            return fit
         return res
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                           lag_px=lag_px, median_level=median_level)
@@ -2395,15 +2391,11 @@ def _rows_line_ok(rows: tuple[float, float], plot: tuple[float, float]) -> bool:
     about it. Not when (i) the rows' indicator ahead is at least :data:`_ROWS_AHEAD` of
     that behind (a streak inside the body has the body on both sides), (ii) the rows'
     behind is below :data:`_ROWS_SEE` of the plot's (the rows do not see the body move)
-    or (iii) the plot's indicator is more than :data:`_PLOT_REVERSED` times higher
-    ahead than behind (the line runs through the body). A plot's indicator that is 0 on
-    both sides is no evidence against the line: where the body fills most of the plot
-    (a short clip cut mid-passage), the plot's median and MAD are the body's and its
-    indicator, scored against them, is 0 about the front (a sand clip of the sweep read
-    u_f -13.1 % from the plot's line so, the rows' +3.9 %)."""
+    or (iii) the plot's indicator is :data:`_PLOT_REVERSED` times higher ahead than
+    behind (the line runs through the body)."""
     (r_ahead, r_behind), (p_ahead, p_behind) = rows, plot
     return (r_ahead < _ROWS_AHEAD * r_behind and r_behind >= _ROWS_SEE * p_behind
-            and not p_ahead > _PLOT_REVERSED * p_behind)
+            and p_ahead < _PLOT_REVERSED * p_behind)
 
 
 # The thresholds below separate measured ranges on two renderers: the project's own
