@@ -2285,9 +2285,10 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     project's sand preset the rows' line (+0.1 %) fails in its first third (0.59, grains
     thrown ahead) and the plot's line (-21.9 %) passes in every third.
     """
-    res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
-                                       band_rows=band_rows, front_rows=front_rows,
-                                       lag_px=lag_px, median_level=median_level)
+    res, (_, _, rows_ok), fit = _front_line(kymo, k, dt, dx, method=method, rng=rng,
+                                            band_rows=band_rows, front_rows=front_rows,
+                                            lag_px=lag_px, median_level=median_level,
+                                            with_fit=True)
     found = bool(res.attrs.get("front_found"))
     if band_rows is None:
         return res
@@ -2297,8 +2298,6 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
         # the rows' line passed its tests but has the moving body ahead in part of the
         # clip (it crosses the front): the robust line through the same edge points
         # replaces it if that has static material ahead in every stretch
-        fit, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, band_rows=band_rows,
-                             front_rows=front_rows, lag_px=lag_px, median_level=median_level)
         if fit.attrs.get("front_found") and _static_ahead(k, fit, kymo, dt, dx, lag_px=lag_px):
             fit.attrs["front_from"] = "fit"
             return fit
@@ -2513,12 +2512,14 @@ def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
                 edge: tuple | None = None, lag_px: float = _LAG_PX,
-                median_level: bool = False) -> tuple[xr.Dataset, tuple[float, float, bool]]:
+                median_level: bool = False, with_fit: bool = False) -> tuple:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
     (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
     edge was found on just ahead of and behind it, and the band rows' verdict. With
     `edge` = (rows, x [px], length [px]) that edge is fitted instead (robust line:
-    `method` must be "fit")."""
+    `method` must be "fit"). With `with_fit`, a third item: the line of the same edge
+    points and interval with the robust fit's slope (``method == "fit"``), without
+    searching the edge again."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     if edge is None:
         rows, xp, ridge, length, strips, slopes, rough_b, background = _front_edge(
@@ -2528,8 +2529,9 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
         slopes, background = None, False
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
-        return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
-                              math.nan, math.nan, math.nan, front_x, found=False), (0.0, 1.0, True)
+        none = _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
+                              math.nan, math.nan, math.nan, front_x, found=False)
+        return (none, (0.0, 1.0, True)) + ((none,) if with_fit else ())
     _, b, w = _robust_line(rows, xp)
     if edge is not None:
         rough_b = b      # the edge given is pass 1's: its line is pass 1's rough line
@@ -2559,18 +2561,22 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     # intercept of the chosen slope through the weighted centroid of the points
     tm = float(np.average(rows[keep], weights=w[keep]))
     xm = float(np.average(xp[keep], weights=w[keep]))
-    a_m = xm - b_m * tm                                       # px at row 0
     front_x[rows.astype(int)] = x00 + xp * dx
-    x0 = x00 + (a_m - b_m * (t0 / dt)) * dx
-    ds = _front_dataset(
-        kymo, b_m * scale, (b_m + lo) * scale, (b_m + hi) * scale, b * scale, x0,
-        t0 + float(rows[keep].min()) * dt, t0 + float(rows[keep].max()) * dt, length * dx,
-        front_x, found=True, method=method,
-    )
-    ds.attrs["rough_slope_px"] = float(rough_b)  # px/frame: sets the indicator's lag
-    if background:
-        ds.attrs["background_peak"] = 1     # pass 1 against the background's own peak
-    return ds, strips
+
+    def line(b_m: float, method: str) -> xr.Dataset:
+        a_m = xm - b_m * tm                                   # px at row 0
+        x0 = x00 + (a_m - b_m * (t0 / dt)) * dx
+        ds = _front_dataset(
+            kymo, b_m * scale, (b_m + lo) * scale, (b_m + hi) * scale, b * scale, x0,
+            t0 + float(rows[keep].min()) * dt, t0 + float(rows[keep].max()) * dt,
+            length * dx, front_x.copy(), found=True, method=method,
+        )
+        ds.attrs["rough_slope_px"] = float(rough_b)  # px/frame: sets the indicator's lag
+        if background:
+            ds.attrs["background_peak"] = 1     # pass 1 against the background's own peak
+        return ds
+
+    return (line(b_m, method), strips) + ((line(b, "fit"),) if with_fit else ())
 
 
 _SYSTEMATIC = 0.003
