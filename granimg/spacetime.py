@@ -2261,9 +2261,10 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     == "plot"``) if it has static material ahead (its indicator just ahead below
     :data:`_PLOT_AHEAD` of that just behind, :func:`_strip_means`) and leads the rows'
     line where both were seen (:func:`_front_leads`): the front is the leading edge of
-    all that moves, and a line along a streak lies behind it. The plot's line is not the first choice because grains
-    thrown ahead of a sand front raise the plot's indicator there, and its edge can lie
-    in their cloud (off by 3-19 % on coarse sand passages where the rows' is right).
+    all that moves, and a line along a streak lies behind it. The plot's line is not the
+    first choice because grains thrown ahead of a sand front raise the plot's indicator
+    there, and its edge can lie in their cloud (off by 3-19 % on coarse sand passages
+    where the rows' is right).
     When neither is a front (a defocused, featureless bead body where both follow
     streaks), the robust line through pass 1's leading edge of all that moves
     (:func:`_rough_edge`) is used if it has static material ahead in every stretch of the
@@ -2464,24 +2465,15 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
     """:func:`_strip_means` of the plot's own motion indicator (:func:`_indicator`, lag
     of ~`lag_px` of front travel, as in :func:`_ridge`) about the line x = a + b t [px]
     (per stretch of the clip with `stretches` > 1)."""
-    plot = _plot_indicator(k, b, lag_px=lag_px)
-    if plot is None:
-        return (0.0, 1.0) if stretches <= 1 else (np.zeros(1), np.ones(1))
-    return _strip_means(plot[0], a, b, length, plot[1], stretches)
-
-
-def _plot_indicator(k: np.ndarray, b: float, *, lag_px: float = _LAG_PX
-                    ) -> tuple[np.ndarray, int] | None:
-    """The plot's own motion indicator (nt, nx) for a line of slope `b` [px/frame] (lag
-    of ~`lag_px` of front travel, boxed as in :func:`_ridge`) and the margin [frames] of
-    its lag pairs at either end; None when the slope or the clip allows no test."""
     nt = k.shape[0]
+    none = (0.0, 1.0) if stretches <= 1 else (np.zeros(1), np.ones(1))
     if not abs(b) > 1e-6:
-        return None
+        return none
     lag = _lag_frames(lag_px, b)
     if nt <= 4 * lag + 16:
-        return None
-    return _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3), _pair_margin(lag)
+        return none
+    ind = _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3)
+    return _strip_means(ind, a, b, length, _pair_margin(lag), stretches)
 
 
 _STRETCHES = 3
