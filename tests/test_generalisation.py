@@ -489,9 +489,9 @@ def test_issue_front_after_it_left_the_view():
     # sand under a defocused, motion-blurred, flickering lamp, the clip starting with
     # the avalanche in view (sweep case 9): u_f +40.2 % (= u_p). Was a strict xfail
     # (2026-12-24): with the track's centre 0.4 px off, both the band rows' line (+39 %)
-    # and the plot's (+1.0 %, ahead / behind 0.67: grains thrown ahead) were rejected
+    # and the plot's (+1.4 %, ahead / behind 0.65: grains thrown ahead) were rejected
     # and pass 1's coarse line was used (+5.98 %); the plot's line, which stays within
-    # the narrow band behind that line (spacetime._near_behind), now refines it
+    # the narrow band behind that line (spacetime._near_behind), now refines it: +1.4 %
     pytest.param("sand", 870249,
                  altgen.Look(grain_px=3.1, flow_gain=1.15, flow_contrast=1.03, gradient=0.37,
                              flicker=0.05, blur_px=1.5, subframes=3, read_noise=0.04,
