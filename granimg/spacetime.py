@@ -2160,8 +2160,8 @@ def front_speed(
         [m] (the edge points, NaN where not seen). All NaN when no moving region (no
         avalanche) is found; then ``attrs["front_found"] == 0``. Attrs: ``method``;
         ``rough_slope_px`` [px/frame] (the rough first pass's slope, which sets the motion
-        indicator's lag of 3 px of front travel); ``front_from`` ("plot" or "rough") when
-        the band rows' line was replaced (see :func:`_front_kernel`).
+        indicator's lag of 3 px of front travel); ``front_from`` ("fit", "plot" or
+        "rough") when the band rows' line was replaced (see :func:`_front_kernel`).
 
     Raises
     ------
@@ -2260,28 +2260,53 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     (:func:`_rows_line_ok`), and then the plot's own line is used (``attrs["front_from"]
     == "plot"``) if it has static material ahead (its indicator just ahead below
     :data:`_PLOT_AHEAD` of that just behind, :func:`_strip_means`) and leads the rows'
-    line (:func:`_leads`): the front is the leading edge of all that moves, and a line
-    along a streak lies behind it. The plot's line is not the first choice because grains
-    thrown ahead of a sand front raise the plot's indicator there, and its edge can lie
-    in their cloud (off by 3-19 % on coarse sand passages where the rows' is right).
+    line where both were seen (:func:`_front_leads`): the front is the leading edge of
+    all that moves, and a line along a streak lies behind it. The plot's line is not the
+    first choice because grains thrown ahead of a sand front raise the plot's indicator
+    there, and its edge can lie in their cloud (off by 3-19 % on coarse sand passages
+    where the rows' is right).
     When neither is a front (a defocused, featureless bead body where both follow
     streaks), the robust line through pass 1's leading edge of all that moves
     (:func:`_rough_edge`) is used if it has static material ahead in every stretch of the
     clip (:func:`_static_ahead`: a line slower than the front crosses it, and can pass on
-    average) (``attrs["front_from"] == "rough"``); it is coarse, and ahead of a sand front it lies in the cloud of thrown
-    grains, so it is the last resort.
+    average) (``attrs["front_from"] == "rough"``); it is coarse, and ahead of a sand
+    front it lies in the cloud of thrown grains, so it is the last resort. Where it has
+    static material ahead and the plot's line (the dense edge searched about it) stays
+    behind it within that search's narrow band (:func:`_near_behind`), the plot's line
+    is used instead, its own verdict failed on grains thrown ahead (a sand clip of the
+    sweep: plot's line +1.0 %, ahead / behind 0.67; the rough line +5.8 %).
+
+    A rows' line that passes those tests must also have static material ahead in every
+    stretch of the clip (:func:`_static_ahead`), else the robust line through its edge
+    points replaces it (``attrs["front_from"] == "fit"``) if that has: the Radon slope
+    of the ridge image can follow a streak's drop across the front while the edge
+    points lie on it (two sand clips of the sweep read u_f +10.1 and +28.0 % so, the
+    plot's indicator ahead / behind of the line 0.83 and 1.3 in its first third; their
+    robust lines +2.2 and -0.7 %). The plot's line does not replace it there: on the
+    project's sand preset the rows' line (+0.1 %) fails in its first third (0.59, grains
+    thrown ahead) and the plot's line (-21.9 %) passes in every third.
     """
-    res, (_, _, rows_ok) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
-                                       band_rows=band_rows, front_rows=front_rows,
-                                       lag_px=lag_px, median_level=median_level)
+    res, (_, _, rows_ok), fit = _front_line(kymo, k, dt, dx, method=method, rng=rng,
+                                            band_rows=band_rows, front_rows=front_rows,
+                                            lag_px=lag_px, median_level=median_level,
+                                            with_fit=True)
     found = bool(res.attrs.get("front_found"))
-    if band_rows is None or (found and rows_ok):
+    if band_rows is None:
+        return res
+    if found and rows_ok:
+        if _static_ahead(k, res, kymo, dt, dx, lag_px=lag_px):
+            return res
+        # the rows' line passed its tests but has the moving body ahead in part of the
+        # clip (it crosses the front): the robust line through the same edge points
+        # replaces it if that has static material ahead in every stretch
+        if fit.attrs.get("front_found") and _static_ahead(k, fit, kymo, dt, dx, lag_px=lag_px):
+            fit.attrs["front_from"] = "fit"
+            return fit
         return res
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                           lag_px=lag_px, median_level=median_level)
     if (alt.attrs.get("front_found") and ahead < _PLOT_AHEAD * behind
-            and (not found or _leads(_line_px(kymo, alt, dt, dx), _line_px(kymo, res, dt, dx),
-                                     k.shape))):
+            and (not found or _front_leads(kymo, alt, res, dt, dx, k.shape))):
         alt.attrs["front_from"] = "plot"
         return alt
     # neither line is a front: the leading edge of all that moves (pass 1 of
@@ -2289,19 +2314,72 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     # material ahead
     rough, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=_rough_edge(k - k.mean()))
     if rough.attrs.get("front_found") and _static_ahead(k, rough, kymo, dt, dx, lag_px=lag_px):
+        # the plot's line, the dense edge found about this rough line, refines it where
+        # it stays within the narrow band of that search behind it (:func:`_near_behind`):
+        # its verdict failed on the moving grains ahead, which the rough line, the
+        # leading edge of all that moves, has vouched for
+        if alt.attrs.get("front_found") and _near_behind(kymo, alt, rough, dt, dx, k.shape):
+            alt.attrs["front_from"] = "plot"
+            return alt
         rough.attrs["front_from"] = "rough"
         return rough
     return res
 
 
-def _leads(line: tuple[float, float], other: tuple[float, float], shape: tuple[int, int]) -> bool:
+def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: float,
+                 dx: float, shape: tuple[int, int]) -> bool:
+    """Does `front`'s line stay behind pass 1's `rough` line, within the half-width of
+    :func:`_ridge`'s narrow band (a quarter of the avalanche's length, at least 12 px),
+    in every frame where both were measured (at least 8; both inside the plot)? The
+    rough line is the leading edge of all that moves: the front lies on or behind it; a
+    line along a streak, at another speed, leaves that band. Up to :data:`_LAG_PX` ahead
+    of it is allowed (the indicator's lag, over which its frame pairs smear an edge)."""
+    nt, nx = shape
+    t0 = float(kymo["t"].values[0])
+    lo = max((float(f["front_t_first"]) - t0) / dt for f in (front, rough))
+    hi = min((float(f["front_t_last"]) - t0) / dt for f in (front, rough))
+    tt = np.arange(nt, dtype=float)
+    (a1, b1), (a2, b2) = _line_px(kymo, front, dt, dx), _line_px(kymo, rough, dt, dx)
+    x1, x2 = a1 + b1 * tt, a2 + b2 * tt
+    both = ((tt >= lo) & (tt <= hi) & (x1 >= 0) & (x1 <= nx - 1) & (x2 >= 0)
+            & (x2 <= nx - 1))
+    if np.count_nonzero(both) < 8 or not b1 * b2 > 0:
+        return False
+    half_w = max(12.0, 0.25 * float(rough["avalanche_length"]) / dx)
+    lag = np.sign(b2) * (x2 - x1)[both]             # px behind the rough line
+    return bool(np.all((lag >= -_LAG_PX) & (lag <= half_w)))
+
+
+def _front_leads(kymo: xr.DataArray, front: xr.Dataset, other: xr.Dataset, dt: float,
+                 dx: float, shape: tuple[int, int]) -> bool:
+    """Does `front`'s line lead `other`'s (:func:`_leads`) over the frames where both
+    lines were measured (between their ``front_t_first`` and ``front_t_last``; where
+    those overlap by fewer than 8 frames, the frames where either was)? Two lines of
+    different slopes cross; extrapolated beyond its edge points a line is no evidence
+    of where the front is (a bead clip of the sweep whose rows' edge, along a streak,
+    was seen in the clip's last 30 of 56 frames only, lay ahead of the true front's
+    line extrapolated to the first frames and behind it where it was seen)."""
+    t0 = float(kymo["t"].values[0])
+    spans = [((float(f["front_t_first"]) - t0) / dt, (float(f["front_t_last"]) - t0) / dt)
+             for f in (front, other)]
+    lo, hi = max(spans[0][0], spans[1][0]), min(spans[0][1], spans[1][1])
+    if not hi - lo >= 8:
+        lo, hi = min(spans[0][0], spans[1][0]), max(spans[0][1], spans[1][1])
+    return _leads(_line_px(kymo, front, dt, dx), _line_px(kymo, other, dt, dx), shape,
+                  frames=(lo, hi))
+
+
+def _leads(line: tuple[float, float], other: tuple[float, float], shape: tuple[int, int],
+           *, frames: tuple[float, float] | None = None) -> bool:
     """Is `line` (a [px at row 0], b [px/frame]) down-slope of `other` on average over
-    the frames where both are inside a plot of `shape` (nt, nx)? Down-slope is the
-    direction `line` moves in."""
+    the frames where both are inside a plot of `shape` (nt, nx) (and within `frames`,
+    (first, last), when given)? Down-slope is the direction `line` moves in."""
     nt, nx = shape
     tt = np.arange(nt, dtype=float)
     x1, x2 = line[0] + line[1] * tt, other[0] + other[1] * tt
     both = (x1 >= 0) & (x1 <= nx - 1) & (x2 >= 0) & (x2 <= nx - 1)
+    if frames is not None and np.all(np.isfinite(frames)):
+        both &= (tt >= frames[0]) & (tt <= frames[1])
     if not both.any():
         return False
     return float(np.mean(np.sign(line[1]) * (x1 - x2)[both])) > 0.0
@@ -2426,12 +2504,14 @@ def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
                 front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
                 edge: tuple | None = None, lag_px: float = _LAG_PX,
-                median_level: bool = False) -> tuple[xr.Dataset, tuple[float, float, bool]]:
+                median_level: bool = False, with_fit: bool = False) -> tuple:
     """The front line of :func:`front_speed` from the edge of :func:`_front_edge`, and
     (ahead, behind, rows_ok) of :func:`_ridge`: the means of the motion indicator the
     edge was found on just ahead of and behind it, and the band rows' verdict. With
     `edge` = (rows, x [px], length [px]) that edge is fitted instead (robust line:
-    `method` must be "fit")."""
+    `method` must be "fit"). With `with_fit`, a third item: the line of the same edge
+    points and interval with the robust fit's slope (``method == "fit"``), without
+    searching the edge again."""
     t0, x00 = float(kymo["t"].values[0]), float(kymo["x"].values[0])
     if edge is None:
         rows, xp, ridge, length, strips, slopes, rough_b, background = _front_edge(
@@ -2441,8 +2521,9 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
         slopes, background = None, False
     front_x = np.full(k.shape[0], np.nan)
     if rows.size == 0:
-        return _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
-                              math.nan, math.nan, math.nan, front_x, found=False), (0.0, 1.0, True)
+        none = _front_dataset(kymo, math.nan, math.nan, math.nan, math.nan, math.nan,
+                              math.nan, math.nan, math.nan, front_x, found=False)
+        return (none, (0.0, 1.0, True)) + ((none,) if with_fit else ())
     _, b, w = _robust_line(rows, xp)
     if edge is not None:
         rough_b = b      # the edge given is pass 1's: its line is pass 1's rough line
@@ -2472,18 +2553,22 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     # intercept of the chosen slope through the weighted centroid of the points
     tm = float(np.average(rows[keep], weights=w[keep]))
     xm = float(np.average(xp[keep], weights=w[keep]))
-    a_m = xm - b_m * tm                                       # px at row 0
     front_x[rows.astype(int)] = x00 + xp * dx
-    x0 = x00 + (a_m - b_m * (t0 / dt)) * dx
-    ds = _front_dataset(
-        kymo, b_m * scale, (b_m + lo) * scale, (b_m + hi) * scale, b * scale, x0,
-        t0 + float(rows[keep].min()) * dt, t0 + float(rows[keep].max()) * dt, length * dx,
-        front_x, found=True, method=method,
-    )
-    ds.attrs["rough_slope_px"] = float(rough_b)  # px/frame: sets the indicator's lag
-    if background:
-        ds.attrs["background_peak"] = 1     # pass 1 against the background's own peak
-    return ds, strips
+
+    def line(b_m: float, method: str) -> xr.Dataset:
+        a_m = xm - b_m * tm                                   # px at row 0
+        x0 = x00 + (a_m - b_m * (t0 / dt)) * dx
+        ds = _front_dataset(
+            kymo, b_m * scale, (b_m + lo) * scale, (b_m + hi) * scale, b * scale, x0,
+            t0 + float(rows[keep].min()) * dt, t0 + float(rows[keep].max()) * dt,
+            length * dx, front_x.copy(), found=True, method=method,
+        )
+        ds.attrs["rough_slope_px"] = float(rough_b)  # px/frame: sets the indicator's lag
+        if background:
+            ds.attrs["background_peak"] = 1     # pass 1 against the background's own peak
+        return ds
+
+    return (line(b_m, method), strips) + ((line(b, "fit"),) if with_fit else ())
 
 
 _SYSTEMATIC = 0.003
@@ -3367,8 +3452,7 @@ def measure(
                                           band_rows=rows, front_rows=front_rows,
                                           median_level=True)
                     if (again.attrs.get("front_found") and not _streak_like(again, part)
-                            and _leads(_line_px(kymo, again, dt, dx),
-                                       _line_px(kymo, front, dt, dx), k.shape)):
+                            and _front_leads(kymo, again, front, dt, dx, k.shape)):
                         front, median_level = again, True
                         front.attrs["median_level"] = 1
                         part = particles(front)
@@ -3388,8 +3472,8 @@ def measure(
                 again = _front_kernel(kymo, k, dt, dx, method=method, rng=_rng(0),
                                       band_rows=rows, front_rows=front_rows, lag_px=lag_px,
                                       median_level=median_level)
-                if again.attrs.get("front_found") and _leads(
-                        _line_px(kymo, again, dt, dx), _line_px(kymo, front, dt, dx), k.shape):
+                if again.attrs.get("front_found") and _front_leads(kymo, again, front, dt, dx,
+                                                                   k.shape):
                     front = again
                     front.attrs["lag_px"] = lag_px
                     if median_level:
