@@ -26,9 +26,10 @@ at any lag, while the texture's change grows with the lag until it decorrelates.
 compares the frames' gradients as well as their grey levels (``min(|D|, |dx D| + |dy
 D|)``, see :func:`_gradient_motion`), so that a still surface whose brightness changes
 (the light a thickening layer scatters, which grows with the lag too) is not taken for
-motion; it is brought to the short map's noise (in noise gaps above the static level)
-and the two are combined by their maximum, only in the window where the short map sees
-motion somewhere in the block. Its edge is put at half the local contrast of the averaged map
+motion, after bringing each partner frame to the frame's brightness (lamp flicker); it
+is brought to the short map's noise (in noise gaps above the static level) and the two
+are combined by their maximum, only in the window where the short map sees motion
+somewhere in the block. Its edge is put at half the local contrast of the averaged map
 (see :func:`_edge_mask`), which is where the edge of a step lies whatever the averaging
 window. With ``cue="both"`` the difference from a rolling static background is added
 (it also sees texture that moved long ago and has stopped, and so reaches further into
@@ -133,13 +134,14 @@ def measure(
         slow parts (see the module notes and :meth:`_Detector._add_long`); default ``()``:
         the short lag alone (``()`` always for footage from a lossy inter-frame codec,
         H.264...: ``frames.attrs["codec"]``, whose refinements of static blocks
-        accumulate over the lag). ``(4,)`` on the project's presets (2026-12-24, seeds 0,
-        1, 100, 101): the same scene at realistic camera noise reads area -1.0..+0.0 %
-        (sand) and -1.2..+0.3 % (beads) against clean, before -6.4..-8.5 % and
-        -8.2..-11.7 %; at heavy noise -4.1..-8.4 % and -8.6..-11.7 %, before
-        -12.5..-15.6 % and -30.4..-32.2 %. But not the default: on the randomized sweep
-        of the independent renderer (``benchmarks/sweep.py``) it reads some fast, short or
-        motion-blurred clips 30-110 % large (see docs/methods.md, section 2).
+        accumulate over the lag). The avalanches' bodies' level (``attrs["body_level"]``,
+        which sets the scale) is the short lag's either way. ``(4,)`` on the project's
+        presets (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera
+        noise reads area +0.6..+2.5 % (sand) and +1.5..+2.2 % (beads) against clean,
+        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default: on the randomized sweep
+        of the independent renderer (``benchmarks/sweep.py``, 400 cases) lengths more
+        than 10 % off go from 1 to 3 cases (fast, short, motion-blurred clips read up to
+        +30 % large; see docs/methods.md, section 2).
     n_integrate : int, default: 1
         Half-width [frames] of the temporal mean of the motion maps: frame t's map is the
         mean of the three-frame differences of frames ``t - n_integrate .. t +
@@ -853,7 +855,7 @@ class _Detector:
         n_y, n_x = seq.shape[1:]
         pad = self.smooth + 1
         st = _noise_step((n_y, n_x))
-        one, mean = self._motion_maps(seq, samp, p0, n, st)
+        one, mean, short = self._motion_maps(seq, samp, p0, n, st)
         moving = mean.above()
         self._floor.append(int(np.count_nonzero(mean.at_floor)))
         proj = np.logical_or.reduce(moving, axis=0)  # above threshold in some frame
@@ -878,7 +880,13 @@ class _Detector:
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
         body: list[tuple[float, int]] = []
-        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work, body=body)
+        m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work,
+                       body=body if short is None else None)
+        if short is not None:  # the bodies' level is the short lag's (see _BODY_MIN)
+            sm = short.crop(ys, xs, pad, work, "crop-short")
+            if d_bg is not None:
+                np.maximum(sm, bg, out=sm)
+            _core_level(sm, self._k_close, work, body)
         gap = float(np.median(mean.gap))  # counts per threshold, typically, in this block
         self._body.extend((lv, k, gap) for lv, k in body)  # atomic: blocks share it
         # texture patches that happen to match leave dents and holes (closing); grains
@@ -898,7 +906,7 @@ class _Detector:
         return out
 
     def _motion_maps(self, seq: np.ndarray, samp_seq: np.ndarray, p0: int, n: int, st: int
-                     ) -> tuple[_Maps, _Maps]:
+                     ) -> tuple[_Maps, _Maps, _Maps | None]:
         """Box-summed motion maps (:func:`_motion_singles`, :func:`_box_mosaic`) of
         ``seq[p0:p0 + n]``: the single-frame maps, and their temporal mean over frames
         ``t - n_int .. t + n_int`` (fewer at the ends of `seq`, the video's ends).
@@ -922,16 +930,48 @@ class _Detector:
         area = unit * s * s                        # a box sum per unit of the mean map
         one = _Maps.of(tall[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
                        self.min_gap, lossy=self.lossy)
-        if self.long and self._add_long(tall[:, pad:], one, seq, lo, i0, st):
-            one.forget()
+        short = None  # the short lag's maps alone (the bodies' level, see process)
+        if self.long:
+            pre = work.get(f"short-{tall.dtype.name}", tall.shape, tall.dtype.type)
+            np.copyto(pre, tall)
+            if self._add_long(tall[:, pad:], one, seq, lo, i0, st):
+                one.forget()
+                short = pre
         if self.n_int == 0:
             if one.covered.any():
                 self._uncover(tall, raw, sep, st, unit, area)
                 one.forget()
-            return one, one
+            if short is not None:
+                short = _Maps.of(short[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
+                                 self.min_gap, lossy=self.lossy)
+            return one, one, short
+        mean, level, samp = self._temporal_mean(tall, raw, sep, i0, n, st, unit, "total")
+        if short is not None:
+            short = self._temporal_mean(short, raw, sep, i0, n, st, unit, "total-short")[0]
+        cov = mean.covered
+        if cov.any():  # their medians are the avalanche's: the separators go to the quiet ones
+            self._uncover(tall, raw, sep, st, unit, area)
+            quiet = level.copy()
+            quiet[cov] = _quiet_median_mad(samp[cov], _grid(d.shape[1:], st))[0]
+            _reseparate(mean.c, unit * (quiet - level),
+                        unit * (_below(quiet) - _below(level)), s)
+            mean.forget()
+        return one, mean, short
+
+    def _temporal_mean(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, i0: int,
+                       n: int, st: int, unit: float, name: str
+                       ) -> tuple[_Maps, np.ndarray, np.ndarray]:
+        """The temporal mean over frames ``t - n_int .. t + n_int`` of the box mosaic
+        `tall` (:func:`_box_mosaic`, m frames) for its frames ``i0 .. i0 + n`` (see
+        :meth:`_motion_maps`): its maps, the summed maps' medians and their noise samples
+        (from `raw`, the unaveraged maps' samples, separated at `sep`); `name` its work
+        array."""
+        work = self._work
+        m, s, pad = len(tall), self.smooth, self.smooth + 1
+        area = unit * s * s
         period, n_x = tall.shape[1:]
         c = tall.reshape(-1, n_x)
-        total = work.get(f"total-{c.dtype.name}", (n, period, n_x), c.dtype.type)
+        total = work.get(f"{name}-{c.dtype.name}", (n, period, n_x), c.dtype.type)
         flat = total.reshape(-1, n_x)
         fresh = True  # `total` not yet written: the first full term writes it
         samp = raw[i0 : i0 + n].copy()           # the unaveraged mean's noise samples
@@ -961,15 +1001,7 @@ class _Detector:
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
         mean = _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap,
                         lossy=self.lossy)
-        cov = mean.covered
-        if cov.any():  # their medians are the avalanche's: the separators go to the quiet ones
-            self._uncover(tall, raw, sep, st, unit, area)
-            quiet = level.copy()
-            quiet[cov] = _quiet_median_mad(samp[cov], _grid(d.shape[1:], st))[0]
-            _reseparate(total[:, pad:], unit * (quiet - level),
-                        unit * (_below(quiet) - _below(level)), s)
-            mean.forget()
-        return one, mean
+        return mean, level, samp
 
     def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
                   st: int) -> bool:
@@ -978,18 +1010,25 @@ class _Detector:
         where these stand higher, in place; whether any was.
 
         `one` holds the block's frames' maps (``maps[i0:i0 + n]``) with their static
-        levels and noise gaps. The long maps are brought to the short ones' noise: each
-        pixel is put as far above the short map's static level, in the short map's noise
-        gaps, as it stands above its own static level in its own gaps (those of the
-        block's middle frame over the whole frame; the match never makes a count of the
-        long map worth more than one of the short map, and the gap is at least
-        :data:`_LONG_FLOOR`: on
-        noise-free footage a still surface whose brightness changes flips the rounding of
-        some grey levels, which changes their gradients by a count or two); the threshold
-        is then set from the combined maps' own noise (:class:`_Maps`). They are formed
-        only in the window of the block's frames (:meth:`_window`) where the short maps
-        stand above their threshold in some frame: a part that only they see must lie
-        within the window's margin (~3 windows) of one that the short lag sees.
+        levels and noise gaps. The long maps are formed only in the window of the block's
+        frames (:meth:`_window`) where the short maps stand above their threshold in some
+        frame: a part that only they see must lie within the window's margin (~3 windows)
+        of one that the short lag sees. Each partner frame is first brought to the
+        frame's brightness (:func:`_brightness_match`). The long maps are brought to the
+        short ones' noise: each pixel is put as far above the short map's static level,
+        in the short map's noise gaps, as it stands above its own static level in its own
+        gaps (those of the block's middle frame over the whole frame; the match never
+        makes a count of the long map worth more than one of the short map, and the gap
+        is at least :data:`_LONG_FLOOR`: on noise-free footage a still surface whose
+        brightness changes flips the rounding of some grey levels, which changes their
+        gradients by a count or two); the threshold is then set from the combined maps'
+        own noise (:class:`_Maps`).
+
+        Without the brightness match (before 2026-12-24) lamp flicker made the long
+        maps' static level jump from frame to frame (sweep case 307, ``benchmarks/
+        sweep.py``: 100 Hz flicker at 500 fps, 37-71 counts, MAD 10-17), so that the
+        middle frame's level and noise did not hold for the block's other frames, whose
+        still surface in the window read as motion: area +80 %, length +55 %.
         """
         n = len(one.c)
         window = self._window(np.logical_or.reduce(one.above(), axis=0))
@@ -1001,11 +1040,14 @@ class _Detector:
         m, s, r = len(maps), self.smooth, self.smooth // 2
         g = self.k_sigma * MAD_TO_SIGMA
         floor = max(self.min_gap, _LONG_FLOOR)
+        a, b = max(0, lo - max(self.long)), min(n_seq, lo + m + max(self.long))
         # static levels and noise: the short maps' per frame (the block's nearest frame's
         # for its neighbours); the long maps' of the block's middle frame, whole (a covered
-        # frame's from its quiet tiles, :func:`_static_median_mad`)
+        # frame's from its quiet tiles, :func:`_static_median_mad`); each partner frame
+        # brought to the frame's brightness (lamp flicker: _brightness_match)
+        bright = _sample(seq[a:b], st).astype(np.float32)
         qm = n // 2
-        mid = _gradient_motion(seq, lo + i0 + qm, 1, self.long, work)[0]
+        mid = _gradient_motion(seq[a:b], lo - a + i0 + qm, 1, self.long, work, bright)[0]
         med, mad, _ = _static_median_mad(
             _sample(cv2.boxFilter(mid, cv2.CV_32F, (s, s))[None], st), _grid((n_y, n_x), st),
             self.k_sigma, floor, lossy=self.lossy)
@@ -1018,11 +1060,10 @@ class _Detector:
         if integer:  # rounded to the nearest unit (truncation of non-negative values)
             offset += np.float32(0.5)
         # the maps: the window and the box's reach around it, then cut to the window
-        a, b = max(0, lo - max(self.long)), min(n_seq, lo + m + max(self.long))
         y0, y1 = max(0, ys.start - r), min(n_y, ys.stop + r)
         x0, x1 = max(0, xs.start - r), min(n_x, xs.stop + r)
         crop = np.ascontiguousarray(seq[a:b, y0:y1, x0:x1])  # its ends are seq's where
-        per_px = _gradient_motion(crop, lo - a, m, self.long, work)  # seq's are
+        per_px = _gradient_motion(crop, lo - a, m, self.long, work, bright)  # seq's are
         cut = (slice(ys.start - y0, ys.stop - y0), slice(xs.start - x0, xs.stop - x0))
         top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
         for q in range(m):
@@ -1195,9 +1236,9 @@ _LONG_FLOOR = 2.0
 
 
 def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
-                     work: _Scratch) -> np.ndarray:
+                     work: _Scratch, samp: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel texture-change maps of frames ``seq[lo:lo + m]`` at the long `lags`, (m,
-    ny, nx) [counts]: int16 for 8-bit frames (exact), else float32.
+    ny, nx) [counts]: int16 for 8-bit frames (exact), else float32 (and with `samp`).
 
     For a partner frame j, ``D = F_i - F_j`` and the pixel's change is the smaller of
     ``|D|`` and ``|dx D| + |dy D|`` (forward differences; 0 across the last column and
@@ -1212,10 +1253,12 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
     levels did not change, which ``|D|`` leaves out. The minimum over the two partners
     keeps a translating front and a stopping tail unsmeared at any lag (a pixel the front
     reaches between i and i + l equals F_{i - l} at i; one that stopped before i equals
-    F_{i + l}). `work` holds the arrays.
+    F_{i + l}). With `samp`, the frames' noise samples (n_seq, k), each partner frame is
+    first brought to frame i's brightness (:func:`_brightness_match`). `work` holds the
+    arrays.
     """
     n_seq, n_y, n_x = seq.shape
-    small = seq.dtype == np.uint8
+    small = seq.dtype == np.uint8 and samp is None  # matched brightness: float32
     dtype, depth = (np.int16, cv2.CV_16S) if small else (np.float32, cv2.CV_32F)
     name = np.dtype(dtype).name
     out = work.get(f"grad-out-{name}", (m, n_y, n_x), dtype)
@@ -1227,9 +1270,9 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
         if len(inner):
             a0, b0 = lo + inner[0], lo + inner[-1] + 1
             run = dst[inner[0] : inner[-1] + 1]
-            _texture_change(seq, a0, b0, -l, run, depth, work, "grad-one")
+            _texture_change(seq, a0, b0, -l, run, depth, work, "grad-one", samp)
             other = work.get(f"grad-two-{name}", run.shape, dtype)
-            _texture_change(seq, a0, b0, l, other, depth, work, "grad-one")
+            _texture_change(seq, a0, b0, l, other, depth, work, "grad-one", samp)
             cv2.min(run.reshape(-1, n_x), other.reshape(-1, n_x), dst=run.reshape(-1, n_x))
         for q in np.flatnonzero(~full):
             partners = _motion_partners(n_seq, lo + q, l)
@@ -1238,7 +1281,8 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
                 continue
             for n, p in enumerate(partners):
                 v = dst[q : q + 1] if n == 0 else work.get(f"grad-end-{name}", (1, n_y, n_x), dtype)
-                _texture_change(seq, lo + q, lo + q + 1, p - lo - q, v, depth, work, "grad-e")
+                _texture_change(seq, lo + q, lo + q + 1, p - lo - q, v, depth, work, "grad-e",
+                                samp)
                 if n:
                     cv2.min(dst[q], v[0], dst=dst[q])
         if k:
@@ -1247,16 +1291,27 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
 
 
 def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray,
-                    depth: int, work: _Scratch, name: str) -> None:
+                    depth: int, work: _Scratch, name: str, samp: np.ndarray | None = None
+                    ) -> None:
     """``min(|D|, |dx D| + |dy D|)`` of ``D = seq[i] - seq[i + shift]`` for frames ``a <= i
     < b`` into `out` (b - a, ny, nx) (see :func:`_gradient_motion`); `depth` the OpenCV
-    depth of `out`."""
+    depth of `out`. With `samp`, the frames' noise samples (n_seq, k), the partner is
+    first brought to frame i's brightness (:func:`_brightness_match`): ``D = F_i - (g
+    F_j + c)`` in float32 (`out` float32)."""
     n_x = out.shape[2]
     d = work.get(f"{name}-d-{out.dtype.name}", out.shape, out.dtype.type)
     g = work.get(f"{name}-g-{out.dtype.name}", out.shape, out.dtype.type)
     d2, g2, o2 = (x.reshape(-1, n_x) for x in (d, g, out))
-    cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
-                 dst=d2, dtype=depth)
+    if samp is None:
+        cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
+                     dst=d2, dtype=depth)
+    else:
+        gain, off = _brightness_match(samp[a:b], samp[a + shift : b + shift])
+        gain, off = gain.astype(np.float32), off.astype(np.float32)
+        for q in range(b - a):  # float32 whatever the frames' type (the same maps)
+            np.multiply(seq[a + shift + q], gain[q], out=d[q], dtype=np.float32)
+            d[q] += off[q]
+            np.subtract(seq[a + q], d[q], out=d[q], dtype=np.float32)
     # forward differences on the flat arrays (contiguous); the last column and each
     # frame's last row, which would difference across a row's or frame's end, set to 0
     df, gf, of = d.reshape(-1), g.reshape(-1), out.reshape(-1)
@@ -1268,6 +1323,63 @@ def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray
         cv2.absdiff(x, 0, dst=x) if depth == cv2.CV_32F else np.abs(x, out=x)
     np.add(o2, g2, out=o2)  # (cv2.add saturates int16 several times slower)
     np.minimum(o2, d2, out=o2)
+
+
+#: rounds of :func:`_brightness_match` (each keeps the samples its last fit explains)
+_MATCH_ROUNDS = 3
+
+#: samples of each frame :func:`_brightness_match` fits on, at most (every k-th of the
+#: noise samples): the gain to ~noise / contrast / 30, and 4x faster than 4096 (with all
+#: of them it was two thirds of the stage's CPU time with the long lag)
+_MATCH_SAMPLES = 1024
+
+
+def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gain and offset (p,) float64 that bring each row of samples `v` (p, k) to the
+    brightness of the same row of `u`: ``u ~ gain v + offset`` on their static majority.
+
+    Lamp flicker and exposure drift change a frame's brightness as a whole, ``F = P + g
+    S`` (a pedestal P, the light's gain g on the scene S); between two frames the still
+    pixels then differ by ``(g_i / g_j - 1) (F_j - P)``, which on a textured surface is
+    as much a texture change as motion (the gradients scale with it), and differs from
+    one partner frame to the other, and from frame to frame: the long map's static level
+    jumps with the flicker's phase, and where one partner holds the avalanche (just
+    ahead of its front, just behind its tail) the two-sided minimum takes the other
+    partner's, which stands above the still surface's. Measured (2026-12-24, sweep case
+    307, ``benchmarks/sweep.py``: 100 Hz flicker at 500 fps, 12-bit): the still surface
+    37-71 counts from frame to frame (MAD 10-17), area +80 %; case 292 (the same at 2000
+    fps): the still surface 75 counts against one partner, 35 against the other, which
+    with each frame's own static level (a variant tried) read a band of ~50 px ahead of
+    the front and behind the tail (+13 % area). With the match: +0.9 and +3.3 %. The fit: start from the rows' medians and the ratio
+    of their MADs, keep the samples whose residual is within 3 sigma (1.4826 MAD of the
+    residuals, at least half a count), and take again the ratio of the kept samples'
+    standard deviations and the difference of their means (symmetric in the two frames'
+    noise, unlike a least-squares slope, which the noise of `v` biases towards 0), for
+    :data:`_MATCH_ROUNDS` rounds, on at most :data:`_MATCH_SAMPLES` of them. Identical
+    still pixels (clean footage) give gain 1 and
+    offset 0 exactly.
+    """
+    step = max(1, u.shape[1] // _MATCH_SAMPLES)
+    u = u[:, ::step].astype(np.float64)
+    v = v[:, ::step].astype(np.float64)
+    mu, mv = np.median(u, axis=1), np.median(v, axis=1)
+    su = np.median(np.abs(u - mu[:, None]), axis=1)
+    sv = np.median(np.abs(v - mv[:, None]), axis=1)
+    gain = np.where((su > 0) & (sv > 0), su / np.where(sv > 0, sv, 1.0), 1.0)
+    off = mu - gain * mv
+    for _ in range(_MATCH_ROUNDS):
+        res = u - gain[:, None] * v - off[:, None]
+        rm = np.median(res, axis=1)
+        mad = np.median(np.abs(res - rm[:, None]), axis=1)
+        keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)[:, None]
+        n = np.maximum(keep.sum(axis=1), 1)
+        mean_u = (u * keep).sum(axis=1) / n
+        mean_v = (v * keep).sum(axis=1) / n
+        var_u = (((u - mean_u[:, None]) ** 2) * keep).sum(axis=1)
+        var_v = (((v - mean_v[:, None]) ** 2) * keep).sum(axis=1)
+        gain = np.where((var_u > 0) & (var_v > 0), np.sqrt(var_u / np.where(var_v > 0, var_v, 1.0)), 1.0)
+        off = mean_u - gain * mean_v
+    return gain, off
 
 
 def _motion_partners(n_seq: int, i: int, lag: int) -> list[int]:
@@ -1705,6 +1817,24 @@ def _bin_block(blk: np.ndarray, b: int) -> np.ndarray:
     return out
 
 
+def _core(norm: np.ndarray, kernel: np.ndarray, work: _Scratch, name: str
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels of a noise-normalised map `norm` above threshold (uint8 0 / 1) and its
+    core (those eroded twice by `kernel`: off the edge ramps), in `work`'s arrays."""
+    coarse = np.greater(norm, 1.0, out=work.get(f"{name}-coarse", norm.shape, np.bool_)).view(np.uint8)
+    core = cv2.erode(coarse, kernel, dst=work.get(f"{name}-core", norm.shape, np.uint8), iterations=2)
+    return coarse, core
+
+
+def _core_level(norm: np.ndarray, kernel: np.ndarray, work: _Scratch, body: list) -> None:
+    """Append ``(median of norm over its core, number of core samples)`` (every 4th
+    pixel's) to `body`, as :func:`_edge_mask` does; nothing when there is no core."""
+    core = _core(norm, kernel, work, "body")[1]
+    sub_core = core[::4, ::4] > 0
+    if sub_core.any():
+        body.append((float(np.median(norm[::4, ::4][sub_core])), int(np.count_nonzero(sub_core))))
+
+
 def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
                level: np.ndarray | None = None, work: _Scratch | None = None,
                body: list | None = None) -> np.ndarray:
@@ -1725,8 +1855,7 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     """
     work = _Scratch() if work is None else work
     shape = norm.shape
-    coarse = np.greater(norm, 1.0, out=work.get("edge-coarse", shape, np.bool_)).view(np.uint8)
-    core = cv2.erode(coarse, kernel, dst=work.get("edge-core", shape, np.uint8), iterations=2)
+    coarse, core = _core(norm, kernel, work, "edge")
     lv = norm if level is None else level
     size = local.shape[::-1]
     den = cv2.boxFilter(core, cv2.CV_32F, size, dst=work.get("edge-den", shape),

@@ -246,7 +246,7 @@ def test_a_slow_avalanche_is_seen_at_the_long_lag():
     # region moved on both sides of t. Area measured +6.0 % (the steps smear the region
     # over the lag's displacement, ~2.5 px along its 80 px); tolerance 10 %
     da, masks = _frames([(40, 20, 48, 0.08, 80, 0)], ny=96, nx=200, nt=200, noise=2.0)
-    assert lateral.measure(da).sizes["avalanche"] == 0   # the premise
+    assert lateral.measure(da, lag_factors=()).sizes["avalanche"] == 0   # the premise
     res = lateral.measure(da, lag_factors=(4,))
     assert res.sizes["avalanche"] == 1
     want = masks[0].sum(axis=(1, 2)).max() * MPP**2
@@ -259,6 +259,72 @@ def test_lag_factors_are_checked():
         lateral.measure(da, lag_factors=(1,))
     assert lateral.measure(da).attrs["lag_factors"] == []
     assert lateral.measure(da, lag_factors=(4, 4)).attrs["lag_factors"] == [4]
+
+
+def test_brightness_match_known_answer(rng):
+    # u = 12 + 1.08 v (a lamp's gain on the scene above a pedestal) plus Gaussian noise of
+    # 2 counts on 4096 samples of a texture spread ~60 counts, 30 % of them replaced
+    # (what moved): the gain to 0.5 % (its scatter: 2 / 60 / sqrt(2867) ~ 0.06 %, and
+    # the 3-sigma cut of the residuals biases the spread ratio by well under 0.5 %), the
+    # offset to 1 count at the texture's level; identical rows give exactly (1, 0)
+    v = 100 + 60 * rng.standard_normal((3, 4096))
+    u = 12 + 1.08 * v + 2 * rng.standard_normal(v.shape)
+    moved = rng.random(v.shape) < 0.3
+    u[moved] = 100 + 60 * rng.standard_normal(np.count_nonzero(moved))
+    gain, off = lateral._brightness_match(u, v)
+    np.testing.assert_allclose(gain, 1.08, rtol=0.005)
+    np.testing.assert_allclose(off + (gain - 1.08) * 100, 12, atol=1.0)
+    same = np.rint(v).astype(np.uint8)
+    gain, off = lateral._brightness_match(same, same)
+    assert np.all(gain == 1.0) and np.all(off == 0.0)
+
+
+def _sweep_clip(case_id: int):
+    """The calibrated clip and truth of the randomized sweep's case `case_id`
+    (benchmarks/sweep.py, on the independent renderer tests/altgen.py)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import sweep
+
+    return sweep.render(sweep.draw(case_id))
+
+
+@pytest.mark.parametrize("case_id", [307, 292])
+def test_issue_long_lag_of_a_flickering_clip(case_id):
+    # sweep cases 307 (beads, 100 Hz flicker 0.1 at 500 fps, 12-bit) and 292 (the same at
+    # 2000 fps). Flicker changes the light's gain on a textured surface, which the long
+    # map's texture change sees as much as motion: its static level jumped 37-71 counts
+    # from frame to frame on 307, whose blocks took the level and noise of their middle
+    # frame, so that whole blocks read the window: area +80 %, length +55 %. On 292 the
+    # still surface stood at 75 counts against one partner frame, 35 against the other,
+    # so that with each frame's own level (a variant tried) the band just ahead of the
+    # front and behind the tail, where one partner holds the avalanche, was taken: area
+    # +13 %, length +11 %. The partners are now brought to the frame's brightness
+    # (lateral._brightness_match): 307 +0.9 / -0.4 %, 292 +3.3 / +0.3 % (the short lag
+    # alone: -0.1 / -0.4 %, +3.4 / -0.7 %). Tolerance 5 %: the short lag's scatter on them
+    frames, truth = _sweep_clip(case_id)
+    res = lateral.measure(frames, lag_factors=(4,))
+    assert res.sizes["avalanche"] == 1
+    for k in ("area_max", "length_max"):
+        assert abs(float(res[k][0]) / truth[k] - 1) <= 0.05, (k, float(res[k][0]) / truth[k] - 1)
+
+
+def test_issue_long_lag_keeps_the_short_lags_scale():
+    # sweep case 34 (sand, 3-subframe blur, read noise 0.04, 12-bit, flicker): the
+    # bodies stand under lateral._BODY_MIN at the texture's scale (3 px: 1.8 thresholds)
+    # and at 5 px (2.0), so the video is measured at 7 px (3.1). The long map lifted the
+    # bodies' level to 3.0 at 3 px, the scale stayed there, and in the clip's first
+    # frames, where the long lag is cut short, the body broke: 2 tracks, one of 9
+    # frames. The bodies' level is now the short lag's: the same scale, one track
+    frames, truth = _sweep_clip(34)
+    res = lateral.measure(frames, lag_factors=(4,))
+    short = lateral.measure(frames, lag_factors=())
+    assert res.attrs["smooth_px"] == short.attrs["smooth_px"] == 7
+    assert res.attrs["body_level"] == pytest.approx(short.attrs["body_level"], rel=1e-12)
+    assert res.sizes["avalanche"] == 1
+    assert abs(float(res.area_max[0]) / truth["area_max"] - 1) <= 0.10  # the sweep's mark
 
 
 def test_a_given_scale_is_kept():
@@ -679,9 +745,10 @@ def test_camera_noise_does_not_change_the_size(preset):
 def test_camera_noise_with_the_long_lag(preset):
     # the previous test's scene and tolerances (2 % area and width, 3 % length) with the
     # long lag's map (lag_factors=(4,)). Measured (2026-12-24, realistic vs clean, seeds 0,
-    # 1, 100, 101): area -1.0..+0.0 % (sand), -1.2..+0.3 % (beads), lengths -0.7..-1.2 %,
-    # widths -0.2..+2.0 % (seed 101: sand -1.0 / -0.8 / +1.1 %, beads -1.2 / -1.2 /
-    # +1.9 %); with the short lag alone -6.4..-8.5 % and -8.2..-11.7 % area
+    # 1, 100, 101, the partners brought to each frame's brightness): area +0.6..+2.5 %
+    # (sand), +1.5..+2.2 % (beads), lengths +0.3..+2.6 %, widths -0.0..+1.9 % (seed 101:
+    # sand +0.6 / +0.8 / +1.7 %, beads +1.5 / +1.7 / +1.9 %); with the short lag alone
+    # -6.4..-8.5 % and -8.2..-11.7 % area
     import synthetic
 
     res = {}
