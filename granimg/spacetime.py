@@ -2326,6 +2326,125 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     return res
 
 
+_ARRIVAL_REF = 3
+"""Frames [1] at the start of the plot whose mean is each column's reference (its still
+state) for :func:`_arrival_points`; a column that has changed by the frame after them
+was moving from the start, and has no arrival in view."""
+
+_ARRIVAL_WINDOW = 4.0
+"""Width [px] of the intercept window in which :func:`_arrival_line`'s vote counts the
+arrivals on one line: the 5 px smoothing of the change, less a pixel."""
+
+_ARRIVAL_BAND = 16.0
+"""Half-width [px] of the band about the voted line whose arrivals the robust line is
+fitted to (four vote windows): it keeps the columns' scatter about the front (grains
+thrown ahead of a sand front land a few grain sizes ahead, and change their column
+early) and leaves out the arrivals of columns the body covered from the start, which
+are scattered over the whole plot."""
+
+
+def _arrival_points(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The front's arrival at each column of a steady plot `k` (nt, nx) [counts]: the
+    first frame after the reference frames (:data:`_ARRIVAL_REF`) where the change from
+    the column's reference, ``|K(t, x) - mean(K(0 .. 2, x))|`` smoothed over 2 frames and
+    5 px, exceeds the still columns' level by 5 sigmas (:func:`_still_level_sigma`:
+    the still background's own peak, which the changed columns do not reach however
+    much of the plot they are). Returns frames [1] and x [px] (float), one per column
+    that arrives in view, and each column's first changed frame (nx,) [1] (inf where
+    none; the reference frames' end, 3, where changed from the start).
+
+    A column changes when the body reaches it and stays changed: nothing that moves
+    inside the body (its grains' streaks) can make it arrive earlier or later, so the
+    arrivals lie on the front's line, not on a streak's, whatever the body's texture,
+    contrast or blur (a defocused, shadowed or low-contrast body whose motion indicator
+    sees only its strongest streaks changes its columns all the same). Columns that the
+    body covered from the start arrive nowhere in particular; noise, scattered anywhere
+    ahead: :func:`_arrival_line` votes for the line most arrivals lie on."""
+    nt, nx = k.shape
+    n0 = _ARRIVAL_REF
+    if nt < n0 + 16:
+        return np.array([], float), np.array([], float), np.full(nx, np.inf)
+    k = np.asarray(k, dtype=np.float32)
+    d = _box(np.abs(k - k[:n0].mean(axis=0)), 2, 5)
+    level, sigma = _still_level_sigma(np.maximum(_subsample(d), 0.0))
+    over = d[n0:] > level + _Z_THRESHOLD * sigma
+    ta = np.argmax(over, axis=0)
+    seen = over.any(axis=0)
+    cols = np.flatnonzero(seen & (ta > 1))
+    first = np.where(seen, ta + n0, np.inf)
+    return (ta[cols] + n0).astype(float), cols.astype(float), first
+
+
+def _arrival_vote(t: np.ndarray, x: np.ndarray, nt: int, nx: int) -> tuple[float, float]:
+    """Slope b [px/frame] and intercept [px] of the line x = c + b t that the most
+    arrivals (t, x) lie on, within :data:`_ARRIVAL_WINDOW` px of intercept: a Hough vote
+    over down-slope slopes 0.5 % apart, from one that crosses 16 px in the clip to one
+    that crosses the view in 8 frames. Vectorised: per slope, the sorted intercepts and
+    a search of each one's window."""
+    lo, hi = 16.0 / max(nt, 1), max(nx / 8.0, 32.0 / max(nt, 1))
+    bs = np.exp(np.arange(math.log(lo), math.log(hi), 0.005))
+    c = np.sort(x[None, :] - bs[:, None] * t[None, :], axis=1)
+    span = float(np.ptp(c)) + 2.0 * _ARRIVAL_WINDOW + 1.0
+    flat = (c - c.min() + span * np.arange(bs.size)[:, None]).ravel()
+    cnt = np.searchsorted(flat, flat + _ARRIVAL_WINDOW, side="right") - np.arange(flat.size)
+    i, j = divmod(int(np.argmax(cnt)), c.shape[1])
+    return float(bs[i]), float(c[i, j] + 0.5 * _ARRIVAL_WINDOW)
+
+
+def _arrival_line(kymo, k, dt, dx, *, rng) -> xr.Dataset:
+    """The front line through the columns' arrivals (:func:`_arrival_points`): the
+    line most of them lie on (:func:`_arrival_vote`), then the robust line through
+    those within :data:`_ARRIVAL_BAND` px of it (:func:`_front_line` with
+    ``method="fit"``; ``attrs["front_from"] == "arrival"``). Not found with fewer than
+    16 arrivals there, or spanning fewer than 16 px. The avalanche's length is pass 1's
+    (:func:`_rough_edge`)."""
+    nt, nx = k.shape
+    t, x, first = _arrival_points(k)
+    none = _front_dataset(kymo, *([math.nan] * 8), np.full(nt, np.nan), found=False)
+    if t.size < 16:
+        return none
+    b, c0 = _arrival_vote(t, x, nt, nx)
+    sel = np.abs(x - b * t - c0) <= _ARRIVAL_BAND
+    if np.count_nonzero(sel) < 16 or np.ptp(x[sel]) < 16.0:
+        return none
+    _, _, length = _rough_edge(k - k.mean())
+    if not np.isfinite(length):
+        length = float(np.ptp(x[sel]))
+    order = np.argsort(t[sel], kind="stable")
+    line, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng,
+                          edge=(t[sel][order], x[sel][order], length))
+    if not line.attrs.get("front_found"):
+        return none
+    # static material ahead in every stretch of the clip, by the columns' change: the
+    # strip just ahead of the line has changed (arrived) in under _PLOT_AHEAD of the
+    # columns that have just behind it (a line behind the front, along a streak, has
+    # changed columns on both sides)
+    changed = (first[None, :] <= np.arange(nt, dtype=float)[:, None]).astype(float)
+    ahead, behind = _strip_means(changed, *_line_px(kymo, line, dt, dx), length,
+                                 _ARRIVAL_REF, _STRETCHES)
+    if not np.all(ahead < _PLOT_AHEAD * behind):
+        return none
+    line.attrs["front_from"] = "arrival"
+    return line
+
+
+def _arrival_instead(kymo, k, arrival: xr.Dataset, front: xr.Dataset, part: xr.Dataset,
+                     dt: float, dx: float) -> bool:
+    """Does the arrivals' line (:func:`_arrival_line`) replace `front`, a line that moves
+    with the body's grains (:func:`_streak_like` of `part`)? When it was found, does not
+    move with them itself (its static material ahead in every stretch of the clip is
+    tested on the columns' change, :func:`_arrival_line`) and leads `front` where both
+    were measured (:func:`_front_leads`): the front is the leading edge of all that
+    moves, in every frame, and a streak inside the body lies behind it. The plot's
+    motion indicator (:func:`_static_ahead`) is no test here: where the front is taken
+    for a streak it sees little more of the body than its strongest streaks, and its
+    means just behind the front are as low as those ahead (ahead / behind 0.5-11 in
+    some third on five bead and sand clips of the sweep whose arrivals' lines read
+    within 0.5 %)."""
+    return bool(arrival.attrs.get("front_found") and not _streak_like(arrival, part)
+                and _front_leads(kymo, arrival, front, dt, dx, k.shape))
+
+
 def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: float,
                  dx: float, shape: tuple[int, int]) -> bool:
     """Does `front`'s line stay behind pass 1's `rough` line, within the half-width of
@@ -3440,10 +3559,20 @@ def measure(
                 return _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
                                       window_steps=32, n_boot=400, rng=_rng(0))
 
-            median_level = False
+            median_level, arrival = False, None
             if front.attrs.get("front_found"):
                 part = particles(front)
-                if _streak_like(front, part):
+                arrival = (_arrival_line(kymo, k, dt, dx, rng=_rng(0))
+                           if _streak_like(front, part) else None)
+                if arrival is not None and _arrival_instead(kymo, k, arrival, front, part,
+                                                            dt, dx):
+                    # the line moves with the body's grains, and the columns' arrivals
+                    # (which no streak inside the body moves) lie on a line that does
+                    # not, with static material ahead all along, and leads it: the
+                    # front (see _arrival_instead)
+                    front = arrival
+                    part = particles(front)
+                elif _streak_like(front, part):
                     # the line moves with the body's grains: a streak, whose edge a level
                     # above the body's median can follow all along; the front again at
                     # the median's level (see _streak_like), taken if it leads the streak
@@ -3478,6 +3607,18 @@ def measure(
                     front.attrs["lag_px"] = lag_px
                     if median_level:
                         front.attrs["median_level"] = 1
+                    part = particles(front)
+            if (front.attrs.get("front_found") and front.attrs.get("front_from") != "arrival"
+                    and (_streak_like(front, part)
+                         or not np.isfinite(float(part["u_p"])))):
+                # the front finally taken still moves with the body's grains, or no
+                # streak could be measured behind it (the grains' speed along a wrong
+                # front is no evidence either way: a bead clip's first line read u_p
+                # -25 %): the columns' arrivals once more, against this line
+                if arrival is None:
+                    arrival = _arrival_line(kymo, k, dt, dx, rng=_rng(0))
+                if _arrival_instead(kymo, k, arrival, front, part, dt, dx):
+                    front = arrival
                     part = particles(front)
         return kymo, front, part
 

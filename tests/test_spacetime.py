@@ -431,6 +431,62 @@ def test_near_behind_is_the_narrow_band_behind_the_rough_line():
                                shape)
 
 
+def _arrival_plot(rng, *, nt=80, nx=300, b=3.0, u_p=2.1, x0=20.0, contrast=0.3, noise=0.02):
+    """A steady plot (nt, nx) [counts] of a static texture (grains ~3 px) overrun by a
+    front x = x0 + b t [px]; behind it another texture of `contrast` moving at `u_p`
+    (a faint, low-contrast body whose grains are slower than the front), read noise."""
+    xs = np.arange(nx, dtype=float)
+    still = ndimage.gaussian_filter1d(rng.normal(0, 1, nx), 1.5)
+    body = ndimage.gaussian_filter1d(rng.normal(0, 1, 4 * nx), 1.5)
+    k = np.empty((nt, nx))
+    for t in range(nt):
+        moving = xs < x0 + b * t
+        k[t] = np.where(moving, contrast * np.interp(xs - u_p * t + 2 * nx, np.arange(4 * nx),
+                                                     body), still)
+    return 100.0 + 10.0 * (k + noise * rng.normal(0, 1, k.shape))
+
+
+def _plot_kymo(k):
+    nt, nx = k.shape
+    return xr.DataArray(k, dims=("t", "x"), coords={"t": 1e-3 * np.arange(nt),
+                                                    "x": 1e-4 * np.arange(nx)})
+
+
+@pytest.mark.parametrize("contrast", [1.0, 0.3])
+def test_arrival_line_is_the_front_not_a_streak(rng, contrast):
+    # the columns' arrivals (the first change from each column's still state) of a
+    # front at 3 px/frame over a body moving at 2.1 px/frame (beads' 0.7), of full and of
+    # a third of the still texture's contrast. Known answer: u_f within 0.5 % (the
+    # arrivals lie 1-2 px behind the front, the 5 px smoothing's, alike in every column:
+    # the slope over 200 px of travel is off by their scatter only); the line has static
+    # material ahead in every third (by the columns' change) and replaces a line at the
+    # grains' speed behind it, not one at its own
+    k = _arrival_plot(rng, contrast=contrast)
+    kymo = _plot_kymo(k)
+    dt, dx = 1e-3, 1e-4
+    line = st._arrival_line(kymo, k, dt, dx, rng=st._rng(0))
+    assert line.attrs.get("front_found") and line.attrs["front_from"] == "arrival"
+    assert abs(float(line["u_f"]) * dt / dx / 3.0 - 1.0) < 0.005, float(line["u_f"])
+    part = xr.Dataset({"u_p": 2.1 * dx / dt})
+    streak = _line_front(kymo, 5.0, 2.1, 5, 75)
+    assert st._arrival_instead(kymo, k, line, streak, part, dt, dx)
+    # a "front" that the arrivals' line does not lead (ahead of it): kept
+    assert not st._arrival_instead(kymo, k, line, _line_front(kymo, 40.0, 2.9, 5, 75), part,
+                                   dt, dx)
+    # the grains as fast as the arrivals' line: it moves with them, and is no front
+    assert not st._arrival_instead(kymo, k, line, streak, xr.Dataset({"u_p": 3.0 * dx / dt}),
+                                   dt, dx)
+
+
+def test_arrival_line_of_a_still_plot_is_none(rng):
+    # noise only (and a column-to-column texture that never changes): no arrivals on a
+    # line, no front
+    k = 100.0 + 10.0 * (ndimage.gaussian_filter1d(rng.normal(0, 1, 300), 1.5)[None, :]
+                        + 0.02 * rng.normal(0, 1, (80, 300)))
+    line = st._arrival_line(_plot_kymo(k), k, 1e-3, 1e-4, rng=st._rng(0))
+    assert not line.attrs.get("front_found")
+
+
 def test_strip_mask_is_the_float_arrays(rng):
     # the per-frame runs of columns give the masks of the float64 (nt, nx) test bit for
     # bit, ends that fall on a column (an integer line offset) and non-finite lines too
