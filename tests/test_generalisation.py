@@ -630,6 +630,21 @@ def test_issue_line_behind_a_streak_where_both_were_seen():
     _assert_front_of_sweep_case(50, TOL_CUT)
 
 
+@pytest.mark.parametrize("case_id", [193, 189, 115, 169])
+def test_issue_every_candidate_line_at_the_grains_speed(case_id):
+    # sweep cases 193 (beads, 97 frames), 189 (sand, 69 frames, defocused), 115 (beads,
+    # flicker 0.1, JPEG) and 169 (beads, 3-subframe blur): the motion indicator sees
+    # little of the body but its strongest streaks, and every line searched on it (the
+    # band rows', the plot's, pass 1's rough one) ran along a streak: u_f -28.4, +39.9,
+    # -31.2, -29.3 % (= u_p; 169's u_p NaN behind it), regimes wrong. The columns'
+    # arrivals (spacetime._arrival_line: each column's first change from its still
+    # state, which no streak inside the body moves) lie on the front's line: -0.41,
+    # -0.12, -0.40, -0.44 %, taken where the front line moves with the grains or has no
+    # u_p behind it (spacetime._arrival_instead). u_f within TOL_CUT; the side of
+    # u_p / u_f as its material's
+    _assert_front_of_sweep_case(case_id, TOL_CUT)
+
+
 def test_issue_pooled_edges_after_the_front_left():
     # sweep case 396 (beads, the clip starting mid-passage, its front in view 22 frames
     # before it leaves): the band's own edge ended when the body reached the end of the
