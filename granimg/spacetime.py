@@ -2415,17 +2415,25 @@ def _arrival_line(kymo, k, dt, dx, *, rng) -> xr.Dataset:
                           edge=(t[sel][order], x[sel][order], length))
     if not line.attrs.get("front_found"):
         return none
-    # static material ahead in every stretch of the clip, by the columns' change: the
-    # strip just ahead of the line has changed (arrived) in under _PLOT_AHEAD of the
-    # columns that have just behind it (a line behind the front, along a streak, has
-    # changed columns on both sides)
-    changed = (first[None, :] <= np.arange(nt, dtype=float)[:, None]).astype(float)
-    ahead, behind = _strip_means(changed, *_line_px(kymo, line, dt, dx), length,
-                                 _ARRIVAL_REF, _STRETCHES)
-    if not np.all(ahead < _PLOT_AHEAD * behind):
+    if not _unchanged_ahead(first, kymo, line, dt, dx, nt):
         return none
     line.attrs["front_from"] = "arrival"
     return line
+
+
+def _unchanged_ahead(first: np.ndarray, kymo, line: xr.Dataset, dt: float, dx: float,
+                     nt: int) -> bool:
+    """Has `line` static material ahead and changed material behind in every stretch of
+    the clip (:data:`_STRETCHES`), by the columns' change (`first`, each column's first
+    changed frame, :func:`_arrival_points`)? The strip just ahead of the line has
+    changed in under :data:`_PLOT_AHEAD` of the columns that have just behind it
+    (:func:`_strip_means`). A line behind the front, along a streak, has changed
+    columns on both sides; a line ahead of it, unchanged columns on both."""
+    changed = (first[None, :] <= np.arange(nt, dtype=float)[:, None]).astype(float)
+    ahead, behind = _strip_means(changed, *_line_px(kymo, line, dt, dx),
+                                 float(line["avalanche_length"]) / dx, _ARRIVAL_REF,
+                                 _STRETCHES)
+    return bool(np.all(ahead < _PLOT_AHEAD * behind))
 
 
 def _arrival_instead(kymo, k, arrival: xr.Dataset, front: xr.Dataset, part: xr.Dataset,
@@ -2433,16 +2441,23 @@ def _arrival_instead(kymo, k, arrival: xr.Dataset, front: xr.Dataset, part: xr.D
     """Does the arrivals' line (:func:`_arrival_line`) replace `front`, a line that moves
     with the body's grains (:func:`_streak_like` of `part`)? When it was found, does not
     move with them itself (its static material ahead in every stretch of the clip is
-    tested on the columns' change, :func:`_arrival_line`) and leads `front` where both
-    were measured (:func:`_front_leads`): the front is the leading edge of all that
-    moves, in every frame, and a streak inside the body lies behind it. The plot's
+    tested on the columns' change, :func:`_arrival_line`) and either leads `front` where
+    both were measured (:func:`_front_leads`) or `front` has not, by the columns' change,
+    static material ahead and changed material behind in every stretch of the clip
+    (:func:`_unchanged_ahead`): the front is the leading edge of all that moves, in every
+    frame; a streak inside the body lies behind it, and a line with no change behind it
+    is no front (a bead clip of the sweep whose band rows' line, -23.5 %, led the
+    arrivals' line, -0.02 %, with unchanged columns on both sides). The plot's
     motion indicator (:func:`_static_ahead`) is no test here: where the front is taken
     for a streak it sees little more of the body than its strongest streaks, and its
     means just behind the front are as low as those ahead (ahead / behind 0.5-11 in
     some third on five bead and sand clips of the sweep whose arrivals' lines read
     within 0.5 %)."""
-    return bool(arrival.attrs.get("front_found") and not _streak_like(arrival, part)
-                and _front_leads(kymo, arrival, front, dt, dx, k.shape))
+    if not arrival.attrs.get("front_found") or _streak_like(arrival, part):
+        return False
+    if _front_leads(kymo, arrival, front, dt, dx, k.shape):
+        return True
+    return not _unchanged_ahead(_arrival_points(k)[2], kymo, front, dt, dx, k.shape[0])
 
 
 def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: float,

@@ -460,7 +460,7 @@ def test_arrival_line_is_the_front_not_a_streak(rng, contrast):
     # arrivals lie 1-2 px behind the front, the 5 px smoothing's, alike in every column:
     # the slope over 200 px of travel is off by their scatter only); the line has static
     # material ahead in every third (by the columns' change) and replaces a line at the
-    # grains' speed behind it, not one at its own
+    # grains' speed behind it, not one at its own speed
     k = _arrival_plot(rng, contrast=contrast)
     kymo = _plot_kymo(k)
     dt, dx = 1e-3, 1e-4
@@ -470,9 +470,13 @@ def test_arrival_line_is_the_front_not_a_streak(rng, contrast):
     part = xr.Dataset({"u_p": 2.1 * dx / dt})
     streak = _line_front(kymo, 5.0, 2.1, 5, 75)
     assert st._arrival_instead(kymo, k, line, streak, part, dt, dx)
-    # a "front" that the arrivals' line does not lead (ahead of it): kept
-    assert not st._arrival_instead(kymo, k, line, _line_front(kymo, 40.0, 2.9, 5, 75), part,
+    # the front's own line a pixel or two ahead of the arrivals' (not led, static ahead
+    # and changed behind): kept; a line further ahead, unchanged columns on both sides
+    # of it (no front): replaced
+    assert not st._arrival_instead(kymo, k, line, _line_front(kymo, 21.5, 3.0, 5, 75), part,
                                    dt, dx)
+    assert st._arrival_instead(kymo, k, line, _line_front(kymo, 60.0, 2.9, 5, 75), part,
+                               dt, dx)
     # the grains as fast as the arrivals' line: it moves with them, and is no front
     assert not st._arrival_instead(kymo, k, line, streak, xr.Dataset({"u_p": 3.0 * dx / dt}),
                                    dt, dx)
