@@ -2343,7 +2343,7 @@ early) and leaves out the arrivals of columns the body covered from the start, w
 are scattered over the whole plot."""
 
 
-def _arrival_points(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _arrival_points(k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The front's arrival at each column of a steady plot `k` (nt, nx) [counts]: the
     first frame after the reference frames (:data:`_ARRIVAL_REF`) where the change from
     the column's reference, ``|K(t, x) - mean(K(0 .. 2, x))|`` smoothed over 2 frames and
@@ -2428,7 +2428,12 @@ def _unchanged_ahead(first: np.ndarray, kymo, line: xr.Dataset, dt: float, dx: f
     changed frame, :func:`_arrival_points`)? The strip just ahead of the line has
     changed in under :data:`_PLOT_AHEAD` of the columns that have just behind it
     (:func:`_strip_means`). A line behind the front, along a streak, has changed
-    columns on both sides; a line ahead of it, unchanged columns on both."""
+    columns on both sides (ahead / behind ~1); a line ahead of it, unchanged columns on
+    both. The bound is the plot indicator's (:data:`_PLOT_AHEAD`), not fitted anew: on
+    the 400-case sweep of tests/altgen.py (2026-12-24) the arrivals' lines within 2 % of
+    the truth (344 clips) read a largest third's ahead / behind of median 0.09, 90th
+    percentile 0.28, 95th 0.41 (grains thrown ahead of sand land and change their
+    columns): 2.4 % of the sand's right lines and 4.5 % of the beads' are refused."""
     changed = (first[None, :] <= np.arange(nt, dtype=float)[:, None]).astype(float)
     ahead, behind = _strip_means(changed, *_line_px(kymo, line, dt, dx),
                                  float(line["avalanche_length"]) / dx, _ARRIVAL_REF,
@@ -2450,7 +2455,7 @@ def _arrival_instead(kymo, k, arrival: xr.Dataset, front: xr.Dataset, part: xr.D
     arrivals' line, -0.02 %, with unchanged columns on both sides). The plot's
     motion indicator (:func:`_static_ahead`) is no test here: where the front is taken
     for a streak it sees little more of the body than its strongest streaks, and its
-    means just behind the front are as low as those ahead (ahead / behind 0.5-11 in
+    means just behind the front are as low as those ahead (ahead / behind 0.88-11 in
     some third on five bead and sand clips of the sweep whose arrivals' lines read
     within 0.5 %)."""
     if not arrival.attrs.get("front_found") or _streak_like(arrival, part):
