@@ -645,6 +645,16 @@ def test_issue_every_candidate_line_at_the_grains_speed(case_id):
     _assert_front_of_sweep_case(case_id, TOL_CUT)
 
 
+def test_issue_front_line_ahead_of_all_change():
+    # sweep case 178 (beads, the clip ending early, defocused, 3-subframe blur): the band
+    # rows' line (u_f -23.5 %, no u_p behind it) lay ahead of the columns' arrivals, with
+    # unchanged columns on both sides of it, and so was not led by the arrivals' line
+    # (-0.02 %). A line with no change behind it is no front
+    # (spacetime._unchanged_ahead): the arrivals' line replaces it. u_f within TOL_CUT;
+    # the side of u_p / u_f as beads'
+    _assert_front_of_sweep_case(178, TOL_CUT)
+
+
 def test_issue_pooled_edges_after_the_front_left():
     # sweep case 396 (beads, the clip starting mid-passage, its front in view 22 frames
     # before it leaves): the band's own edge ended when the body reached the end of the
