@@ -406,7 +406,7 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
                                               smooth=smooth_px, k_sigma=k_sigma), b)
     long = tuple(lag * f for f in lag_factors)
     det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate, long=long,
-                    lossy=_interframe_lossy(frames.attrs.get("codec")),
+                    lossy=_interframe_lossy(frames.attrs.get("codec")), n_frames=n_t,
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
     ctx = max((lag,) + long) + n_integrate  # frames each block's maps need on either side
@@ -589,10 +589,10 @@ def _read_ahead(items: Iterator, depth: int = 1) -> Iterator:
 
 def _windows(pieces: Iterator[tuple[np.ndarray, ...]], n_t: int, block: int, before: int,
              after: int) -> Iterator[tuple]:
-    """``(*seq, p0, n)`` per block of <= `block` frames: `seq` holds the block's frames
+    """``(*seq, p0, n, g0)`` per block of <= `block` frames: `seq` holds the block's frames
     (``seq[0][p0:p0 + n]``) with up to `before` frames before them and `after` after
-    them (fewer at the video's ends), and the same frames of the other arrays of the
-    pieces (their noise samples).
+    them (fewer at the video's ends; ``seq[0][0]`` is the video's frame `g0`), and the
+    same frames of the other arrays of the pieces (their noise samples).
 
     `pieces` are consecutive runs of the video's frames; a window inside one piece is a
     view of it, one that spans two is a copy of its frames. At most the pieces that hold
@@ -609,7 +609,7 @@ def _windows(pieces: Iterator[tuple[np.ndarray, ...]], n_t: int, block: int, bef
             g0, g1 = max(0, s - before), min(n_t, s + n + after)
             if g1 > loaded:
                 break
-            yield *(_gather(held, g0, g1, k) for k in range(len(arrs))), s - g0, n
+            yield *(_gather(held, g0, g1, k) for k in range(len(arrs))), s - g0, n, g0
             s += n
             nxt = max(0, s - before)
             while held and held[0][0] + len(held[0][1][0]) <= nxt:
@@ -815,6 +815,7 @@ class _Detector:
     background: np.ndarray | None = None     # binned rolling background (cue "both")
     min_gap: float = 0.5                     # the maps' threshold floor [counts] (_Maps)
     lossy: bool = False                      # footage from a lossy inter-frame codec
+    n_frames: int = 0                        # the video's frames (0: unknown)
     prev_last: np.ndarray | None = None      # last binned frame of the previous block
     _k_close: np.ndarray = field(init=False)
     _k_open: np.ndarray = field(init=False)
@@ -822,6 +823,7 @@ class _Detector:
     _local: threading.local = field(init=False, default_factory=threading.local)
     _body: list[tuple[float, int, float]] = field(init=False, default_factory=list)
     _floor: list[int] = field(init=False, default_factory=list)  # noise-free frames, per block
+    _fits: dict = field(init=False, default_factory=dict)  # lag -> (2, n_frames) (_lag_fits)
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -837,13 +839,14 @@ class _Detector:
             work = self._local.work = _Scratch()
         return work
 
-    def process(self, seq: np.ndarray, samp: np.ndarray, p0: int, n: int
+    def process(self, seq: np.ndarray, samp: np.ndarray, p0: int, n: int, g0: int = 0
                 ) -> list[np.ndarray]:
         """Component tables of the frames ``seq[p0:p0 + n]`` (see :func:`_components`).
 
         `seq` holds binned frames: the block's, with the ``lag + n_int`` frames before and
         after it (fewer at the video's ends); `samp` their noise samples (every
-        :func:`_noise_step`-th pixel). The whole frames are differenced,
+        :func:`_noise_step`-th pixel); ``seq[0]`` is the video's frame `g0`. The whole
+        frames are differenced,
         box-averaged and thresholded; the edges, morphology and components (the costly
         part) only run in the window of the block's frames that holds pixels above
         threshold (:meth:`_window`: the result is that of the whole frames). The window's
@@ -855,7 +858,7 @@ class _Detector:
         n_y, n_x = seq.shape[1:]
         pad = self.smooth + 1
         st = _noise_step((n_y, n_x))
-        one, mean, short = self._motion_maps(seq, samp, p0, n, st)
+        one, mean, short = self._motion_maps(seq, samp, p0, n, st, g0)
         moving = mean.above()
         self._floor.append(int(np.count_nonzero(mean.at_floor)))
         proj = np.logical_or.reduce(moving, axis=0)  # above threshold in some frame
@@ -905,11 +908,12 @@ class _Detector:
         self._finish_block(f)
         return out
 
-    def _motion_maps(self, seq: np.ndarray, samp_seq: np.ndarray, p0: int, n: int, st: int
-                     ) -> tuple[_Maps, _Maps, _Maps | None]:
+    def _motion_maps(self, seq: np.ndarray, samp_seq: np.ndarray, p0: int, n: int, st: int,
+                     g0: int = 0) -> tuple[_Maps, _Maps, _Maps | None]:
         """Box-summed motion maps (:func:`_motion_singles`, :func:`_box_mosaic`) of
         ``seq[p0:p0 + n]``: the single-frame maps, and their temporal mean over frames
-        ``t - n_int .. t + n_int`` (fewer at the ends of `seq`, the video's ends).
+        ``t - n_int .. t + n_int`` (fewer at the ends of `seq`, the video's ends);
+        ``seq[0]`` is the video's frame `g0`.
 
         A temporal mean of N nearly independent noise maps has ``1/sqrt(N)`` of their
         noise; a front's map is smeared symmetrically about its position at t. The box
@@ -934,7 +938,7 @@ class _Detector:
         if self.long:
             pre = work.get(f"short-{tall.dtype.name}", tall.shape, tall.dtype.type)
             np.copyto(pre, tall)
-            if self._add_long(tall[:, pad:], one, seq, lo, i0, st):
+            if self._add_long(tall[:, pad:], one, seq, lo, i0, st, g0):
                 one.forget()
                 short = pre
         if self.n_int == 0:
@@ -1004,7 +1008,7 @@ class _Detector:
         return mean, level, samp
 
     def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
-                  st: int) -> bool:
+                  st: int, g0: int = 0) -> bool:
         """Raise the box-summed short-lag maps `maps` (m, ny, nx) of frames ``seq[lo:lo +
         m]`` to the long lags' box-averaged texture-change maps (:func:`_gradient_motion`)
         where these stand higher, in place; whether any was.
@@ -1014,7 +1018,9 @@ class _Detector:
         frames (:meth:`_window`) where the short maps stand above their threshold in some
         frame: a part that only they see must lie within the window's margin (~3 windows)
         of one that the short lag sees. Each partner frame is first brought to the
-        frame's brightness (:func:`_brightness_match`). The long maps are brought to the
+        frame's brightness (:func:`_brightness_match`; each pair of frames fitted once per
+        video, :meth:`_lag_fits`: ``seq[0]`` is the video's frame `g0`). The long maps are
+        brought to the
         short ones' noise: each pixel is put as far above the short map's static level,
         in the short map's noise gaps, as it stands above its own static level in its own
         gaps (those of the block's middle frame over the whole frame; the match never
@@ -1046,8 +1052,9 @@ class _Detector:
         # frame's from its quiet tiles, :func:`_static_median_mad`); each partner frame
         # brought to the frame's brightness (lamp flicker: _brightness_match)
         bright = _sample(seq[a:b], st).astype(np.float32)
+        fits = {l: self._lag_fits(bright, g0 + a, l) for l in self.long}
         qm = n // 2
-        mid = _gradient_motion(seq[a:b], lo - a + i0 + qm, 1, self.long, work, bright)[0]
+        mid = _gradient_motion(seq[a:b], lo - a + i0 + qm, 1, self.long, work, bright, fits)[0]
         med, mad, _ = _static_median_mad(
             _sample(cv2.boxFilter(mid, cv2.CV_32F, (s, s))[None], st), _grid((n_y, n_x), st),
             self.k_sigma, floor, lossy=self.lossy)
@@ -1062,8 +1069,9 @@ class _Detector:
         # the maps: the window and the box's reach around it, then cut to the window
         y0, y1 = max(0, ys.start - r), min(n_y, ys.stop + r)
         x0, x1 = max(0, xs.start - r), min(n_x, xs.stop + r)
-        crop = np.ascontiguousarray(seq[a:b, y0:y1, x0:x1])  # its ends are seq's where
-        per_px = _gradient_motion(crop, lo - a, m, self.long, work, bright)  # seq's are
+        # (the crop's ends are seq's where seq's are)
+        crop = np.ascontiguousarray(seq[a:b, y0:y1, x0:x1])
+        per_px = _gradient_motion(crop, lo - a, m, self.long, work, bright, fits)
         cut = (slice(ys.start - y0, ys.stop - y0), slice(xs.start - x0, xs.stop - x0))
         top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
         for q in range(m):
@@ -1074,6 +1082,36 @@ class _Detector:
             target = maps[q, ys, xs]
             np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)
         return True
+
+    def _lag_fits(self, samp: np.ndarray, g0: int, lag: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Gains and offsets (p,) float64 that bring each frame i of a sequence to the
+        brightness of frame ``i + lag`` (:func:`_brightness_match`, ``F_{i + lag} ~ gain
+        F_i + offset``; NaN for the last `lag`): `samp` (p, k) the frames' noise samples,
+        its first row the video's frame `g0`.
+
+        Each pair of frames is fitted once per video (the blocks' sequences overlap by
+        ~2 (lag + n_int) frames, and a frame's two partners' pairs are the same pairs
+        seen from either end); the fit is symmetric in the two frames (its inverse brings
+        ``F_{i + lag}`` to ``F_i``; :func:`_match_of`). Before (2026-12-24) every block
+        fitted each of its frames' two pairs, and its middle frame's again: ~2.2 x the
+        fits, and 17 calls per block, 0.12 s of the 0.40 s CPU of ``measure`` on the
+        sand preset with ``lag_factors=(4,)``.
+        """
+        p = len(samp)
+        gain, off = np.full(p, np.nan), np.full(p, np.nan)
+        if p <= lag:
+            return gain, off
+        fits = self._fits.get(lag)  # the blocks' threads share it: a pair is the same in any
+        if fits is None or fits.shape[1] < g0 + p:
+            fits = np.full((2, max(self.n_frames, g0 + p)), np.nan)
+            fits = self._fits.setdefault(lag, fits) if self.n_frames >= g0 + p else fits
+        idx = g0 + np.arange(p - lag)
+        todo = idx[np.isnan(fits[0, idx]) | np.isnan(fits[1, idx])]
+        if len(todo):
+            fits[0, todo], fits[1, todo] = _brightness_match(samp[todo - g0 + lag], samp[todo - g0])
+        gain[: p - lag], off[: p - lag] = fits[0, idx], fits[1, idx]
+        return gain, off
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -1236,7 +1274,9 @@ _LONG_FLOOR = 2.0
 
 
 def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
-                     work: _Scratch, samp: np.ndarray | None = None) -> np.ndarray:
+                     work: _Scratch, samp: np.ndarray | None = None,
+                     fits: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
+                     ) -> np.ndarray:
     """Per-pixel texture-change maps of frames ``seq[lo:lo + m]`` at the long `lags`, (m,
     ny, nx) [counts]: int16 for 8-bit frames (exact), else float32 (and with `samp`).
 
@@ -1254,8 +1294,10 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
     keeps a translating front and a stopping tail unsmeared at any lag (a pixel the front
     reaches between i and i + l equals F_{i - l} at i; one that stopped before i equals
     F_{i + l}). With `samp`, the frames' noise samples (n_seq, k), each partner frame is
-    first brought to frame i's brightness (:func:`_brightness_match`). `work` holds the
-    arrays.
+    first brought to frame i's brightness (:func:`_brightness_match`); `fits` may hold,
+    per lag l, the fits of the pairs ``(i, i + l)`` (:meth:`_Detector._lag_fits`: gain
+    and offset (n_seq,) that bring frame i to frame i + l's brightness; else fitted here
+    from `samp`), a pair's fit serving both its frames. `work` holds the arrays.
     """
     n_seq, n_y, n_x = seq.shape
     small = seq.dtype == np.uint8 and samp is None  # matched brightness: float32
@@ -1270,9 +1312,17 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
         if len(inner):
             a0, b0 = lo + inner[0], lo + inner[-1] + 1
             run = dst[inner[0] : inner[-1] + 1]
-            _texture_change(seq, a0, b0, -l, run, depth, work, "grad-one", samp)
+            back = ahead = None
+            if samp is not None:
+                fit = (fits or {}).get(l)
+                if fit is None:
+                    fit = _pair_fits(samp, l)
+                gain, off = fit  # frame i to i + l: F_{i+l} ~ gain F_i + off
+                back = gain[a0 - l : b0 - l], off[a0 - l : b0 - l]
+                ahead = 1.0 / gain[a0:b0], -off[a0:b0] / gain[a0:b0]  # the inverse
+            _texture_change(seq, a0, b0, -l, run, depth, work, "grad-one", back)
             other = work.get(f"grad-two-{name}", run.shape, dtype)
-            _texture_change(seq, a0, b0, l, other, depth, work, "grad-one", samp)
+            _texture_change(seq, a0, b0, l, other, depth, work, "grad-one", ahead)
             cv2.min(run.reshape(-1, n_x), other.reshape(-1, n_x), dst=run.reshape(-1, n_x))
         for q in np.flatnonzero(~full):
             partners = _motion_partners(n_seq, lo + q, l)
@@ -1281,8 +1331,10 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
                 continue
             for n, p in enumerate(partners):
                 v = dst[q : q + 1] if n == 0 else work.get(f"grad-end-{name}", (1, n_y, n_x), dtype)
+                match = None if samp is None else _brightness_match(
+                    samp[lo + q : lo + q + 1], samp[p : p + 1])
                 _texture_change(seq, lo + q, lo + q + 1, p - lo - q, v, depth, work, "grad-e",
-                                samp)
+                                match)
                 if n:
                     cv2.min(dst[q], v[0], dst=dst[q])
         if k:
@@ -1291,23 +1343,22 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
 
 
 def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray,
-                    depth: int, work: _Scratch, name: str, samp: np.ndarray | None = None
-                    ) -> None:
+                    depth: int, work: _Scratch, name: str,
+                    match: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """``min(|D|, |dx D| + |dy D|)`` of ``D = seq[i] - seq[i + shift]`` for frames ``a <= i
     < b`` into `out` (b - a, ny, nx) (see :func:`_gradient_motion`); `depth` the OpenCV
-    depth of `out`. With `samp`, the frames' noise samples (n_seq, k), the partner is
-    first brought to frame i's brightness (:func:`_brightness_match`): ``D = F_i - (g
-    F_j + c)`` in float32 (`out` float32)."""
+    depth of `out`. With `match`, the gains g and offsets c (b - a,) that bring each
+    partner to frame i's brightness (:func:`_brightness_match`): ``D = F_i - (g F_j +
+    c)`` in float32 (`out` float32)."""
     n_x = out.shape[2]
     d = work.get(f"{name}-d-{out.dtype.name}", out.shape, out.dtype.type)
     g = work.get(f"{name}-g-{out.dtype.name}", out.shape, out.dtype.type)
     d2, g2, o2 = (x.reshape(-1, n_x) for x in (d, g, out))
-    if samp is None:
+    if match is None:
         cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
                      dst=d2, dtype=depth)
     else:
-        gain, off = _brightness_match(samp[a:b], samp[a + shift : b + shift])
-        gain, off = gain.astype(np.float32), off.astype(np.float32)
+        gain, off = (np.asarray(x, np.float32) for x in match)
         for q in range(b - a):  # float32 whatever the frames' type (the same maps)
             np.multiply(seq[a + shift + q], gain[q], out=d[q], dtype=np.float32)
             d[q] += off[q]
@@ -1332,6 +1383,16 @@ _MATCH_ROUNDS = 3
 #: noise samples): the gain to ~noise / contrast / 30, and 4x faster than 4096 (with all
 #: of them it was two thirds of the stage's CPU time with the long lag)
 _MATCH_SAMPLES = 1024
+
+
+def _pair_fits(samp: np.ndarray, lag: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gains and offsets (p,) float64 that bring each frame i to frame i + `lag`'s
+    brightness (:func:`_brightness_match`), from the frames' noise samples `samp` (p, k);
+    NaN for the last `lag` frames."""
+    gain, off = np.full(len(samp), np.nan), np.full(len(samp), np.nan)
+    if len(samp) > lag:
+        gain[:-lag], off[:-lag] = _brightness_match(samp[lag:], samp[:-lag])
+    return gain, off
 
 
 def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
