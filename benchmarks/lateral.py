@@ -19,7 +19,11 @@ wall-clock rate, which depends on what else runs).
 
 Run::
 
-    /work/venv/bin/python benchmarks/lateral.py [--frames 1000] [--repeats 3]
+    /work/venv/bin/python benchmarks/lateral.py [--frames 1000] [--repeats 3] \
+        [--lag-factors 4]
+
+With ``--lag-factors`` the defaults' rows (cold and warm) are also run with
+``lateral.measure(..., lag_factors=...)`` (the long lag), in the same run.
 """
 
 from __future__ import annotations
@@ -105,6 +109,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--lag-factors", type=int, nargs="*", default=None,
+                    help="also time lateral.measure with these lag_factors (e.g. 4)")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -129,6 +135,11 @@ def main() -> None:
             "raw streaming, warm": ("sum-warm", ""),
             "lateral.measure (defaults), warm": ("lateral-warm", ""),
         }
+        if args.lag_factors:
+            lf = json.dumps({"lag_factors": args.lag_factors})
+            name = f"lag_factors={tuple(args.lag_factors)}"
+            jobs[f"lateral.measure ({name})"] = ("lateral", lf)
+            jobs[f"lateral.measure ({name}), warm"] = ("lateral-warm", lf)
         results = {}
         for label, (kind, extra) in jobs.items():
             runs = [_run(kind, folder, extra) for _ in range(args.repeats)]
@@ -155,6 +166,11 @@ def main() -> None:
               f"({target:.2f}; warm, steady streaming: "
               f"{results['lateral.measure (defaults), warm'][0] / warm:.2f}; the warm rows are "
               "against the warm raw rate)")
+        if args.lag_factors:
+            cold = results[f"lateral.measure ({name})"][0] / base
+            hot = results[f"lateral.measure ({name}), warm"][0] / warm
+            print(f"with {name}: lateral >= 0.3 x raw -> {'met' if cold >= 0.3 else 'NOT met'} "
+                  f"({cold:.2f}; warm {hot:.2f})")
 
 
 if __name__ == "__main__":
