@@ -938,9 +938,14 @@ class _Detector:
         if self.long:
             pre = work.get(f"short-{tall.dtype.name}", tall.shape, tall.dtype.type)
             np.copyto(pre, tall)
+            sep0 = sep.copy()  # (_uncover moves the separators of the combined maps)
             if self._add_long(tall[:, pad:], one, seq, lo, i0, st, g0):
                 one.forget()
                 short = pre
+        # the short lag's maps alone are separated as they are without the long lag (the
+        # frames they show covered, by their own test): before 2026-12-24 they kept their
+        # covered frames' separators at the avalanche's level, which lowered the bodies'
+        # level under _BODY_MIN and grew the scale (sweep cases 152, 211: +13 / +8 % area)
         if self.n_int == 0:
             if one.covered.any():
                 self._uncover(tall, raw, sep, st, unit, area)
@@ -948,18 +953,25 @@ class _Detector:
             if short is not None:
                 short = _Maps.of(short[i0 : i0 + n, pad:], np.full(n, area), st, self.k_sigma,
                                  self.min_gap, lossy=self.lossy)
+                if short.covered.any():
+                    self._uncover(pre, raw, sep0, st, unit, area)
+                    short.forget()
             return one, one, short
         mean, level, samp = self._temporal_mean(tall, raw, sep, i0, n, st, unit, "total")
         if short is not None:
             short = self._temporal_mean(short, raw, sep, i0, n, st, unit, "total-short")[0]
-        cov = mean.covered
-        if cov.any():  # their medians are the avalanche's: the separators go to the quiet ones
-            self._uncover(tall, raw, sep, st, unit, area)
+        for maps in (mean, short):
+            cov = None if maps is None else maps.covered
+            if cov is None or not cov.any():
+                continue
+            # their medians are the avalanche's: the separators go to the quiet ones
+            if maps is mean:
+                self._uncover(tall, raw, sep, st, unit, area)
             quiet = level.copy()
             quiet[cov] = _quiet_median_mad(samp[cov], _grid(d.shape[1:], st))[0]
-            _reseparate(mean.c, unit * (quiet - level),
+            _reseparate(maps.c, unit * (quiet - level),
                         unit * (_below(quiet) - _below(level)), s)
-            mean.forget()
+            maps.forget()
         return one, mean, short
 
     def _temporal_mean(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, i0: int,
@@ -1324,6 +1336,12 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
             other = work.get(f"grad-two-{name}", run.shape, dtype)
             _texture_change(seq, a0, b0, l, other, depth, work, "grad-one", ahead)
             cv2.min(run.reshape(-1, n_x), other.reshape(-1, n_x), dst=run.reshape(-1, n_x))
+        # near the ends (shorter lags): all their pairs' brightness fitted in one call
+        ends = [(q, p) for q in np.flatnonzero(~full) for p in _motion_partners(n_seq, lo + q, l)]
+        if samp is not None and ends:
+            qs, ps = np.array(ends).T
+            g_end, c_end = _brightness_match(samp[lo + qs], samp[ps])
+        where = {pair: e for e, pair in enumerate(ends)}
         for q in np.flatnonzero(~full):
             partners = _motion_partners(n_seq, lo + q, l)
             if not partners:
@@ -1331,8 +1349,8 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
                 continue
             for n, p in enumerate(partners):
                 v = dst[q : q + 1] if n == 0 else work.get(f"grad-end-{name}", (1, n_y, n_x), dtype)
-                match = None if samp is None else _brightness_match(
-                    samp[lo + q : lo + q + 1], samp[p : p + 1])
+                e = where[q, p]
+                match = None if samp is None else (g_end[e : e + 1], c_end[e : e + 1])
                 _texture_change(seq, lo + q, lo + q + 1, p - lo - q, v, depth, work, "grad-e",
                                 match)
                 if n:

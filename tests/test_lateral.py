@@ -279,6 +279,43 @@ def test_brightness_match_known_answer(rng):
     assert np.all(gain == 1.0) and np.all(off == 0.0)
 
 
+def test_brightness_match_is_its_own_inverse(rng):
+    # the long lag fits each pair of frames once and inverts the fit for the pair's other
+    # frame (lateral._Detector._lag_fits): fitting v on u must give the inverse of u on v,
+    # gain 1 / g and offset -c / g, to rounding (1e-9: the kept samples are the same
+    # while the residuals' MAD is above the half-count floor, here ~2 counts)
+    v = 100 + 60 * rng.standard_normal((4, 4096))
+    u = 12 + 1.08 * v + 2 * rng.standard_normal(v.shape)
+    moved = rng.random(v.shape) < 0.3
+    u[moved] = 100 + 60 * rng.standard_normal(np.count_nonzero(moved))
+    g, c = lateral._brightness_match(u, v)
+    gi, ci = lateral._brightness_match(v, u)
+    np.testing.assert_allclose(gi, 1 / g, rtol=1e-9)
+    np.testing.assert_allclose(ci, -c / g, rtol=1e-9, atol=1e-9)
+
+
+def test_long_lag_fits_once_per_video_give_the_same_maps(rng):
+    # the per-video fits (lateral._Detector._lag_fits, blocks sharing a pair's fit, each
+    # fit serving both frames of its pair) against fitting every frame's two pairs where
+    # they are used (lateral._pair_fits inside _gradient_motion): the same texture-change
+    # maps to float32 rounding of the inverted gain (1e-4 counts on maps of ~100 counts)
+    n, lag = 40, 6
+    base = 100 + 40 * rng.standard_normal((48, 64))
+    gain = 1 + 0.05 * np.sin(np.arange(n))[:, None, None]  # flicker
+    seq = (gain * base + 3 * rng.standard_normal((n, 48, 64))).astype(np.float32)
+    seq[:, 10:30, 5:25] = (100 + 40 * rng.standard_normal((n, 20, 20))).astype(np.float32)
+    samp = seq.reshape(n, -1)[:, ::3].astype(np.float32)
+    det = lateral._Detector(bin=1, smooth=5, k_sigma=6.0, lag=2, n_int=1, min_area=1,
+                            long=(lag,), n_frames=100)
+    fits = {lag: det._lag_fits(samp, 30, lag)}  # the video's frames 30 .. 69
+    again = det._lag_fits(samp, 30, lag)        # cached: the same arrays' values
+    np.testing.assert_array_equal(again[0], fits[lag][0])
+    got = lateral._gradient_motion(seq, 2, n - 4, (lag,), lateral._Scratch(), samp, fits).copy()
+    want = lateral._gradient_motion(seq, 2, n - 4, (lag,), lateral._Scratch(), samp)
+    np.testing.assert_allclose(got, want, atol=1e-4 * 100)
+    assert want.max() > 10  # the premise: the moved patch is there
+
+
 def _sweep_clip(case_id: int):
     """The calibrated clip and truth of the randomized sweep's case `case_id`
     (benchmarks/sweep.py, on the independent renderer tests/altgen.py)."""
@@ -309,6 +346,23 @@ def test_issue_long_lag_of_a_flickering_clip(case_id):
     assert res.sizes["avalanche"] == 1
     for k in ("area_max", "length_max"):
         assert abs(float(res[k][0]) / truth[k] - 1) <= 0.05, (k, float(res[k][0]) / truth[k] - 1)
+
+
+@pytest.mark.parametrize("case_id", [211, 152])
+def test_issue_long_lag_keeps_the_short_lags_bodies_level(case_id):
+    # sweep cases 211 (sand, 2000 fps, flicker, blur, JPEG) and 152 (beads, 500 fps,
+    # 3-subframe blur): the avalanche covers much of the view, and in the frames it
+    # covers the short lag's maps take their separators' level from the quiet tiles
+    # (lateral._Detector._uncover). With the long lag the copy of the short maps that
+    # sets the bodies' level kept the avalanche's: bodies 2.52 -> 2.42 (211) and 2.61 ->
+    # 2.38 (152) thresholds, under lateral._BODY_MIN, so the scale grew (5 -> 7 px,
+    # length +10.0 %; 7 -> 11 px, area +13.2 %). Now the same level and scale as the
+    # short lag alone, to rounding
+    frames, truth = _sweep_clip(case_id)
+    res = lateral.measure(frames, lag_factors=(4,))
+    short = lateral.measure(frames, lag_factors=())
+    assert res.attrs["smooth_px"] == short.attrs["smooth_px"]
+    assert res.attrs["body_level"] == pytest.approx(short.attrs["body_level"], rel=1e-12)
 
 
 def test_issue_long_lag_keeps_the_short_lags_scale():
