@@ -723,6 +723,7 @@ class _Maps:
     min_gap: float = 0.5  # smallest threshold - level [map units: counts]
     quiet: bool = True    # the static level and noise of a covered frame from its quiet tiles
     lossy: bool = False   # a lossy inter-frame codec's: noise-free tiles are no quiet ones
+    force: np.ndarray | None = None  # (n,) bool: frames covered whatever their own test
     _noise: tuple[np.ndarray, ...] | None = field(default=None, init=False)
 
     @classmethod
@@ -766,7 +767,7 @@ class _Maps:
             if self.quiet:
                 med, mad, covered = _static_median_mad(
                     samp, _grid(self.c.shape[1:], self.st), self.k_sigma, 0.5 * self.div,
-                    lossy=self.lossy)
+                    lossy=self.lossy, force=self.force)
             else:
                 (med, mad), covered = _median_mad_rows(samp), np.zeros(len(samp), bool)
             gap = self.k_sigma * MAD_TO_SIGMA * mad / self.div
@@ -945,7 +946,13 @@ class _Detector:
         # the short lag's maps alone are separated as they are without the long lag (the
         # frames they show covered, by their own test): before 2026-12-24 they kept their
         # covered frames' separators at the avalanche's level, which lowered the bodies'
-        # level under _BODY_MIN and grew the scale (sweep cases 152, 211: +13 / +8 % area)
+        # level under _BODY_MIN and grew the scale (sweep cases 152, 211: +13 / +8 % area).
+        # A frame that the short maps show covered is covered in the combined mean maps
+        # too (the detection's): their own test missed it (the long map lifts the quiet
+        # tiles' level and spread too), and their threshold rose to the avalanche's: case
+        # 152 at 7 px, gap 0.7 -> 2.1-2.5 thresholds of the short maps' in its most
+        # covered frames, area -34.5 % -> +3.3 %. The single-frame maps (the edges') keep
+        # their own test: forced as well, case 211 read -24.5 % area (-4.1 % without)
         if self.n_int == 0:
             if one.covered.any():
                 self._uncover(tall, raw, sep, st, unit, area)
@@ -960,7 +967,10 @@ class _Detector:
         mean, level, samp = self._temporal_mean(tall, raw, sep, i0, n, st, unit, "total")
         if short is not None:
             short = self._temporal_mean(short, raw, sep, i0, n, st, unit, "total-short")[0]
-        for maps in (mean, short):
+            if short.covered.any():  # (see above)
+                mean.force = short.covered.copy()
+                mean.forget()
+        for maps in (short, mean):
             cov = None if maps is None else maps.covered
             if cov is None or not cov.any():
                 continue
@@ -1620,7 +1630,8 @@ _CONTAMINATED = 6.0
 
 
 def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
-                       floor: np.ndarray | float, *, lossy: bool = False
+                       floor: np.ndarray | float, *, lossy: bool = False,
+                       force: np.ndarray | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Static level and noise (median, MAD) of each row of noise samples (n, k), laid out
     on a `grid` (gy, gx) of the frame, float64, in the samples' units, and which rows took
@@ -1652,6 +1663,10 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     and refines others now and then, also around the avalanche (see :data:`_PEAK_MIN`),
     so the frame's own noise is the codec's, not the avalanche's (measured: H.264 crf 20,
     sand, 54 -> 76 % of the frames at the floor and area +2.5 -> +4.8 % without this).
+
+    Rows in `force` (n,) bool take their quiet tiles' values whatever the test (the long
+    lag's combined mean maps, where the short lag's alone are covered: see
+    :meth:`_Detector._motion_maps`).
     """
     med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
@@ -1670,12 +1685,16 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
     maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
+    if force is not None:
+        maybe |= force
     bad = np.zeros(len(med), bool)
     if not maybe.any():
         return med, mad, bad
     q_med, q_mad = _quiet_median_mad(samp[maybe], grid)
     bad[maybe] = ((med[maybe] - q_med) + g * mad[maybe]
                   > _CONTAMINATED * np.maximum(g * q_mad, floor[maybe]))
+    if force is not None:
+        bad[maybe] |= force[maybe]
     if lossy:  # noise-free tiles are the codec's static blocks, not a quiet part
         bad[maybe] &= q_mad > 0
     if not bad.any():

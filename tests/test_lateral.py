@@ -357,12 +357,19 @@ def test_issue_long_lag_keeps_the_short_lags_bodies_level(case_id):
     # sets the bodies' level kept the avalanche's: bodies 2.52 -> 2.42 (211) and 2.61 ->
     # 2.38 (152) thresholds, under lateral._BODY_MIN, so the scale grew (5 -> 7 px,
     # length +10.0 %; 7 -> 11 px, area +13.2 %). Now the same level and scale as the
-    # short lag alone, to rounding
+    # short lag alone, to rounding. At 7 px 152's combined maps missed the frames the
+    # short maps show covered, and their threshold rose 3 x (area -34.5 %); such frames
+    # are now covered in the combined mean maps too: 211 -4.1 / -1.5 %, 152 +3.3 / +3.3 %
+    # (area / length; the short lag alone -4.3 / -0.0 %, +6.3 / +9.8 %). Tolerance 10 %:
+    # the sweep's mark
     frames, truth = _sweep_clip(case_id)
     res = lateral.measure(frames, lag_factors=(4,))
     short = lateral.measure(frames, lag_factors=())
     assert res.attrs["smooth_px"] == short.attrs["smooth_px"]
     assert res.attrs["body_level"] == pytest.approx(short.attrs["body_level"], rel=1e-12)
+    assert res.sizes["avalanche"] == 1
+    for k in ("area_max", "length_max"):
+        assert abs(float(res[k][0]) / truth[k] - 1) <= 0.10, (k, float(res[k][0]) / truth[k] - 1)
 
 
 def test_issue_long_lag_keeps_the_short_lags_scale():
