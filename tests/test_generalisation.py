@@ -655,6 +655,42 @@ def test_issue_front_line_ahead_of_all_change():
     _assert_front_of_sweep_case(178, TOL_CUT)
 
 
+_SAND_FRONT_LEFT = {
+    # sweep case: (u_f of main 4acf013, what its arrivals' line reads, what was measured)
+    101: "+6.3 %; arrivals' line -1.3 %, not leading it; the line has unchanged columns "
+         "ahead (ahead / behind <= 0.04 per third by the columns' first or lasting change)",
+    196: "-33.7 %; arrivals' line -0.6 %, refused by thrown grains (middle third 0.52 vs "
+         "0.45 by first change, 0.44 by an 8-frame lasting change); the line has the body "
+         "on both sides (0.99-1.0 in two thirds)",
+    213: "-13.1 %; arrivals' line +1.3 % and leading it; the line has unchanged columns "
+         "ahead (<= 0.13) and moves apart from the grains: no test sees it as wrong",
+    261: "-8.5 %; arrivals' line itself -6.4 %",
+    266: "+12.5 %; arrivals' line itself +4.9 %",
+    291: "+13.6 %; arrivals' line +0.3 %; the line has the body ahead in its first third "
+         "(0.79 by lasting change)",
+    294: "+5.1 %; arrivals' line itself +12.6 % (thrown grains' early arrivals)",
+    356: "-7.5 %; arrivals' line +1.4 %, not leading it; unchanged columns ahead (0.0)",
+    375: "-17.8 %; arrivals' line -0.7 %; the line has the body on both sides in two "
+         "thirds (0.84-0.93 by lasting change)",
+}
+
+
+@pytest.mark.parametrize("case_id", [
+    pytest.param(c, marks=[pytest.mark.xfail(strict=True, raises=AssertionError,
+                                             reason=f"issue 5, sweep case {c}: u_f {r}")])
+    for c, r in _SAND_FRONT_LEFT.items()])
+def test_issue_sand_front_of_sweep_case(case_id):
+    # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
+    # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
+    # speed, 5-34 % off. Tried (uf5, not kept): taking the arrivals' line where the front
+    # has the body on both sides by the columns' lasting change (changed for 8 frames on,
+    # ahead / behind >= 0.75 in some third) fixed 196, 291, 375 on the sweep with nothing
+    # else moved, but the project's sand preset's right fronts (150-frame clip, seeds
+    # 0-15) read 0.52-0.97 there too, and its arrivals' lines -20 / +27 %. u_f within
+    # 5 % (the sweep's "u_f off" mark); the side of u_p / u_f as sand's
+    _assert_front_of_sweep_case(case_id, 0.05)
+
+
 def test_issue_pooled_edges_after_the_front_left():
     # sweep case 396 (beads, the clip starting mid-passage, its front in view 22 frames
     # before it leaves): the band's own edge ended when the body reached the end of the
