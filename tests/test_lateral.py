@@ -261,16 +261,24 @@ def test_lag_factors_are_checked():
     assert lateral.measure(da, lag_factors=(4, 4)).attrs["lag_factors"] == [4]
 
 
+def _lamp_samples(rng, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v), (n, 4096) noise samples of two frames: u = 12 + 1.08 v (a lamp's gain on
+    a texture of spread ~60 counts above a pedestal) plus Gaussian noise of 2 counts, 30 %
+    of u's samples replaced (what moved)."""
+    v = 100 + 60 * rng.standard_normal((n, 4096))
+    u = 12 + 1.08 * v + 2 * rng.standard_normal(v.shape)
+    moved = rng.random(v.shape) < 0.3
+    u[moved] = 100 + 60 * rng.standard_normal(np.count_nonzero(moved))
+    return u, v
+
+
 def test_brightness_match_known_answer(rng):
     # u = 12 + 1.08 v (a lamp's gain on the scene above a pedestal) plus Gaussian noise of
     # 2 counts on 4096 samples of a texture spread ~60 counts, 30 % of them replaced
     # (what moved): the gain to 0.5 % (its scatter: 2 / 60 / sqrt(2867) ~ 0.06 %, and
     # the 3-sigma cut of the residuals biases the spread ratio by well under 0.5 %), the
     # offset to 1 count at the texture's level; identical rows give exactly (1, 0)
-    v = 100 + 60 * rng.standard_normal((3, 4096))
-    u = 12 + 1.08 * v + 2 * rng.standard_normal(v.shape)
-    moved = rng.random(v.shape) < 0.3
-    u[moved] = 100 + 60 * rng.standard_normal(np.count_nonzero(moved))
+    u, v = _lamp_samples(rng, 3)
     gain, off = lateral._brightness_match(u, v)
     np.testing.assert_allclose(gain, 1.08, rtol=0.005)
     np.testing.assert_allclose(off + (gain - 1.08) * 100, 12, atol=1.0)
@@ -284,10 +292,7 @@ def test_brightness_match_is_its_own_inverse(rng):
     # frame (lateral._Detector._lag_fits): fitting v on u must give the inverse of u on v,
     # gain 1 / g and offset -c / g, to rounding (1e-9: the kept samples are the same
     # while the residuals' MAD is above the half-count floor, here ~2 counts)
-    v = 100 + 60 * rng.standard_normal((4, 4096))
-    u = 12 + 1.08 * v + 2 * rng.standard_normal(v.shape)
-    moved = rng.random(v.shape) < 0.3
-    u[moved] = 100 + 60 * rng.standard_normal(np.count_nonzero(moved))
+    u, v = _lamp_samples(rng, 4)
     g, c = lateral._brightness_match(u, v)
     gi, ci = lateral._brightness_match(v, u)
     np.testing.assert_allclose(gi, 1 / g, rtol=1e-9)
