@@ -2391,22 +2391,23 @@ def _arrival_vote(t: np.ndarray, x: np.ndarray, nt: int, nx: int) -> tuple[float
     return float(bs[i]), float(c[i, j] + 0.5 * _ARRIVAL_WINDOW)
 
 
-def _arrival_line(kymo, k, dt, dx, *, rng) -> xr.Dataset:
+def _arrival_line(kymo, k, dt, dx, *, rng) -> tuple[xr.Dataset, np.ndarray]:
     """The front line through the columns' arrivals (:func:`_arrival_points`): the
     line most of them lie on (:func:`_arrival_vote`), then the robust line through
     those within :data:`_ARRIVAL_BAND` px of it (:func:`_front_line` with
     ``method="fit"``; ``attrs["front_from"] == "arrival"``). Not found with fewer than
     16 arrivals there, or spanning fewer than 16 px. The avalanche's length is pass 1's
-    (:func:`_rough_edge`)."""
+    (:func:`_rough_edge`). Also returns each column's first changed frame (nx,) [1]
+    (:func:`_arrival_points`), which :func:`_arrival_instead` tests other lines on."""
     nt, nx = k.shape
     t, x, first = _arrival_points(k)
     none = _front_dataset(kymo, *([math.nan] * 8), np.full(nt, np.nan), found=False)
     if t.size < 16:
-        return none
+        return none, first
     b, c0 = _arrival_vote(t, x, nt, nx)
     sel = np.abs(x - b * t - c0) <= _ARRIVAL_BAND
     if np.count_nonzero(sel) < 16 or np.ptp(x[sel]) < 16.0:
-        return none
+        return none, first
     _, _, length = _rough_edge(k - k.mean())
     if not np.isfinite(length):
         length = float(np.ptp(x[sel]))
@@ -2414,11 +2415,11 @@ def _arrival_line(kymo, k, dt, dx, *, rng) -> xr.Dataset:
     line, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng,
                           edge=(t[sel][order], x[sel][order], length))
     if not line.attrs.get("front_found"):
-        return none
+        return none, first
     if not _unchanged_ahead(first, kymo, line, dt, dx, nt):
-        return none
+        return none, first
     line.attrs["front_from"] = "arrival"
-    return line
+    return line, first
 
 
 def _unchanged_ahead(first: np.ndarray, kymo, line: xr.Dataset, dt: float, dx: float,
@@ -2441,10 +2442,11 @@ def _unchanged_ahead(first: np.ndarray, kymo, line: xr.Dataset, dt: float, dx: f
     return bool(np.all(ahead < _PLOT_AHEAD * behind))
 
 
-def _arrival_instead(kymo, k, arrival: xr.Dataset, front: xr.Dataset, part: xr.Dataset,
-                     dt: float, dx: float) -> bool:
-    """Does the arrivals' line (:func:`_arrival_line`) replace `front`, a line that moves
-    with the body's grains (:func:`_streak_like` of `part`)? When it was found, does not
+def _arrival_instead(kymo, k, arrival: xr.Dataset, first: np.ndarray, front: xr.Dataset,
+                     part: xr.Dataset, dt: float, dx: float) -> bool:
+    """Does the arrivals' line (:func:`_arrival_line`, with `first`, the columns' first
+    changed frames it returned) replace `front`, a line that moves with the body's
+    grains (:func:`_streak_like` of `part`)? When it was found, does not
     move with them itself (its static material ahead in every stretch of the clip is
     tested on the columns' change, :func:`_arrival_line`) and either leads `front` where
     both were measured (:func:`_front_leads`) or `front` has not, by the columns' change,
@@ -2462,7 +2464,7 @@ def _arrival_instead(kymo, k, arrival: xr.Dataset, front: xr.Dataset, part: xr.D
         return False
     if _front_leads(kymo, arrival, front, dt, dx, k.shape):
         return True
-    return not _unchanged_ahead(_arrival_points(k)[2], kymo, front, dt, dx, k.shape[0])
+    return not _unchanged_ahead(first, kymo, front, dt, dx, k.shape[0])
 
 
 def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: float,
@@ -2474,9 +2476,8 @@ def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: f
     line along a streak, at another speed, leaves that band. Up to :data:`_LAG_PX` ahead
     of it is allowed (the indicator's lag, over which its frame pairs smear an edge)."""
     nt, nx = shape
-    t0 = float(kymo["t"].values[0])
-    lo = max((float(f["front_t_first"]) - t0) / dt for f in (front, rough))
-    hi = min((float(f["front_t_last"]) - t0) / dt for f in (front, rough))
+    (f1, l1), (f2, l2) = _seen_frames(kymo, front, dt), _seen_frames(kymo, rough, dt)
+    lo, hi = max(f1, f2), min(l1, l2)
     tt = np.arange(nt, dtype=float)
     (a1, b1), (a2, b2) = _line_px(kymo, front, dt, dx), _line_px(kymo, rough, dt, dx)
     x1, x2 = a1 + b1 * tt, a2 + b2 * tt
@@ -2498,14 +2499,20 @@ def _front_leads(kymo: xr.DataArray, front: xr.Dataset, other: xr.Dataset, dt: f
     of where the front is (a bead clip of the sweep whose rows' edge, along a streak,
     was seen in the clip's last 30 of 56 frames only, lay ahead of the true front's
     line extrapolated to the first frames and behind it where it was seen)."""
-    t0 = float(kymo["t"].values[0])
-    spans = [((float(f["front_t_first"]) - t0) / dt, (float(f["front_t_last"]) - t0) / dt)
-             for f in (front, other)]
+    spans = [_seen_frames(kymo, f, dt) for f in (front, other)]
     lo, hi = max(spans[0][0], spans[1][0]), min(spans[0][1], spans[1][1])
     if not hi - lo >= 8:
         lo, hi = min(spans[0][0], spans[1][0]), max(spans[0][1], spans[1][1])
     return _leads(_line_px(kymo, front, dt, dx), _line_px(kymo, other, dt, dx), shape,
                   frames=(lo, hi))
+
+
+def _seen_frames(kymo: xr.DataArray, front: xr.Dataset, dt: float) -> tuple[float, float]:
+    """The first and last frames [1] of the plot `kymo` in which `front`'s edge points
+    were measured (its ``front_t_first`` and ``front_t_last``)."""
+    t0 = float(kymo["t"].values[0])
+    return ((float(front["front_t_first"]) - t0) / dt,
+            (float(front["front_t_last"]) - t0) / dt)
 
 
 def _leads(line: tuple[float, float], other: tuple[float, float], shape: tuple[int, int],
@@ -3582,17 +3589,17 @@ def measure(
             median_level, arrival = False, None
             if front.attrs.get("front_found"):
                 part = particles(front)
-                arrival = (_arrival_line(kymo, k, dt, dx, rng=_rng(0))
-                           if _streak_like(front, part) else None)
-                if arrival is not None and _arrival_instead(kymo, k, arrival, front, part,
-                                                            dt, dx):
+                streak = _streak_like(front, part)
+                if streak:
+                    arrival = _arrival_line(kymo, k, dt, dx, rng=_rng(0))
+                if streak and _arrival_instead(kymo, k, *arrival, front, part, dt, dx):
                     # the line moves with the body's grains, and the columns' arrivals
                     # (which no streak inside the body moves) lie on a line that does
                     # not, with static material ahead all along, and leads it: the
                     # front (see _arrival_instead)
-                    front = arrival
+                    front = arrival[0]
                     part = particles(front)
-                elif _streak_like(front, part):
+                elif streak:
                     # the line moves with the body's grains: a streak, whose edge a level
                     # above the body's median can follow all along; the front again at
                     # the median's level (see _streak_like), taken if it leads the streak
@@ -3637,8 +3644,8 @@ def measure(
                 # -25 %): the columns' arrivals once more, against this line
                 if arrival is None:
                     arrival = _arrival_line(kymo, k, dt, dx, rng=_rng(0))
-                if _arrival_instead(kymo, k, arrival, front, part, dt, dx):
-                    front = arrival
+                if _arrival_instead(kymo, k, *arrival, front, part, dt, dx):
+                    front = arrival[0]
                     part = particles(front)
         return kymo, front, part
 

@@ -464,22 +464,22 @@ def test_arrival_line_is_the_front_not_a_streak(rng, contrast):
     k = _arrival_plot(rng, contrast=contrast)
     kymo = _plot_kymo(k)
     dt, dx = 1e-3, 1e-4
-    line = st._arrival_line(kymo, k, dt, dx, rng=st._rng(0))
+    line, first = st._arrival_line(kymo, k, dt, dx, rng=st._rng(0))
     assert line.attrs.get("front_found") and line.attrs["front_from"] == "arrival"
     assert abs(float(line["u_f"]) * dt / dx / 3.0 - 1.0) < 0.005, float(line["u_f"])
     part = xr.Dataset({"u_p": 2.1 * dx / dt})
     streak = _line_front(kymo, 5.0, 2.1, 5, 75)
-    assert st._arrival_instead(kymo, k, line, streak, part, dt, dx)
+    assert st._arrival_instead(kymo, k, line, first, streak, part, dt, dx)
     # the front's own line a pixel or two ahead of the arrivals' (not led, static ahead
     # and changed behind): kept; a line further ahead, unchanged columns on both sides
     # of it (no front): replaced
-    assert not st._arrival_instead(kymo, k, line, _line_front(kymo, 21.5, 3.0, 5, 75), part,
-                                   dt, dx)
-    assert st._arrival_instead(kymo, k, line, _line_front(kymo, 60.0, 2.9, 5, 75), part,
-                               dt, dx)
+    assert not st._arrival_instead(kymo, k, line, first, _line_front(kymo, 21.5, 3.0, 5, 75),
+                                   part, dt, dx)
+    assert st._arrival_instead(kymo, k, line, first, _line_front(kymo, 60.0, 2.9, 5, 75),
+                               part, dt, dx)
     # the grains as fast as the arrivals' line: it moves with them, and is no front
-    assert not st._arrival_instead(kymo, k, line, streak, xr.Dataset({"u_p": 3.0 * dx / dt}),
-                                   dt, dx)
+    assert not st._arrival_instead(kymo, k, line, first, streak,
+                                   xr.Dataset({"u_p": 3.0 * dx / dt}), dt, dx)
 
 
 def test_arrival_line_of_a_still_plot_is_none(rng):
@@ -487,7 +487,7 @@ def test_arrival_line_of_a_still_plot_is_none(rng):
     # line, no front
     k = 100.0 + 10.0 * (ndimage.gaussian_filter1d(rng.normal(0, 1, 300), 1.5)[None, :]
                         + 0.02 * rng.normal(0, 1, (80, 300)))
-    line = st._arrival_line(_plot_kymo(k), k, 1e-3, 1e-4, rng=st._rng(0))
+    line, _ = st._arrival_line(_plot_kymo(k), k, 1e-3, 1e-4, rng=st._rng(0))
     assert not line.attrs.get("front_found")
 
 
