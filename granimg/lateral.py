@@ -1451,15 +1451,12 @@ def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndar
     step = max(1, u.shape[1] // _MATCH_SAMPLES)
     u = u[:, ::step].astype(np.float64)
     v = v[:, ::step].astype(np.float64)
-    mu, mv = np.median(u, axis=1), np.median(v, axis=1)
-    su = np.median(np.abs(u - mu[:, None]), axis=1)
-    sv = np.median(np.abs(v - mv[:, None]), axis=1)
+    (mu, su), (mv, sv) = _median_mad_rows(u), _median_mad_rows(v)
     gain = np.where((su > 0) & (sv > 0), su / np.where(sv > 0, sv, 1.0), 1.0)
     off = mu - gain * mv
     for _ in range(_MATCH_ROUNDS):
         res = u - gain[:, None] * v - off[:, None]
-        rm = np.median(res, axis=1)
-        mad = np.median(np.abs(res - rm[:, None]), axis=1)
+        rm, mad = _median_mad_rows(res)
         keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)[:, None]
         n = np.maximum(keep.sum(axis=1), 1)
         mean_u = (u * keep).sum(axis=1) / n
