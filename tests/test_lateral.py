@@ -475,6 +475,15 @@ def test_static_level_of_a_mostly_covered_frame_comes_from_its_quiet_tiles(rng):
     np.testing.assert_allclose(mad, 0.674, rtol=0.2)
 
 
+def _partly_covered(rng, low: float, spread: float) -> np.ndarray:
+    """Noise samples (3, 4096) of three frames' maps on a 64 x 64 grid: unit Gaussian
+    noise about 10 (median 10, MAD 0.674), its first 26 columns (40 %) covered by an
+    avalanche whose map is uniform over ``low .. low + spread``."""
+    frame = 10 + rng.standard_normal((3, 64, 64))
+    frame[:, :, :26] = low + spread * rng.random((3, 64, 26))
+    return frame.reshape(3, -1)
+
+
 def test_static_level_of_a_partly_covered_frame_leaves_the_avalanche_out(rng):
     # known answer: unit Gaussian noise about 10 (median 10, MAD 0.674) on a 64 x 64
     # sample grid, 40 % of it covered by an avalanche whose map stands 6-36 sigmas above
@@ -483,9 +492,7 @@ def test_static_level_of_a_partly_covered_frame_leaves_the_avalanche_out(rng):
     # threshold rises 3x, and a body under 3 thresholds falls under it); without them
     # the static majority's values. Tolerances: median 0.1 sigma, MAD 8 % (~3 standard
     # errors of a MAD of ~2400 samples; measured -1.7..+2.7 % on seed 0)
-    frame = 10 + rng.standard_normal((3, 64, 64))
-    frame[:, :, :26] = 16 + 30 * rng.random((3, 64, 26))
-    samp = frame.reshape(3, -1)
+    samp = _partly_covered(rng, 16.0, 30.0)
     _, own_mad = lateral._median_mad_rows(samp)
     assert (own_mad > 1.5).all()  # the premise: the avalanche inflates the MAD
     med, mad, covered = lateral._static_median_mad(samp, (64, 64), 6.0, 0.5)
@@ -504,9 +511,7 @@ def test_static_level_of_a_frame_whose_avalanche_stays_under_its_threshold(rng):
     # motion maps' 1.1-1.3): clipped at 3 sigma the threshold falls to ~17.0 (the
     # avalanche's samples under 3 sigma stay in). Tolerance: the gap above the level
     # within 1.35x the noise's own (measured 1.15-1.19x on seed 0; was 2.2x)
-    frame = 10 + rng.standard_normal((3, 64, 64))
-    frame[:, :, :26] = 10 + 12 * rng.random((3, 64, 26))
-    samp = frame.reshape(3, -1)
+    samp = _partly_covered(rng, 10.0, 12.0)
     g = 6.0 * lateral.MAD_TO_SIGMA
     own_med, own_mad = lateral._median_mad_rows(samp)
     assert (samp.max(axis=1) < own_med + g * own_mad).all()  # the premise
