@@ -1474,7 +1474,10 @@ def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float
     default clip a 5-row sub-band's u_f scatters by 4.5 % from sub-band to sub-band,
     sd over 3 seeds x 12 sub-bands). The speed is the displacement itself, independent
     of contrast, and across the acceleration zone it rises smoothly with the distance
-    behind the front: its edge scatters about 40 % less (2.7-2.9 %, same seeds)."""
+    behind the front: its edge scatters about 40 % less (2.7-2.9 %, same seeds). The
+    points returned are not the speed's crossing of that level itself but the edge of the
+    area under the speed's rise about it (:func:`_area_edge`), which does not lock onto
+    the texture's features as the crossing does (2.5 % instead of 2.8 %)."""
     spd = _surface_speed(sub, b, fill, sgn)
     # the sub-band's own frames with its front in view (off the nose it leaves later)
     band = band & _front_in_view(spd, band, a + b * np.arange(spd.shape[0], dtype=float),
@@ -1483,7 +1486,65 @@ def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float
     if edge is None:
         return None
     rows, xp, off, level, region = edge
+    rows, xp = _area_edge(spd, rows, xp, region, a + off, b, length, sgn)
+    if rows.size < 16:
+        return None
+    # the offset of these points (the area's edge lies a sub-band's own distance from
+    # its crossing: the rise's shape varies across the width)
+    off = float(_median(xp - a - b * rows))
     return rows, xp, off, region, _point_ridge(rows, xp, spd.shape)
+
+
+_AREA_BEHIND = 5.0
+"""Pixels behind a sub-band's speed crossing where :func:`_area_edge`'s sum starts: the
+5 px box of :func:`_surface_speed`, beyond which the body's speed is no longer blurred
+with the still material's. The edge does not depend on where the sum starts or ends as
+long as both lie on the plateaus (the body behind, the still bed ahead); a longer reach
+behind only adds the body's speed noise (on the bead preset's clip 2, 3, 5 and 6 px
+gave a sub-band's u_f sd of 2.56, 2.52, 2.52 and 2.56 %, 10 px 2.73 %; 8 seeds)."""
+
+
+def _area_edge(spd: np.ndarray, rows: np.ndarray, xp: np.ndarray, region: np.ndarray,
+               a: float, b: float, length: float, sgn: float) -> tuple[np.ndarray, np.ndarray]:
+    """A sub-band's front edge from the area under its normalised surface speed, in the
+    frames `rows` of its speed crossing `xp` [px] (:func:`_group_edge`).
+
+    Per frame, the distance over which the speed, relative to the body's median just
+    behind the line ``a + b t`` [px, px/frame] and clipped to [0, 1], would be 1 if it
+    jumped from 0 to 1 at one point: ``c - sgn W_b + sgn sum_j v(c + sgn j)`` over j from
+    -W_b (:data:`_AREA_BEHIND`) to max(12, `length` / 4) px ahead (the narrow band of
+    :func:`_about_edge`), trapezoid rule, v interpolated linearly; c is the crossings'
+    robust line. A front translating at u_f moves this edge at u_f whatever the shape of
+    the speed's rise (the sum is the same in every frame), as it moves the crossing.
+
+    Why: the speed is a texture-weighted (Lucas-Kanade) mean over 5 px, so its crossing
+    of a level locks onto the texture's features moving with the grains through the
+    acceleration zone, and jumps forward when the front has outrun one (a sawtooth of
+    2-5 px over 50-250 frames on the bead preset's clip); the area averages the speed
+    over the whole rise. On the bead preset's clip a 5-row sub-band's u_f scattered by
+    2.52 % instead of 2.76 % (sd about each seed's mean, 8 seeds x 17 sub-bands), and the
+    pooled u_f's sd over seeds 0-31 fell from 0.63 to 0.54 %, over seeds 32-63 from 0.70
+    to 0.61 % (`python benchmarks/bead_front.py`, 2026-12-24).
+
+    `spd` is (nt, nx) [px/frame], `region` the narrow band (nt, nx) bool, `sgn` +1 or -1.
+    Returns rows and x [px] of the frames whose sum lies in the view."""
+    nt, nx = spd.shape
+    tt = np.arange(nt, dtype=float)
+    body = region & _strip_mask(a + b * tt, sgn, -max(30.0, 0.5 * length), -5, nx)
+    v_body = float(_median(spd[body])) if body.any() else math.nan
+    if not v_body > 0:
+        return rows[:0], xp[:0]
+    a2, b2, _ = _robust_line(rows.astype(float), xp)
+    c = a2 + b2 * rows
+    j = np.arange(-_AREA_BEHIND, max(12.0, 0.25 * length) + 0.5, 1.0)
+    cols = c[:, None] + sgn * j[None, :]
+    ok = (cols.min(axis=1) >= 0) & (cols.max(axis=1) <= nx - 1)
+    cols = cols[ok]
+    rr = np.broadcast_to(rows[ok, None].astype(float), cols.shape)
+    v = ndimage.map_coordinates(spd, [rr.ravel(), cols.ravel()], order=1).reshape(cols.shape)
+    np.clip(v / v_body, 0.0, 1.0, out=v)
+    area = v.sum(axis=1) - 0.5 * (v[:, 0] + v[:, -1])
+    return rows[ok], c[ok] + sgn * (area - _AREA_BEHIND)
 
 
 class _PointRidge(np.ndarray):

@@ -666,8 +666,6 @@ _SAND_FRONT_LEFT = {
          "ahead (<= 0.13) and moves apart from the grains: no test sees it as wrong",
     261: "-8.5 %; arrivals' line itself -6.4 %",
     266: "+12.5 %; arrivals' line itself +4.9 %",
-    291: "+13.6 %; arrivals' line +0.3 %; the line has the body ahead in its first third "
-         "(0.79 by lasting change)",
     294: "+5.1 %; arrivals' line itself +12.6 % (thrown grains' early arrivals)",
     356: "-7.5 %; arrivals' line +1.4 %, not leading it; unchanged columns ahead (0.0)",
     375: "-17.8 %; arrivals' line -0.7 %; the line has the body on both sides in two "
@@ -678,11 +676,14 @@ _SAND_FRONT_LEFT = {
 @pytest.mark.parametrize("case_id", [
     pytest.param(c, marks=[pytest.mark.xfail(strict=True, raises=AssertionError,
                                              reason=f"issue 5, sweep case {c}: u_f {r}")])
-    for c, r in _SAND_FRONT_LEFT.items()])
+    for c, r in _SAND_FRONT_LEFT.items()] + [291])
 def test_issue_sand_front_of_sweep_case(case_id):
     # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
     # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
-    # speed, 5-34 % off. Tried (uf5, not kept): taking the arrivals' line where the front
+    # speed, 5-34 % off. 291 (+13.6 %: the arrivals' line +0.3 %, the line with the body
+    # ahead in its first third, 0.79 by lasting change) reads +3.6 % since the pooled
+    # sub-bands' edges are their speed's area edges (spacetime._area_edge), and is no
+    # longer an xfail: not targeted at its cause, and still 3.6 % off. Tried (uf5, not kept): taking the arrivals' line where the front
     # has the body on both sides by the columns' lasting change (changed for 8 frames on,
     # ahead / behind >= 0.75 in some third) fixed 196, 291, 375 on the sweep with nothing
     # else moved, but the project's sand preset's right fronts (150-frame clip, seeds

@@ -938,6 +938,39 @@ def test_slow_bead_front_interval_as_wide_as_its_scatter(default_beads):
         assert 0.008 <= 0.5 * (hi - lo) / u <= 0.027
 
 
+@pytest.mark.parametrize("sgn", [1.0, -1.0])
+def test_area_edge_not_locked_to_the_texture(sgn):
+    # A sub-band's surface speed (Lucas-Kanade, texture-weighted) carries a texture-locked
+    # error that moves with the grains (0.7 of the front's speed, beads'); its crossing of
+    # a fifth of the body's speed follows it through the rise and reads the slope ~1 % off
+    # on this analytic field (a cosine rise over 13 px ahead of a front at 0.12 px/frame,
+    # times 1 + 0.3 sin(2 pi (x - 0.084 t) / 7 px), 400 x 200, no noise); the area under
+    # the rise averages it. Known answers: the pure rise's slope exact to 0.01 % (linear
+    # interpolation only), and with the texture error the area's within 0.3 % (it is
+    # +0.20 %: the rise is not a whole number of the texture's periods) where the
+    # crossing's is off by more than 0.6 % (-0.96 %)
+    nt, nx, b, a0 = 400, 200, 0.12, 60.0
+    tt = np.arange(nt, dtype=float)[:, None]
+    xx = np.arange(nx, dtype=float)[None, :]
+    a = a0 if sgn > 0 else nx - 1 - a0
+    xi = sgn * (xx - (a + sgn * b * tt))
+    rise = np.where(xi <= 0, 1.0, np.where(xi >= 13, 0.0, 0.5 * (1 + np.cos(np.pi * xi / 13))))
+    region = np.abs(xi - 6) <= 30
+    for amp, crossing_off in ((0.0, None), (0.3, 0.006)):
+        texture = 1 + amp * np.sin(2 * np.pi * (sgn * xx - 0.084 * tt) / 7.0)
+        spd = 0.084 * rise * texture
+        rows, xp = st._dense_edge(spd, region, 0.2 * 0.084, sgn)
+        r2, x2 = st._area_edge(spd, rows, xp, region, a, sgn * b, 160.0, sgn)
+        assert r2.size > 0.9 * nt
+        b_area = st._robust_line(r2.astype(float), x2)[1]
+        b_cross = st._robust_line(rows.astype(float), xp)[1]
+        if crossing_off is None:
+            assert b_area == pytest.approx(sgn * b, rel=1e-4)
+        else:
+            assert b_area == pytest.approx(sgn * b, rel=0.003)
+            assert abs(b_cross / (sgn * b) - 1) > crossing_off
+
+
 def test_outlying_sub_bands_left_out():
     # known answers: one sub-band 20 % off eight that agree within 0.1 % is an outlier
     s = np.array([0.3751, 0.3764, 0.3757, 0.3749, 0.3755, 0.3760, 0.3752, 0.3758, 0.4500])
