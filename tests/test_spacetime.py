@@ -918,7 +918,9 @@ def test_slow_bead_front_from_the_sub_bands_surface_speed(default_beads):
     # (mean +0.56 %, largest +4.2 %) to 0.68 % (mean +0.15 %, largest +1.9 %). On these
     # 4 seeds the old code read +3.7, +0.5, -0.0, -0.1 % (rms 1.85 %); the new +0.4, +0.6,
     # -0.3, +0.2 %. Bounds: rms <= 1.1 % (the 95 % bound of the rms of 4 draws at sd
-    # 0.68 %: 0.68 x sqrt(9.49 / 4)) and each within 2 % (3 sd)
+    # 0.68 %: 0.68 x sqrt(9.49 / 4)) and each within 2 % (3 sd). With the sub-bands'
+    # area edges (spacetime._area_edge, 2026-12-24) the 32-seed sd is 0.55 % and these
+    # seeds read +0.45, +1.02, -0.88, -0.14 % (rms 0.71 %): the bounds are kept
     errs = np.array([float(res.u_f[0]) / truth["u_f"] - 1 for truth, res in default_beads])
     assert np.sqrt(np.mean(errs ** 2)) <= 0.011
     assert np.all(np.abs(errs) <= 0.02)
