@@ -1523,7 +1523,7 @@ def _area_edge(spd: np.ndarray, rows: np.ndarray, xp: np.ndarray, region: np.nda
     2-5 px over 50-250 frames on the bead preset's clip); the area averages the speed
     over the whole rise. On the bead preset's clip a 5-row sub-band's u_f scattered by
     2.52 % instead of 2.76 % (sd about each seed's mean, 8 seeds x 17 sub-bands), and the
-    pooled u_f's sd over seeds 0-31 fell from 0.63 to 0.54 %, over seeds 32-63 from 0.70
+    pooled u_f's sd over seeds 0-31 fell from 0.63 to 0.55 %, over seeds 32-63 from 0.70
     to 0.61 % (`python benchmarks/bead_front.py`, 2026-12-24).
 
     `spd` is (nt, nx) [px/frame], `region` the narrow band (nt, nx) bool, `sgn` +1 or -1.
