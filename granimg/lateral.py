@@ -1668,20 +1668,23 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
     floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), med.shape)
+    # each row sorted once, in its own dtype (integer and float32 sorts are several
+    # times faster than float64's; the same order): its extremes, and the clipping's
+    ordered = np.sort(samp, axis=1)
     # without the samples above the threshold (an avalanche covering part of the frame)
-    part = (mad > 0) & (samp.max(axis=1) > med + np.maximum(g * mad, floor))
+    part = (mad > 0) & (ordered[:, -1] > med + np.maximum(g * mad, floor))
     # an avalanche covering much of the frame whose map does not reach above the
     # threshold it inflates: the upper side spread far wider than the lower one, clipped
     # at _SKEW_CLIP sigma
-    skew = (mad > 0) & _upper_heavy(samp, med, floor)
+    skew = (mad > 0) & _upper_heavy(ordered, med, floor)
     clip = part | skew
     if clip.any():
         g_clip = np.where(skew[clip], _SKEW_CLIP * MAD_TO_SIGMA, g)
-        med[clip], mad[clip] = _clipped_median_mad(samp[clip], med[clip], mad[clip],
+        med[clip], mad[clip] = _clipped_median_mad(ordered[clip], med[clip], mad[clip],
                                                    g_clip, floor[clip])
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
-    maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
+    maybe = (med - ordered[:, 0]) + g * mad > _CONTAMINATED * floor
     if force is not None:
         maybe |= force
     bad = np.zeros(len(med), bool)
@@ -1722,12 +1725,13 @@ _SKEW = 2.0
 _SKEW_CLIP = 3.0
 
 
-def _upper_heavy(samp: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.ndarray:
-    """Whether each row of noise samples (n, k) spreads above its median `med` (n,)
-    more than :data:`_SKEW` times as far as below it (the medians of the deviations on
-    either side), and by more than `floor` (n,), the least gap of a threshold above the
-    level (quantised maps of clean footage: ratios of 2 at a 0.04-count difference)."""
-    s = np.sort(samp, axis=1).astype(np.float64)
+def _upper_heavy(ordered: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Whether each row of noise samples (n, k), `ordered` (each row sorted), spreads
+    above its median `med` (n,) more than :data:`_SKEW` times as far as below it (the
+    medians of the deviations on either side), and by more than `floor` (n,), the least
+    gap of a threshold above the level (quantised maps of clean footage: ratios of 2 at a
+    0.04-count difference)."""
+    s = ordered.astype(np.float64)
     k = s.shape[1]
     h = k // 2
     if not h:
@@ -1742,13 +1746,17 @@ def _upper_heavy(samp: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.nda
 _CLIP_ROUNDS = 8
 
 
-def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray,
+def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
                         g: float | np.ndarray, floor: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
-    """Median and MAD of each row of noise samples (n, k), float64, without the samples
-    above the threshold they set: from the rows' own `med`, `mad` (n,), the samples above
-    ``med + max(g mad, floor)`` (`g` a scalar or one per row) are left out and the median and MAD taken again from the
-    rest, until no sample changes side (at most :data:`_CLIP_ROUNDS` rounds).
+    """Median and MAD of each row of noise samples (n, k), `ordered` (each row sorted),
+    float64, without the samples above the threshold they set: from the rows' own `med`,
+    `mad` (n,), the samples above ``med + max(g mad, floor)`` (`g` a scalar or one per
+    row) are left out and the median and MAD taken again from the rest, until no sample
+    changes side (at most :data:`_CLIP_ROUNDS` rounds). Each round's MAD is picked from
+    the sorted rows (:func:`_deviation_ranks`), without forming and sorting the
+    deviations (the same values: before 2026-12-24 each round sorted them, most of the
+    noise statistics' CPU time).
 
     An avalanche's map only stands above the static level. While its footprint covers a
     small part of the frame its samples barely move the frame's median and MAD, but as
@@ -1769,25 +1777,60 @@ def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray,
     blurred sand of case 350 +32 % (area) and +71 % (length) large: the quietest tiles
     are quieter than the frame's static majority where the lighting varies.
     """
-    s = np.sort(samp.astype(np.float64), axis=1)
-    n, k = s.shape
-    idx, col = np.arange(n), np.arange(k)[None, :]
+    s = ordered.astype(np.float64)
+    n = len(s)
+    idx = np.arange(n)
     med, mad = med.copy(), mad.copy()
     thr = med + np.maximum(g * mad, floor)
     kept = np.full(n, -1)
     for _ in range(_CLIP_ROUNDS):
-        new = np.maximum((s <= thr[:, None]).sum(axis=1), 1)
+        new = np.maximum(np.count_nonzero(s <= thr[:, None], axis=1), 1)
         if np.array_equal(new, kept):
             break
         kept = new
         lo, hi = (kept - 1) // 2, kept // 2
         med = 0.5 * (s[idx, lo] + s[idx, hi])
-        dev = np.abs(s - med[:, None])
-        dev[col >= kept[:, None]] = np.inf
-        dev.sort(axis=1)
-        mad = 0.5 * (dev[idx, lo] + dev[idx, hi])
+        dev_lo, dev_hi = _deviation_ranks(s, med, kept, (lo, hi))
+        mad = 0.5 * (dev_lo + dev_hi)
         thr = med + np.maximum(g * mad, floor)
     return med, mad
+
+
+def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
+                     ranks: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+    """The `ranks`-th smallest (from 0; each (n,) int) of ``|s[r, j] - med[r]|`` over
+    ``j < kept[r]``, per row r of `s` (n, k) float64, each row sorted, with ``med[r]``
+    within the kept part.
+
+    The deviations below the median, ``med - s[p - 1 - i]``, and from it on, ``s[p + i] -
+    med``, are two ascending runs (p samples under the median); the t-th of their merge
+    is found by bisection on how many of the t + 1 smallest come from the first (all rows
+    and ranks at once), and is the very value that sorting the deviations puts at t
+    (``med - s`` is ``|s - med|`` to the bit).
+    """
+    n, k = s.shape
+    q = len(ranks)
+    flat = s.reshape(-1)
+    p = np.count_nonzero(s < med[:, None], axis=1)  # the first run's length, per row
+    base = np.tile(np.arange(n) * k + p, q)          # the median's position in `flat`
+    t = np.concatenate(ranks)
+    m2, a = np.tile(med, q), np.tile(p, q)
+    lo = np.maximum(0, t + 1 - (np.tile(kept, q) - a))  # taken from the first run
+    hi = np.minimum(t + 1, a)
+    while True:
+        go = lo < hi
+        if not go.any():
+            break
+        mid = (lo + hi) // 2
+        # more from the first run while the second's last taken exceeds the first's next
+        ahead = flat.take(base + t - mid, mode="clip") - m2       # second run's [t - mid]
+        nxt = m2 - flat.take(base - 1 - mid, mode="clip")         # first run's [mid]
+        more = go & (mid < a) & (ahead > nxt)
+        lo = np.where(more, mid + 1, lo)
+        hi = np.where(go & ~more, mid, hi)
+    first = np.where(lo > 0, m2 - flat.take(base - lo, mode="clip"), -np.inf)
+    second = np.where(t >= lo, flat.take(base + t - lo, mode="clip") - m2, -np.inf)
+    return np.split(np.maximum(first, second), q)
 
 
 def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]
@@ -1818,10 +1861,20 @@ def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
     Difference maps of clean footage are mostly one value (0 where nothing changes), and
     numpy's introselect slows ~20x on such ties; keys that order the values and then
     their position are all distinct, so the partition stays fast, and they give back the
-    values themselves (exact).
+    values themselves (exact). Floating-point rows are sorted instead (numpy's
+    vectorised sort: 4-10x faster than the partition of their keys or numpy's median, the
+    same middle values; NaN where a row holds one, as numpy's).
     """
     n, k = a.shape
-    if not (n and k) or a.dtype.kind not in "uif" or a.dtype.itemsize > 4:
+    if n and k and a.dtype.kind == "f":
+        s = np.sort(a, axis=1)
+        h = k // 2
+        med = s[:, h].astype(np.float64)
+        if not k % 2:
+            med = (s[:, h - 1] + med) / 2.0
+        med[np.isnan(s[:, -1])] = np.nan
+        return med
+    if not (n and k) or a.dtype.kind not in "ui" or a.dtype.itemsize > 4:
         return np.median(a, axis=1).astype(np.float64)
     sh = max(1, (k - 1).bit_length())
     if bits is None and a.dtype.kind == "u":
