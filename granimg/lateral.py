@@ -825,6 +825,7 @@ class _Detector:
     _body: list[tuple[float, int, float]] = field(init=False, default_factory=list)
     _floor: list[int] = field(init=False, default_factory=list)  # noise-free frames, per block
     _fits: dict = field(init=False, default_factory=dict)  # lag -> (2, n_frames) (_lag_fits)
+    _stats: np.ndarray | None = field(init=False, default=None)  # (2, n_frames) (_match_stats)
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -1091,18 +1092,20 @@ class _Detector:
         # the maps: the window and the box's reach around it, then cut to the window
         y0, y1 = max(0, ys.start - r), min(n_y, ys.stop + r)
         x0, x1 = max(0, xs.start - r), min(n_x, xs.stop + r)
-        # (the crop's ends are seq's where seq's are)
-        crop = np.ascontiguousarray(seq[a:b, y0:y1, x0:x1])
+        # (the crop's ends are seq's where seq's are; a view: the matched differences
+        # read it frame by frame)
+        crop = seq[a:b, y0:y1, x0:x1]
         per_px = _gradient_motion(crop, lo - a, m, self.long, work, bright, fits)
         cut = (slice(ys.start - y0, ys.stop - y0), slice(xs.start - x0, xs.stop - x0))
         top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
-        for q in range(m):
-            v = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
-            v *= ratio[q]
-            v += offset[q]
-            np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
-            target = maps[q, ys, xs]
-            np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)
+        v = work.get("long-box", (m, ys.stop - ys.start, xs.stop - xs.start))
+        for q in range(m):  # (per frame: the box filter's borders are each frame's)
+            v[q] = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
+        v *= ratio[:, None, None]
+        v += offset[:, None, None]
+        np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
+        target = maps[:, ys, xs]
+        np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)
         return True
 
     def _lag_fits(self, samp: np.ndarray, g0: int, lag: int
@@ -1131,9 +1134,27 @@ class _Detector:
         idx = g0 + np.arange(p - lag)
         todo = idx[np.isnan(fits[0, idx]) | np.isnan(fits[1, idx])]
         if len(todo):
-            fits[0, todo], fits[1, todo] = _brightness_match(samp[todo - g0 + lag], samp[todo - g0])
+            stats = self._match_stats(samp, g0, todo + lag), self._match_stats(samp, g0, todo)
+            fits[0, todo], fits[1, todo] = _brightness_match(
+                samp[todo - g0 + lag], samp[todo - g0], stats=stats)
         gain[: p - lag], off[: p - lag] = fits[0, idx], fits[1, idx]
         return gain, off
+
+    def _match_stats(self, samp: np.ndarray, g0: int, frames: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Median and MAD (len(frames),) float64 of the fitted samples of the video's
+        `frames` (:func:`_match_samples`; `samp` as in :meth:`_lag_fits`), each frame's
+        computed once per video: a frame is in the pairs of both its partners."""
+        n = max(self.n_frames, g0 + len(samp))
+        stats = self._stats
+        if stats is None or stats.shape[1] < n:
+            stats = np.full((2, n), np.nan)
+            if self.n_frames >= g0 + len(samp):
+                self._stats = stats
+        new = np.unique(frames[np.isnan(stats[0, frames])])
+        if len(new):
+            stats[0, new], stats[1, new] = _median_mad_rows(_match_samples(samp[new - g0]))
+        return stats[0, frames], stats[1, frames]
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -1386,11 +1407,11 @@ def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray
         cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
                      dst=d2, dtype=depth)
     else:
-        gain, off = (np.asarray(x, np.float32) for x in match)
-        for q in range(b - a):  # float32 whatever the frames' type (the same maps)
-            np.multiply(seq[a + shift + q], gain[q], out=d[q], dtype=np.float32)
-            d[q] += off[q]
-            np.subtract(seq[a + q], d[q], out=d[q], dtype=np.float32)
+        gain, off = (np.asarray(x, np.float32)[:, None, None] for x in match)
+        # float32 whatever the frames' type (the same maps); `seq` may be a view
+        np.multiply(seq[a + shift : b + shift], gain, out=d, dtype=np.float32)
+        d += off
+        np.subtract(seq[a:b], d, out=d, dtype=np.float32)
     # forward differences on the flat arrays (contiguous); the last column and each
     # frame's last row, which would difference across a row's or frame's end, set to 0
     df, gf, of = d.reshape(-1), g.reshape(-1), out.reshape(-1)
@@ -1423,9 +1444,20 @@ def _pair_fits(samp: np.ndarray, lag: int) -> tuple[np.ndarray, np.ndarray]:
     return gain, off
 
 
-def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _match_samples(samp: np.ndarray) -> np.ndarray:
+    """The noise samples (p, k) that :func:`_brightness_match` fits on: at most
+    :data:`_MATCH_SAMPLES` of each row, float64."""
+    return samp[:, :: max(1, samp.shape[1] // _MATCH_SAMPLES)].astype(np.float64)
+
+
+def _brightness_match(u: np.ndarray, v: np.ndarray, *,
+                      stats: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Gain and offset (p,) float64 that bring each row of samples `v` (p, k) to the
-    brightness of the same row of `u`: ``u ~ gain v + offset`` on their static majority.
+    brightness of the same row of `u`: ``u ~ gain v + offset`` on their static majority;
+    `stats`, when given, the median and MAD of each row of :func:`_match_samples` of `u`
+    and of `v` (``((med_u, mad_u), (med_v, mad_v))``: computed once per frame by
+    :meth:`_Detector._match_stats`).
 
     Lamp flicker and exposure drift change a frame's brightness as a whole, ``F = P + g
     S`` (a pedestal P, the light's gain g on the scene S); between two frames the still
@@ -1444,18 +1476,19 @@ def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndar
     residuals, at least half a count), and take again the ratio of the kept samples'
     standard deviations and the difference of their means (symmetric in the two frames'
     noise, unlike a least-squares slope, which the noise of `v` biases towards 0), for
-    :data:`_MATCH_ROUNDS` rounds, on at most :data:`_MATCH_SAMPLES` of them. Identical
-    still pixels (clean footage) give gain 1 and
-    offset 0 exactly.
+    :data:`_MATCH_ROUNDS` rounds, on at most :data:`_MATCH_SAMPLES` of them; a row whose
+    kept samples did not change in a round has its fit (the next rounds would give it
+    again, to the bit). Identical still pixels (clean footage) give gain 1 and offset 0
+    exactly.
     """
-    step = max(1, u.shape[1] // _MATCH_SAMPLES)
-    u = u[:, ::step].astype(np.float64)
-    v = v[:, ::step].astype(np.float64)
-    (mu, su), (mv, sv) = _median_mad_rows(u), _median_mad_rows(v)
+    u, v = _match_samples(u), _match_samples(v)
+    (mu, su), (mv, sv) = stats if stats is not None else (_median_mad_rows(u),
+                                                          _median_mad_rows(v))
     gain = np.where((su > 0) & (sv > 0), su / np.where(sv > 0, sv, 1.0), 1.0)
     off = mu - gain * mv
+    rows, kept = np.arange(len(u)), None  # the rows still being fitted, their samples kept
     for _ in range(_MATCH_ROUNDS):
-        res = u - gain[:, None] * v - off[:, None]
+        res = u - gain[rows, None] * v - off[rows, None]
         rm, mad = _median_mad_rows(res)
         keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)[:, None]
         n = np.maximum(keep.sum(axis=1), 1)
@@ -1463,8 +1496,15 @@ def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndar
         mean_v = (v * keep).sum(axis=1) / n
         var_u = (((u - mean_u[:, None]) ** 2) * keep).sum(axis=1)
         var_v = (((v - mean_v[:, None]) ** 2) * keep).sum(axis=1)
-        gain = np.where((var_u > 0) & (var_v > 0), np.sqrt(var_u / np.where(var_v > 0, var_v, 1.0)), 1.0)
-        off = mean_u - gain * mean_v
+        g = np.where((var_u > 0) & (var_v > 0), np.sqrt(var_u / np.where(var_v > 0, var_v, 1.0)),
+                     1.0)
+        gain[rows], off[rows] = g, mean_u - g * mean_v
+        if kept is not None:
+            moved = (keep != kept).any(axis=1)
+            if not moved.any():
+                break
+            rows, keep, u, v = rows[moved], keep[moved], u[moved], v[moved]
+        kept = keep
     return gain, off
 
 
@@ -1817,17 +1857,15 @@ def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
     m2, a = np.tile(med, q), np.tile(p, q)
     lo = np.maximum(0, t + 1 - (np.tile(kept, q) - a))  # taken from the first run
     hi = np.minimum(t + 1, a)
-    while True:
-        go = lo < hi
-        if not go.any():
-            break
-        mid = (lo + hi) // 2
+    up, down = base + t, base - 1
+    for _ in range(int((hi - lo).max(initial=0)).bit_length()):  # (hi - lo) halves
+        mid = (lo + hi) >> 1
         # more from the first run while the second's last taken exceeds the first's next
-        ahead = flat.take(base + t - mid, mode="clip") - m2       # second run's [t - mid]
-        nxt = m2 - flat.take(base - 1 - mid, mode="clip")         # first run's [mid]
-        more = go & (mid < a) & (ahead > nxt)
+        # (its [t - mid] against the first's [mid]); rows with lo == hi stay (hi <= a)
+        more = (mid < hi) & (flat.take(up - mid, mode="clip") - m2
+                             > m2 - flat.take(down - mid, mode="clip"))
         lo = np.where(more, mid + 1, lo)
-        hi = np.where(go & ~more, mid, hi)
+        hi = np.where(more, hi, mid)
     first = np.where(lo > 0, m2 - flat.take(base - lo, mode="clip"), -np.inf)
     second = np.where(t >= lo, flat.take(base + t - lo, mode="clip") - m2, -np.inf)
     return np.split(np.maximum(first, second), q)
