@@ -941,7 +941,7 @@ class _Detector:
             pre = work.get(f"short-{tall.dtype.name}", tall.shape, tall.dtype.type)
             np.copyto(pre, tall)
             sep0 = sep.copy()  # (_uncover moves the separators of the combined maps)
-            if self._add_long(tall[:, pad:], one, seq, lo, i0, st, g0):
+            if self._add_long(tall[:, pad:], one, seq, lo, i0, st, g0, samp_seq):
                 one.forget()
                 short = pre
         # the short lag's maps alone are separated as they are without the long lag (the
@@ -1031,7 +1031,7 @@ class _Detector:
         return mean, level, samp
 
     def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
-                  st: int, g0: int = 0) -> bool:
+                  st: int, g0: int = 0, samp: np.ndarray | None = None) -> bool:
         """Raise the box-summed short-lag maps `maps` (m, ny, nx) of frames ``seq[lo:lo +
         m]`` to the long lags' box-averaged texture-change maps (:func:`_gradient_motion`)
         where these stand higher, in place; whether any was.
@@ -1042,7 +1042,8 @@ class _Detector:
         frame: a part that only they see must lie within the window's margin (~3 windows)
         of one that the short lag sees. Each partner frame is first brought to the
         frame's brightness (:func:`_brightness_match`; each pair of frames fitted once per
-        video, :meth:`_lag_fits`: ``seq[0]`` is the video's frame `g0`). The long maps are
+        video, :meth:`_lag_fits`: ``seq[0]`` is the video's frame `g0`; `samp`, when
+        given, the frames' noise samples, ``_sample(seq, st)``). The long maps are
         brought to the
         short ones' noise: each pixel is put as far above the short map's static level,
         in the short map's noise gaps, as it stands above its own static level in its own
@@ -1074,7 +1075,7 @@ class _Detector:
         # for its neighbours); the long maps' of the block's middle frame, whole (a covered
         # frame's from its quiet tiles, :func:`_static_median_mad`); each partner frame
         # brought to the frame's brightness (lamp flicker: _brightness_match)
-        bright = _sample(seq[a:b], st).astype(np.float32)
+        bright = (_sample(seq[a:b], st) if samp is None else samp[a:b]).astype(np.float32)
         fits = {l: self._lag_fits(bright, g0 + a, l) for l in self.long}
         qm = n // 2
         mid = _gradient_motion(seq[a:b], lo - a + i0 + qm, 1, self.long, work, bright, fits)[0]
@@ -1705,12 +1706,16 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     lag's combined mean maps, where the short lag's alone are covered: see
     :meth:`_Detector._motion_maps`).
     """
-    med, mad = _median_mad_rows(samp)
+    # each row sorted once, in its own dtype (integer and float32 sorts are several
+    # times faster than float64's; the same order): its extremes, and the clipping's;
+    # integer samples' median and MAD from it (the same values as _median_mad_rows's)
+    ordered = np.sort(samp, axis=1)
+    if samp.dtype.kind in "ui" and samp.shape[1]:
+        med, mad = _sorted_median_mad(ordered)
+    else:
+        med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
     floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), med.shape)
-    # each row sorted once, in its own dtype (integer and float32 sorts are several
-    # times faster than float64's; the same order): its extremes, and the clipping's
-    ordered = np.sort(samp, axis=1)
     # without the samples above the threshold (an avalanche covering part of the frame)
     part = (mad > 0) & (ordered[:, -1] > med + np.maximum(g * mad, floor))
     # an avalanche covering much of the frame whose map does not reach above the
@@ -1836,6 +1841,17 @@ def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
     return med, mad
 
 
+def _sorted_median_mad(ordered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Median and MAD (n,) float64 of each row of `ordered` (n, k), each row sorted
+    (:func:`_deviation_ranks`); for integers, the values of :func:`_median_mad_rows`."""
+    n, k = ordered.shape
+    s = ordered.astype(np.float64)
+    lo, hi = np.full(n, (k - 1) // 2), np.full(n, k // 2)
+    med = (s[:, (k - 1) // 2] + s[:, k // 2]) / 2.0 if not k % 2 else s[:, k // 2].copy()
+    dev_lo, dev_hi = _deviation_ranks(s, med, np.full(n, k), (lo, hi))
+    return med, 0.5 * (dev_lo + dev_hi)
+
+
 def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
                      ranks: tuple[np.ndarray, ...]) -> list[np.ndarray]:
     """The `ranks`-th smallest (from 0; each (n,) int) of ``|s[r, j] - med[r]|`` over
@@ -1891,6 +1907,12 @@ def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]
     return _median_mad_rows(tiles.reshape(n, -1))
 
 
+#: integer rows (16, 32 bits) of at most this many values are sorted for their median
+#: (:func:`_median_rows`; measured 2026-12-24: rows of 64 and 1024 uint16 or int32, sort
+#: 1.1-2.5x faster than the keyed partition; of 4096 as fast or slower)
+_SORT_MEDIAN = 1024
+
+
 def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
     """:func:`numpy.median` of each row of `a` (n, k), float64, from one partition of
     distinct keys; `bits`, when given, says that the values are integers in ``0 ..
@@ -1899,12 +1921,14 @@ def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
     Difference maps of clean footage are mostly one value (0 where nothing changes), and
     numpy's introselect slows ~20x on such ties; keys that order the values and then
     their position are all distinct, so the partition stays fast, and they give back the
-    values themselves (exact). Floating-point rows are sorted instead (numpy's
-    vectorised sort: 4-10x faster than the partition of their keys or numpy's median, the
-    same middle values; NaN where a row holds one, as numpy's).
+    values themselves (exact). Floating-point rows, and 16- and 32-bit integer rows of at
+    most :data:`_SORT_MEDIAN` values, are sorted instead (numpy's vectorised sort: 4-10x
+    faster than the partition of float keys or numpy's median, 1.2-2.5x than the keys'
+    for such integers; the same middle values; NaN where a row holds one, as numpy's).
     """
     n, k = a.shape
-    if n and k and a.dtype.kind == "f":
+    if n and k and (a.dtype.kind == "f" or (a.dtype.kind in "ui" and a.dtype.itemsize in (2, 4)
+                                            and k <= _SORT_MEDIAN)):
         s = np.sort(a, axis=1)
         h = k // 2
         med = s[:, h].astype(np.float64)
