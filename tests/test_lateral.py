@@ -600,8 +600,78 @@ def test_noise_medians_are_exact_on_ties(rng):
     # such ties); the keyed partition must still give numpy's median exactly, for even
     # and odd counts, integers and floats
     a = (rng.integers(1, 50, (6, 4096)) * (rng.random((6, 4096)) < 0.1)).astype(np.uint16)
-    for x in (a, a[:, :4095], a.astype(np.int32) - 7, a.astype(np.float32) - 2.5):
+    for x in (a, a[:, :4095], a.astype(np.int32) - 7, a.astype(np.float32) - 2.5,
+              a[:, :64].astype(np.int32), a.astype(np.float64) / 3):
         np.testing.assert_array_equal(lateral._median_rows(x), np.median(x, axis=1))
+
+
+def test_noise_statistics_from_sorted_rows_are_exact(rng):
+    # the clipping's MAD is picked from the sorted rows by bisection
+    # (lateral._deviation_ranks), not by sorting the deviations: the very values of the
+    # sort (exact equality: they are the same float64 differences), on integer rows with
+    # many ties and on float rows, any kept count and rank; and the integer samples'
+    # median and MAD from the sorted rows (lateral._sorted_median_mad) are
+    # _median_mad_rows's, to the bit
+    for trial in range(40):
+        n, k = int(rng.integers(1, 6)), int(rng.integers(1, 700))
+        x = rng.normal(20, 6, (n, k))
+        x[:, : k // 3] += 40 * (trial % 2)  # an avalanche's samples above the static ones
+        x = np.rint(x).clip(0).astype(np.uint16) if trial % 3 else x.astype(np.float32)
+        s = np.sort(x, axis=1).astype(np.float64)
+        kept = rng.integers(1, k + 1, n)
+        med = 0.5 * (s[np.arange(n), (kept - 1) // 2] + s[np.arange(n), kept // 2])
+        dev = np.abs(s - med[:, None])
+        dev[np.arange(k)[None, :] >= kept[:, None]] = np.inf
+        dev.sort(axis=1)
+        ranks = (rng.integers(0, kept), (kept - 1) // 2, kept - 1)
+        got = lateral._deviation_ranks(s, med, kept, ranks)
+        for t, g in zip(ranks, got):
+            np.testing.assert_array_equal(g, dev[np.arange(n), t])
+        if x.dtype.kind == "u":
+            for a, b in zip(lateral._sorted_median_mad(np.sort(x, axis=1)),
+                            lateral._median_mad_rows(x)):
+                np.testing.assert_array_equal(a, b)
+
+
+def _every_round_match(u, v):
+    """lateral._brightness_match as it was before 2026-12-24: every row through all
+    _MATCH_ROUNDS rounds, its own median and MAD per pair."""
+    u, v = lateral._match_samples(u), lateral._match_samples(v)
+    (mu, su), (mv, sv) = lateral._median_mad_rows(u), lateral._median_mad_rows(v)
+    gain = np.where((su > 0) & (sv > 0), su / np.where(sv > 0, sv, 1.0), 1.0)
+    off = mu - gain * mv
+    for _ in range(lateral._MATCH_ROUNDS):
+        res = u - gain[:, None] * v - off[:, None]
+        rm, mad = lateral._median_mad_rows(res)
+        keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(1.4826 * mad, 0.5)[:, None]
+        n = np.maximum(keep.sum(axis=1), 1)
+        mean_u, mean_v = (u * keep).sum(axis=1) / n, (v * keep).sum(axis=1) / n
+        var_u = (((u - mean_u[:, None]) ** 2) * keep).sum(axis=1)
+        var_v = (((v - mean_v[:, None]) ** 2) * keep).sum(axis=1)
+        gain = np.where((var_u > 0) & (var_v > 0),
+                        np.sqrt(var_u / np.where(var_v > 0, var_v, 1.0)), 1.0)
+        off = mean_u - gain * mean_v
+    return gain, off
+
+
+def test_brightness_match_with_each_frames_statistics(rng):
+    # the long lag takes each frame's median and MAD once per video
+    # (lateral._Detector._match_stats) and stops fitting rows whose kept samples no longer
+    # change: the same fits, to the bit, as fitting each pair from scratch; and the
+    # per-video statistics are those of the frames' own samples
+    u, v = _lamp_samples(rng, 6)
+    stats = tuple(lateral._median_mad_rows(lateral._match_samples(x)) for x in (u, v))
+    want = _every_round_match(u, v)
+    for got in (lateral._brightness_match(u, v, stats=stats), lateral._brightness_match(u, v)):
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+    det = lateral._Detector(bin=1, smooth=5, k_sigma=6.0, lag=2, n_int=1, min_area=1,
+                            long=(4,), n_frames=50)
+    frames = np.array([12, 10, 12, 11])
+    med, mad = det._match_stats(v, 10, frames)  # v's rows are the video's frames 10..15
+    want = lateral._median_mad_rows(lateral._match_samples(v[frames - 10]))
+    np.testing.assert_array_equal(med, want[0])
+    np.testing.assert_array_equal(mad, want[1])
 
 
 def test_cue_both_also_finds_the_avalanche():
