@@ -1829,7 +1829,7 @@ def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
     thr = med + np.maximum(g * mad, floor)
     kept = np.full(n, -1)
     for _ in range(_CLIP_ROUNDS):
-        new = np.maximum(np.count_nonzero(s <= thr[:, None], axis=1), 1)
+        new = np.maximum(_sorted_count(s, thr, right=True), 1)
         if np.array_equal(new, kept):
             break
         kept = new
@@ -1852,6 +1852,34 @@ def _sorted_median_mad(ordered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return med, 0.5 * (dev_lo + dev_hi)
 
 
+#: ways of each step of :func:`_deviation_ranks`'s and :func:`_sorted_count`'s
+#: searches (4096 samples: 3 steps)
+_RANK_WAYS = 64
+
+
+def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False) -> np.ndarray:
+    """How many values of each row of `s` (n, k), each row sorted, are under `v` (n,)
+    (at most `v` with `right`): :func:`numpy.searchsorted` of each row, all rows at once
+    (a search of :data:`_RANK_WAYS` ways a step; counting the comparisons over the
+    whole rows costs several times more)."""
+    n, k = s.shape
+    flat = s.reshape(-1)
+    base = (np.arange(n) * k)[:, None]
+    lo, hi = np.zeros(n, np.int64), np.full(n, k, np.int64)
+    j = np.arange(_RANK_WAYS)
+    vv = v[:, None]
+    while True:  # the answer is the first index whose value is not under (at most) v
+        w = hi - lo
+        if not w.any():
+            break
+        mid = lo[:, None] + (w[:, None] * j) // _RANK_WAYS
+        x = flat.take(base + mid, mode="clip")
+        under = (mid < hi[:, None]) & ((x <= vv) if right else (x < vv))
+        lo = np.where(under, mid + 1, lo[:, None]).max(axis=1)
+        hi = np.where(under, hi[:, None], mid).min(axis=1)
+    return lo
+
+
 def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
                      ranks: tuple[np.ndarray, ...]) -> list[np.ndarray]:
     """The `ranks`-th smallest (from 0; each (n,) int) of ``|s[r, j] - med[r]|`` over
@@ -1860,28 +1888,33 @@ def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
 
     The deviations below the median, ``med - s[p - 1 - i]``, and from it on, ``s[p + i] -
     med``, are two ascending runs (p samples under the median); the t-th of their merge
-    is found by bisection on how many of the t + 1 smallest come from the first (all rows
-    and ranks at once), and is the very value that sorting the deviations puts at t
+    is found by a search on how many of the t + 1 smallest come from the first (all rows
+    and ranks at once, :data:`_RANK_WAYS` candidates a step), and is the very value that sorting the deviations puts at t
     (``med - s`` is ``|s - med|`` to the bit).
     """
     n, k = s.shape
     q = len(ranks)
     flat = s.reshape(-1)
-    p = np.count_nonzero(s < med[:, None], axis=1)  # the first run's length, per row
+    p = _sorted_count(s, med)  # the first run's length, per row
     base = np.tile(np.arange(n) * k + p, q)          # the median's position in `flat`
     t = np.concatenate(ranks)
     m2, a = np.tile(med, q), np.tile(p, q)
     lo = np.maximum(0, t + 1 - (np.tile(kept, q) - a))  # taken from the first run
     hi = np.minimum(t + 1, a)
-    up, down = base + t, base - 1
-    for _ in range(int((hi - lo).max(initial=0)).bit_length()):  # (hi - lo) halves
-        mid = (lo + hi) >> 1
+    up, down = (base + t)[:, None], (base - 1)[:, None]
+    j = np.arange(_RANK_WAYS)
+    while True:  # a search of _RANK_WAYS ways: (hi - lo) shrinks that many times a step
+        w = hi - lo
+        if not w.any():
+            break
+        mid = lo[:, None] + (w[:, None] * j) // _RANK_WAYS  # (the first is lo)
         # more from the first run while the second's last taken exceeds the first's next
-        # (its [t - mid] against the first's [mid]); rows with lo == hi stay (hi <= a)
-        more = (mid < hi) & (flat.take(up - mid, mode="clip") - m2
-                             > m2 - flat.take(down - mid, mode="clip"))
-        lo = np.where(more, mid + 1, lo)
-        hi = np.where(more, hi, mid)
+        # (its [t - mid] against the first's [mid]); the answer is the first mid where
+        # not: lo after the last that says more, hi at the first that does not
+        more = (mid < hi[:, None]) & (flat.take(up - mid, mode="clip") - m2[:, None]
+                                      > m2[:, None] - flat.take(down - mid, mode="clip"))
+        lo = np.where(more, mid + 1, lo[:, None]).max(axis=1)
+        hi = np.where(more, hi[:, None], mid).min(axis=1)
     first = np.where(lo > 0, m2 - flat.take(base - lo, mode="clip"), -np.inf)
     second = np.where(t >= lo, flat.take(base + t - lo, mode="clip") - m2, -np.inf)
     return np.split(np.maximum(first, second), q)

@@ -606,12 +606,13 @@ def test_noise_medians_are_exact_on_ties(rng):
 
 
 def test_noise_statistics_from_sorted_rows_are_exact(rng):
-    # the clipping's MAD is picked from the sorted rows by bisection
+    # the clipping's MAD is picked from the sorted rows by a search
     # (lateral._deviation_ranks), not by sorting the deviations: the very values of the
     # sort (exact equality: they are the same float64 differences), on integer rows with
     # many ties and on float rows, any kept count and rank; and the integer samples'
     # median and MAD from the sorted rows (lateral._sorted_median_mad) are
-    # _median_mad_rows's, to the bit
+    # _median_mad_rows's, to the bit; the rows' counts under a value (lateral._sorted_count)
+    # are numpy's searchsorted
     for trial in range(40):
         n, k = int(rng.integers(1, 6)), int(rng.integers(1, 700))
         x = rng.normal(20, 6, (n, k))
@@ -627,6 +628,10 @@ def test_noise_statistics_from_sorted_rows_are_exact(rng):
         got = lateral._deviation_ranks(s, med, kept, ranks)
         for t, g in zip(ranks, got):
             np.testing.assert_array_equal(g, dev[np.arange(n), t])
+        v = med + rng.normal(0, 3, n).round()  # (on values and between them)
+        for right in (False, True):
+            want = [np.searchsorted(r, q, "right" if right else "left") for r, q in zip(s, v)]
+            np.testing.assert_array_equal(lateral._sorted_count(s, v, right=right), want)
         if x.dtype.kind == "u":
             for a, b in zip(lateral._sorted_median_mad(np.sort(x, axis=1)),
                             lateral._median_mad_rows(x)):
