@@ -138,10 +138,12 @@ def measure(
         which sets the scale) is the short lag's either way. ``(4,)`` on the project's
         presets (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera
         noise reads area +0.6..+2.5 % (sand) and +1.5..+2.2 % (beads) against clean,
-        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default: on the randomized sweep
-        of the independent renderer (``benchmarks/sweep.py``, 400 cases) lengths more
-        than 10 % off go from 1 to 3 cases (fast, short, motion-blurred clips read up to
-        +30 % large; see docs/methods.md, section 2).
+        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default, for its cost: ~1.8 x
+        the short lag's CPU per frame (600 frames of ``benchmarks/lateral.py``'s 512 x
+        512 sand: 755-777 against 408-462 us, 2026-12-24), short of its 0.3 x the raw
+        rate; on the randomized sweep of the independent renderer
+        (``benchmarks/sweep.py``, 400 cases) it is no worse than the short lag (see
+        docs/methods.md, section 2).
     n_integrate : int, default: 1
         Half-width [frames] of the temporal mean of the motion maps: frame t's map is the
         mean of the three-frame differences of frames ``t - n_integrate .. t +
