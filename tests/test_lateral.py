@@ -638,14 +638,14 @@ def test_noise_statistics_from_sorted_rows_are_exact(rng):
                 np.testing.assert_array_equal(a, b)
 
 
-def _every_round_match(u, v):
+def _every_round_match(u, v, rounds=None):
     """lateral._brightness_match as it was before 2026-12-24: every row through all
-    _MATCH_ROUNDS rounds, its own median and MAD per pair."""
+    `rounds` (default _MATCH_ROUNDS) rounds, its own median and MAD per pair."""
     u, v = lateral._match_samples(u), lateral._match_samples(v)
     (mu, su), (mv, sv) = lateral._median_mad_rows(u), lateral._median_mad_rows(v)
     gain = np.where((su > 0) & (sv > 0), su / np.where(sv > 0, sv, 1.0), 1.0)
     off = mu - gain * mv
-    for _ in range(lateral._MATCH_ROUNDS):
+    for _ in range(lateral._MATCH_ROUNDS if rounds is None else rounds):
         res = u - gain[:, None] * v - off[:, None]
         rm, mad = lateral._median_mad_rows(res)
         keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(1.4826 * mad, 0.5)[:, None]
@@ -665,8 +665,12 @@ def test_brightness_match_with_each_frames_statistics(rng):
     # change: the same fits, to the bit, as fitting each pair from scratch; and the
     # per-video statistics are those of the frames' own samples
     u, v = _lamp_samples(rng, 6)
+    u[:, :1500] += 80  # a bright avalanche over a third of the samples: more rounds needed
     stats = tuple(lateral._median_mad_rows(lateral._match_samples(x)) for x in (u, v))
     want = _every_round_match(u, v)
+    # the premise: some rows still move in the last round, others stopped before it
+    last = _every_round_match(u, v, lateral._MATCH_ROUNDS - 1)[0] != want[0]
+    assert last.any() and not last.all()
     for got in (lateral._brightness_match(u, v, stats=stats), lateral._brightness_match(u, v)):
         for a, b in zip(got, want):
             np.testing.assert_array_equal(a, b)
