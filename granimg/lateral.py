@@ -138,10 +138,12 @@ def measure(
         which sets the scale) is the short lag's either way. ``(4,)`` on the project's
         presets (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera
         noise reads area +0.6..+2.5 % (sand) and +1.5..+2.2 % (beads) against clean,
-        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default: on the randomized sweep
-        of the independent renderer (``benchmarks/sweep.py``, 400 cases) lengths more
-        than 10 % off go from 1 to 3 cases (fast, short, motion-blurred clips read up to
-        +30 % large; see docs/methods.md, section 2).
+        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default, for its cost: ~1.8 x
+        the short lag's CPU per frame (600 frames of ``benchmarks/lateral.py``'s 512 x
+        512 sand: 755-777 against 408-462 us, 2026-12-24), short of its 0.3 x the raw
+        rate; on the randomized sweep of the independent renderer
+        (``benchmarks/sweep.py``, 400 cases) it is no worse than the short lag (see
+        docs/methods.md, section 2).
     n_integrate : int, default: 1
         Half-width [frames] of the temporal mean of the motion maps: frame t's map is the
         mean of the three-frame differences of frames ``t - n_integrate .. t +
@@ -825,6 +827,7 @@ class _Detector:
     _body: list[tuple[float, int, float]] = field(init=False, default_factory=list)
     _floor: list[int] = field(init=False, default_factory=list)  # noise-free frames, per block
     _fits: dict = field(init=False, default_factory=dict)  # lag -> (2, n_frames) (_lag_fits)
+    _stats: np.ndarray | None = field(init=False, default=None)  # (2, n_frames) (_match_stats)
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -940,7 +943,7 @@ class _Detector:
             pre = work.get(f"short-{tall.dtype.name}", tall.shape, tall.dtype.type)
             np.copyto(pre, tall)
             sep0 = sep.copy()  # (_uncover moves the separators of the combined maps)
-            if self._add_long(tall[:, pad:], one, seq, lo, i0, st, g0):
+            if self._add_long(tall[:, pad:], one, seq, lo, i0, st, g0, samp_seq):
                 one.forget()
                 short = pre
         # the short lag's maps alone are separated as they are without the long lag (the
@@ -1030,7 +1033,7 @@ class _Detector:
         return mean, level, samp
 
     def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
-                  st: int, g0: int = 0) -> bool:
+                  st: int, g0: int = 0, samp: np.ndarray | None = None) -> bool:
         """Raise the box-summed short-lag maps `maps` (m, ny, nx) of frames ``seq[lo:lo +
         m]`` to the long lags' box-averaged texture-change maps (:func:`_gradient_motion`)
         where these stand higher, in place; whether any was.
@@ -1041,7 +1044,8 @@ class _Detector:
         frame: a part that only they see must lie within the window's margin (~3 windows)
         of one that the short lag sees. Each partner frame is first brought to the
         frame's brightness (:func:`_brightness_match`; each pair of frames fitted once per
-        video, :meth:`_lag_fits`: ``seq[0]`` is the video's frame `g0`). The long maps are
+        video, :meth:`_lag_fits`: ``seq[0]`` is the video's frame `g0`; `samp`, when
+        given, the frames' noise samples, ``_sample(seq, st)``). The long maps are
         brought to the
         short ones' noise: each pixel is put as far above the short map's static level,
         in the short map's noise gaps, as it stands above its own static level in its own
@@ -1073,7 +1077,7 @@ class _Detector:
         # for its neighbours); the long maps' of the block's middle frame, whole (a covered
         # frame's from its quiet tiles, :func:`_static_median_mad`); each partner frame
         # brought to the frame's brightness (lamp flicker: _brightness_match)
-        bright = _sample(seq[a:b], st).astype(np.float32)
+        bright = (_sample(seq[a:b], st) if samp is None else samp[a:b]).astype(np.float32)
         fits = {l: self._lag_fits(bright, g0 + a, l) for l in self.long}
         qm = n // 2
         mid = _gradient_motion(seq[a:b], lo - a + i0 + qm, 1, self.long, work, bright, fits)[0]
@@ -1091,18 +1095,20 @@ class _Detector:
         # the maps: the window and the box's reach around it, then cut to the window
         y0, y1 = max(0, ys.start - r), min(n_y, ys.stop + r)
         x0, x1 = max(0, xs.start - r), min(n_x, xs.stop + r)
-        # (the crop's ends are seq's where seq's are)
-        crop = np.ascontiguousarray(seq[a:b, y0:y1, x0:x1])
+        # (the crop's ends are seq's where seq's are; a view: the matched differences
+        # read it frame by frame)
+        crop = seq[a:b, y0:y1, x0:x1]
         per_px = _gradient_motion(crop, lo - a, m, self.long, work, bright, fits)
         cut = (slice(ys.start - y0, ys.stop - y0), slice(xs.start - x0, xs.stop - x0))
         top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
-        for q in range(m):
-            v = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
-            v *= ratio[q]
-            v += offset[q]
-            np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
-            target = maps[q, ys, xs]
-            np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)
+        v = work.get("long-box", (m, ys.stop - ys.start, xs.stop - xs.start))
+        for q in range(m):  # (per frame: the box filter's borders are each frame's)
+            v[q] = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
+        v *= ratio[:, None, None]
+        v += offset[:, None, None]
+        np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
+        target = maps[:, ys, xs]
+        np.maximum(target, v.astype(maps.dtype) if integer else v, out=target)
         return True
 
     def _lag_fits(self, samp: np.ndarray, g0: int, lag: int
@@ -1131,9 +1137,27 @@ class _Detector:
         idx = g0 + np.arange(p - lag)
         todo = idx[np.isnan(fits[0, idx]) | np.isnan(fits[1, idx])]
         if len(todo):
-            fits[0, todo], fits[1, todo] = _brightness_match(samp[todo - g0 + lag], samp[todo - g0])
+            stats = self._match_stats(samp, g0, todo + lag), self._match_stats(samp, g0, todo)
+            fits[0, todo], fits[1, todo] = _brightness_match(
+                samp[todo - g0 + lag], samp[todo - g0], stats=stats)
         gain[: p - lag], off[: p - lag] = fits[0, idx], fits[1, idx]
         return gain, off
+
+    def _match_stats(self, samp: np.ndarray, g0: int, frames: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Median and MAD (len(frames),) float64 of the fitted samples of the video's
+        `frames` (:func:`_match_samples`; `samp` as in :meth:`_lag_fits`), each frame's
+        computed once per video: a frame is in the pairs of both its partners."""
+        n = max(self.n_frames, g0 + len(samp))
+        stats = self._stats
+        if stats is None or stats.shape[1] < n:
+            stats = np.full((2, n), np.nan)
+            if self.n_frames >= g0 + len(samp):
+                self._stats = stats
+        new = np.unique(frames[np.isnan(stats[0, frames])])
+        if len(new):
+            stats[0, new], stats[1, new] = _median_mad_rows(_match_samples(samp[new - g0]))
+        return stats[0, frames], stats[1, frames]
 
     def _background_maps(self, f: np.ndarray, st: int) -> _Maps:
         """Box-summed differences from the rolling background (cue "both"), each less its
@@ -1386,11 +1410,11 @@ def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray
         cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
                      dst=d2, dtype=depth)
     else:
-        gain, off = (np.asarray(x, np.float32) for x in match)
-        for q in range(b - a):  # float32 whatever the frames' type (the same maps)
-            np.multiply(seq[a + shift + q], gain[q], out=d[q], dtype=np.float32)
-            d[q] += off[q]
-            np.subtract(seq[a + q], d[q], out=d[q], dtype=np.float32)
+        gain, off = (np.asarray(x, np.float32)[:, None, None] for x in match)
+        # float32 whatever the frames' type (the same maps); `seq` may be a view
+        np.multiply(seq[a + shift : b + shift], gain, out=d, dtype=np.float32)
+        d += off
+        np.subtract(seq[a:b], d, out=d, dtype=np.float32)
     # forward differences on the flat arrays (contiguous); the last column and each
     # frame's last row, which would difference across a row's or frame's end, set to 0
     df, gf, of = d.reshape(-1), g.reshape(-1), out.reshape(-1)
@@ -1423,9 +1447,20 @@ def _pair_fits(samp: np.ndarray, lag: int) -> tuple[np.ndarray, np.ndarray]:
     return gain, off
 
 
-def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _match_samples(samp: np.ndarray) -> np.ndarray:
+    """The noise samples (p, k) that :func:`_brightness_match` fits on: at most
+    :data:`_MATCH_SAMPLES` of each row, float64."""
+    return samp[:, :: max(1, samp.shape[1] // _MATCH_SAMPLES)].astype(np.float64)
+
+
+def _brightness_match(u: np.ndarray, v: np.ndarray, *,
+                      stats: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Gain and offset (p,) float64 that bring each row of samples `v` (p, k) to the
-    brightness of the same row of `u`: ``u ~ gain v + offset`` on their static majority.
+    brightness of the same row of `u`: ``u ~ gain v + offset`` on their static majority;
+    `stats`, when given, the median and MAD of each row of :func:`_match_samples` of `u`
+    and of `v` (``((med_u, mad_u), (med_v, mad_v))``: computed once per frame by
+    :meth:`_Detector._match_stats`).
 
     Lamp flicker and exposure drift change a frame's brightness as a whole, ``F = P + g
     S`` (a pedestal P, the light's gain g on the scene S); between two frames the still
@@ -1444,18 +1479,19 @@ def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndar
     residuals, at least half a count), and take again the ratio of the kept samples'
     standard deviations and the difference of their means (symmetric in the two frames'
     noise, unlike a least-squares slope, which the noise of `v` biases towards 0), for
-    :data:`_MATCH_ROUNDS` rounds, on at most :data:`_MATCH_SAMPLES` of them. Identical
-    still pixels (clean footage) give gain 1 and
-    offset 0 exactly.
+    :data:`_MATCH_ROUNDS` rounds, on at most :data:`_MATCH_SAMPLES` of them; a row whose
+    kept samples did not change in a round has its fit (the next rounds would give it
+    again, to the bit). Identical still pixels (clean footage) give gain 1 and offset 0
+    exactly.
     """
-    step = max(1, u.shape[1] // _MATCH_SAMPLES)
-    u = u[:, ::step].astype(np.float64)
-    v = v[:, ::step].astype(np.float64)
-    (mu, su), (mv, sv) = _median_mad_rows(u), _median_mad_rows(v)
+    u, v = _match_samples(u), _match_samples(v)
+    (mu, su), (mv, sv) = stats if stats is not None else (_median_mad_rows(u),
+                                                          _median_mad_rows(v))
     gain = np.where((su > 0) & (sv > 0), su / np.where(sv > 0, sv, 1.0), 1.0)
     off = mu - gain * mv
+    rows, kept = np.arange(len(u)), None  # the rows still being fitted, their samples kept
     for _ in range(_MATCH_ROUNDS):
-        res = u - gain[:, None] * v - off[:, None]
+        res = u - gain[rows, None] * v - off[rows, None]
         rm, mad = _median_mad_rows(res)
         keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)[:, None]
         n = np.maximum(keep.sum(axis=1), 1)
@@ -1463,8 +1499,15 @@ def _brightness_match(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndar
         mean_v = (v * keep).sum(axis=1) / n
         var_u = (((u - mean_u[:, None]) ** 2) * keep).sum(axis=1)
         var_v = (((v - mean_v[:, None]) ** 2) * keep).sum(axis=1)
-        gain = np.where((var_u > 0) & (var_v > 0), np.sqrt(var_u / np.where(var_v > 0, var_v, 1.0)), 1.0)
-        off = mean_u - gain * mean_v
+        g = np.where((var_u > 0) & (var_v > 0), np.sqrt(var_u / np.where(var_v > 0, var_v, 1.0)),
+                     1.0)
+        gain[rows], off[rows] = g, mean_u - g * mean_v
+        if kept is not None:
+            moved = (keep != kept).any(axis=1)
+            if not moved.any():
+                break
+            rows, keep, u, v = rows[moved], keep[moved], u[moved], v[moved]
+        kept = keep
     return gain, off
 
 
@@ -1665,23 +1708,30 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     lag's combined mean maps, where the short lag's alone are covered: see
     :meth:`_Detector._motion_maps`).
     """
-    med, mad = _median_mad_rows(samp)
+    # each row sorted once, in its own dtype (integer and float32 sorts are several
+    # times faster than float64's; the same order): its extremes, and the clipping's;
+    # integer samples' median and MAD from it (the same values as _median_mad_rows's)
+    ordered = np.sort(samp, axis=1)
+    if samp.dtype.kind in "ui" and samp.shape[1]:
+        med, mad = _sorted_median_mad(ordered)
+    else:
+        med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
     floor = np.broadcast_to(np.asarray(floor, dtype=np.float64), med.shape)
     # without the samples above the threshold (an avalanche covering part of the frame)
-    part = (mad > 0) & (samp.max(axis=1) > med + np.maximum(g * mad, floor))
+    part = (mad > 0) & (ordered[:, -1] > med + np.maximum(g * mad, floor))
     # an avalanche covering much of the frame whose map does not reach above the
     # threshold it inflates: the upper side spread far wider than the lower one, clipped
     # at _SKEW_CLIP sigma
-    skew = (mad > 0) & _upper_heavy(samp, med, floor)
+    skew = (mad > 0) & _upper_heavy(ordered, med, floor)
     clip = part | skew
     if clip.any():
         g_clip = np.where(skew[clip], _SKEW_CLIP * MAD_TO_SIGMA, g)
-        med[clip], mad[clip] = _clipped_median_mad(samp[clip], med[clip], mad[clip],
+        med[clip], mad[clip] = _clipped_median_mad(ordered[clip], med[clip], mad[clip],
                                                    g_clip, floor[clip])
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
-    maybe = (med - samp.min(axis=1)) + g * mad > _CONTAMINATED * floor
+    maybe = (med - ordered[:, 0]) + g * mad > _CONTAMINATED * floor
     if force is not None:
         maybe |= force
     bad = np.zeros(len(med), bool)
@@ -1722,12 +1772,13 @@ _SKEW = 2.0
 _SKEW_CLIP = 3.0
 
 
-def _upper_heavy(samp: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.ndarray:
-    """Whether each row of noise samples (n, k) spreads above its median `med` (n,)
-    more than :data:`_SKEW` times as far as below it (the medians of the deviations on
-    either side), and by more than `floor` (n,), the least gap of a threshold above the
-    level (quantised maps of clean footage: ratios of 2 at a 0.04-count difference)."""
-    s = np.sort(samp, axis=1).astype(np.float64)
+def _upper_heavy(ordered: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Whether each row of noise samples (n, k), `ordered` (each row sorted), spreads
+    above its median `med` (n,) more than :data:`_SKEW` times as far as below it (the
+    medians of the deviations on either side), and by more than `floor` (n,), the least
+    gap of a threshold above the level (quantised maps of clean footage: ratios of 2 at a
+    0.04-count difference)."""
+    s = ordered.astype(np.float64)
     k = s.shape[1]
     h = k // 2
     if not h:
@@ -1742,13 +1793,17 @@ def _upper_heavy(samp: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.nda
 _CLIP_ROUNDS = 8
 
 
-def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray,
+def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
                         g: float | np.ndarray, floor: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
-    """Median and MAD of each row of noise samples (n, k), float64, without the samples
-    above the threshold they set: from the rows' own `med`, `mad` (n,), the samples above
-    ``med + max(g mad, floor)`` (`g` a scalar or one per row) are left out and the median and MAD taken again from the
-    rest, until no sample changes side (at most :data:`_CLIP_ROUNDS` rounds).
+    """Median and MAD of each row of noise samples (n, k), `ordered` (each row sorted),
+    float64, without the samples above the threshold they set: from the rows' own `med`,
+    `mad` (n,), the samples above ``med + max(g mad, floor)`` (`g` a scalar or one per
+    row) are left out and the median and MAD taken again from the rest, until no sample
+    changes side (at most :data:`_CLIP_ROUNDS` rounds). Each round's MAD is picked from
+    the sorted rows (:func:`_deviation_ranks`), without forming and sorting the
+    deviations (the same values: before 2026-12-24 each round sorted them, most of the
+    noise statistics' CPU time).
 
     An avalanche's map only stands above the static level. While its footprint covers a
     small part of the frame its samples barely move the frame's median and MAD, but as
@@ -1769,25 +1824,102 @@ def _clipped_median_mad(samp: np.ndarray, med: np.ndarray, mad: np.ndarray,
     blurred sand of case 350 +32 % (area) and +71 % (length) large: the quietest tiles
     are quieter than the frame's static majority where the lighting varies.
     """
-    s = np.sort(samp.astype(np.float64), axis=1)
-    n, k = s.shape
-    idx, col = np.arange(n), np.arange(k)[None, :]
+    s = ordered.astype(np.float64)
+    n = len(s)
+    idx = np.arange(n)
     med, mad = med.copy(), mad.copy()
     thr = med + np.maximum(g * mad, floor)
     kept = np.full(n, -1)
     for _ in range(_CLIP_ROUNDS):
-        new = np.maximum((s <= thr[:, None]).sum(axis=1), 1)
+        new = np.maximum(_sorted_count(s, thr, right=True), 1)
         if np.array_equal(new, kept):
             break
         kept = new
         lo, hi = (kept - 1) // 2, kept // 2
         med = 0.5 * (s[idx, lo] + s[idx, hi])
-        dev = np.abs(s - med[:, None])
-        dev[col >= kept[:, None]] = np.inf
-        dev.sort(axis=1)
-        mad = 0.5 * (dev[idx, lo] + dev[idx, hi])
+        dev_lo, dev_hi = _deviation_ranks(s, med, kept, (lo, hi))
+        mad = 0.5 * (dev_lo + dev_hi)
         thr = med + np.maximum(g * mad, floor)
     return med, mad
+
+
+def _sorted_median_mad(ordered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Median and MAD (n,) float64 of each row of `ordered` (n, k), each row sorted
+    (:func:`_deviation_ranks`); for integers, the values of :func:`_median_mad_rows`."""
+    n, k = ordered.shape
+    s = ordered.astype(np.float64)
+    lo, hi = np.full(n, (k - 1) // 2), np.full(n, k // 2)
+    med = (s[:, (k - 1) // 2] + s[:, k // 2]) / 2.0 if not k % 2 else s[:, k // 2].copy()
+    dev_lo, dev_hi = _deviation_ranks(s, med, np.full(n, k), (lo, hi))
+    return med, 0.5 * (dev_lo + dev_hi)
+
+
+#: ways of each step of :func:`_deviation_ranks`'s and :func:`_sorted_count`'s
+#: searches (4096 samples: 3 steps)
+_RANK_WAYS = 64
+
+
+def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False) -> np.ndarray:
+    """How many values of each row of `s` (n, k), each row sorted, are under `v` (n,)
+    (at most `v` with `right`): :func:`numpy.searchsorted` of each row, all rows at once
+    (a search of :data:`_RANK_WAYS` ways a step; counting the comparisons over the
+    whole rows costs several times more)."""
+    n, k = s.shape
+    flat = s.reshape(-1)
+    base = (np.arange(n) * k)[:, None]
+    lo, hi = np.zeros(n, np.int64), np.full(n, k, np.int64)
+    j = np.arange(_RANK_WAYS)
+    vv = v[:, None]
+    while True:  # the answer is the first index whose value is not under (at most) v
+        w = hi - lo
+        if not w.any():
+            break
+        mid = lo[:, None] + (w[:, None] * j) // _RANK_WAYS
+        x = flat.take(base + mid, mode="clip")
+        under = (mid < hi[:, None]) & ((x <= vv) if right else (x < vv))
+        lo = np.where(under, mid + 1, lo[:, None]).max(axis=1)
+        hi = np.where(under, hi[:, None], mid).min(axis=1)
+    return lo
+
+
+def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
+                     ranks: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+    """The `ranks`-th smallest (from 0; each (n,) int) of ``|s[r, j] - med[r]|`` over
+    ``j < kept[r]``, per row r of `s` (n, k) float64, each row sorted, with ``med[r]``
+    within the kept part.
+
+    The deviations below the median, ``med - s[p - 1 - i]``, and from it on, ``s[p + i] -
+    med``, are two ascending runs (p samples under the median); the t-th of their merge
+    is found by a search on how many of the t + 1 smallest come from the first (all rows
+    and ranks at once, :data:`_RANK_WAYS` candidates a step), and is the very value that sorting the deviations puts at t
+    (``med - s`` is ``|s - med|`` to the bit).
+    """
+    n, k = s.shape
+    q = len(ranks)
+    flat = s.reshape(-1)
+    p = _sorted_count(s, med)  # the first run's length, per row
+    base = np.tile(np.arange(n) * k + p, q)          # the median's position in `flat`
+    t = np.concatenate(ranks)
+    m2, a = np.tile(med, q), np.tile(p, q)
+    lo = np.maximum(0, t + 1 - (np.tile(kept, q) - a))  # taken from the first run
+    hi = np.minimum(t + 1, a)
+    up, down = (base + t)[:, None], (base - 1)[:, None]
+    j = np.arange(_RANK_WAYS)
+    while True:  # a search of _RANK_WAYS ways: (hi - lo) shrinks that many times a step
+        w = hi - lo
+        if not w.any():
+            break
+        mid = lo[:, None] + (w[:, None] * j) // _RANK_WAYS  # (the first is lo)
+        # more from the first run while the second's last taken exceeds the first's next
+        # (its [t - mid] against the first's [mid]); the answer is the first mid where
+        # not: lo after the last that says more, hi at the first that does not
+        more = (mid < hi[:, None]) & (flat.take(up - mid, mode="clip") - m2[:, None]
+                                      > m2[:, None] - flat.take(down - mid, mode="clip"))
+        lo = np.where(more, mid + 1, lo[:, None]).max(axis=1)
+        hi = np.where(more, hi[:, None], mid).min(axis=1)
+    first = np.where(lo > 0, m2 - flat.take(base - lo, mode="clip"), -np.inf)
+    second = np.where(t >= lo, flat.take(base + t - lo, mode="clip") - m2, -np.inf)
+    return np.split(np.maximum(first, second), q)
 
 
 def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]
@@ -1810,6 +1942,12 @@ def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]
     return _median_mad_rows(tiles.reshape(n, -1))
 
 
+#: integer rows (16, 32 bits) of at most this many values are sorted for their median
+#: (:func:`_median_rows`; measured 2026-12-24: rows of 64 and 1024 uint16 or int32, sort
+#: 1.1-2.5x faster than the keyed partition; of 4096 as fast or slower)
+_SORT_MEDIAN = 1024
+
+
 def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
     """:func:`numpy.median` of each row of `a` (n, k), float64, from one partition of
     distinct keys; `bits`, when given, says that the values are integers in ``0 ..
@@ -1818,10 +1956,22 @@ def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
     Difference maps of clean footage are mostly one value (0 where nothing changes), and
     numpy's introselect slows ~20x on such ties; keys that order the values and then
     their position are all distinct, so the partition stays fast, and they give back the
-    values themselves (exact).
+    values themselves (exact). Floating-point rows, and 16- and 32-bit integer rows of at
+    most :data:`_SORT_MEDIAN` values, are sorted instead (numpy's vectorised sort: 4-10x
+    faster than the partition of float keys or numpy's median, 1.2-2.5x than the keys'
+    for such integers; the same middle values; NaN where a row holds one, as numpy's).
     """
     n, k = a.shape
-    if not (n and k) or a.dtype.kind not in "uif" or a.dtype.itemsize > 4:
+    if n and k and (a.dtype.kind == "f" or (a.dtype.kind in "ui" and a.dtype.itemsize in (2, 4)
+                                            and k <= _SORT_MEDIAN)):
+        s = np.sort(a, axis=1)
+        h = k // 2
+        med = s[:, h].astype(np.float64)
+        if not k % 2:
+            med = (s[:, h - 1] + med) / 2.0
+        med[np.isnan(s[:, -1])] = np.nan
+        return med
+    if not (n and k) or a.dtype.kind not in "ui" or a.dtype.itemsize > 4:
         return np.median(a, axis=1).astype(np.float64)
     sh = max(1, (k - 1).bit_length())
     if bits is None and a.dtype.kind == "u":
