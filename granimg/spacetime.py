@@ -1706,13 +1706,30 @@ def _dense_edge(ind: np.ndarray, region: np.ndarray, level: float, sgn: float):
     return rows, last[rows] + sgn * frac
 
 
+_ROUGH_MIN_FRAMES = 8
+"""Fewest frames [1] in which pass 1's leading edge (:func:`_front_points`) must lie
+inside the view for a rough line. That line only places pass 2's search band and sets
+the indicator's lag (:func:`_ridge`, which has its own minimum of 16 edge points); a
+robust line through 8 points (the overlap :func:`_front_leads` asks of two lines) is
+enough for that, while the edge's travel (>= 16 px) says whether anything moved.
+
+Pass 1's temporal-variance windows (up to a quarter of the clip, centred) and frame
+differences look ahead of the front by up to half a window: the region's lead runs ahead
+of the front (by up to ~60 px on a 77-frame sand clip of benchmarks/sweep.py whose front
+moves 4.4 px/frame) and reaches the view's end that many frames before it. A clip that
+starts with the front in view, for 20-26 frames, kept 8-14 such frames: with 16 asked,
+no front was found (u_f NaN) on five clips of the 400-case sweep whose front travels
+50-105 px in view; with 8, four of them read u_f -0.5..+6.8 % with the truth inside the
+interval (1-24 % wide) and one +2.6 % just outside its 1.7 %."""
+
+
 def _front_points(score: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Leading edge of the largest moving region, one sub-pixel x per frame.
 
     Returns rows, x [px] and the region's median length behind the front [px]; empty
-    arrays when no region is large enough to be an avalanche (>= 16 frames of edge
-    spanning >= 16 px, and >= 5 % of the plot's width unless the edge is seen in at
-    least half of the frames).
+    arrays when no region is large enough to be an avalanche (>= 8 frames of edge,
+    :data:`_ROUGH_MIN_FRAMES`, spanning >= 16 px, and >= 5 % of the plot's width unless
+    the edge is seen in at least half of the frames).
     """
     nx = score.shape[1]
     mask = score > thr
@@ -1731,7 +1748,7 @@ def _front_points(score: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray
     margin = 3
     ok = has & (lead < nx - 1 - margin) & (lead > margin)
     rows = np.flatnonzero(ok)
-    if rows.size < 16:
+    if rows.size < _ROUGH_MIN_FRAMES:
         return empty
     c = lead[rows]
     z0 = score[rows, c]

@@ -657,8 +657,6 @@ def test_issue_front_line_ahead_of_all_change():
 
 _SAND_FRONT_LEFT = {
     # sweep case: (u_f of main 4acf013, what its arrivals' line reads, what was measured)
-    101: "+6.3 %; arrivals' line -1.3 %, not leading it; the line has unchanged columns "
-         "ahead (ahead / behind <= 0.04 per third by the columns' first or lasting change)",
     196: "-33.7 %; arrivals' line -0.6 %, refused by thrown grains (middle third 0.52 vs "
          "0.45 by first change, 0.44 by an 8-frame lasting change); the line has the body "
          "on both sides (0.99-1.0 in two thirds)",
@@ -676,14 +674,20 @@ _SAND_FRONT_LEFT = {
 @pytest.mark.parametrize("case_id", [
     pytest.param(c, marks=[pytest.mark.xfail(strict=True, raises=AssertionError,
                                              reason=f"issue 5, sweep case {c}: u_f {r}")])
-    for c, r in _SAND_FRONT_LEFT.items()] + [291])
+    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101])
 def test_issue_sand_front_of_sweep_case(case_id):
     # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
     # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
     # speed, 5-34 % off. 291 (+13.6 %: the arrivals' line +0.3 %, the line with the body
     # ahead in its first third, 0.79 by lasting change) reads +3.6 % since the pooled
     # sub-bands' edges are their speed's area edges (spacetime._area_edge), and is no
-    # longer an xfail: not targeted at its cause, and still 3.6 % off. Tried (uf5, not kept): taking the arrivals' line where the front
+    # longer an xfail: not targeted at its cause, and still 3.6 % off. 101 (+6.3 %: the
+    # arrivals' line -1.3 %, not leading it) reads -1.0 % since pass 1 keeps a rough line
+    # of 8-15 frames inside the view (spacetime._ROUGH_MIN_FRAMES, was 16): its first try,
+    # against the plot's median and MAD, now gives one (9 frames), where only the second,
+    # against the background's peak, gave one (42 frames) and the front searched about it
+    # read +6.3 %; no longer an xfail, a side effect, and its interval is +-15 % wide.
+    # Tried (uf5, not kept): taking the arrivals' line where the front
     # has the body on both sides by the columns' lasting change (changed for 8 frames on,
     # ahead / behind >= 0.75 in some third) fixed 196, 291, 375 on the sweep with nothing
     # else moved, but the project's sand preset's right fronts (150-frame clip, seeds

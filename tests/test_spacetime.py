@@ -1170,3 +1170,36 @@ def test_front_speed_of_a_body_much_slower_than_its_front(kind, seed, old):
     assert res.sizes["avalanche"] == 1
     got = float(res["u_f"].isel(avalanche=0))
     assert abs(got / case.truth["u_f"] - 1) <= 0.02, (got, case.truth["u_f"])
+
+
+def _sweep_case(case_id: int):
+    """The calibrated clip and truth of benchmarks/sweep.py's case `case_id` (tests/altgen.py,
+    the independent renderer), as the sweep draws them."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import sweep
+
+    return sweep.render(sweep.draw(case_id))
+
+
+@pytest.mark.parametrize("case_id, tol", [(290, 0.02), (226, 0.02), (207, None), (382, None)])
+def test_front_in_view_from_the_first_frame_of_a_short_clip(case_id, tol):
+    # sweep clips that start with the front in view, for 24, 23, 14 and 26 frames (sand,
+    # beads, sand, sand; 105, 101, 87, 50 px of travel): pass 1's windows look ahead of
+    # the front, its region's lead reached the view's end 10-16 frames early and kept
+    # 10-14 frames inside the view, under the 16 it asked: "no front found" (f8f98f6).
+    # With 8 (spacetime._ROUGH_MIN_FRAMES) they read +0.5, +0.1, +6.8, +4.7 % with 95 %
+    # half-widths of 1.7, 1.4, 15, 24 %. The truth inside the interval (an honest one,
+    # however wide), and within 2 % where it is narrow (its half-width is 1.4-1.7 %)
+    from granimg import lateral
+
+    frames, truth = _sweep_case(case_id)
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    assert res.sizes["avalanche"] == 1
+    assert str(res.front_status.values[0]) == "ok"
+    u_f = truth["u_f"]
+    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+    if tol is not None:
+        assert float(res.u_f[0]) == pytest.approx(u_f, rel=tol)
