@@ -1716,11 +1716,11 @@ enough for that, while the edge's travel (>= 16 px) says whether anything moved.
 Pass 1's temporal-variance windows (up to a quarter of the clip, centred) and frame
 differences look ahead of the front by up to half a window: the region's lead runs ahead
 of the front (by up to ~60 px on a 77-frame sand clip of benchmarks/sweep.py whose front
-moves 4.4 px/frame) and reaches the view's end that many frames before it. A clip that
-starts with the front in view, for 20-26 frames, kept 8-14 such frames: with 16 asked,
+moves 4.4 px/frame) and reaches the view's end up to 13 frames before it. A clip that
+starts with the front in view, for 14-26 frames, kept 8-14 such frames: with 16 asked,
 no front was found (u_f NaN) on five clips of the 400-case sweep whose front travels
-50-105 px in view; with 8, four of them read u_f -0.5..+6.8 % with the truth inside the
-interval (1-24 % wide) and one +2.6 % just outside its 1.7 %."""
+50-105 px in view; with 8, four of them read u_f +0.1..+6.8 % with the truth inside the
+95 % interval (half-widths 1.4-24 %) and one +2.6 % just outside its 1.7 %."""
 
 
 def _front_points(score: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray, float]:

@@ -1188,7 +1188,7 @@ def _sweep_case(case_id: int):
 def test_front_in_view_from_the_first_frame_of_a_short_clip(case_id, tol):
     # sweep clips that start with the front in view, for 24, 23, 14 and 26 frames (sand,
     # beads, sand, sand; 105, 101, 87, 50 px of travel): pass 1's windows look ahead of
-    # the front, its region's lead reached the view's end 10-16 frames early and kept
+    # the front, its region's lead reached the view's end up to 13 frames early and kept
     # 10-14 frames inside the view, under the 16 it asked: "no front found" (f8f98f6).
     # With 8 (spacetime._ROUGH_MIN_FRAMES) they read +0.5, +0.1, +6.8, +4.7 % with 95 %
     # half-widths of 1.7, 1.4, 15, 24 %. The truth inside the interval (an honest one,
