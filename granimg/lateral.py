@@ -967,9 +967,10 @@ class _Detector:
                     self._uncover(pre, raw, sep0, st, unit, area)
                     short.forget()
             return one, one, short
-        mean, level, samp = self._temporal_mean(tall, raw, sep, i0, n, st, unit, "total")
-        if short is not None:
-            short = self._temporal_mean(short, raw, sep, i0, n, st, unit, "total-short")[0]
+        mean, level, samp, sums = self._temporal_mean(tall, raw, sep, i0, n, st, unit, "total")
+        if short is not None:  # (the same samples, separators and medians: `sums`)
+            short = self._temporal_mean(short, raw, sep, i0, n, st, unit, "total-short",
+                                        sums)[0]
             if short.covered.any():  # (see above)
                 mean.force = short.covered.copy()
                 mean.forget()
@@ -988,13 +989,14 @@ class _Detector:
         return one, mean, short
 
     def _temporal_mean(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, i0: int,
-                       n: int, st: int, unit: float, name: str
-                       ) -> tuple[_Maps, np.ndarray, np.ndarray]:
+                       n: int, st: int, unit: float, name: str, sums: tuple | None = None
+                       ) -> tuple[_Maps, np.ndarray, np.ndarray, tuple]:
         """The temporal mean over frames ``t - n_int .. t + n_int`` of the box mosaic
         `tall` (:func:`_box_mosaic`, m frames) for its frames ``i0 .. i0 + n`` (see
         :meth:`_motion_maps`): its maps, the summed maps' medians and their noise samples
-        (from `raw`, the unaveraged maps' samples, separated at `sep`); `name` its work
-        array."""
+        (from `raw`, the unaveraged maps' samples, separated at `sep`), and those with the
+        summed separators and counts (`sums`: given, as another mosaic's with the same
+        `raw` and `sep`, they are not summed again); `name` its work array."""
         work = self._work
         m, s, pad = len(tall), self.smooth, self.smooth + 1
         area = unit * s * s
@@ -1003,10 +1005,12 @@ class _Detector:
         total = work.get(f"{name}-{c.dtype.name}", (n, period, n_x), c.dtype.type)
         flat = total.reshape(-1, n_x)
         fresh = True  # `total` not yet written: the first full term writes it
-        samp = raw[i0 : i0 + n].copy()           # the unaveraged mean's noise samples
-        sep_below = _below(sep)                  # level of the pad rows under each frame
-        top, bottom = sep[i0 : i0 + n].copy(), sep_below[i0 : i0 + n].copy()
-        count = np.ones(n)
+        again = sums is None
+        if again:
+            samp = raw[i0 : i0 + n].copy()       # the unaveraged mean's noise samples
+            sep_below = _below(sep)              # level of the pad rows under each frame
+            top, bottom = sep[i0 : i0 + n].copy(), sep_below[i0 : i0 + n].copy()
+            count = np.ones(n)
         t = np.arange(i0, i0 + n)
         for k in range(1, self.n_int + 1):
             for j in (t - k, t + k):
@@ -1020,17 +1024,21 @@ class _Detector:
                     for q in np.flatnonzero(ok):
                         cv2.add(total[q], tall[j[q]], dst=total[q])
                 fresh = False
-                samp[ok] += raw[j[0] : j[-1] + 1] if ok.all() else raw[j[ok]]
-                top[ok] += sep[j[ok]]
-                bottom[ok] += sep_below[j[ok]]
-                count += ok
+                if again:
+                    samp[ok] += raw[j[0] : j[-1] + 1] if ok.all() else raw[j[ok]]
+                    top[ok] += sep[j[ok]]
+                    bottom[ok] += sep_below[j[ok]]
+                    count += ok
         if fresh:
             np.copyto(total, tall[i0 : i0 + n])
-        level = _median_rows(samp)               # the summed maps' medians
+        if again:
+            level = _median_rows(samp)           # the summed maps' medians
+            sums = (level, samp, top, bottom, count)
+        level, samp, top, bottom, count = sums
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
         mean = _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap,
                         lossy=self.lossy)
-        return mean, level, samp
+        return mean, level, samp, sums
 
     def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
                   st: int, g0: int = 0, samp: np.ndarray | None = None) -> bool:
