@@ -1499,9 +1499,11 @@ def _brightness_match(u: np.ndarray, v: np.ndarray, *,
     off = mu - gain * mv
     rows, kept = np.arange(len(u)), None  # the rows still being fitted, their samples kept
     for _ in range(_MATCH_ROUNDS):
-        res = u - gain[rows, None] * v - off[rows, None]
+        # the residuals' median and MAD in float32 (their sorts ~1.7x faster than float64's)
+        res = (u - gain[rows, None] * v - off[rows, None]).astype(np.float32)
         rm, mad = _median_mad_rows(res)
-        keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)[:, None]
+        keep = (np.abs(res - rm.astype(np.float32)[:, None])
+                <= (3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)).astype(np.float32)[:, None])
         n = np.maximum(keep.sum(axis=1), 1)
         mean_u = (u * keep).sum(axis=1) / n
         mean_v = (v * keep).sum(axis=1) / n

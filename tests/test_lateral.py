@@ -640,15 +640,17 @@ def test_noise_statistics_from_sorted_rows_are_exact(rng):
 
 def _every_round_match(u, v, rounds=None):
     """lateral._brightness_match as it was before 2026-12-24: every row through all
-    `rounds` (default _MATCH_ROUNDS) rounds, its own median and MAD per pair."""
+    `rounds` (default _MATCH_ROUNDS) rounds, its own median and MAD per pair (the
+    residuals' median, MAD and cut in float32, as now)."""
     u, v = lateral._match_samples(u), lateral._match_samples(v)
     (mu, su), (mv, sv) = lateral._median_mad_rows(u), lateral._median_mad_rows(v)
     gain = np.where((su > 0) & (sv > 0), su / np.where(sv > 0, sv, 1.0), 1.0)
     off = mu - gain * mv
     for _ in range(lateral._MATCH_ROUNDS if rounds is None else rounds):
-        res = u - gain[:, None] * v - off[:, None]
+        res = (u - gain[:, None] * v - off[:, None]).astype(np.float32)
         rm, mad = lateral._median_mad_rows(res)
-        keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(1.4826 * mad, 0.5)[:, None]
+        keep = (np.abs(res - rm.astype(np.float32)[:, None])
+                <= (3.0 * np.maximum(1.4826 * mad, 0.5)).astype(np.float32)[:, None])
         n = np.maximum(keep.sum(axis=1), 1)
         mean_u, mean_v = (u * keep).sum(axis=1) / n, (v * keep).sum(axis=1) / n
         var_u = (((u - mean_u[:, None]) ** 2) * keep).sum(axis=1)
