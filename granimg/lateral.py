@@ -1420,8 +1420,9 @@ def _box_frames(maps: np.ndarray, s: int, cut: tuple[slice, slice], out: np.ndar
                          dst=work.get("box-frames", (m * h, w)))
     np.copyto(out, tall.reshape(m, h, w)[(slice(None),) + cut])
     if top < r:  # the map's first r rows: their own top border
+        k = min(r, bottom)
         for q in range(m):
-            out[q, : r - top] = cv2.boxFilter(maps[q, : 3 * r], cv2.CV_32F, (s, s))[top:r, cut[1]]
+            out[q, : k - top] = cv2.boxFilter(maps[q, : 3 * r], cv2.CV_32F, (s, s))[top:k, cut[1]]
     if bottom > h - r:  # and its last r
         a = max(top, h - r)
         for q in range(m):

@@ -321,6 +321,69 @@ def test_long_lag_fits_once_per_video_give_the_same_maps(rng):
     assert want.max() > 10  # the premise: the moved patch is there
 
 
+def test_box_frames_is_each_maps_own_box_filter(rng):
+    # the long maps' box averages in one call over the block's maps stacked
+    # (lateral._box_frames), the rows near each map's top and bottom edge refiltered from a
+    # strip of their own map: the same values, to the bit, as one cv2.boxFilter a map
+    # (OpenCV sums float32 boxes in float64, exactly), whether the cut reaches the maps'
+    # edges (the window at the frame's edge) or not
+    import cv2
+
+    for s in (3, 5, 7, 11):
+        r = s // 2
+        maps = (4000 * rng.random((5, 40, 37))).astype(np.float32)
+        for rows in (slice(0, 40), slice(r, 40 - r), slice(1, 25), slice(20, 40), slice(0, 3)):
+            cut = (rows, slice(r, 37 - r))
+            want = np.stack([cv2.boxFilter(x, cv2.CV_32F, (s, s))[cut] for x in maps])
+            got = np.full_like(want, np.nan)
+            lateral._box_frames(maps, s, cut, got, lateral._Scratch())
+            np.testing.assert_array_equal(got, want)
+
+
+def test_matched_texture_change_known_answer(rng):
+    # lateral._texture_change with a brightness match: min(|D|, |dx D| + |dy D|) of D = F_i
+    # - (g F_j + c) (forward differences, 0 across the last column and row), against the
+    # formula in float64, on a view of 16-bit frames: to float32 rounding (4 ulp of the
+    # largest |D|: D is formed in one float32 rounding, its differences in one more)
+    seq = (3000 * rng.random((30, 50, 60))).astype(np.uint16)
+    crop = seq[:, 5:45, 3:58]
+    g, c = 1 + 0.05 * rng.standard_normal(10), 3 * rng.standard_normal(10)
+    out = np.empty((10, 40, 55), np.float32)
+    import cv2
+
+    lateral._texture_change(crop, 4, 14, 8, out, cv2.CV_32F, lateral._Scratch(), "t", (g, c))
+    f = crop.astype(np.float64)
+    d = f[4:14] - (g[:, None, None] * f[12:22] + c[:, None, None])
+    dx, dy = np.zeros_like(d), np.zeros_like(d)
+    dx[:, :, :-1], dy[:, :-1] = np.diff(d, axis=2), np.diff(d, axis=1)
+    want = np.minimum(np.abs(dx) + np.abs(dy), np.abs(d))
+    np.testing.assert_allclose(out, want, rtol=0, atol=4 * np.spacing(np.float32(np.abs(d).max())))
+
+
+def test_temporal_mean_from_another_mosaics_sums(rng):
+    # the long lag's second temporal mean (the short maps', lateral._Detector._motion_maps)
+    # takes the first's summed noise samples, separators, counts and medians (the same
+    # unaveraged samples and separators): the same maps, levels and gaps, to the bit, as
+    # summing them again
+    det = lateral._Detector(bin=1, smooth=5, k_sigma=6.0, lag=2, n_int=1, min_area=1,
+                            long=(8,), n_frames=100)
+    d = rng.poisson(3.0, (12, 48, 64)).astype(np.uint16)
+    d[:, 10:30, 20:40] += 9  # a moving region
+    st = 2
+    raw = lateral._sample(d, st).astype(np.int32)
+    sep = lateral._median_rows(raw)
+    tall, unit = lateral._box_mosaic(d, sep, 5, 6, 3, lateral._Scratch())
+    other = tall.copy()
+    other[:, 20:40, 10:50] += 7  # the combined maps: raised in a window
+    first = det._temporal_mean(other, raw, sep, 1, 10, st, unit, "a")
+    want = det._temporal_mean(tall, raw, sep, 1, 10, st, unit, "b")
+    got = det._temporal_mean(tall, raw, sep, 1, 10, st, unit, "c", first[3])
+    for a, b in ((got[0].c, want[0].c), (got[0].lev, want[0].lev), (got[0].gap, want[0].gap),
+                 (got[1], want[1]), (got[2], want[2])):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(first[0].c, want[0].c)  # the premise: two different mosaics
+
+
 def _sweep_clip(case_id: int):
     """The calibrated clip and truth of the randomized sweep's case `case_id`
     (benchmarks/sweep.py, on the independent renderer tests/altgen.py)."""
