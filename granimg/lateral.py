@@ -138,10 +138,10 @@ def measure(
         which sets the scale) is the short lag's either way. ``(4,)`` on the project's
         presets (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera
         noise reads area +0.6..+2.5 % (sand) and +1.5..+2.2 % (beads) against clean,
-        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default, for its cost: ~1.8 x
-        the short lag's CPU per frame (600 frames of ``benchmarks/lateral.py``'s 512 x
-        512 sand: 755-777 against 408-462 us, 2026-12-24), short of its 0.3 x the raw
-        rate; on the randomized sweep of the independent renderer
+        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default, for its cost: ~1.7-1.9
+        x the short lag's CPU per frame (``benchmarks/lateral.py``'s 512 x 512 sand, 300
+        frames in memory: 706-781 against 421-431 us, 2026-12-24, at load 5), short of its
+        0.3 x the raw rate warm; on the randomized sweep of the independent renderer
         (``benchmarks/sweep.py``, 400 cases) it is no worse than the short lag (see
         docs/methods.md, section 2).
     n_integrate : int, default: 1
