@@ -138,10 +138,10 @@ def measure(
         which sets the scale) is the short lag's either way. ``(4,)`` on the project's
         presets (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera
         noise reads area +0.6..+2.5 % (sand) and +1.5..+2.2 % (beads) against clean,
-        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default, for its cost: ~1.8 x
-        the short lag's CPU per frame (600 frames of ``benchmarks/lateral.py``'s 512 x
-        512 sand: 755-777 against 408-462 us, 2026-12-24), short of its 0.3 x the raw
-        rate; on the randomized sweep of the independent renderer
+        with ``()`` -6.4..-8.5 % and -8.2..-11.7 %. Not the default, for its cost: ~1.7-1.9
+        x the short lag's CPU per frame (``benchmarks/lateral.py``'s 512 x 512 sand, 300
+        frames in memory: 706-781 against 421-431 us, 2026-12-24, at load 5), short of its
+        0.3 x the raw rate warm; on the randomized sweep of the independent renderer
         (``benchmarks/sweep.py``, 400 cases) it is no worse than the short lag (see
         docs/methods.md, section 2).
     n_integrate : int, default: 1
@@ -967,9 +967,10 @@ class _Detector:
                     self._uncover(pre, raw, sep0, st, unit, area)
                     short.forget()
             return one, one, short
-        mean, level, samp = self._temporal_mean(tall, raw, sep, i0, n, st, unit, "total")
-        if short is not None:
-            short = self._temporal_mean(short, raw, sep, i0, n, st, unit, "total-short")[0]
+        mean, level, samp, sums = self._temporal_mean(tall, raw, sep, i0, n, st, unit, "total")
+        if short is not None:  # (the same samples, separators and medians: `sums`)
+            short = self._temporal_mean(short, raw, sep, i0, n, st, unit, "total-short",
+                                        sums)[0]
             if short.covered.any():  # (see above)
                 mean.force = short.covered.copy()
                 mean.forget()
@@ -988,13 +989,14 @@ class _Detector:
         return one, mean, short
 
     def _temporal_mean(self, tall: np.ndarray, raw: np.ndarray, sep: np.ndarray, i0: int,
-                       n: int, st: int, unit: float, name: str
-                       ) -> tuple[_Maps, np.ndarray, np.ndarray]:
+                       n: int, st: int, unit: float, name: str, sums: tuple | None = None
+                       ) -> tuple[_Maps, np.ndarray, np.ndarray, tuple]:
         """The temporal mean over frames ``t - n_int .. t + n_int`` of the box mosaic
         `tall` (:func:`_box_mosaic`, m frames) for its frames ``i0 .. i0 + n`` (see
         :meth:`_motion_maps`): its maps, the summed maps' medians and their noise samples
-        (from `raw`, the unaveraged maps' samples, separated at `sep`); `name` its work
-        array."""
+        (from `raw`, the unaveraged maps' samples, separated at `sep`), and those with the
+        summed separators and counts (`sums`: given, as another mosaic's with the same
+        `raw` and `sep`, they are not summed again); `name` its work array."""
         work = self._work
         m, s, pad = len(tall), self.smooth, self.smooth + 1
         area = unit * s * s
@@ -1003,10 +1005,12 @@ class _Detector:
         total = work.get(f"{name}-{c.dtype.name}", (n, period, n_x), c.dtype.type)
         flat = total.reshape(-1, n_x)
         fresh = True  # `total` not yet written: the first full term writes it
-        samp = raw[i0 : i0 + n].copy()           # the unaveraged mean's noise samples
-        sep_below = _below(sep)                  # level of the pad rows under each frame
-        top, bottom = sep[i0 : i0 + n].copy(), sep_below[i0 : i0 + n].copy()
-        count = np.ones(n)
+        again = sums is None
+        if again:
+            samp = raw[i0 : i0 + n].copy()       # the unaveraged mean's noise samples
+            sep_below = _below(sep)              # level of the pad rows under each frame
+            top, bottom = sep[i0 : i0 + n].copy(), sep_below[i0 : i0 + n].copy()
+            count = np.ones(n)
         t = np.arange(i0, i0 + n)
         for k in range(1, self.n_int + 1):
             for j in (t - k, t + k):
@@ -1020,17 +1024,21 @@ class _Detector:
                     for q in np.flatnonzero(ok):
                         cv2.add(total[q], tall[j[q]], dst=total[q])
                 fresh = False
-                samp[ok] += raw[j[0] : j[-1] + 1] if ok.all() else raw[j[ok]]
-                top[ok] += sep[j[ok]]
-                bottom[ok] += sep_below[j[ok]]
-                count += ok
+                if again:
+                    samp[ok] += raw[j[0] : j[-1] + 1] if ok.all() else raw[j[ok]]
+                    top[ok] += sep[j[ok]]
+                    bottom[ok] += sep_below[j[ok]]
+                    count += ok
         if fresh:
             np.copyto(total, tall[i0 : i0 + n])
-        level = _median_rows(samp)               # the summed maps' medians
+        if again:
+            level = _median_rows(samp)           # the summed maps' medians
+            sums = (level, samp, top, bottom, count)
+        level, samp, top, bottom, count = sums
         _reseparate(total[:, pad:], unit * (level - top), unit * (_below(level) - bottom), s)
         mean = _Maps.of(total[:, pad:], area * count, st, self.k_sigma, self.min_gap,
                         lossy=self.lossy)
-        return mean, level, samp
+        return mean, level, samp, sums
 
     def _add_long(self, maps: np.ndarray, one: _Maps, seq: np.ndarray, lo: int, i0: int,
                   st: int, g0: int = 0, samp: np.ndarray | None = None) -> bool:
@@ -1102,8 +1110,7 @@ class _Detector:
         cut = (slice(ys.start - y0, ys.stop - y0), slice(xs.start - x0, xs.stop - x0))
         top = np.iinfo(maps.dtype).max // (2 * self.n_int + 1) if integer else np.inf
         v = work.get("long-box", (m, ys.stop - ys.start, xs.stop - xs.start))
-        for q in range(m):  # (per frame: the box filter's borders are each frame's)
-            v[q] = cv2.boxFilter(per_px[q], cv2.CV_32F, (s, s))[cut]
+        _box_frames(per_px, s, cut, v, work)
         v *= ratio[:, None, None]
         v += offset[:, None, None]
         np.clip(v, 0.0, top, out=v)  # (integer sums: their temporal sums fit)
@@ -1394,6 +1401,35 @@ def _gradient_motion(seq: np.ndarray, lo: int, m: int, lags: tuple[int, ...],
     return out
 
 
+def _box_frames(maps: np.ndarray, s: int, cut: tuple[slice, slice], out: np.ndarray,
+                work: _Scratch) -> None:
+    """The ``s x s`` box averages of each map (m, h, w) float32 (OpenCV's borders, each
+    map's own), cut to rows and columns `cut`, into `out` (m, ...), in one call over the
+    maps stacked as one tall image: a box reaches across a map's top or bottom row only
+    within ``s // 2`` rows of it, and those rows of the cut (where it comes that near)
+    are filtered again from a strip of their own map. The same values as one call per
+    map (OpenCV sums float32 boxes in float64: exact, so in any order), ~20 % faster."""
+    m, h, w = maps.shape
+    r = s // 2
+    top, bottom = cut[0].start, cut[0].stop
+    if h < 3 * r + 1 or m < 2:
+        for q in range(m):
+            out[q] = cv2.boxFilter(maps[q], cv2.CV_32F, (s, s))[cut]
+        return
+    tall = cv2.boxFilter(maps.reshape(-1, w), cv2.CV_32F, (s, s),
+                         dst=work.get("box-frames", (m * h, w)))
+    np.copyto(out, tall.reshape(m, h, w)[(slice(None),) + cut])
+    if top < r:  # the map's first r rows: their own top border
+        k = min(r, bottom)
+        for q in range(m):
+            out[q, : k - top] = cv2.boxFilter(maps[q, : 3 * r], cv2.CV_32F, (s, s))[top:k, cut[1]]
+    if bottom > h - r:  # and its last r
+        a = max(top, h - r)
+        for q in range(m):
+            out[q, a - top :] = cv2.boxFilter(maps[q, h - 3 * r :], cv2.CV_32F,
+                                              (s, s))[a - (h - 3 * r) : bottom - (h - 3 * r), cut[1]]
+
+
 def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray,
                     depth: int, work: _Scratch, name: str,
                     match: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -1410,11 +1446,11 @@ def _texture_change(seq: np.ndarray, a: int, b: int, shift: int, out: np.ndarray
         cv2.subtract(seq[a:b].reshape(-1, n_x), seq[a + shift : b + shift].reshape(-1, n_x),
                      dst=d2, dtype=depth)
     else:
-        gain, off = (np.asarray(x, np.float32)[:, None, None] for x in match)
-        # float32 whatever the frames' type (the same maps); `seq` may be a view
-        np.multiply(seq[a + shift : b + shift], gain, out=d, dtype=np.float32)
-        d += off
-        np.subtract(seq[a:b], d, out=d, dtype=np.float32)
+        # float32 whatever the frames' type (the same maps); `seq` may be a view. One
+        # pass a frame (F_i - g F_j - c; three passes over the block before 2026-12-24)
+        for q, (gq, cq) in enumerate(zip(*(np.asarray(x, np.float64) for x in match))):
+            cv2.addWeighted(seq[a + q], 1.0, seq[a + q + shift], -float(gq), -float(cq),
+                            dst=d[q], dtype=cv2.CV_32F)
     # forward differences on the flat arrays (contiguous); the last column and each
     # frame's last row, which would difference across a row's or frame's end, set to 0
     df, gf, of = d.reshape(-1), g.reshape(-1), out.reshape(-1)
@@ -1491,9 +1527,11 @@ def _brightness_match(u: np.ndarray, v: np.ndarray, *,
     off = mu - gain * mv
     rows, kept = np.arange(len(u)), None  # the rows still being fitted, their samples kept
     for _ in range(_MATCH_ROUNDS):
-        res = u - gain[rows, None] * v - off[rows, None]
+        # the residuals' median and MAD in float32 (their sorts ~1.7x faster than float64's)
+        res = (u - gain[rows, None] * v - off[rows, None]).astype(np.float32)
         rm, mad = _median_mad_rows(res)
-        keep = np.abs(res - rm[:, None]) <= 3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)[:, None]
+        keep = (np.abs(res - rm.astype(np.float32)[:, None])
+                <= (3.0 * np.maximum(MAD_TO_SIGMA * mad, 0.5)).astype(np.float32)[:, None])
         n = np.maximum(keep.sum(axis=1), 1)
         mean_u = (u * keep).sum(axis=1) / n
         mean_v = (v * keep).sum(axis=1) / n
