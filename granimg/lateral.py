@@ -884,8 +884,10 @@ class _Detector:
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
         body: list[tuple[float, int]] = []
+        # the frames' own maps' median with their neighbours' (see _SURE_NOISE)
+        own = _median_of_three(level, n, period, work) if level is not mosaic else None
         m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work,
-                       body=body if short is None else None)
+                       body=body if short is None else None, own=own)
         if short is not None:  # the bodies' level is the short lag's (see _BODY_MIN)
             sm = short.crop(ys, xs, pad, work, "crop-short")
             if d_bg is not None:
@@ -1930,23 +1932,69 @@ def _core_level(norm: np.ndarray, kernel: np.ndarray, work: _Scratch, body: list
         body.append((float(np.median(norm[::4, ::4][sub_core])), int(np.count_nonzero(sub_core))))
 
 
+#: the forced core of a footprint (:func:`_edge_mask`) is also the core of the median of
+#: the frame's own map and its two neighbours' where that median stands above this level
+#: [the single-frame maps' thresholds]: the median of three independent samples spreads
+#: 0.67 times as far as one (sd, Gaussian noise), so this is the median's own k_sigma.
+#: Why: the detection map is the mean over frames t - n_int .. t + n_int, which holds a
+#: front moving u px/frame at all of their positions; its core reached u n_int px (less
+#: the two windows' erosion) ahead of the front and behind the tail, and forced into the
+#: footprint it moved both ends out with the speed (an analytic ellipse at 6 px/frame,
+#: smooth_px 3: +7.5..+10.9 px per frame; the independent renderer's sand, 4-6
+#: px/frame: +1 to +3 px at each end). A pixel the front covers in one of the three
+#: frames only is static in their median, which is nearly as quiet as the mean (0.67
+#: against 0.58 of one map's noise) and is not smeared. Not where the frame's own map
+#: stands under _OWN_EDGE on the cores (see there): the mean's core as before
+_SURE_NOISE = 0.67
+
+#: the frames' own maps must stand at least this many of their thresholds on the
+#: footprints' cores (their median, in a block) for the median of three
+#: (:data:`_SURE_NOISE`) to bound the forced core. Under 2, half the core level falls
+#: under the frame's own threshold and its noise, not the contrast, sets its contour (the
+#: reasoning of _BODY_MIN); the mean's core then fills the holes and dents of the noisy
+#: body alone (sweep cases 135, 211, faint motion-blurred sand at 2.5 mean thresholds:
+#: area -1.8, -4.3 % so; -10.6, -9.3 % with the median's core)
+_OWN_EDGE = 2.0
+
+
+def _median_of_three(level: np.ndarray, n: int, period: int, work: _Scratch) -> np.ndarray:
+    """Per frame of a mosaic `level` (n tiles of `period` rows), the pixelwise median of
+    its map and its two neighbours' in the block (a block's first and last frames: of
+    their own map twice and their neighbour's, i.e. their own map), in `work`."""
+    out = work.get("median3", level.shape, level.dtype.type)
+    out[n * period :] = 0
+    tl = level[: n * period].reshape(n, period, -1)
+    mt = out[: n * period].reshape(n, period, -1)
+    prev, nxt = tl[np.r_[0, 0 : n - 1]], tl[np.r_[1 : n, n - 1]]
+    lo = np.minimum(prev, tl)
+    np.maximum(prev, tl, out=mt)
+    np.minimum(mt, nxt, out=mt)
+    np.maximum(lo, mt, out=mt)
+    return out
+
+
 def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
                level: np.ndarray | None = None, work: _Scratch | None = None,
-               body: list | None = None) -> np.ndarray:
+               body: list | None = None, own: np.ndarray | None = None) -> np.ndarray:
     """Footprints at half their local contrast, from a noise-normalised averaged map.
 
     `norm` is a box-averaged difference in units of its noise threshold (0 at the static
-    level). Its core (the region above threshold eroded by two windows, off the edge
-    ramps) is in; elsewhere above threshold a pixel is in when it exceeds half the mean
-    core level around it (over a ``2 window + 1`` neighbourhood). A box average turns an
+    level). Above threshold a pixel is in when it exceeds half the mean core level around
+    it (over a ``2 window + 1`` neighbourhood; the core: the region above threshold eroded
+    by two windows, off the edge ramps). A box average turns an
     edge into a ramp centred on it, so the half-contrast contour lies on the edge whatever
     the window and the contrast (to ~window**2 / (24 R) px on an edge of curvature radius
     R), whereas a noise-level threshold would put it half a window outside; the local
     core level follows a footprint whose contrast varies along it. `level`, when given,
     is the map the half-contrast test uses (the single-frame map, when `norm` is its
-    temporal mean: detection from the quieter mean, edges from the unsmeared map). `work`
-    holds the arrays. When `body` is given, ``(median of norm over the core, number of
-    core samples)`` is appended to it (every 4th pixel's; nothing when there is no core).
+    temporal mean: detection from the quieter mean, edges from the unsmeared map). The
+    core is in as well (it fills the holes that the test leaves in a noisy body); with
+    `own`, the median of the frame's and its neighbours' `level` maps, only where that
+    median's core is too, unless `level` stands under :data:`_OWN_EDGE` thresholds on the
+    core: the temporal mean's core is smeared ahead of a front and behind a tail (see
+    :data:`_SURE_NOISE`). `work` holds the arrays. When `body` is given, ``(median of norm
+    over the core, number of core samples)`` is appended to it (every 4th pixel's; nothing
+    when there is no core).
     """
     work = _Scratch() if work is None else work
     shape = norm.shape
@@ -1973,6 +2021,11 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     far = cv2.compare(den, 0.5, cv2.CMP_LE, dst=work.get("edge-far", shape, np.uint8))
     cv2.bitwise_and(alone, far, dst=alone)
     cv2.bitwise_or(keep, alone, dst=keep)
+    if own is not None and fallback >= _OWN_EDGE:  # not the mean's smear (_SURE_NOISE)
+        sure = cv2.compare(own, _SURE_NOISE, cv2.CMP_GT, dst=work.get("edge-sure", shape, np.uint8))
+        cv2.bitwise_and(sure, 1, dst=sure)
+        cv2.erode(sure, kernel, dst=sure, iterations=2)
+        cv2.bitwise_and(core, sure, dst=core)
     cv2.bitwise_or(keep, core, dst=keep)
     return cv2.bitwise_and(keep, coarse)  # 0 or 1: coarse is
 
