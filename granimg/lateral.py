@@ -1932,10 +1932,13 @@ def _core_level(norm: np.ndarray, kernel: np.ndarray, work: _Scratch, body: list
         body.append((float(np.median(norm[::4, ::4][sub_core])), int(np.count_nonzero(sub_core))))
 
 
-#: the forced core of a footprint (:func:`_edge_mask`) is also the core of the median of
-#: the frame's own map and its two neighbours' where that median stands above this level
-#: [the single-frame maps' thresholds]: the median of three independent samples spreads
-#: 0.67 times as far as one (sd, Gaussian noise), so this is the median's own k_sigma.
+#: the forced core of a footprint (:func:`_edge_mask`) is also where the median of the
+#: frame's own map and its two neighbours' stands above this level [the single-frame maps'
+#: thresholds], eroded by half a window (the box average spreads a sharp edge by half a
+#: window, so the median's contour eroded so is at or inside the edge): the median of
+#: three independent samples spreads 0.67 times as far as one (sd, Gaussian noise), so this
+#: is the median's own k_sigma. (Eroded by a whole window, the sand preset's soft tail lost
+#: 0.65 px: tests/test_pipeline.py's length against the moving region -1.66 -> -2.07 %.)
 #: Why: the detection map is the mean over frames t - n_int .. t + n_int, which holds a
 #: front moving u px/frame at all of their positions; its core reached u n_int px (less
 #: the two windows' erosion) ahead of the front and behind the tail, and forced into the
@@ -2024,7 +2027,7 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     if own is not None and fallback >= _OWN_EDGE:  # not the mean's smear (_SURE_NOISE)
         sure = cv2.compare(own, _SURE_NOISE, cv2.CMP_GT, dst=work.get("edge-sure", shape, np.uint8))
         cv2.bitwise_and(sure, 1, dst=sure)
-        cv2.erode(sure, kernel, dst=sure, iterations=2)
+        cv2.erode(sure, kernel, dst=sure)  # half a window: the box's ramp beyond the edge
         cv2.bitwise_and(core, sure, dst=core)
     cv2.bitwise_or(keep, core, dst=keep)
     return cv2.bitwise_and(keep, coarse)  # 0 or 1: coarse is

@@ -838,11 +838,11 @@ def test_issue_fast_front_is_not_lengthened_by_the_temporal_mean(seed):
     # detection map is the mean of frames t-1..t+1, which holds the front 6 px further on
     # and the tail 6 px further back; its core was forced into the footprint, so every
     # frame read +7.5..+10.9 px long (median over the frames in view, seeds 0-3; length_max
-    # +10.0..+11.6 px, area +5.8..+8.1 %). The forced core is now also the core of the
-    # median of the three frames' own maps (lateral._SURE_NOISE): median -0.2..+0.7 px,
-    # length_max +0.0..+1.0 px, area +0.3..+1.2 % (seeds 0-3). Tolerances: 0.5 px per frame
-    # (the sub-pixel edge; seeds 1, 2: -0.2, 0.0), the issue's 1 px at the maximum, 3 %
-    # area (the texture's ragged half-contrast edge: -1.5 % without any forced core)
+    # +10.0..+11.6 px, area +5.8..+8.1 %). The forced core is now also where the median
+    # of the three frames' own maps stands above its noise (lateral._SURE_NOISE): median
+    # 0.0..+0.7 px, length_max +0.3..+1.0 px, area +1.0..+1.8 % (seeds 0-3). Tolerances:
+    # 0.5 px per frame (the sub-pixel edge), the issue's 1 px at the maximum, 3 % area (the
+    # texture's ragged half-contrast edge: -1.5 % without any forced core)
     da, masks = _frames([(60, 25, 48, 6.0, -65, 0)], ny=96, nx=300, nt=70, seed=seed)
     truth = _truth(masks[0])
     res = lateral.measure(da, smooth_px=3, bin_px=1)
