@@ -2362,7 +2362,13 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     plot's indicator ahead / behind of the line 0.83 and 1.3 in its first third; their
     robust lines +2.2 and -0.7 %). The plot's line does not replace it there: on the
     project's sand preset the rows' line (+0.1 %) fails in its first third (0.59, grains
-    thrown ahead) and the plot's line (-21.9 %) passes in every third.
+    thrown ahead) and the plot's line (-21.9 %) passes in every third. Only where the
+    rows' line (and its robust line) have the moving body ahead in most stretches, and
+    the plot's line has static material ahead in every stretch, its ratio ahead / behind
+    below :data:`_PLOT_CLEARER` of the rows' line's in each stretch where that has the
+    body ahead, and leads it, is the plot's line taken (``attrs["front_from"] == "plot"``): the
+    rows' line then depends on which rows the band holds (a sweep sand clip read -42 to
+    -2 % as the centreline moved by 0.01-1 px; the plot's line -1.1 to -1.5 %).
     """
     res, (_, _, rows_ok), fit = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                             band_rows=band_rows, front_rows=front_rows,
@@ -2380,6 +2386,23 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
         if fit.attrs.get("front_found") and _static_ahead(k, fit, kymo, dt, dx, lag_px=lag_px):
             fit.attrs["front_from"] = "fit"
             return fit
+        # neither has: where the rows' line has the moving body ahead in most stretches
+        # of the clip (grains thrown ahead of a sand front raise one), the plot's own
+        # line replaces it if that has static material ahead in every stretch, clearly
+        # less motion ahead than the rows' line in each stretch where that has the body
+        # ahead (:data:`_PLOT_CLEARER`) and leads it (the leading edge of all that moves)
+        r_ahead, r_behind = _stretch_strips(k, res, kymo, dt, dx, lag_px=lag_px)
+        moving = ~(r_ahead < _PLOT_AHEAD * r_behind)
+        if np.count_nonzero(moving) > _STRETCHES // 2:
+            alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
+                                                  lag_px=lag_px, median_level=median_level)
+            if alt.attrs.get("front_found") and ahead < _PLOT_AHEAD * behind:
+                p_ahead, p_behind = _stretch_strips(k, alt, kymo, dt, dx, lag_px=lag_px)
+                if (p_ahead.shape == r_ahead.shape and np.all(p_ahead < _PLOT_AHEAD * p_behind)
+                        and np.all((p_ahead * r_behind < _PLOT_CLEARER * r_ahead * p_behind)[moving])
+                        and _front_leads(kymo, alt, res, dt, dx, k.shape)):
+                    alt.attrs["front_from"] = "plot"
+                    return alt
         return res
     alt, (ahead, behind, _) = _front_line(kymo, k, dt, dx, method=method, rng=rng,
                                           lag_px=lag_px, median_level=median_level)
@@ -2713,6 +2736,17 @@ were right to 1 %. On the 400 cases of that sweep (2026-12-24) the test in third
 no other case's u_f by more than 1 point (other numbers of stretches were not tried)."""
 
 
+_PLOT_CLEARER = 0.5
+"""The plot's line replaces a rows' line that has the moving body ahead in most stretches
+of the clip (:func:`_front_kernel`) only where, in each of those stretches, its own
+indicator ahead / behind is below this fraction of the rows' line's. Measured
+(2026-12-24): on sweep case 272 of tests/altgen.py (sand, a late start), the rows' line
+read u_f -42 to -2 % as the band moved by 0.01-1 px (its ahead / behind 0.55-1.58 in the
+failing stretches), the plot's line -1.1 to -1.5 % (0.04-0.06): fractions 0.03-0.08; on
+the project's sand preset at 2000 fps the rows' line was right (+0.1 %; 0.59, 0.48) and
+the plot's line -13.6 % (0.09, 0.29): fractions 0.15 and 0.61."""
+
+
 def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, *,
                   lag_px: float = _LAG_PX) -> bool:
     """Has `front`'s line static material ahead of it in every stretch of the clip
@@ -2723,6 +2757,17 @@ def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, 
                                  float(front["avalanche_length"]) / dx, lag_px=lag_px,
                                  stretches=_STRETCHES)
     return bool(np.all(ahead < _PLOT_AHEAD * behind))
+
+
+def _stretch_strips(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, *,
+                    lag_px: float = _LAG_PX) -> tuple[np.ndarray, np.ndarray]:
+    """The plot's motion indicator just ahead of and just behind `front`'s line, per
+    stretch of the clip (:data:`_STRETCHES`, :func:`_plot_strips`): two arrays, in the
+    indicator's units."""
+    ahead, behind = _plot_strips(k, *_line_px(kymo, front, dt, dx),
+                                 float(front["avalanche_length"]) / dx, lag_px=lag_px,
+                                 stretches=_STRETCHES)
+    return np.atleast_1d(np.asarray(ahead, float)), np.atleast_1d(np.asarray(behind, float))
 
 
 def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,

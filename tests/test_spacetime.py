@@ -1203,3 +1203,27 @@ def test_front_in_view_from_the_first_frame_of_a_short_clip(case_id, tol):
     assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
     if tol is not None:
         assert float(res.u_f[0]) == pytest.approx(u_f, rel=tol)
+
+
+def test_front_does_not_hang_on_which_rows_the_band_holds():
+    # sweep case 272 (sand, a late start, 52 frames in view, 4.5 px/frame): the band rows'
+    # line has the moving body ahead in two or three of the clip's stretches, and so did
+    # the robust line through its points. With the centreline moved by 0.01 px (the band
+    # gains or loses one row) it read u_f -24 %, -2 %, and -42 % at +0.6 px (86962cf):
+    # merging size1-median3 into lateral moved the centreline by those 0.01 px. The
+    # plot's own line has static material ahead in every stretch (ahead / behind
+    # 0.04-0.06) and reads -1.1 to -1.5 % at every shift, 95 % half-widths ~1.8 %; 3 % is
+    # twice the worst of those readings. The truth inside the interval at every shift
+    from granimg import lateral
+
+    frames, truth = _sweep_case(272)
+    tracks = lateral.measure(frames)
+    dy = float(abs(frames.y[1] - frames.y[0]))
+    u_f = truth["u_f"]
+    for shift in (0.0, 0.01, 0.6):
+        moved = tracks.copy(deep=True)
+        moved["centroid_y"] = tracks["centroid_y"] + shift * dy
+        res = st.measure(frames, tracks=moved)
+        assert str(res.front_status.values[0]) == "ok", shift
+        assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.03), shift
+        assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0]), shift
