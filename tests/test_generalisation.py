@@ -666,15 +666,13 @@ _SAND_FRONT_LEFT = {
     266: "+12.5 %; arrivals' line itself +4.9 %",
     294: "+5.1 %; arrivals' line itself +12.6 % (thrown grains' early arrivals)",
     356: "-7.5 %; arrivals' line +1.4 %, not leading it; unchanged columns ahead (0.0)",
-    375: "-17.8 %; arrivals' line -0.7 %; the line has the body on both sides in two "
-         "thirds (0.84-0.93 by lasting change)",
 }
 
 
 @pytest.mark.parametrize("case_id", [
     pytest.param(c, marks=[pytest.mark.xfail(strict=True, raises=AssertionError,
                                              reason=f"issue 5, sweep case {c}: u_f {r}")])
-    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101])
+    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101, 375])
 def test_issue_sand_front_of_sweep_case(case_id):
     # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
     # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
@@ -687,6 +685,10 @@ def test_issue_sand_front_of_sweep_case(case_id):
     # against the plot's median and MAD, now gives one (9 frames), where only the second,
     # against the background's peak, gave one (42 frames) and the front searched about it
     # read +6.3 %; no longer an xfail, a side effect, and its interval is +-15 % wide.
+    # 375 (-17.8 %: the arrivals' line -0.7 %, the line with the body on both sides in two
+    # thirds, 0.84-0.93 by lasting change) reads -1.0 % since the plot's own line replaces
+    # a rows' line with the moving body ahead in most thirds where the plot's has clearly
+    # less (spacetime._PLOT_CLEARER, made for case 272's band rows); no longer an xfail.
     # Tried (uf5, not kept): taking the arrivals' line where the front
     # has the body on both sides by the columns' lasting change (changed for 8 frames on,
     # ahead / behind >= 0.75 in some third) fixed 196, 291, 375 on the sweep with nothing
