@@ -2366,7 +2366,7 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     rows' line (and its robust line) have the moving body ahead in most stretches, and
     the plot's line has static material ahead in every stretch, its ratio ahead / behind
     below :data:`_PLOT_CLEARER` of the rows' line's in each stretch where that has the
-    body ahead, and leads it, is the plot's line taken (``attrs["front_from"] == "plot"``): the
+    body ahead, is not slower (:func:`_not_slower`) and leads it, is the plot's line taken (``attrs["front_from"] == "plot"``): the
     rows' line then depends on which rows the band holds (a sweep sand clip read -42 to
     -2 % as the centreline moved by 0.01-1 px; the plot's line -1.1 to -1.5 %).
     """
@@ -2390,7 +2390,8 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
         # of the clip (grains thrown ahead of a sand front raise one), the plot's own
         # line replaces it if that has static material ahead in every stretch, clearly
         # less motion ahead than the rows' line in each stretch where that has the body
-        # ahead (:data:`_PLOT_CLEARER`) and leads it (the leading edge of all that moves)
+        # ahead (:data:`_PLOT_CLEARER`), is not slower than it (:func:`_not_slower`) and
+        # leads it (the leading edge of all that moves)
         r_ahead, r_behind = _stretch_strips(k, res, kymo, dt, dx, lag_px=lag_px)
         moving = ~(r_ahead < _PLOT_AHEAD * r_behind)
         if np.count_nonzero(moving) > _STRETCHES // 2:
@@ -2400,6 +2401,7 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
                 p_ahead, p_behind = _stretch_strips(k, alt, kymo, dt, dx, lag_px=lag_px)
                 if (p_ahead.shape == r_ahead.shape and np.all(p_ahead < _PLOT_AHEAD * p_behind)
                         and np.all((p_ahead * r_behind < _PLOT_CLEARER * r_ahead * p_behind)[moving])
+                        and _not_slower(_line_px(kymo, alt, dt, dx)[1], _line_px(kymo, res, dt, dx)[1])
                         and _front_leads(kymo, alt, res, dt, dx, k.shape)):
                     alt.attrs["front_from"] = "plot"
                     return alt
@@ -2744,7 +2746,9 @@ indicator ahead / behind is below this fraction of the rows' line's. Measured
 read u_f -42 to -2 % as the band moved by 0.01-1 px (its ahead / behind 0.55-1.58 in the
 failing stretches), the plot's line -1.1 to -1.5 % (0.04-0.06): fractions 0.03-0.08; on
 the project's sand preset at 2000 fps the rows' line was right (+0.1 %; 0.59, 0.48) and
-the plot's line -13.6 % (0.09, 0.29): fractions 0.15 and 0.61."""
+the plot's line -13.6 % (0.09, 0.29): fractions 0.15 and 0.61. That separation is not
+enough alone: on its 150-frame clips (seeds 1, 8) the wrong plot's lines had fractions
+down to 0.03, and only :func:`_not_slower` keeps the right rows' lines there."""
 
 
 def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, *,
@@ -2757,6 +2761,18 @@ def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, 
                                  float(front["avalanche_length"]) / dx, lag_px=lag_px,
                                  stretches=_STRETCHES)
     return bool(np.all(ahead < _PLOT_AHEAD * behind))
+
+
+def _not_slower(b: float, other: float) -> bool:
+    """Is the slope `b` [px/frame] at least `other`'s in `other`'s direction? A rows' line
+    with the moving body ahead lies behind the front, and falls further behind where it
+    is too slow; a line in the cloud of grains thrown ahead of a sand front, clean ahead
+    because the cloud thins, is slower than the front. On the project's sand preset
+    (150-frame clips, seeds 1 and 8; 2000 fps) the plot's lines that would replace a
+    right rows' line read u_f -11.2, -28.1 and -13.6 %, slopes 0.331 / 0.374, 0.268 /
+    0.371 and 0.161 / 0.186 px/frame of the rows'; on sweep case 272 the right plot's
+    line was 4.47-4.48 against the rows' 2.62-4.44 px/frame (2026-12-24)."""
+    return bool(math.copysign(1.0, other) * (b - other) >= 0.0)
 
 
 def _stretch_strips(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, *,
