@@ -2402,6 +2402,7 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
                 if (p_ahead.shape == r_ahead.shape and np.all(p_ahead < _PLOT_AHEAD * p_behind)
                         and np.all((p_ahead * r_behind < _PLOT_CLEARER * r_ahead * p_behind)[moving])
                         and _not_slower(_line_px(kymo, alt, dt, dx)[1], _line_px(kymo, res, dt, dx)[1])
+                        and _narrower(alt, res)
                         and _front_leads(kymo, alt, res, dt, dx, k.shape)):
                     alt.attrs["front_from"] = "plot"
                     return alt
@@ -2773,6 +2774,21 @@ def _not_slower(b: float, other: float) -> bool:
     0.371 and 0.161 / 0.186 px/frame of the rows'; on sweep case 272 the right plot's
     line was 4.47-4.48 against the rows' 2.62-4.44 px/frame (2026-12-24)."""
     return bool(math.copysign(1.0, other) * (b - other) >= 0.0)
+
+
+def _narrower(front: xr.Dataset, other: xr.Dataset) -> bool:
+    """Is `front`'s 95 % interval of u_f (``u_f_high - u_f_low`` [m s-1]) narrower than
+    `other`'s? True where either is not finite: no evidence either way. A band rows'
+    line with the moving body ahead because it lags the front or follows streaks inside
+    the body has edge points that scatter about it, and a wide interval; one with grains
+    thrown ahead of a sand front ahead of it can be as tight as the plot's line, and then
+    the plot's cleaner ahead is no evidence against it. On the randomized sweep of
+    tests/altgen.py (2026-12-24) the rows' lines the plot's line rightly replaced (cases
+    272 and 375: u_f -24.1 and -17.8 %, the plot's -1.5 and -1.0 %) had half-widths of
+    26.8 and 14.7 %, the plot's 1.9 and 1.5 %; case 125's right rows' line (+0.5 %) 2.1 %,
+    the plot's line that replaced it (+2.7 %) 2.5 %."""
+    w = [float(d["u_f_high"]) - float(d["u_f_low"]) for d in (front, other)]
+    return not w[0] >= w[1]
 
 
 def _stretch_strips(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, *,

@@ -1227,3 +1227,34 @@ def test_front_does_not_hang_on_which_rows_the_band_holds():
         assert str(res.front_status.values[0]) == "ok", shift
         assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.03), shift
         assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0]), shift
+
+
+def test_plot_line_does_not_replace_a_tighter_rows_line():
+    # sweep case 125 (sand, an early end, 1.6 px/frame, the front in the clip's second
+    # half): the band rows' line is right (+0.5 %, 95 % half-width 2.1 %) but has grains
+    # thrown ahead of it in two of three stretches (ahead / behind 0.54, 0.52; a faint
+    # body, behind 0.2-0.3). The plot's line, clean ahead (0.01-0.13) and faster, read
+    # +2.7 % (half-width 2.5 %, the interval +0.2..+5.3 % missing the truth) when it
+    # replaced it (2f7d448). 2 % is under that error and four times the rows' line's;
+    # the truth must be inside the interval
+    from granimg import lateral
+
+    frames, truth = _sweep_case(125)
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    assert str(res.front_status.values[0]) == "ok"
+    u_f = truth["u_f"]
+    assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.02)
+    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+
+
+def test_narrower_compares_the_intervals_widths():
+    # the plot's line replaces the rows' only where its interval is narrower; where
+    # either width is not finite there is no evidence against the replacement
+    def line(lo, hi):
+        return xr.Dataset({"u_f_low": ((), lo), "u_f_high": ((), hi)})
+
+    assert st._narrower(line(0.99, 1.01), line(0.9, 1.1))
+    assert not st._narrower(line(0.9, 1.1), line(0.99, 1.01))
+    assert not st._narrower(line(0.5, 1.5), line(1.0, 2.0))  # equal widths: no
+    assert st._narrower(line(np.nan, np.nan), line(0.99, 1.01))
+    assert st._narrower(line(0.99, 1.01), line(np.nan, 1.0))
