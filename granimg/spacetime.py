@@ -2366,7 +2366,8 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
     rows' line (and its robust line) have the moving body ahead in most stretches, and
     the plot's line has static material ahead in every stretch, its ratio ahead / behind
     below :data:`_PLOT_CLEARER` of the rows' line's in each stretch where that has the
-    body ahead, is not slower (:func:`_not_slower`) and leads it, is the plot's line taken (``attrs["front_from"] == "plot"``): the
+    body ahead, is not slower (:func:`_not_slower`), has a narrower interval of u_f
+    (:func:`_narrower`) and leads it, is the plot's line taken (``attrs["front_from"] == "plot"``): the
     rows' line then depends on which rows the band holds (a sweep sand clip read -42 to
     -2 % as the centreline moved by 0.01-1 px; the plot's line -1.1 to -1.5 %).
     """
@@ -2390,8 +2391,9 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
         # of the clip (grains thrown ahead of a sand front raise one), the plot's own
         # line replaces it if that has static material ahead in every stretch, clearly
         # less motion ahead than the rows' line in each stretch where that has the body
-        # ahead (:data:`_PLOT_CLEARER`), is not slower than it (:func:`_not_slower`) and
-        # leads it (the leading edge of all that moves)
+        # ahead (:data:`_PLOT_CLEARER`), is not slower than it (:func:`_not_slower`), is
+        # better determined (:func:`_narrower`) and leads it (the leading edge of all
+        # that moves)
         r_ahead, r_behind = _stretch_strips(k, res, kymo, dt, dx, lag_px=lag_px)
         moving = ~(r_ahead < _PLOT_AHEAD * r_behind)
         if np.count_nonzero(moving) > _STRETCHES // 2:
