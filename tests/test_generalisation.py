@@ -664,7 +664,10 @@ _SAND_FRONT_LEFT = {
          "ahead (<= 0.13) and moves apart from the grains: no test sees it as wrong",
     261: "-8.5 %; arrivals' line itself -6.4 %",
     266: "+12.5 %; arrivals' line itself +4.9 %",
-    294: "+5.1 %; arrivals' line itself +12.6 % (thrown grains' early arrivals)",
+    294: "+5.1 % at 4acf013, +10.5 % since the plot's line replaces a rows' line with "
+         "the body ahead (the true front's own line has moving grains ahead in its last "
+         "third, 0.64: every line clean ahead is too fast); arrivals' line itself +12.6 % "
+         "(thrown grains' early arrivals)",
     356: "-7.5 %; arrivals' line +1.4 %, not leading it; unchanged columns ahead (0.0)",
 }
 
