@@ -2760,9 +2760,7 @@ def _static_ahead(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, 
     (:data:`_STRETCHES`): the plot's motion indicator just ahead below :data:`_PLOT_AHEAD`
     of that just behind, stretch by stretch (:func:`_plot_strips`)? The front is the
     leading edge of all that moves, in every frame it is in view."""
-    ahead, behind = _plot_strips(k, *_line_px(kymo, front, dt, dx),
-                                 float(front["avalanche_length"]) / dx, lag_px=lag_px,
-                                 stretches=_STRETCHES)
+    ahead, behind = _stretch_strips(k, front, kymo, dt, dx, lag_px=lag_px)
     return bool(np.all(ahead < _PLOT_AHEAD * behind))
 
 
