@@ -50,6 +50,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import altgen
+from sweepcases import sweep_clip, sweep_module
 
 import granimg
 from granimg import lateral, spacetime
@@ -519,24 +520,10 @@ def test_issue_front_on_a_bright_streak(kind, seed, look, geometry):
     assert (ratio > 1.0) == (kind == "sand")
 
 
-def _sweep():
-    """benchmarks/sweep.py as a module (its ``draw`` and ``render`` rebuild a case by id)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import sweep
-
-    return sweep
-
-
-def _sweep_clip(case_id: int):
-    """The calibrated clip and truth of sweep case `case_id`, as the sweep draws them."""
-    sweep = _sweep()
-    return sweep.render(sweep.draw(case_id))
-
-
 def _assert_front_of_sweep_case(case_id: int, tol: float) -> None:
     """Sweep case `case_id`'s u_f within `tol` of the truth, and the side of u_p / u_f
     that of its material (sand > 1, beads < 1)."""
-    sweep = _sweep()
+    sweep = sweep_module()
     p = sweep.draw(case_id)
     frames, truth = sweep.render(p)
     u_f, ratio = _front_of(frames)
@@ -558,7 +545,7 @@ def test_issue_faint_noisy_body_is_one_avalanche(case_id):
     # broke into 7 and 9 tracks, the largest 88 % and 76 % small. A second larger scale:
     # one track each, area -4.3 % and -1.8 % (tolerance 10 %, the sweep's "size off"
     # mark: a fragment is off by 70-90 %). The clip and its truth as the sweep draws them
-    _assert_one_track_of_its_size(*_sweep_clip(case_id))
+    _assert_one_track_of_its_size(*sweep_clip(case_id))
 
 
 @pytest.mark.parametrize("case_id", [73, 256, 110])
@@ -572,7 +559,7 @@ def test_issue_large_avalanche_is_one_track(case_id):
     # The static level and noise now leave out the samples above the threshold
     # (lateral._clipped_median_mad): one track each, area +0.3, +3.4, -3.6 %. Tolerance
     # 10 %, the sweep's "size off" mark (a fragment is off by 30-90 %)
-    _assert_one_track_of_its_size(*_sweep_clip(case_id))
+    _assert_one_track_of_its_size(*sweep_clip(case_id))
 
 
 @pytest.mark.parametrize("case_id", [41, 100, 97])
@@ -747,4 +734,4 @@ def test_issue_avalanche_under_its_inflated_threshold_is_one_track(case_id):
     # (the samples' upper side spread > lateral._SKEW x the lower one) are now clipped at
     # lateral._SKEW_CLIP sigmas: one track each, areas -3.2, -1.2, -1.5 %. Tolerance
     # 10 %, the sweep's "size off" mark (a fragment is off by 30-90 %)
-    _assert_one_track_of_its_size(*_sweep_clip(case_id))
+    _assert_one_track_of_its_size(*sweep_clip(case_id))

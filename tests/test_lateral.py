@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -9,6 +12,9 @@ from scipy import ndimage
 
 from granimg import lateral
 from granimg.errors import MeasurementError
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweepcases import sweep_clip
 
 MPP = 1.0e-3  # [m px-1]
 FPS = 1000.0  # [s-1]
@@ -384,18 +390,6 @@ def test_temporal_mean_from_another_mosaics_sums(rng):
     assert not np.array_equal(first[0].c, want[0].c)  # the premise: two different mosaics
 
 
-def _sweep_clip(case_id: int):
-    """The calibrated clip and truth of the randomized sweep's case `case_id`
-    (benchmarks/sweep.py, on the independent renderer tests/altgen.py)."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import sweep
-
-    return sweep.render(sweep.draw(case_id))
-
-
 @pytest.mark.parametrize("case_id", [307, 292])
 def test_issue_long_lag_of_a_flickering_clip(case_id):
     # sweep cases 307 (beads, 100 Hz flicker 0.1 at 500 fps, 12-bit) and 292 (the same at
@@ -409,7 +403,7 @@ def test_issue_long_lag_of_a_flickering_clip(case_id):
     # +13 %, length +11 %. The partners are now brought to the frame's brightness
     # (lateral._brightness_match): 307 +0.9 / -0.4 %, 292 +3.3 / +0.3 % (the short lag
     # alone: -0.1 / -0.4 %, +3.4 / -0.7 %). Tolerance 5 %: the short lag's scatter on them
-    frames, truth = _sweep_clip(case_id)
+    frames, truth = sweep_clip(case_id)
     res = lateral.measure(frames, lag_factors=(4,))
     assert res.sizes["avalanche"] == 1
     for k in ("area_max", "length_max"):
@@ -430,7 +424,7 @@ def test_issue_long_lag_keeps_the_short_lags_bodies_level(case_id):
     # are now covered in the combined mean maps too: 211 -4.1 / -1.5 %, 152 +3.3 / +3.3 %
     # (area / length; the short lag alone -4.3 / -0.0 %, +6.3 / +9.8 %). Tolerance 10 %:
     # the sweep's mark
-    frames, truth = _sweep_clip(case_id)
+    frames, truth = sweep_clip(case_id)
     res = lateral.measure(frames, lag_factors=(4,))
     short = lateral.measure(frames, lag_factors=())
     assert res.attrs["smooth_px"] == short.attrs["smooth_px"]
@@ -447,7 +441,7 @@ def test_issue_long_lag_keeps_the_short_lags_scale():
     # bodies' level to 3.0 at 3 px, the scale stayed there, and in the clip's first
     # frames, where the long lag is cut short, the body broke: 2 tracks, one of 9
     # frames. The bodies' level is now the short lag's: the same scale, one track
-    frames, truth = _sweep_clip(34)
+    frames, truth = sweep_clip(34)
     res = lateral.measure(frames, lag_factors=(4,))
     short = lateral.measure(frames, lag_factors=())
     assert res.attrs["smooth_px"] == short.attrs["smooth_px"] == 7

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+from pathlib import Path
 
 import dask.array as da
 import numpy as np
@@ -24,6 +26,9 @@ from scipy import ndimage
 import granimg.spacetime as st
 from granimg.calibration import Calibration
 from granimg.errors import MeasurementError
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweepcases import sweep_clip
 
 
 # ---------------------------------------------------------------------------- analytic
@@ -1172,18 +1177,6 @@ def test_front_speed_of_a_body_much_slower_than_its_front(kind, seed, old):
     assert abs(got / case.truth["u_f"] - 1) <= 0.02, (got, case.truth["u_f"])
 
 
-def _sweep_case(case_id: int):
-    """The calibrated clip and truth of benchmarks/sweep.py's case `case_id` (tests/altgen.py,
-    the independent renderer), as the sweep draws them."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import sweep
-
-    return sweep.render(sweep.draw(case_id))
-
-
 @pytest.mark.parametrize("case_id, tol", [(290, 0.02), (226, 0.02), (207, None), (382, None)])
 def test_front_in_view_from_the_first_frame_of_a_short_clip(case_id, tol):
     # sweep clips that start with the front in view, for 24, 23, 14 and 26 frames (sand,
@@ -1195,7 +1188,7 @@ def test_front_in_view_from_the_first_frame_of_a_short_clip(case_id, tol):
     # however wide), and within 2 % where it is narrow (its half-width is 1.4-1.7 %)
     from granimg import lateral
 
-    frames, truth = _sweep_case(case_id)
+    frames, truth = sweep_clip(case_id)
     res = st.measure(frames, tracks=lateral.measure(frames))
     assert res.sizes["avalanche"] == 1
     assert str(res.front_status.values[0]) == "ok"
@@ -1216,7 +1209,7 @@ def test_front_does_not_hang_on_which_rows_the_band_holds():
     # twice the worst of those readings. The truth inside the interval at every shift
     from granimg import lateral
 
-    frames, truth = _sweep_case(272)
+    frames, truth = sweep_clip(272)
     tracks = lateral.measure(frames)
     dy = float(abs(frames.y[1] - frames.y[0]))
     u_f = truth["u_f"]
@@ -1239,7 +1232,7 @@ def test_plot_line_does_not_replace_a_tighter_rows_line():
     # the truth must be inside the interval
     from granimg import lateral
 
-    frames, truth = _sweep_case(125)
+    frames, truth = sweep_clip(125)
     res = st.measure(frames, tracks=lateral.measure(frames))
     assert str(res.front_status.values[0]) == "ok"
     u_f = truth["u_f"]
