@@ -2327,7 +2327,26 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
                   front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
                   lag_px: float = _LAG_PX, median_level: bool = False) -> xr.Dataset:
     """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
-    the sub-bands to pool, `front_rows`: see :func:`_front_edge`).
+    the sub-bands to pool, `front_rows`: see :func:`_front_edge`): the line that
+    :func:`_chosen_front` chooses, unless the line through the columns' persistent
+    arrivals (:func:`_persistent_line`) is measured apart from it and replaces it
+    (:func:`_persistent_instead`; ``attrs["front_from"] == "persistent"``). Without the
+    band's rows, the chosen line as it is."""
+    res = _chosen_front(kymo, k, dt, dx, method=method, rng=rng, band_rows=band_rows,
+                        front_rows=front_rows, lag_px=lag_px, median_level=median_level)
+    if band_rows is None or not res.attrs.get("front_found"):
+        return res
+    pers = _persistent_line(kymo, k, dt, dx, res, rng=_rng(0))
+    if _persistent_instead(k, pers, res, kymo, dt, dx, lag_px=lag_px):
+        return pers
+    return res
+
+
+def _chosen_front(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
+                  front_rows: _Rows | Callable[[Callable], tuple | None] | None = None,
+                  lag_px: float = _LAG_PX, median_level: bool = False) -> xr.Dataset:
+    """The front line of :func:`_front_kernel` from the band rows', the plot's and pass
+    1's lines, chosen between by their own tests.
 
     The band's rows give a straighter edge when each row sees its grains move (the
     fraction of the band that moves; grains thrown ahead of a sand front barely raise
@@ -2571,6 +2590,131 @@ def _arrival_instead(kymo, k, arrival: xr.Dataset, first: np.ndarray, front: xr.
     if _front_leads(kymo, arrival, front, dt, dx, k.shape):
         return True
     return not _unchanged_ahead(first, kymo, front, dt, dx, k.shape[0])
+
+
+_PERSIST_LEVEL = 0.5
+"""A column of the plot moves in a frame where the motion indicator against the still
+background's own peak (:func:`_indicator` with ``still_peak``) is at least this: halfway
+through its saturation, 7.5 sigmas (:func:`_persistent_points`)."""
+
+_PERSIST_PX = 16.0
+"""Front travel [px] over which :func:`_persistent_points` asks a column to keep moving
+(in frames, at least 3, and at most the frames the front takes to travel half the
+avalanche's length, so that a short body still keeps its columns moving for the
+window): a grain thrown ahead of a sand front crosses a column in the frames it takes
+to move its size and the indicator's 5 px smoothing, or lands and stops; the avalanche
+body keeps the columns behind the front moving for as long as it takes to pass."""
+
+_PERSIST_FRACTION = 0.5
+"""Fraction of the frames of :data:`_PERSIST_PX`'s window in which a column must move
+for the front to have reached it (:func:`_persistent_points`)."""
+
+
+def _persistent_points(k: np.ndarray, b: float, length: float, *, lag_px: float = _LAG_PX
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """The front's arrival at each column of a steady plot `k` (nt, nx) [counts] by the
+    persistence of its motion: the first frame from which the column moves
+    (:data:`_PERSIST_LEVEL`) in at least :data:`_PERSIST_FRACTION` of the next W frames
+    (W: the frames of :data:`_PERSIST_PX` of front travel at `b` [px/frame], at least 3,
+    at most half the avalanche's `length` [px] of travel, plus the frames the
+    indicator smears an instant change over, ``L + max(3, L) - 1`` for its lag L).
+    Returns frames [1] and x [px]
+    (float), sorted by frame, one per column that arrives after the plot's first two
+    frames and at least W frames before its end.
+
+    A grain thrown ahead of the front moves a column for the few frames it takes to
+    cross it, and a grain that lands stops: the column goes static again, and does not
+    arrive. Unlike the column's change from its first frames (:func:`_arrival_points`,
+    which a landed grain changes for good), or the first motion in it (the plot's own
+    edge, which a cloud of such grains leads), the arrival is where the body that keeps
+    the column moving reaches it. A constant offset of every column's arrival (the
+    indicator's lag) leaves the line's slope as it is; the first window that passes
+    starts (1 - :data:`_PERSIST_FRACTION`) W frames before the
+    onset of a lasting motion, which is returned. Vectorised (cumulative sums along
+    time)."""
+    nt, nx = k.shape
+    none = np.array([], float), np.array([], float)
+    if not abs(b) > 1e-6:
+        return none
+    lag = _lag_frames(lag_px, b)
+    if nt <= 4 * lag + 16:
+        return none
+    travel = _PERSIST_PX if not np.isfinite(length) else min(_PERSIST_PX, 0.5 * length)
+    w_travel = int(max(3, math.ceil(travel / abs(b))))
+    # an instant change stays in the indicator for the frames of the pairs spanning it
+    # and of its smoothing in time (:func:`_indicator`): a grain seen for d frames
+    # moves its column for d + smear frames, and passes the test only if d is at least
+    # half the travel window less the smear
+    smear = lag + max(3, lag) - 1
+    w = w_travel + smear
+    if nt < w + 16:
+        return none
+    ind, _ = _indicator_mean(k - k.mean(), lag, None, still_peak=True)
+    c = np.zeros((nt + 1, nx))
+    np.cumsum(ind >= _PERSIST_LEVEL, axis=0, out=c[1:])
+    # (nt - w + 1, nx): frames 0 .. nt - w
+    kept = c[w:] - c[:-w] >= _PERSIST_FRACTION * w
+    seen = kept.any(axis=0)
+    ta = np.argmax(kept, axis=0)
+    cols = np.flatnonzero(seen & (ta > 1) & (ta < nt - w))
+    order = np.argsort(ta[cols], kind="stable")
+    # the window's first frame that passes lies (1 - fraction) W frames before the
+    # onset of a lasting motion: the arrival is that onset, where the plot's edge is
+    onset = ta[cols][order] + (1.0 - _PERSIST_FRACTION) * w
+    return onset.astype(float), cols[order].astype(float)
+
+
+def _persistent_line(kymo, k, dt, dx, front: xr.Dataset, *, rng) -> xr.Dataset:
+    """The robust line through the columns' persistent arrivals
+    (:func:`_persistent_points`, with `front`'s slope and avalanche length) (
+    :func:`_front_line` with ``method="fit"``; ``attrs["front_from"] ==
+    "persistent"``), with `front`'s avalanche length and pass 1's slope
+    (``attrs["rough_slope_px"]``). Not found with fewer than 16
+    arrivals or spanning fewer than 16 px."""
+    length = float(front["avalanche_length"]) / dx
+    t, x = _persistent_points(k, _line_px(kymo, front, dt, dx)[1], length)
+    if t.size < 16 or np.ptp(x) < 16.0:
+        return _front_dataset(kymo, *([math.nan] * 8), np.full(k.shape[0], np.nan),
+                              found=False)
+    line, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=(t, x, length))
+    line.attrs["front_from"] = "persistent"
+    if "rough_slope_px" in front.attrs:          # pass 1's slope: sets the indicator's lag
+        line.attrs["rough_slope_px"] = front.attrs["rough_slope_px"]
+    return line
+
+
+def _persistent_instead(k: np.ndarray, pers: xr.Dataset, front: xr.Dataset, kymo,
+                        dt: float, dx: float, *, lag_px: float = _LAG_PX) -> bool:
+    """Does the persistent arrivals' line `pers` (:func:`_persistent_line`) replace the
+    chosen line `front`? Only where all three hold: (i) their 95 % intervals of u_f
+    (``u_f_low`` .. ``u_f_high`` [m s-1]) do not overlap, so that the two lines are not
+    the same front measured twice; (ii) `front` has at least as much motion just ahead
+    as just behind it in some stretch of the clip (the plot's indicator,
+    :func:`_stretch_strips`), so that there it is no leading edge of the moving body
+    (a line inside the body, or one that crosses it); a cloud of thrown grains ahead of
+    a front is sparser than the body behind it, so it does not make a right line fail
+    this; (iii) `pers` has static material ahead in every stretch
+    (:func:`_static_ahead`). Neither bound is fitted: (i) and (ii) are comparisons.
+
+    On the randomized sweep of tests/altgen.py (2026-12-24) this takes the persistent
+    line on cases 196 (sand: the band rows' line -33.7 %, ahead / behind 0.45, 1.42,
+    1.35 in its thirds; the persistent line -0.4 %), 266 (sand: +19.2 %, 3.46 in its first
+    third; +2.3 %) and 94 (sand: -24.3 %; +3.4 %). Without (ii) it took the persistent
+    line on the project's passage cut by the clip's end (its rows' line right, +0.1 %,
+    with thrown grains ahead, below 1; the persistent line +33 %: that renderer's
+    thrown grains slow down ahead of the front and keep their columns moving); without
+    (iii) on bead case 22 (-1.3 -> -15.8 %)."""
+    if not pers.attrs.get("front_found"):
+        return False
+    lo1, hi1 = float(pers["u_f_low"]), float(pers["u_f_high"])
+    lo2, hi2 = float(front["u_f_low"]), float(front["u_f_high"])
+    if not all(np.isfinite(v) for v in (lo1, hi1, lo2, hi2)):
+        return False
+    if not (hi1 < lo2 or hi2 < lo1):
+        return False
+    ahead, behind = _stretch_strips(k, front, kymo, dt, dx, lag_px=lag_px)
+    return bool(np.any(ahead >= behind)
+                and _static_ahead(k, pers, kymo, dt, dx, lag_px=lag_px))
 
 
 def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: float,

@@ -644,13 +644,9 @@ def test_issue_front_line_ahead_of_all_change():
 
 _SAND_FRONT_LEFT = {
     # sweep case: (u_f of main 4acf013, what its arrivals' line reads, what was measured)
-    196: "-33.7 %; arrivals' line -0.6 %, refused by thrown grains (middle third 0.52 vs "
-         "0.45 by first change, 0.44 by an 8-frame lasting change); the line has the body "
-         "on both sides (0.99-1.0 in two thirds)",
     213: "-13.1 %; arrivals' line +1.3 % and leading it; the line has unchanged columns "
          "ahead (<= 0.13) and moves apart from the grains: no test sees it as wrong",
     261: "-8.5 %; arrivals' line itself -6.4 %",
-    266: "+12.5 %; arrivals' line itself +4.9 %",
     294: "+5.1 % at 4acf013, +10.5 % since the plot's line replaces a rows' line with "
          "the body ahead (the true front's own line has moving grains ahead in its last "
          "third, 0.64: every line clean ahead is too fast); arrivals' line itself +12.6 % "
@@ -662,7 +658,7 @@ _SAND_FRONT_LEFT = {
 @pytest.mark.parametrize("case_id", [
     pytest.param(c, marks=[pytest.mark.xfail(strict=True, raises=AssertionError,
                                              reason=f"issue 5, sweep case {c}: u_f {r}")])
-    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101, 375])
+    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101, 375, 196, 266])
 def test_issue_sand_front_of_sweep_case(case_id):
     # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
     # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
@@ -679,6 +675,13 @@ def test_issue_sand_front_of_sweep_case(case_id):
     # thirds, 0.84-0.93 by lasting change) reads -1.0 % since the plot's own line replaces
     # a rows' line with the moving body ahead in most thirds where the plot's has clearly
     # less (spacetime._PLOT_CLEARER, made for case 272's band rows); no longer an xfail.
+    # 196 (-33.7 %: the line with more motion ahead than behind in two thirds, 1.42 and
+    # 1.35, the arrivals' line refused by thrown grains) and 266 (+19.2 %: 3.46 in its
+    # first third) read -0.4 and +2.3 % since the line through the columns' persistent
+    # arrivals (spacetime._persistent_line: the first frame from which a column keeps
+    # moving for most of 16 px of front travel, which a thrown grain does not do) replaces
+    # a line with at least as much motion ahead as behind in some third, where their
+    # intervals of u_f are apart (spacetime._persistent_instead); no longer xfails.
     # Tried (uf5, not kept): taking the arrivals' line where the front
     # has the body on both sides by the columns' lasting change (changed for 8 frames on,
     # ahead / behind >= 0.75 in some third) fixed 196, 291, 375 on the sweep with nothing

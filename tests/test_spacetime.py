@@ -1251,3 +1251,69 @@ def test_narrower_compares_the_intervals_widths():
     assert not st._narrower(line(0.5, 1.5), line(1.0, 2.0))  # equal widths: no
     assert st._narrower(line(np.nan, np.nan), line(0.99, 1.01))
     assert st._narrower(line(0.99, 1.01), line(np.nan, 1.0))
+
+
+def _front_with_thrown_grains(grain_frames, *, b=1.5, nt=120, nx=300, a=20.0, u_p=2.0):
+    # a steady plot (nt, nx) [counts]: a static texture, and behind the front x = a + b t
+    # [px] the same texture moving at u_p [px/frame]; read noise sd 1 count. Each frame in
+    # `grain_frames` throws a grain 40 px ahead of the front, seen for 2 frames (3 px
+    # wide, +60 counts, moving 3 px/frame) before it leaves the plane of view
+    g = np.random.default_rng(0)
+    tex = 100 + 20 * np.convolve(g.normal(size=2 * nx + 400), np.ones(3) / 3, "same")
+    x = np.arange(nx, dtype=float)
+    k = np.empty((nt, nx))
+    for t in range(nt):
+        k[t] = np.interp(x + 200, np.arange(tex.size), tex)
+        body = x < a + b * t
+        k[t, body] = np.interp(x[body] + 200 - u_p * t, np.arange(tex.size), tex)
+    k += g.normal(scale=1.0, size=k.shape)
+    for t0 in grain_frames:
+        x0 = int(a + b * t0 + 40)
+        for j in range(2):
+            if x0 + 3 * j + 3 < nx:
+                k[t0 + j, x0 + 3 * j:x0 + 3 * j + 3] += 60.0
+    return k
+
+
+def test_persistent_arrivals_ignore_grains_that_do_not_stay():
+    # 12 grains thrown 40 px ahead of a front at 1.5 px/frame, each seen for 2 frames:
+    # the first frame each column moves (the indicator at the same level) moves on > 50
+    # columns, the persistent arrivals (spacetime._persistent_points: moving in half of
+    # 16 px of front travel plus the indicator's smear) on none by more than a frame (the
+    # grains raise the plot's noise statistics a little: 1 frame on 7 columns,
+    # 2026-12-24). Known answer: the slope of their robust line is the front's, b = 1.5
+    # px/frame, to 0.5 % (+0.17 % measured; a constant delay does not bias it)
+    clean = _front_with_thrown_grains([])
+    thrown = _front_with_thrown_grains(np.arange(5, 110, 9))
+    (tc, xc), (tt, xt) = (st._persistent_points(k, 1.5, 60.0) for k in (clean, thrown))
+    assert xc.size > 100 and np.array_equal(np.sort(xc), np.sort(xt))
+    by_col = lambda t, x: t[np.argsort(x, kind="stable")]
+    assert np.max(np.abs(by_col(tc, xc) - by_col(tt, xt))) <= 1.0
+    lag = st._lag_frames(st._LAG_PX, 1.5)
+
+    def first_motion(k):
+        ind, _ = st._indicator_mean(k - k.mean(), lag, None, still_peak=True)
+        return np.argmax(ind >= st._PERSIST_LEVEL, axis=0)
+
+    assert np.count_nonzero(first_motion(clean) != first_motion(thrown)) > 50
+    _, b, _ = st._robust_line(tc, xc)
+    assert b == pytest.approx(1.5, rel=0.005)
+
+
+@pytest.mark.parametrize("case_id", [94])
+def test_persistent_line_replaces_a_line_inside_the_body(case_id):
+    # sweep case 94 (sand, the clip starting mid-passage, its front in view 24 frames):
+    # the band rows' line crossed the body (u_f -24.3 %, more motion ahead than behind it
+    # in a third of the clip); the columns' persistent arrivals' line (+1.6 %, 95 %
+    # interval -4.5..+7.7 %) is measured apart from it and has static material ahead
+    # (spacetime._persistent_instead). Sweep cases 196 and 266, the same fix, are in
+    # test_generalisation.py. u_f within 5 % (the sweep's "u_f off" mark), the truth
+    # inside the interval
+    from granimg import lateral
+
+    frames, truth = sweep_clip(case_id)
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    assert str(res.front_status.values[0]) == "ok"
+    u_f = truth["u_f"]
+    assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.05)
+    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
