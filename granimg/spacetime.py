@@ -2238,8 +2238,9 @@ def front_speed(
         [m] (the edge points, NaN where not seen). All NaN when no moving region (no
         avalanche) is found; then ``attrs["front_found"] == 0``. Attrs: ``method``;
         ``rough_slope_px`` [px/frame] (the rough first pass's slope, which sets the motion
-        indicator's lag of 3 px of front travel); ``front_from`` ("fit", "plot" or
-        "rough") when the band rows' line was replaced (see :func:`_front_kernel`).
+        indicator's lag of 3 px of front travel); ``front_from`` ("fit", "plot", "rough"
+        or "persistent") when the band rows' line was replaced (see
+        :func:`_front_kernel`).
 
     Raises
     ------
@@ -2328,13 +2329,15 @@ def _front_kernel(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = Non
                   lag_px: float = _LAG_PX, median_level: bool = False) -> xr.Dataset:
     """front_speed on a steady plot `k` [counts] (and the band's rows, `band_rows`, and
     the sub-bands to pool, `front_rows`: see :func:`_front_edge`): the line that
-    :func:`_chosen_front` chooses, unless the line through the columns' persistent
-    arrivals (:func:`_persistent_line`) is measured apart from it and replaces it
-    (:func:`_persistent_instead`; ``attrs["front_from"] == "persistent"``). Without the
-    band's rows, the chosen line as it is."""
+    :func:`_chosen_front` chooses, unless that is no leading edge of the moving body in
+    some stretch of the clip (:func:`_no_leading_edge`) and the line through the
+    columns' persistent arrivals (:func:`_persistent_line`), measured apart from it,
+    replaces it (:func:`_persistent_instead`; ``attrs["front_from"] == "persistent"``).
+    Without the band's rows, the chosen line as it is."""
     res = _chosen_front(kymo, k, dt, dx, method=method, rng=rng, band_rows=band_rows,
                         front_rows=front_rows, lag_px=lag_px, median_level=median_level)
-    if band_rows is None or not res.attrs.get("front_found"):
+    if (band_rows is None or not res.attrs.get("front_found")
+            or not _no_leading_edge(k, res, kymo, dt, dx, lag_px=lag_px)):
         return res
     pers = _persistent_line(kymo, k, dt, dx, res, rng=_rng(0))
     if _persistent_instead(k, pers, res, kymo, dt, dx, lag_px=lag_px):
@@ -2683,18 +2686,27 @@ def _persistent_line(kymo, k, dt, dx, front: xr.Dataset, *, rng) -> xr.Dataset:
     return line
 
 
+def _no_leading_edge(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float, *,
+                     lag_px: float = _LAG_PX) -> bool:
+    """Has `front`'s line at least as much motion just ahead of it as just behind it in
+    some stretch of the clip (the plot's indicator, :func:`_stretch_strips`)? There it
+    is no leading edge of the moving body: it runs inside the body, or crosses it. A
+    cloud of grains thrown ahead of a front is sparser than the body behind it, so it
+    does not make a right line pass this. A comparison, no fitted bound."""
+    ahead, behind = _stretch_strips(k, front, kymo, dt, dx, lag_px=lag_px)
+    return bool(np.any(ahead >= behind))
+
+
 def _persistent_instead(k: np.ndarray, pers: xr.Dataset, front: xr.Dataset, kymo,
                         dt: float, dx: float, *, lag_px: float = _LAG_PX) -> bool:
     """Does the persistent arrivals' line `pers` (:func:`_persistent_line`) replace the
     chosen line `front`? Only where all three hold: (i) their 95 % intervals of u_f
     (``u_f_low`` .. ``u_f_high`` [m s-1]) do not overlap, so that the two lines are not
-    the same front measured twice; (ii) `front` has at least as much motion just ahead
-    as just behind it in some stretch of the clip (the plot's indicator,
-    :func:`_stretch_strips`), so that there it is no leading edge of the moving body
-    (a line inside the body, or one that crosses it); a cloud of thrown grains ahead of
-    a front is sparser than the body behind it, so it does not make a right line fail
-    this; (iii) `pers` has static material ahead in every stretch
-    (:func:`_static_ahead`). Neither bound is fitted: (i) and (ii) are comparisons.
+    the same front measured twice; (ii) `front` is no leading edge of the moving body
+    in some stretch of the clip (:func:`_no_leading_edge`, which :func:`_front_kernel`
+    tests first, before the persistent line is searched); (iii) `pers` has static
+    material ahead in every stretch (:func:`_static_ahead`). Neither bound is fitted:
+    (i) and (ii) are comparisons.
 
     On the randomized sweep of tests/altgen.py (2026-12-24) this takes the persistent
     line on cases 196 (sand: the band rows' line -33.7 %, ahead / behind 0.45, 1.42,
@@ -2712,8 +2724,7 @@ def _persistent_instead(k: np.ndarray, pers: xr.Dataset, front: xr.Dataset, kymo
         return False
     if not (hi1 < lo2 or hi2 < lo1):
         return False
-    ahead, behind = _stretch_strips(k, front, kymo, dt, dx, lag_px=lag_px)
-    return bool(np.any(ahead >= behind)
+    return bool(_no_leading_edge(k, front, kymo, dt, dx, lag_px=lag_px)
                 and _static_ahead(k, pers, kymo, dt, dx, lag_px=lag_px))
 
 

@@ -682,6 +682,10 @@ def test_issue_sand_front_of_sweep_case(case_id):
     # moving for most of 16 px of front travel, which a thrown grain does not do) replaces
     # a line with at least as much motion ahead as behind in some third, where their
     # intervals of u_f are apart (spacetime._persistent_instead); no longer xfails.
+    # Of the four left, none has a line with as much motion ahead as behind: the
+    # persistent line reads 213 +37.5 % (moving material ahead of it), 261 -1.4 % and
+    # 356 +3.6 % (their intervals overlap the taken lines': -8.5 % +-7.4, -7.5 % +-32),
+    # 294 +12.6 % (the blurred grains thrown ahead keep their columns moving).
     # Tried (uf5, not kept): taking the arrivals' line where the front
     # has the body on both sides by the columns' lasting change (changed for 8 frames on,
     # ahead / behind >= 0.75 in some third) fixed 196, 291, 375 on the sweep with nothing
