@@ -2710,8 +2710,8 @@ def _persistent_instead(k: np.ndarray, pers: xr.Dataset, front: xr.Dataset, kymo
 
     On the randomized sweep of tests/altgen.py (2026-12-24) this takes the persistent
     line on cases 196 (sand: the band rows' line -33.7 %, ahead / behind 0.45, 1.42,
-    1.35 in its thirds; the persistent line -0.4 %), 266 (sand: +19.2 %, 3.46 in its first
-    third; +2.3 %) and 94 (sand: -24.3 %; +3.4 %). Without (ii) it took the persistent
+    1.35 in its thirds; the persistent line -0.6 %), 266 (sand: +19.2 %, 3.46 in its first
+    third; +3.1 %) and 94 (sand: -24.3 %; +1.6 %). Without (ii) it took the persistent
     line on the project's passage cut by the clip's end (its rows' line right, +0.1 %,
     with thrown grains ahead, below 1; the persistent line +33 %: that renderer's
     thrown grains slow down ahead of the front and keep their columns moving); without
