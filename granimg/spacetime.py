@@ -1059,7 +1059,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
 
             pooled = _pooled_edges(k, got[0], got[1], edge_of)
             if pooled is not None:
-                p_rows, p_xp, p_ridge, slopes = pooled
+                p_rows, p_xp, p_ridge, slopes, points = pooled
                 # only the frames in which the band's own front is in view: a sub-band
                 # whose body's speed is too faint to tell when its front has left
                 # (_front_in_view) keeps edge points after the front's exit, at the end
@@ -1069,7 +1069,9 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
                 in_view = seen[p_rows.astype(np.intp), 0]
                 if np.count_nonzero(in_view) >= 16:
                     p_ridge[~seen[:, 0]] = 0.0
-                    return p_rows[in_view], p_xp[in_view], p_ridge, length, strips, slopes
+                    slope = math.nan if points is None else _weighted_slope(points, seen[:, 0])
+                    return (p_rows[in_view], p_xp[in_view], p_ridge, length, strips,
+                            _SubBands(slopes, slope))
     return rows, xp, _edge_ridge(ind, level, region, sgn), length, strips, None
 
 
@@ -1299,7 +1301,9 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`).
     `groups` are the sub-bands (row indices into `front_rows.raw`, each a contiguous
     run: :func:`_pick_groups`). Returns (rows, x [px], ridge, the sub-bands' slopes
-    [px/frame]) or None when fewer than two sub-bands give an edge.
+    [px/frame], the kept sub-bands' edge points (rows, x [px]) each when they are edge
+    points (:class:`_PointRidge`), else None) or None when fewer than two sub-bands give
+    an edge.
 
     The sub-bands are independent: :data:`_THREADS` of them are found at a time (the
     pooled avalanche is often the last one still running in :func:`measure`, with the
@@ -1336,19 +1340,19 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
         r_on = r[on]
         ridge[on] += sign * (r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f)
 
-    kept = []                                   # (group, slope) of each sub-band's edge
+    kept = []                        # (group, slope, rows, x) of each sub-band's edge
     for g, edge in zip(groups, edges()):
         if edge is None:
             continue
         points = points or isinstance(edge[4], _PointRidge)
-        kept.append((g, _robust_line(edge[0].astype(float), edge[1])[1]))
+        kept.append((g, _robust_line(edge[0].astype(float), edge[1])[1], edge[0], edge[1]))
         add(edge, 1.0)
     # a sub-band whose slope is far from the others' has an edge that is not the front
     # (grains thrown ahead of it near the track's lateral edges): its points and ridge
     # are taken out again (its edge found anew: the ridge images are not all held)
-    slopes = np.array([s for _, s in kept])
+    slopes = np.array([s for _, s, _, _ in kept])
     out = _outlying_slopes(slopes)
-    for (g, _), bad in zip(kept, out):
+    for (g, _, _, _), bad in zip(kept, out):
         if bad:
             add(one(g), -1.0)
     slopes = slopes[~out]
@@ -1359,8 +1363,46 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     if rows.size < 16:
         return None
     np.maximum(ridge, 0.0, out=ridge)           # the subtractions' rounding
+    edges_kept = [(r, x) for (_, _, r, x), bad in zip(kept, out) if not bad] if points else None
     return (rows.astype(float), sums[rows] / counts[rows],
-            ridge.view(_PointRidge) if points else ridge, slopes)
+            ridge.view(_PointRidge) if points else ridge, slopes, edges_kept)
+
+
+class _SubBands(NamedTuple):
+    """The sub-bands pooled into a front line (:func:`_ridge`)."""
+    slopes: np.ndarray      # each one's slope [px/frame] (:func:`_pooled_edges`)
+    slope: float            # their inverse-variance mean (:func:`_weighted_slope`), or NaN
+
+
+def _weighted_slope(edges: list[tuple[np.ndarray, np.ndarray]], seen: np.ndarray) -> float:
+    """The pooled slope [px/frame] of sub-bands' edge points `edges` (each rows, x [px]),
+    in the frames `seen` (nt,) bool only: the mean of their robust lines' slopes, each
+    weighted by the inverse of its variance (:func:`_correlated_slope_halfwidth`, which
+    counts the residuals' correlation along the front). NaN when fewer than two
+    sub-bands have 16 points in those frames.
+
+    Why: the sub-bands' slopes are nearly independent, but not equally precise: on the
+    bead preset's clip a sub-band's slope scatters 1.5-2 % in the middle of the track and
+    4-5 % at its lateral edges (the front lags 17 px there, the grains slow down across
+    the sub-band's rows), and within a position by how its edge wanders. Their Radon line
+    weighs them by the scatter of their points about their lines (the width of each
+    ridge, :func:`_point_ridge`), which is not their slope's precision: the wander is
+    correlated over tens of frames. The u_f sd over seeds 0-31 fell from 0.55 to 0.45 %,
+    over seeds 32-63 (held out) from 0.61 to 0.56 % (`python benchmarks/bead_front.py`)."""
+    slopes, weights = [], []
+    for rows, xp in edges:
+        keep = seen[rows.astype(np.intp)]
+        if np.count_nonzero(keep) < 16:
+            continue
+        t, x = rows[keep].astype(float), xp[keep]
+        b = _robust_line(t, x)[1]
+        hw = _correlated_slope_halfwidth(t, x, np.ones_like(t), tau_min=_smoothing_tau(b))
+        if hw > 0:
+            slopes.append(b)
+            weights.append(1.0 / (hw * hw))
+    if len(slopes) < 2:
+        return math.nan
+    return float(np.average(slopes, weights=weights))
 
 
 _OUTLIER_SIGMAS = 5.0
@@ -2830,7 +2872,10 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
         rough_b = b      # the edge given is pass 1's: its line is pass 1's rough line
     keep = w > 0
     boot = _block_bootstrap_slope(rows[keep], xp[keep], w[keep], rng=rng)
-    if method == "radon":
+    if method == "radon" and slopes is not None and np.isfinite(slopes.slope):
+        # sub-bands' edge points pooled: each one's line, weighted by its precision
+        b_m = slopes.slope
+    elif method == "radon":
         b_m = _slope_radon(np.asarray(ridge), rows[keep], b,
                            square_ends=isinstance(ridge, _PointRidge))
     elif method == "hough":
@@ -2841,10 +2886,10 @@ def _front_line(kymo, k, dt, dx, *, method, rng, band_rows: _Rows | None = None,
     # least that of the slope with the residuals' autocorrelation (the block bootstrap's
     # blocks are shorter than the wander of the edge on a short clip)
     q_lo, q_hi = np.percentile(boot, [2.5, 97.5])
-    if slopes is not None and slopes.size >= _MIN_SPREAD_BANDS:
+    if slopes is not None and slopes.slopes.size >= _MIN_SPREAD_BANDS:
         # pooled sub-bands: their nearly independent slopes' spread is the pooled
         # slope's error (:func:`_sub_band_halfwidth`)
-        half = max(0.5 * (q_hi - q_lo), _sub_band_halfwidth(slopes))
+        half = max(0.5 * (q_hi - q_lo), _sub_band_halfwidth(slopes.slopes))
     else:
         half = max(0.5 * (q_hi - q_lo),
                    _correlated_slope_halfwidth(rows[keep], xp[keep], w[keep],
