@@ -1389,14 +1389,20 @@ def _weighted_slope(edges: list[tuple[np.ndarray, np.ndarray]], seen: np.ndarray
     ridge, :func:`_point_ridge`), which is not their slope's precision: the wander is
     correlated over tens of frames. The u_f sd over seeds 0-31 fell from 0.55 to 0.45 %,
     over seeds 32-63 (held out) from 0.61 to 0.56 % (`python benchmarks/bead_front.py`)."""
-    slopes, weights = [], []
+    lines = []
     for rows, xp in edges:
         keep = seen[rows.astype(np.intp)]
-        if np.count_nonzero(keep) < 16:
-            continue
-        t, x = rows[keep].astype(float), xp[keep]
-        b = _robust_line(t, x)[1]
-        hw = _correlated_slope_halfwidth(t, x, np.ones_like(t), tau_min=_smoothing_tau(b))
+        if np.count_nonzero(keep) >= 16:
+            t, x = rows[keep].astype(float), xp[keep]
+            lines.append((t, x, _robust_line(t, x)[1]))
+    if len(lines) < 2:
+        return math.nan
+    # one floor of the correlation time for all (the detector's smoothing at their median
+    # slope): each one's own would weigh the faster ones more
+    tau_min = _smoothing_tau(float(np.median([b for _, _, b in lines])))
+    slopes, weights = [], []
+    for t, x, b in lines:
+        hw = _correlated_slope_halfwidth(t, x, np.ones_like(t), tau_min=tau_min)
         if hw > 0:
             slopes.append(b)
             weights.append(1.0 / (hw * hw))

@@ -978,6 +978,54 @@ def test_area_edge_not_locked_to_the_texture(sgn):
             assert abs(b_cross / (sgn * b) - 1) > crossing_off
 
 
+def test_sub_bands_pooled_by_their_slopes_precision():
+    # spacetime._weighted_slope: the pooled slope is the mean of the sub-bands' own
+    # robust lines, each weighted by 1 / (its slope's half-width)^2, the half-width
+    # counting the residuals' correlation along the front (_correlated_slope_halfwidth).
+    # Known answer: two sub-bands of slopes 0.12 and 0.13 px/frame whose residuals are
+    # r and 3 r, r even about the middle frame (so both lines' slopes are exact), have
+    # half-widths in the ratio 1 : 3 and weights 9 : 1: (9 x 0.12 + 0.13) / 10 to
+    # round-off. Frames outside `seen` do not count (points after the front left the
+    # view, on a slope of 0.5 px/frame, change nothing)
+    t = np.arange(5, 395, dtype=float)
+    r = 0.6 * np.cos(2 * np.pi * (t - t.mean()) / 130.0)
+    seen = np.zeros(420, bool)
+    seen[:395] = True
+    late = np.arange(395, 420, dtype=float)
+    edges = [(t, 20.0 + 0.12 * t + r),
+             (np.r_[t, late], np.r_[30.0 + 0.13 * t + 3 * r, 0.5 * late])]
+    assert st._weighted_slope(edges, seen) == pytest.approx((9 * 0.12 + 0.13) / 10, rel=1e-9)
+    # fewer than two sub-bands with 16 points seen: no pooled slope
+    assert math.isnan(st._weighted_slope(edges[:1], seen))
+    # Statistics: 13 sub-bands over 390 frames, edges wandering with a correlation time
+    # of 30 frames, 9 by 0.4 px rms and 4 by 1.6 px (the bead clip's middle and lateral
+    # edges). Over 200 sets (fixed seed) the weighted slope's sd must lie within 20 % of
+    # the inverse-variance ideal (each sub-band's slope sd in proportion to its wander:
+    # 1 / sqrt(9 + 4 / 16) = 0.33 of a 0.4 px sub-band's), here 0.34 % against 0.35 %,
+    # half the plain mean's (0.65 %), and its mean within 3 standard errors of the truth
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(5)
+    b, rho = 0.114, math.exp(-1 / 30.0)
+
+    def wander(n):
+        return lfilter([math.sqrt(1 - rho * rho)], [1.0, -rho], rng.normal(size=n))
+
+    amps = np.array([0.4] * 9 + [1.6] * 4)
+    everywhere = np.ones(400, bool)
+    weighted, plain = [], []
+    for _ in range(200):
+        sets = [(t, 20.0 + b * t + s * wander(t.size)) for s in amps]
+        weighted.append(st._weighted_slope(sets, everywhere) / b - 1)
+        plain.append(np.mean([st._robust_line(tt, x)[1] for tt, x in sets]) / b - 1)
+    one = np.std([st._robust_line(t, b * t + 0.4 * wander(t.size))[1] / b - 1
+                  for _ in range(400)])
+    ideal = one / math.sqrt(np.sum((0.4 / amps) ** 2))
+    assert 0.8 * ideal <= np.std(weighted) <= 1.2 * ideal
+    assert np.std(weighted) < 0.6 * np.std(plain)
+    assert abs(np.mean(weighted)) < 3 * np.std(weighted) / math.sqrt(200)
+
+
 def test_outlying_sub_bands_left_out():
     # known answers: one sub-band 20 % off eight that agree within 0.1 % is an outlier
     s = np.array([0.3751, 0.3764, 0.3757, 0.3749, 0.3755, 0.3760, 0.3752, 0.3758, 0.4500])
