@@ -744,7 +744,7 @@ def _front_edge(k: np.ndarray, band_rows: _Rows | None = None,
     Returns rows [frames], sub-pixel x [px], the ridge image (nt, nx) masked to the band
     around the front (None when none), the moving region's median length [px] and the
     indicator's means about the edge's line with the band rows' verdict, and the pooled
-    sub-bands' slopes [px/frame] (None when none were pooled) (:func:`_ridge`); empty
+    sub-bands (:class:`_SubBands`; None when none were pooled) (:func:`_ridge`); empty
     arrays when no avalanche is found; pass 1's rough slope [px/frame] (NaN when
     there is none), from which pass 2's indicator lag follows; and whether pass 1 took
     the background's own peak (:func:`_background_sigma`) to find it.
@@ -935,8 +935,10 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
 
     Returns (rows, x [px], G masked to the band, length [px], (the means of the
     indicator just ahead of and behind the edge's line (:func:`_strip_means`), and
-    whether the band's rows passed the tests of :func:`_front_kernel`), the slopes
-    [px/frame] of the sub-bands pooled (:func:`_pooled_edges`; None when none were)).
+    whether the band's rows passed the tests of :func:`_front_kernel`), the sub-bands
+    pooled (:class:`_SubBands`: their slopes [px/frame] (:func:`_pooled_edges`) and,
+    when their edges are points, their inverse-variance slope (:func:`_weighted_slope`),
+    else NaN; None when none were)).
     """
     nt, nx = k.shape
     empty = np.array([], float), np.array([], float), None, math.nan, math.nan, None
@@ -1295,7 +1297,8 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
     per-frame means of the aligned edges, in the frames where at least half of the
     sub-bands have one, and the ridge image is the sum of the sub-bands' aligned ridge
     images; each sub-band's own slope (robust line of its edge points) is kept for the
-    interval (:func:`_sub_band_halfwidth`). A sub-band whose slope is an outlier among
+    interval (:func:`_sub_band_halfwidth`), and edge points' (the speed's) for the
+    pooled slope itself (:func:`_weighted_slope`). A sub-band whose slope is an outlier among
     them (:func:`_outlying_slopes`) is left out. `edge_of` gives a sub-band's edge:
     rows, x [px], offset [px], narrow region and ridge image, or None
     (:func:`_sub_band_edge`, :func:`_indicator_sub_band_edge`).
@@ -1388,14 +1391,20 @@ def _weighted_slope(edges: list[tuple[np.ndarray, np.ndarray]], seen: np.ndarray
     weighs them by the scatter of their points about their lines (the width of each
     ridge, :func:`_point_ridge`), which is not their slope's precision: the wander is
     correlated over tens of frames. The u_f sd over seeds 0-31 fell from 0.55 to 0.45 %,
-    over seeds 32-63 (held out) from 0.61 to 0.56 % (`python benchmarks/bead_front.py`)."""
+    over seeds 32-63 (held out) from 0.61 to 0.56 % (`python benchmarks/bead_front.py`).
+
+    NaN with fewer than :data:`_MIN_SPREAD_BANDS` sub-bands seen (the Radon line is
+    kept): few sub-bands' slopes are not a sample to weigh (no outlier among them is
+    found, :func:`_outlying_slopes`), and on short sand clips of the 400-case sweep 2 or
+    3 sub-bands of 24-61 points read 2.13 / 2.87 and 7.30 / 5.31 / 5.73 px/frame (cases
+    62, 273): weighted, u_f +9.1 and +9.3 %; their Radon line +4.9 and -1.1 %."""
     lines = []
     for rows, xp in edges:
         keep = seen[rows.astype(np.intp)]
         if np.count_nonzero(keep) >= 16:
             t, x = rows[keep].astype(float), xp[keep]
             lines.append((t, x, _robust_line(t, x)[1]))
-    if len(lines) < 2:
+    if len(lines) < _MIN_SPREAD_BANDS:
         return math.nan
     # one floor of the correlation time for all (the detector's smoothing at their median
     # slope): each one's own would weigh the faster ones more
@@ -1406,7 +1415,7 @@ def _weighted_slope(edges: list[tuple[np.ndarray, np.ndarray]], seen: np.ndarray
         if hw > 0:
             slopes.append(b)
             weights.append(1.0 / (hw * hw))
-    if len(slopes) < 2:
+    if len(slopes) < _MIN_SPREAD_BANDS:
         return math.nan
     return float(np.average(slopes, weights=weights))
 
@@ -2255,7 +2264,9 @@ def front_speed(
         through that level (the edge image) near the front, resampled in time so that
         the front is at 45 degrees (the same relative angle resolution for slow and fast
         fronts), over a narrow angle range refined coarse to fine with parabolic
-        interpolation of the projection's peak. ``"hough"``: :func:`skimage.transform.hough_line` of the
+        interpolation of the projection's peak; where sub-bands' speed edges are pooled
+        (`slab` below), the mean of their own lines' slopes weighted by each one's
+        precision instead (:func:`_weighted_slope`). ``"hough"``: :func:`skimage.transform.hough_line` of the
         sub-pixel edge points drawn magnified in the same frame, accumulator smoothed by
         the points' scatter, fine angle grid, parabolic sub-bin refinement. ``"fit"``:
         the robust line fit (Tukey bisquare) of the edge points, always reported as

@@ -925,7 +925,9 @@ def test_slow_bead_front_from_the_sub_bands_surface_speed(default_beads):
     # -0.3, +0.2 %. Bounds: rms <= 1.1 % (the 95 % bound of the rms of 4 draws at sd
     # 0.68 %: 0.68 x sqrt(9.49 / 4)) and each within 2 % (3 sd). With the sub-bands'
     # area edges (spacetime._area_edge, 2026-12-24) the 32-seed sd is 0.55 % and these
-    # seeds read +0.45, +1.02, -0.88, -0.14 % (rms 0.71 %): the bounds are kept
+    # seeds read +0.45, +1.02, -0.88, -0.14 % (rms 0.71 %): the bounds are kept. With
+    # the sub-bands' slopes weighted by their precision (spacetime._weighted_slope) the
+    # sd is 0.45 % (seeds 0-31) and these read +0.04, +0.73, -0.62, -0.04 % (rms 0.48 %)
     errs = np.array([float(res.u_f[0]) / truth["u_f"] - 1 for truth, res in default_beads])
     assert np.sqrt(np.mean(errs ** 2)) <= 0.011
     assert np.all(np.abs(errs) <= 0.02)
@@ -982,21 +984,21 @@ def test_sub_bands_pooled_by_their_slopes_precision():
     # spacetime._weighted_slope: the pooled slope is the mean of the sub-bands' own
     # robust lines, each weighted by 1 / (its slope's half-width)^2, the half-width
     # counting the residuals' correlation along the front (_correlated_slope_halfwidth).
-    # Known answer: two sub-bands of slopes 0.12 and 0.13 px/frame whose residuals are
-    # r and 3 r, r even about the middle frame (so both lines' slopes are exact), have
-    # half-widths in the ratio 1 : 3 and weights 9 : 1: (9 x 0.12 + 0.13) / 10 to
-    # round-off. Frames outside `seen` do not count (points after the front left the
-    # view, on a slope of 0.5 px/frame, change nothing)
+    # Known answer: five sub-bands of slope 0.12 px/frame whose residuals are r and one
+    # of 0.13 whose residuals are 3 r, r even about the middle frame (so every line's
+    # slope is exact), have half-widths in the ratio 1 : 3 and weights 9 : 1:
+    # (45 x 0.12 + 0.13) / 46 to round-off. Frames outside `seen` do not count (points
+    # after the front left the view, on a slope of 0.5 px/frame, change nothing); with
+    # fewer than 6 sub-bands (spacetime._MIN_SPREAD_BANDS) there is no pooled slope
     t = np.arange(5, 395, dtype=float)
     r = 0.6 * np.cos(2 * np.pi * (t - t.mean()) / 130.0)
     seen = np.zeros(420, bool)
     seen[:395] = True
     late = np.arange(395, 420, dtype=float)
-    edges = [(t, 20.0 + 0.12 * t + r),
-             (np.r_[t, late], np.r_[30.0 + 0.13 * t + 3 * r, 0.5 * late])]
-    assert st._weighted_slope(edges, seen) == pytest.approx((9 * 0.12 + 0.13) / 10, rel=1e-9)
-    # fewer than two sub-bands with 16 points seen: no pooled slope
-    assert math.isnan(st._weighted_slope(edges[:1], seen))
+    edges = [(t, 20.0 + j + 0.12 * t + r) for j in range(5)]
+    edges.append((np.r_[t, late], np.r_[30.0 + 0.13 * t + 3 * r, 0.5 * late]))
+    assert st._weighted_slope(edges, seen) == pytest.approx((45 * 0.12 + 0.13) / 46, rel=1e-9)
+    assert math.isnan(st._weighted_slope(edges[1:], seen))
     # Statistics: 13 sub-bands over 390 frames, edges wandering with a correlation time
     # of 30 frames, 9 by 0.4 px rms and 4 by 1.6 px (the bead clip's middle and lateral
     # edges). Over 200 sets (fixed seed) the weighted slope's sd must lie within 20 % of
