@@ -2365,7 +2365,15 @@ class _Track:
 class _Tracker:
     """Keeps identities: a footprint joins the open track whose (predicted, padded) box it
     overlaps most; unclaimed footprints open new tracks; a track unseen for more than
-    `max_gap` frames is closed."""
+    `max_gap` frames is closed.
+
+    A track's predicted box is the union of its footprints' boxes over its last
+    ``max_gap + 1`` frames, each moved on to the frame by the track's velocity, and that
+    velocity is the median of its centroid's steps over the same frames (see
+    :func:`_predict`): a body that fades for a frame or two (flicker, a faint body near
+    the threshold) leaves fragments whose box and centroid jump, and neither the next
+    fragment nor the body's return may fall outside the track it belongs to.
+    """
 
     max_gap: int
     open: list[_Track] = field(default_factory=list)
@@ -2377,43 +2385,66 @@ class _Tracker:
             if i - tr.last > self.max_gap + 1:
                 self.open.remove(tr)
                 self.closed.append(tr)
+        span = self.max_gap + 1
+        boxes = {tr.id: _predict(tr, i, span) for tr in self.open}
         claims: dict[int, list[int]] = {}
         for j, c in enumerate(comps):
             best, best_ov = None, 0.0
             box = c[1:5].tolist()
             for tr in self.open:
-                ov = _overlap(box, _predict(tr, i))
+                ov = _overlap(box, boxes[tr.id])
                 if ov > best_ov:
                     best, best_ov = tr.id, ov
             if best is None:
                 tr = _Track(self.next_id, {}, i, c[1:5].copy(), np.zeros(2))
                 self.next_id += 1
                 self.open.append(tr)
+                x0, x1, y0, y1 = box  # later footprints of this frame may join it
+                boxes[tr.id] = (x0 - 2.0, x1 + 2.0, y0 - 2.0, y1 + 2.0)
                 best = tr.id
             claims.setdefault(best, []).append(j)
         for tr in self.open:
             if tr.id in claims:
-                row = _aggregate(comps[claims[tr.id]])
-                if tr.rows:
-                    prev = tr.rows[tr.last]
-                    v = (row[5:7] - prev[5:7]) / max(i - tr.last, 1)
-                    tr.vel = 0.5 * tr.vel + 0.5 * v if len(tr.rows) > 1 else v
-                tr.rows[i] = row
+                tr.rows[i] = _aggregate(comps[claims[tr.id]])
                 tr.last = i
-                tr.box = row[1:5].copy()
+                tr.box = tr.rows[i][1:5].copy()
+                tr.vel = _velocity(tr, span)
 
     def finish(self, *, min_frames: int) -> list[_Track]:
         tracks = sorted(self.closed + self.open, key=lambda tr: (min(tr.rows), tr.id))
         return [tr for tr in tracks if len(tr.rows) >= min_frames]
 
 
-def _predict(tr: _Track, i: int) -> tuple[float, float, float, float]:
-    """The track's box moved by its velocity to frame `i`, padded by the motion + 2 px."""
-    dt = i - tr.last
-    vx, vy = (float(v) * dt for v in tr.vel)
-    pad = 2.0 + abs(vx) + abs(vy)
-    x0, x1, y0, y1 = tr.box.tolist()
-    return x0 + vx - pad, x1 + vx + pad, y0 + vy - pad, y1 + vy + pad
+def _recent(tr: _Track, span: int) -> list[int]:
+    """The frames of `tr`'s footprints within `span` frames before its last one, oldest first."""
+    ks = []
+    for k in reversed(tr.rows):  # rows are added in frame order
+        if k < tr.last - span:
+            break
+        ks.append(k)
+    return ks[::-1]
+
+
+def _velocity(tr: _Track, span: int) -> np.ndarray:
+    """Median of `tr`'s centroid steps (vx, vy) [px frame-1] between its footprints of the
+    last `span` frames; zero with a single footprint."""
+    ks = _recent(tr, span)
+    if len(ks) < 2:
+        return np.zeros(2)
+    c = np.stack([tr.rows[k][5:7] for k in ks])
+    return np.median(np.diff(c, axis=0) / np.diff(ks)[:, None], axis=0)
+
+
+def _predict(tr: _Track, i: int, span: int) -> tuple[float, float, float, float]:
+    """The union of `tr`'s boxes of its last `span` frames, each moved by the track's
+    velocity to frame `i`, padded by the motion since its last footprint + 2 px."""
+    vx, vy = (float(v) for v in tr.vel)
+    ks = _recent(tr, span)
+    dt = i - np.asarray(ks, dtype=float)
+    b = np.stack([tr.rows[k][1:5] for k in ks])
+    pad = 2.0 + (abs(vx) + abs(vy)) * (i - tr.last)
+    return (float(np.min(b[:, 0] + vx * dt)) - pad, float(np.max(b[:, 1] + vx * dt)) + pad,
+            float(np.min(b[:, 2] + vy * dt)) - pad, float(np.max(b[:, 3] + vy * dt)) + pad)
 
 
 def _overlap(a, b) -> float:

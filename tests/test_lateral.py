@@ -993,3 +993,65 @@ def test_issue_fast_front_is_not_lengthened_by_the_temporal_mean(seed):
     assert abs(float(res.length_max[0]) - truth["length"].max()) <= 1 * MPP
     area = res.area[0].values[view] / truth["area"][view] - 1
     assert abs(np.median(area)) <= 0.03, np.median(area)
+
+
+def _fading_body(fragments):
+    """Component rows (lateral._components' (k, 8) tables) of a 100 x 50 px body moving
+    +2 px/frame down-slope for 40 frames; in the frames of `fragments` {frame: [(x0, x1)
+    in the body's own coordinates, ...]} only those parts of it are seen."""
+    tables = []
+    for i in range(40):
+        x = 2.0 * i
+        parts = fragments.get(i, [(0.0, 100.0)])
+        rows = [[(b - a) * 50.0, x + a, x + b, 10.0, 60.0, x + 0.5 * (a + b), 35.0, 9.0]
+                for a, b in parts]
+        tables.append(np.array(rows))
+    return tables
+
+
+def test_a_fading_body_stays_one_track():
+    # sweep case 329 (beads, flicker 0.1, read noise 0.04: bodies at 2.2 thresholds): in
+    # the frames where the light dims the body falls under the threshold and only pieces
+    # of it are seen (a 27 px piece at its front, then a rear piece beside a front one).
+    # The tracker moved its prediction with the pieces' centroid (a jump of ~+80 px in a
+    # frame) and kept only the last piece's box, so the rear piece of the next frame, and
+    # the body's return, opened a new track: four tracks for one avalanche. The predicted
+    # box is now the union of the track's last max_gap + 1 frames' boxes, moved by the
+    # median of its centroid's steps: one track, in every frame. Known answer, exact
+    tables = _fading_body({15: [(70.0, 100.0)], 16: [(0.0, 60.0), (75.0, 100.0)],
+                           30: [(85.0, 100.0)], 31: [(80.0, 100.0)], 32: [(0.0, 40.0)]})
+    tracker = lateral._Tracker(max_gap=5)
+    for i, comps in enumerate(tables):
+        tracker.update(i, comps)
+    tracks = tracker.finish(min_frames=9)
+    assert len(tracks) == 1
+    assert sorted(tracks[0].rows) == list(range(40))
+
+
+def test_two_bodies_side_by_side_stay_two_tracks():
+    # the union of a track's recent boxes must not take a neighbour: two bodies 30 px
+    # apart across the slope, both moving +2 px/frame, one fading in frames 15-16
+    tables = []
+    for i, (a, b) in enumerate(zip(_fading_body({15: [(70.0, 100.0)], 16: [(0.0, 40.0)]}),
+                                   _fading_body({}))):
+        b = b.copy()
+        b[:, [3, 4, 6]] += 80.0  # 30 px beyond the first's far side
+        tables.append(np.vstack([a, b]))
+    tracker = lateral._Tracker(max_gap=5)
+    for i, comps in enumerate(tables):
+        tracker.update(i, comps)
+    tracks = tracker.finish(min_frames=9)
+    assert len(tracks) == 2
+    assert [sorted(t.rows) for t in tracks] == [list(range(40))] * 2
+    assert all(np.all([t.rows[k][3] == t.rows[0][3] for k in t.rows]) for t in tracks)
+
+
+def test_issue_fading_body_of_sweep_case_is_one_track():
+    # sweep case 329 itself (see test_a_fading_body_stays_one_track): 4 tracks before,
+    # now 1; its sizes were within 3 % in its largest track and still are (tolerance 5 %:
+    # the sweep's beads scatter, p90 of |area| ~5 %)
+    frames, truth = sweep_clip(329)
+    res = lateral.measure(frames)
+    assert res.sizes["avalanche"] == 1
+    for k in ("area_max", "length_max", "width_max"):
+        assert abs(float(res[k][0]) / truth[k] - 1) <= 0.05, (k, float(res[k][0]) / truth[k] - 1)
