@@ -2357,7 +2357,6 @@ class _Track:
     id: int
     rows: dict[int, np.ndarray]          # frame index -> aggregated (7,) component row
     last: int
-    box: np.ndarray                      # x0, x1, y0, y1 [px] of the last footprint
     vel: np.ndarray                      # centroid velocity (vx, vy) [px frame-1]
 
 
@@ -2396,7 +2395,7 @@ class _Tracker:
                 if ov > best_ov:
                     best, best_ov = tr.id, ov
             if best is None:
-                tr = _Track(self.next_id, {}, i, c[1:5].copy(), np.zeros(2))
+                tr = _Track(self.next_id, {}, i, np.zeros(2))
                 self.next_id += 1
                 self.open.append(tr)
                 x0, x1, y0, y1 = box  # later footprints of this frame may join it
@@ -2407,7 +2406,6 @@ class _Tracker:
             if tr.id in claims:
                 tr.rows[i] = _aggregate(comps[claims[tr.id]])
                 tr.last = i
-                tr.box = tr.rows[i][1:5].copy()
                 tr.vel = _velocity(tr, span)
 
     def finish(self, *, min_frames: int) -> list[_Track]:
