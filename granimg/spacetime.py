@@ -1007,9 +1007,17 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     ahead, behind = _strip_means(ind_plot, a, b, length, edge)
     # the rows' edge is taken for the front unless it looks like a streak inside the
     # body or the rows do not see the body move (see _front_kernel); only then are the
-    # sub-bands, whose rows see no more than the band's, pooled
-    rows_ok = band_rows is None or _rows_line_ok((ahead, behind),
-                                                 _plot_strips(k, a, b, length, lag_px=lag_px))
+    # sub-bands, whose rows see no more than the band's, pooled. Where the plot's
+    # statistics see no motion behind the line (:func:`_blind`), both verdicts' strips
+    # are against the still background's peak
+    rows_ok = band_rows is None
+    if not rows_ok:
+        plot_strips = _plot_strips(k, a, b, length, lag_px=lag_px)
+        rows_strips = (ahead, behind)
+        if _blind(plot_strips[1]):
+            plot_strips = _plot_strips(k, a, b, length, lag_px=lag_px, still_peak=True)
+            rows_strips = _strip_means(ind, a, b, length, edge)
+        rows_ok = _rows_line_ok(rows_strips, plot_strips)
     strips = (ahead, behind, rows_ok)
     need = (0 if front_rows is None or not rows_ok
             else min(_sub_bands_needed(rows, xp, b, lag_px=lag_px), _MAX_GROUPS))
@@ -2868,10 +2876,13 @@ def _strip_means(ind: np.ndarray, a: float, b: float, length: float, margin: int
 
 
 def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
-                 lag_px: float = _LAG_PX, stretches: int = 1) -> tuple:
+                 lag_px: float = _LAG_PX, stretches: int = 1,
+                 still_peak: bool = False) -> tuple:
     """:func:`_strip_means` of the plot's own motion indicator (:func:`_indicator`, lag
     of ~`lag_px` of front travel, as in :func:`_ridge`) about the line x = a + b t [px]
-    (per stretch of the clip with `stretches` > 1)."""
+    (per stretch of the clip with `stretches` > 1); with `still_peak`, the indicator
+    against the still background's own peak (:func:`_still_level_sigma`) instead of the
+    plot's median and MAD."""
     nt = k.shape[0]
     none = (0.0, 1.0) if stretches <= 1 else (np.zeros(1), np.ones(1))
     if not abs(b) > 1e-6:
@@ -2879,8 +2890,22 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
     lag = _lag_frames(lag_px, b)
     if nt <= 4 * lag + 16:
         return none
-    ind = _box(_indicator_mean(k - k.mean(), lag, None), max(3, lag), 3)
+    ind = _indicator_mean(k - k.mean(), lag, None, still_peak=still_peak)
+    ind = _box(ind[0] if still_peak else ind, max(3, lag), 3)
     return _strip_means(ind, a, b, length, _pair_margin(lag), stretches)
+
+
+def _blind(behind) -> bool:
+    """Does the plot's indicator against its own median and MAD read exactly 0 just
+    behind a line in every stretch tested (`behind`, :func:`_plot_strips`)? Then those
+    statistics see no motion there: where the moving body fills most of the plot, its
+    median and MAD are the body's, and nothing of the body reaches 5 of those sigmas
+    (sweep case 213 of tests/altgen.py: 0 ahead and behind both the band rows' line and
+    the persistent line in every third). Ahead / behind (0 / 0) then tells nothing of a
+    line: its verdicts are taken against the still background's own peak
+    (:func:`_still_level_sigma`), which the body does not reach however much of the plot
+    it is. An exact 0, no fitted bound."""
+    return bool(np.all(np.asarray(behind, float) == 0.0))
 
 
 _STRETCHES = 3
@@ -2950,10 +2975,14 @@ def _stretch_strips(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float
                     lag_px: float = _LAG_PX) -> tuple[np.ndarray, np.ndarray]:
     """The plot's motion indicator just ahead of and just behind `front`'s line, per
     stretch of the clip (:data:`_STRETCHES`, :func:`_plot_strips`): two arrays, in the
-    indicator's units."""
-    ahead, behind = _plot_strips(k, *_line_px(kymo, front, dt, dx),
-                                 float(front["avalanche_length"]) / dx, lag_px=lag_px,
-                                 stretches=_STRETCHES)
+    indicator's units; against the still background's peak where the plot's
+    statistics see no motion behind the line in any stretch (:func:`_blind`)."""
+    line, length = _line_px(kymo, front, dt, dx), float(front["avalanche_length"]) / dx
+    ahead, behind = _plot_strips(k, *line, length, lag_px=lag_px, stretches=_STRETCHES)
+    if _blind(behind):
+        # the plot's statistics see no motion behind the line: against the still peak
+        ahead, behind = _plot_strips(k, *line, length, lag_px=lag_px,
+                                     stretches=_STRETCHES, still_peak=True)
     return np.atleast_1d(np.asarray(ahead, float)), np.atleast_1d(np.asarray(behind, float))
 
 

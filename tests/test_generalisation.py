@@ -644,8 +644,6 @@ def test_issue_front_line_ahead_of_all_change():
 
 _SAND_FRONT_LEFT = {
     # sweep case: (u_f of main 4acf013, what its arrivals' line reads, what was measured)
-    213: "-13.1 %; arrivals' line +1.3 % and leading it; the line has unchanged columns "
-         "ahead (<= 0.13) and moves apart from the grains: no test sees it as wrong",
     261: "-8.5 %; arrivals' line itself -6.4 %",
     294: "+5.1 % at 4acf013, +10.5 % since the plot's line replaces a rows' line with "
          "the body ahead (the true front's own line has moving grains ahead in its last "
@@ -658,7 +656,7 @@ _SAND_FRONT_LEFT = {
 @pytest.mark.parametrize("case_id", [
     pytest.param(c, marks=[pytest.mark.xfail(strict=True, raises=AssertionError,
                                              reason=f"issue 5, sweep case {c}: u_f {r}")])
-    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101, 375, 196, 266])
+    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101, 375, 196, 266, 213])
 def test_issue_sand_front_of_sweep_case(case_id):
     # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
     # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
@@ -682,10 +680,16 @@ def test_issue_sand_front_of_sweep_case(case_id):
     # moving for most of 16 px of front travel, which a thrown grain does not do) replaces
     # a line with at least as much motion ahead as behind in some third, where their
     # intervals of u_f are apart (spacetime._persistent_instead); no longer xfails.
-    # Of the four left, none has a line with as much motion ahead as behind: the
-    # persistent line reads 213 +37.5 % (moving material ahead of it), 261 -1.4 % and
-    # 356 +3.6 % (their intervals overlap the taken lines': -8.5 % +-7.4, -7.5 % +-32),
-    # 294 +12.6 % (the blurred grains thrown ahead keep their columns moving).
+    # 213 (-13.1 %: the plot's line, ahead / behind 0 / 6.6e-5, taken over the band
+    # rows' line, -0.8 %, that the plot's indicator, 0 on both its sides in every third,
+    # refused as 0 is not below 1.5 x 0) reads +3.9 % (interval -19.9..+27.8 %, the
+    # sub-bands now pooled) since the verdicts are taken against the still background's
+    # peak where the plot's statistics see no motion behind the line
+    # (spacetime._blind: the body fills most of the plot); no longer an xfail.
+    # Of the three left, none has a line with as much motion ahead as behind: the
+    # persistent line reads 261 -1.4 % and 356 +3.6 % (their intervals overlap the
+    # taken lines': -8.5 % +-7.4, -7.5 % +-32), 294 +12.6 % (the blurred grains thrown
+    # ahead keep their columns moving).
     # Tried (uf5, not kept): taking the arrivals' line where the front
     # has the body on both sides by the columns' lasting change (changed for 8 frames on,
     # ahead / behind >= 0.75 in some third) fixed 196, 291, 375 on the sweep with nothing

@@ -1300,6 +1300,31 @@ def test_persistent_arrivals_ignore_grains_that_do_not_stay():
     assert b == pytest.approx(1.5, rel=0.005)
 
 
+@pytest.mark.parametrize("contrast", [1.0, 0.3])
+def test_verdicts_where_the_body_fills_most_of_the_plot(contrast):
+    # a front x = 180 + t [px] over 100 frames of a 300 px plot: the body covers 60-93 %
+    # of it, so the plot's median and MAD of the motion energy are the body's and its
+    # indicator against them is exactly 0 on both sides of the true line in every third
+    # (the premise: spacetime._blind), as on sweep case 213 of tests/altgen.py. The
+    # verdicts are then against the still background's peak (measured 2026-12-24: ahead
+    # / behind 0.13-0.14 / 1.0 at contrast 1, 0.09-0.11 / 0.90-1.0 at 0.3): the true line
+    # has static material ahead in every third (its 0 / 0 failed that before), a line 30
+    # px behind it, inside the body, has as much motion ahead as behind in some third
+    # (spacetime._no_leading_edge) and no static material ahead
+    k = _arrival_plot(np.random.default_rng(1), nt=100, nx=300, b=1.0, x0=180.0,
+                      contrast=contrast)
+    kymo, dt, dx = _plot_kymo(k), 1e-3, 1e-4
+    _, behind = st._plot_strips(k, 180.0, 1.0, 80.0, stretches=st._STRETCHES)
+    assert st._blind(behind)
+    front, inside = (_line_front(kymo, a, 1.0, 5, 95) for a in (180.0, 150.0))
+    for f in (front, inside):
+        f["avalanche_length"] = 80 * dx
+    assert st._static_ahead(k, front, kymo, dt, dx)
+    assert not st._no_leading_edge(k, front, kymo, dt, dx)
+    assert not st._static_ahead(k, inside, kymo, dt, dx)
+    assert st._no_leading_edge(k, inside, kymo, dt, dx)
+
+
 @pytest.mark.parametrize("case_id", [94])
 def test_persistent_line_replaces_a_line_inside_the_body(case_id):
     # sweep case 94 (sand, the clip starting mid-passage, its front in view 24 frames):
