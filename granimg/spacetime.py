@@ -3771,18 +3771,19 @@ def _track_centrelines(tracks: xr.Dataset, frames: xr.DataArray) -> xr.Dataset:
              if "width" in tracks else np.full_like(area, np.nan))
     lead = _track_array(tracks, "x_max", n)
     length = _track_array(tracks, "length", n)
-    rows, ends = [], []
+    rows, ends, footprints = [], [], []
     for i in range(n):
         on = np.isfinite(area[i]) & (area[i] > 0) & np.isfinite(cy[i])
         if not on.any():
             continue
+        footprints.append(float(np.sum(area[i][on])))   # [m2 frame]: its space-time footprint
         rows.append((ids[i], float(np.median(cy[i][on])), float(t[on].min()), float(t[on].max()),
                      float(np.nanmax(width[i][on])) if np.isfinite(width[i][on]).any() else math.nan))
         first, last = np.flatnonzero(on)[[0, -1]]
         ends.append((float(lead[i, first]), float(lead[i, last]),
                      float(np.nanmax(length[i][on])) if np.isfinite(length[i][on]).any() else math.nan))
     return _centreline_dataset(_merge_pieces(rows, float(np.median(np.diff(t))) if t.size > 1 else 0.0,
-                                             ends=ends))
+                                             ends=ends, weights=footprints))
 
 
 def _track_array(tracks: xr.Dataset, name: str, n: int) -> np.ndarray:
@@ -3792,7 +3793,8 @@ def _track_array(tracks: xr.Dataset, name: str, n: int) -> np.ndarray:
     return np.asarray(tracks[name].transpose("avalanche", "t").values, dtype=float).reshape(n, -1)
 
 
-def _merge_pieces(rows: list[tuple], dt: float, *, ends: list[tuple] | None = None) -> list[tuple]:
+def _merge_pieces(rows: list[tuple], dt: float, *, ends: list[tuple] | None = None,
+                  weights: list[float] | None = None) -> list[tuple]:
     """Join track pieces that are one avalanche. Pieces in the same lane (centres across
     the slope closer than half the wider footprint) are joined when they overlap in time
     or are < 10 frames apart, or, whatever the gap, when the later piece continues the
@@ -3802,10 +3804,23 @@ def _merge_pieces(rows: list[tuple], dt: float, *, ends: list[tuple] | None = No
     its largest length [m]). A front only moves down-slope; the next avalanche down the
     same lane enters the view from up-slope, far behind where the previous one left it.
     A tracker that loses an avalanche under heavy noise would otherwise cut it into
-    windows too short to measure. The joined avalanche keeps the first piece's id."""
+    windows too short to measure. The joined avalanche keeps the first piece's id.
+
+    The joined centre is the pieces' centres weighted by their space-time footprints
+    (`weights`: per piece its area summed over its frames [m2 frame]; by default, or
+    where not positive, its duration [s]): the centroid of the joined footprint. A few
+    grains thrown ahead of the front, tracked on their own inside the avalanche's
+    passage, then barely move the centreline (weighted by duration, two such tracks of
+    1 % of the area moved a sand avalanche's by 2.7 px, and with it the band its front
+    is measured on)."""
     ends = ends if ends is not None else [(math.nan, math.nan, math.nan)] * len(rows)
+    spans = [r[3] - r[2] for r in rows]
+    weights = [w if w is not None and np.isfinite(w) and w > 0 else math.nan
+               for w in (weights if weights is not None else [None] * len(rows))]
+    if any(not np.isfinite(w) for w in weights):
+        weights = spans     # one rule for all pieces: durations where a footprint is missing
     out: list[list] = []
-    for r, (lead0, lead1, ln) in sorted(zip(rows, ends), key=lambda p: p[0][2]):
+    for r, (lead0, lead1, ln), w in sorted(zip(rows, ends, weights), key=lambda p: p[0][2]):
         lane = [g for g in out if np.nanmax([g[4], r[4], 0.0]) > 0
                 and abs(g[1] - r[1]) < 0.5 * np.nanmax([g[4], r[4], 0.0])]
         # a piece near in time joins that avalanche; otherwise only the lane's latest
@@ -3817,14 +3832,14 @@ def _merge_pieces(rows: list[tuple], dt: float, *, ends: list[tuple] | None = No
                 near = [g]                                 # the same front, further down
         if near:
             g = near[0]
-            span_g, span_r = g[3] - g[2], r[3] - r[2]
-            g[1] = (g[1] * span_g + r[1] * span_r) / max(span_g + span_r, 1e-300)
+            g[1] = (g[1] * g[8] + r[1] * w) / max(g[8] + w, 1e-300)
+            g[8] += w
             if r[3] > g[3] and np.isfinite(lead1):
                 g[6] = lead1
-            g[7] = np.nanmax([g[7], ln])
+            g[7] = float(np.fmax(g[7], ln))     # NaN where neither is known
             g[0], g[3], g[4] = min(g[0], r[0]), max(g[3], r[3]), np.nanmax([g[4], r[4], 0.0])
         else:
-            out.append(list(r) + [lead0, lead1, ln])
+            out.append(list(r) + [lead0, lead1, ln, w])
     return [tuple(g[:5]) for g in sorted(out, key=lambda g: g[0])]
 
 

@@ -851,6 +851,66 @@ def test_track_split_in_time_is_one_avalanche(cases):
     _check(res, 0, case.truth["avalanches"][0], tol_f=0.02, tol_p=0.03)
 
 
+def _with_ejecta(tracks: xr.Dataset, a: int, frames: int = 20, offset: float = 0.2) -> xr.Dataset:
+    """`tracks` plus a track of a few grains thrown ahead of avalanche `a`'s front: its
+    own entry for `frames` frames in the middle of `a`'s passage, 1 % of its area and a
+    tenth of its width, centred `offset` of its width off its centreline (in its lane)."""
+    one = tracks.isel(avalanche=[a])
+    on = np.flatnonzero(one["area"].values[0] > 0)
+    keep = np.zeros(one.sizes["t"], bool)
+    mid = on[on.size // 2]
+    keep[mid - frames // 2: mid + frames // 2] = True
+    keep = xr.DataArray(keep, dims="t", coords={"t": one.t})
+    ej = one.copy()
+    w = float(one["width"].values[0, on].max())
+    for v in ej.data_vars:
+        if "t" in ej[v].dims:
+            ej[v] = ej[v].where(keep)
+    ej["area"] = (0.01 * ej["area"]).fillna(0.0)
+    ej["width"] = 0.1 * ej["width"]
+    ej["centroid_y"] = ej["centroid_y"] + offset * w
+    ids = tracks["avalanche_id"].values
+    ej = ej.assign_coords(avalanche_id=("avalanche", [int(ids.max()) + 1]))
+    return xr.concat([tracks, ej], dim="avalanche")
+
+
+def test_small_track_inside_passage_leaves_centreline(cases):
+    # a few grains thrown 3-4 mm ahead of a sand front, tracked on their own for 20-30
+    # frames (1 % of its area) inside its passage, are merged into it; weighted by
+    # duration their centres moved its centreline (and the band its front is read on) by
+    # 2.7 px on a 0.8 GB pipeline video, and with it the path the front took (here two
+    # such tracks moved it 0.33 px). Weighted by footprint they move it by the offset x
+    # 1 % x their share of the frames, < 0.01 px: the bound is 0.1 px (a tenth of a row).
+    from granimg import lateral
+
+    case, frames = cases("sand")
+    tracks = lateral.measure(frames)
+    a = int(np.argmax(tracks["area_max"].values))
+    dy = float(frames.attrs["m_per_px"])
+    alone = st.centreline(frames, tracks=tracks)
+    both = _with_ejecta(_with_ejecta(tracks, a), a, frames=30, offset=-0.25)
+    lines = st.centreline(frames, tracks=both)
+    assert lines.sizes["avalanche"] == alone.sizes["avalanche"]
+    i = int(np.argmax(alone["width"].values))
+    assert abs(float(lines.centreline_y[i]) - float(alone.centreline_y[i])) < 0.1 * dy
+    assert float(lines.t_start[i]) == float(alone.t_start[i])
+    assert float(lines.t_end[i]) == float(alone.t_end[i])
+
+
+def test_merge_pieces_weights_by_footprint():
+    # two simultaneous halves of one avalanche (a track split across the slope) of equal
+    # footprint: the centre between them; a piece of 1 % of the footprint barely moves it
+    dt = 1e-3
+    halves = [(0, 0.020, 0.10, 0.40, 0.02), (1, 0.030, 0.10, 0.40, 0.02)]
+    mid = st._merge_pieces(halves, dt, weights=[1.0, 1.0])
+    assert len(mid) == 1 and mid[0][1] == pytest.approx(0.025, abs=1e-12)
+    small = st._merge_pieces(halves, dt, weights=[1.0, 0.01])
+    assert small[0][1] == pytest.approx(0.020 + 0.01 / 1.01 * 0.010, abs=1e-12)
+    # without footprints: weighted by duration, as before
+    dur = [(0, 0.020, 0.10, 0.40, 0.02), (1, 0.030, 0.20, 0.30, 0.02)]
+    assert st._merge_pieces(dur, dt)[0][1] == pytest.approx(0.020 + 0.1 / 0.4 * 0.010, abs=1e-12)
+
+
 def test_merge_pieces_keeps_passages_apart():
     # rows (id, centre y, t_start, t_end, width) with the leading end x_max when each
     # piece appears and was lost, and its largest length [m] (1000 fps)
