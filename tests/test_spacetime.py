@@ -883,7 +883,7 @@ def test_small_track_inside_passage_leaves_centreline(cases):
     # 1 % x their share of the frames, < 0.01 px: the bound is 0.1 px (a tenth of a row).
     from granimg import lateral
 
-    case, frames = cases("sand")
+    _, frames = cases("sand")
     tracks = lateral.measure(frames)
     a = int(np.argmax(tracks["area_max"].values))
     dy = float(frames.attrs["m_per_px"])
