@@ -112,6 +112,7 @@ def analyze(
     calibration = experiment.calibration if experiment else cal
     if not isinstance(calibration, Calibration):
         raise TypeError(f"cal must be a Calibration or an Experiment, got {type(cal).__name__}")
+    limit_malloc_arenas()
     frames = stabilize.steadied(_calibrated(frames, calibration))
     if rheology is None and experiment is not None:
         rheology = experiment.rheology()
@@ -151,17 +152,44 @@ def release_memory() -> None:
     would start on top of the last one's high-water mark (on a 4 GB video ~100 MB after
     the lateral stage, ~110-230 MB after the space-time stage). A no-op where the C
     library has no ``malloc_trim`` (macOS, Windows, musl)."""
-    trim = _malloc_trim()
+    trim = _libc("malloc_trim")
     if trim is not None:
         trim(0)
 
 
+#: glibc's ``mallopt`` parameter number of ``M_ARENA_MAX`` (malloc.h)
+_M_ARENA_MAX = -8
+
+#: malloc arenas the analysis' threads share (see :func:`limit_malloc_arenas`)
+_MALLOC_ARENAS = 2
+
+
+def limit_malloc_arenas(n: int = _MALLOC_ARENAS) -> bool:
+    """Let the threads of this process share at most `n` glibc malloc arenas
+    (``mallopt(M_ARENA_MAX, n)``; glibc's default is 8 per core). Returns whether the
+    C library took it (False where it has no ``mallopt``: macOS, Windows, musl).
+
+    The stages' worker threads (lateral's block workers and reader, the space-time
+    stage's sub-bands) each allocate and free large numpy buffers; with an arena per
+    thread the freed blocks are kept apart and fragment, and the peak RSS grows with the
+    video's length and scatters from run to run: on ``benchmarks/pipeline.py``'s 4 GB
+    video (2026-12-24, 2 cores) 779-1036 MiB over five runs of the same input, the peak
+    inside the space-time stage (913-924 MiB sampled), against 615-658 MiB with 2 arenas
+    and 591 MiB in the benchmark, at the same rate (0.28x the bare streaming rate).
+    It changes only how the process allocates, never a result; it applies to the arenas
+    created after the call (once per process is enough)."""
+    mallopt = _libc("mallopt")
+    return bool(mallopt is not None and mallopt(_M_ARENA_MAX, int(n)))
+
+
 @functools.cache
-def _malloc_trim():
+def _libc(name: str):
+    """The C library's function `name` (from the symbols already loaded into the
+    process), or None where there is none."""
     import ctypes
 
-    try:  # the symbols already loaded into the process: the C library's among them
-        return ctypes.CDLL(None).malloc_trim
+    try:
+        return getattr(ctypes.CDLL(None), name)
     except (OSError, AttributeError, TypeError):
         return None
 

@@ -264,3 +264,21 @@ def test_one_passage_clip_has_its_particle_speed(tmp_path):
     assert len(tab) == 1
     assert tab["u_f"].iloc[0] == pytest.approx(truth["u_f"], rel=REL["u_f"])
     assert tab["u_p"].iloc[0] == pytest.approx(truth["u_p"], rel=REL["u_p"])
+
+
+@pytest.mark.skipif(__import__("platform").libc_ver()[0] != "glibc", reason="glibc only")
+def test_malloc_arenas_are_limited_on_glibc(monkeypatch):
+    # the analysis bounds its threads' malloc arenas (granimg.pipeline.limit_malloc_arenas:
+    # the peak RSS on benchmarks/pipeline.py's 4 GB video 779-1036 MiB with glibc's
+    # default, ~600 MiB with 2); glibc takes mallopt(M_ARENA_MAX, n) for n >= 1
+    from granimg import pipeline
+
+    assert pipeline.limit_malloc_arenas() is True
+    calls = []
+    real = pipeline._libc("mallopt")
+    monkeypatch.setattr(pipeline, "_libc", lambda name: (lambda *a: calls.append(a) or real(*a))
+                        if name == "mallopt" else None)
+    assert pipeline.limit_malloc_arenas(3) is True
+    assert calls == [(pipeline._M_ARENA_MAX, 3)]
+    monkeypatch.setattr(pipeline, "_libc", lambda name: None)  # no mallopt (macOS, musl)
+    assert pipeline.limit_malloc_arenas() is False
