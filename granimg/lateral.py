@@ -826,8 +826,9 @@ class _Detector:
     _local: threading.local = field(init=False, default_factory=threading.local)
     _body: list[tuple[float, int, float]] = field(init=False, default_factory=list)
     _floor: list[int] = field(init=False, default_factory=list)  # noise-free frames, per block
-    _fits: dict = field(init=False, default_factory=dict)  # lag -> (2, n_frames) (_lag_fits)
-    _stats: np.ndarray | None = field(init=False, default=None)  # (2, n_frames) (_match_stats)
+    # per-frame values kept for the whole video (_per_video): lag -> (2, n_frames) pair
+    # fits (_lag_fits), "stats" -> (2, n_frames) medians and MADs (_match_stats)
+    _video: dict = field(init=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         s = self.smooth
@@ -1139,10 +1140,7 @@ class _Detector:
         gain, off = np.full(p, np.nan), np.full(p, np.nan)
         if p <= lag:
             return gain, off
-        fits = self._fits.get(lag)  # the blocks' threads share it: a pair is the same in any
-        if fits is None or fits.shape[1] < g0 + p:
-            fits = np.full((2, max(self.n_frames, g0 + p)), np.nan)
-            fits = self._fits.setdefault(lag, fits) if self.n_frames >= g0 + p else fits
+        fits = self._per_video(lag, g0 + p)
         idx = g0 + np.arange(p - lag)
         todo = idx[np.isnan(fits[0, idx]) | np.isnan(fits[1, idx])]
         if len(todo):
@@ -1152,17 +1150,24 @@ class _Detector:
         gain[: p - lag], off[: p - lag] = fits[0, idx], fits[1, idx]
         return gain, off
 
+    def _per_video(self, key, n: int) -> np.ndarray:
+        """The (2, n_frames) float64 array of per-frame values kept under `key` for the
+        whole video, NaN where not yet computed (the blocks' threads share it: a frame's
+        value is the same in any block), or a fresh one of `n` frames where the video's
+        length does not hold them (not kept)."""
+        arr = self._video.get(key)
+        if arr is None or arr.shape[1] < n:
+            arr = np.full((2, max(self.n_frames, n)), np.nan)
+            if self.n_frames >= n:
+                arr = self._video.setdefault(key, arr)
+        return arr
+
     def _match_stats(self, samp: np.ndarray, g0: int, frames: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
         """Median and MAD (len(frames),) float64 of the fitted samples of the video's
         `frames` (:func:`_match_samples`; `samp` as in :meth:`_lag_fits`), each frame's
         computed once per video: a frame is in the pairs of both its partners."""
-        n = max(self.n_frames, g0 + len(samp))
-        stats = self._stats
-        if stats is None or stats.shape[1] < n:
-            stats = np.full((2, n), np.nan)
-            if self.n_frames >= g0 + len(samp):
-                self._stats = stats
+        stats = self._per_video("stats", g0 + len(samp))
         new = np.unique(frames[np.isnan(stats[0, frames])])
         if len(new):
             stats[0, new], stats[1, new] = _median_mad_rows(_match_samples(samp[new - g0]))
