@@ -63,7 +63,7 @@ import queue
 import threading
 import warnings
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
@@ -888,8 +888,10 @@ class _Detector:
             level = mosaic if level is mosaic else np.maximum(level, bg, out=level)
         period = pad + (ys.stop - ys.start)
         body: list[tuple[float, int]] = []
-        # the frames' own maps' median with their neighbours' (see _SURE_NOISE)
-        own = _median_of_three(level, n, period, work) if level is not mosaic else None
+        # the frames' own maps' median with their neighbours' (see _SURE_NOISE), formed
+        # only where _edge_mask reads it
+        own = ((lambda: _median_of_three(level, n, period, work)) if level is not mosaic
+               else None)
         m = _edge_mask(mosaic, self._k_close, self._k_local, level=level, work=work,
                        body=body if short is None else None, own=own)
         if short is not None:  # the bodies' level is the short lag's (see _BODY_MIN)
@@ -2171,7 +2173,8 @@ def _median_of_three(level: np.ndarray, n: int, period: int, work: _Scratch) -> 
 
 def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
                level: np.ndarray | None = None, work: _Scratch | None = None,
-               body: list | None = None, own: np.ndarray | None = None) -> np.ndarray:
+               body: list | None = None,
+               own: Callable[[], np.ndarray] | None = None) -> np.ndarray:
     """Footprints at half their local contrast, from a noise-normalised averaged map.
 
     `norm` is a box-averaged difference in units of its noise threshold (0 at the static
@@ -2185,7 +2188,8 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     is the map the half-contrast test uses (the single-frame map, when `norm` is its
     temporal mean: detection from the quieter mean, edges from the unsmeared map). The
     core is in as well (it fills the holes that the test leaves in a noisy body); with
-    `own`, the median of the frame's and its neighbours' `level` maps, only where that
+    `own` (a function that returns it, called only where it is read), the median of the
+    frame's and its neighbours' `level` maps, only where that
     median's core is too, unless `level` stands under :data:`_OWN_EDGE` thresholds on the
     core: the temporal mean's core is smeared ahead of a front and behind a tail (see
     :data:`_SURE_NOISE`). `work` holds the arrays. When `body` is given, ``(median of norm
@@ -2218,7 +2222,7 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     cv2.bitwise_and(alone, far, dst=alone)
     cv2.bitwise_or(keep, alone, dst=keep)
     if own is not None and fallback >= _OWN_EDGE:  # not the mean's smear (_SURE_NOISE)
-        sure = cv2.compare(own, _SURE_NOISE, cv2.CMP_GT, dst=work.get("edge-sure", shape, np.uint8))
+        sure = cv2.compare(own(), _SURE_NOISE, cv2.CMP_GT, dst=work.get("edge-sure", shape, np.uint8))
         cv2.bitwise_and(sure, 1, dst=sure)
         cv2.erode(sure, kernel, dst=sure)  # half a window: the box's ramp beyond the edge
         cv2.bitwise_and(core, sure, dst=core)
