@@ -2770,8 +2770,9 @@ def _persistent_instead(k: np.ndarray, pers: xr.Dataset, front: xr.Dataset, kymo
     chosen line `front`? Only where all three hold: (i) their 95 % intervals of u_f
     (``u_f_low`` .. ``u_f_high`` [m s-1]) do not overlap, so that the two lines are not
     the same front measured twice; (ii) `front` is no leading edge of the moving body
-    in some stretch of the clip (:func:`_no_leading_edge`, which :func:`_front_kernel`
-    tests first, before the persistent line is searched); (iii) `pers` has static
+    in some stretch of the clip (:func:`_no_leading_edge`: the caller's to test, as
+    :func:`_front_kernel` does before it searches the persistent line; not tested
+    again here); (iii) `pers` has static
     material ahead in every stretch (:func:`_static_ahead`). Neither bound is fitted:
     (i) and (ii) are comparisons.
 
@@ -2791,8 +2792,7 @@ def _persistent_instead(k: np.ndarray, pers: xr.Dataset, front: xr.Dataset, kymo
         return False
     if not (hi1 < lo2 or hi2 < lo1):
         return False
-    return bool(_no_leading_edge(k, front, kymo, dt, dx, lag_px=lag_px)
-                and _static_ahead(k, pers, kymo, dt, dx, lag_px=lag_px))
+    return bool(_static_ahead(k, pers, kymo, dt, dx, lag_px=lag_px))
 
 
 def _near_behind(kymo: xr.DataArray, front: xr.Dataset, rough: xr.Dataset, dt: float,
