@@ -2596,7 +2596,7 @@ def _arrival_line(kymo, k, dt, dx, *, rng) -> tuple[xr.Dataset, np.ndarray]:
     (:func:`_arrival_points`), which :func:`_arrival_instead` tests other lines on."""
     nt, nx = k.shape
     t, x, first = _arrival_points(k)
-    none = _front_dataset(kymo, *([math.nan] * 8), np.full(nt, np.nan), found=False)
+    none = _no_front(kymo)
     if t.size < 16:
         return none, first
     b, c0 = _arrival_vote(t, x, nt, nx)
@@ -2744,8 +2744,7 @@ def _persistent_line(kymo, k, dt, dx, front: xr.Dataset, *, rng) -> xr.Dataset:
     length = float(front["avalanche_length"]) / dx
     t, x = _persistent_points(k, _line_px(kymo, front, dt, dx)[1], length)
     if t.size < 16 or np.ptp(x) < 16.0:
-        return _front_dataset(kymo, *([math.nan] * 8), np.full(k.shape[0], np.nan),
-                              found=False)
+        return _no_front(kymo)
     line, _ = _front_line(kymo, k, dt, dx, method="fit", rng=rng, edge=(t, x, length))
     line.attrs["front_from"] = "persistent"
     if "rough_slope_px" in front.attrs:          # pass 1's slope: sets the indicator's lag
@@ -3141,6 +3140,12 @@ def _with_systematic(u: float, lo: float, hi: float) -> tuple[float, float]:
         return lo, hi
     sys_ = _SYSTEMATIC * abs(u)
     return (u - math.hypot(u - lo, sys_), u + math.hypot(hi - u, sys_))
+
+
+def _no_front(kymo) -> xr.Dataset:
+    """:func:`_front_dataset` of no front found on the plot `kymo`: all NaN."""
+    return _front_dataset(kymo, *([math.nan] * 8), np.full(kymo.sizes["t"], np.nan),
+                          found=False)
 
 
 def _front_dataset(kymo, u, lo, hi, u_fit, x0, tf, tl, length, front_x, *, found, method=""):
@@ -4033,8 +4038,7 @@ def measure(
                         # moving with the grains: no leading edge in view tells the
                         # front from a streak there; no front rather than a streak's
                         # speed (a bead clip of the sweep read u_f -31 % so)
-                        front = _front_dataset(kymo, *([math.nan] * 8),
-                                               np.full(kymo.sizes["t"], np.nan), found=False)
+                        front = _no_front(kymo)
                         part = None
             lag_px = _slow_body_lag(front, part, dt, dx)
             if lag_px is not None:
