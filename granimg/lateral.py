@@ -60,6 +60,7 @@ import itertools
 import math
 import os
 import queue
+import statistics
 import threading
 import warnings
 from collections import deque
@@ -2434,24 +2435,28 @@ def _recent(tr: _Track, span: int) -> list[int]:
 
 def _velocity(tr: _Track, span: int) -> np.ndarray:
     """Median of `tr`'s centroid steps (vx, vy) [px frame-1] between its footprints of the
-    last `span` frames; zero with a single footprint."""
+    last `span` frames; zero with a single footprint. (In Python floats: a handful of
+    values a track and frame, where numpy's calls cost ~5x more; the same values.)"""
     ks = _recent(tr, span)
     if len(ks) < 2:
         return np.zeros(2)
-    c = np.stack([tr.rows[k][5:7] for k in ks])
-    return np.median(np.diff(c, axis=0) / np.diff(ks)[:, None], axis=0)
+    c = [tr.rows[k][5:7].tolist() for k in ks]
+    steps = [((c1[0] - c0[0]) / (k1 - k0), (c1[1] - c0[1]) / (k1 - k0))
+             for k0, k1, c0, c1 in zip(ks, ks[1:], c, c[1:])]
+    return np.array([statistics.median(v[0] for v in steps),
+                     statistics.median(v[1] for v in steps)])
 
 
 def _predict(tr: _Track, i: int, span: int) -> tuple[float, float, float, float]:
     """The union of `tr`'s boxes of its last `span` frames, each moved by the track's
     velocity to frame `i`, padded by the motion since its last footprint + 2 px."""
     vx, vy = (float(v) for v in tr.vel)
-    ks = _recent(tr, span)
-    dt = i - np.asarray(ks, dtype=float)
-    b = np.stack([tr.rows[k][1:5] for k in ks])
+    moved = [(tr.rows[k][1:5].tolist(), i - k) for k in _recent(tr, span)]
     pad = 2.0 + (abs(vx) + abs(vy)) * (i - tr.last)
-    return (float(np.min(b[:, 0] + vx * dt)) - pad, float(np.max(b[:, 1] + vx * dt)) + pad,
-            float(np.min(b[:, 2] + vy * dt)) - pad, float(np.max(b[:, 3] + vy * dt)) + pad)
+    return (min(b[0] + vx * dt for b, dt in moved) - pad,
+            max(b[1] + vx * dt for b, dt in moved) + pad,
+            min(b[2] + vy * dt for b, dt in moved) - pad,
+            max(b[3] + vy * dt for b, dt in moved) + pad)
 
 
 def _overlap(a, b) -> float:
