@@ -141,9 +141,14 @@ def _analyze(args) -> int:
         from granimg.output import read_summary
 
         print(_format_table(tab))
-        footage = (read_summary(args.out) or {}).get("footage", {})
+        summary = read_summary(args.out) or {}
+        footage = summary.get("footage", {})
         if footage.get("steadied"):
             print(f"camera shake {footage['shake_rms_px']:.2f} px rms: frames steadied before differencing")
+        if summary.get("sizes_lower_bound"):
+            ids = ", ".join(str(i) for i in summary["sizes_lower_bound"])
+            print(f"avalanche {ids}: largest at the clip's first or last frames, so its sizes "
+                  "are lower bounds")
         print(f"results in {args.out}/ (avalanches.csv, results.nc, summary.json)")
     return 0
 

@@ -194,7 +194,10 @@ def measure(
         `h_s` is given. An avalanche-free video gives ``avalanche`` of length 0. The
         maxima are those of a 9-frame running median of the series (one frame's noise
         cannot set them), over the frames where the footprint is in view when it is for
-        at least 9 frames (a footprint cut by the frame's edge is a cut shape). ``attrs``
+        at least 9 frames (a footprint cut by the frame's edge is a cut shape);
+        ``max_at_clip_end`` (bool) marks an avalanche whose maximum stands within 4 frames
+        of the clip's first or last frame: it may be larger outside the clip (a lower
+        bound). ``attrs``
         hold the options used, ``body_level``: the median detection-map level over the
         footprints' cores, in noise thresholds (inf with no footprint), and
         ``noise_free``: the fraction of frames whose maps show no noise (MAD 0), so that
@@ -2477,10 +2480,13 @@ def _aggregate(rows: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- output
-def _maxima(series: np.ndarray, in_view: np.ndarray) -> np.ndarray:
-    """Per row of `series` (n, t), its :func:`_running_median_max` over the frames where
-    the footprint is in view (`in_view`, (n, t) bool), when there are at least
-    :data:`_MAX_WINDOW` of them; else over all frames.
+def _maxima(series: np.ndarray, in_view: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of `series` (n, t), the largest value of its :data:`_MAX_WINDOW`-frame
+    running median (:func:`_running_median`) over the frames where the footprint is in
+    view (`in_view`, (n, t) bool), when there are at least :data:`_MAX_WINDOW` of them;
+    else over all frames. Also, per row, whether that largest value stands within half a
+    window of the first or the last frame of `series` (where the window reaches past the
+    clip, and the series may still rise beyond it: the maximum is a lower bound).
 
     A footprint cut by the frame's edge is a cut shape: its area and length are those of
     the part in view (never more than the whole footprint's), and near its cross-slope
@@ -2491,19 +2497,29 @@ def _maxima(series: np.ndarray, in_view: np.ndarray) -> np.ndarray:
     its side -- is measured from all the frames it is seen in.
     """
     out = np.zeros(len(series))
+    at_end = np.zeros(len(series), dtype=bool)
     for a, (s, v) in enumerate(zip(series, in_view)):
-        part = s[v] if np.count_nonzero(v) >= _MAX_WINDOW else s
-        out[a] = _running_median_max(part[None])[0]
-    return out
+        idx = np.flatnonzero(v) if np.count_nonzero(v) >= _MAX_WINDOW else np.arange(s.size)
+        m = _running_median(s[idx][None], _MAX_WINDOW)[0]
+        out[a] = m.max()
+        top = idx[m == out[a]]
+        at_end[a] = top[0] <= _MAX_WINDOW // 2 or top[-1] >= s.size - 1 - _MAX_WINDOW // 2
+    return out, at_end
+
+
+def _running_median(series: np.ndarray, size: int) -> np.ndarray:
+    """The `size`-frame running median of each row of `series` (n, t), mirrored at its
+    ends (edge frame not repeated: with repeats, the 4 copies of an end frame and itself
+    would be the majority of the last window, and that one frame would set the median
+    there)."""
+    size = min(size, series.shape[1]) or 1
+    return ndimage.median_filter(series, size=(1, size), mode="mirror")
 
 
 def _running_median_max(series: np.ndarray) -> np.ndarray:
     """Per row of `series` (n, t), the largest value of its :data:`_MAX_WINDOW`-frame
-    running median, the series mirrored at its ends (edge frame not repeated: with
-    repeats, the 4 copies of an end frame and itself would be the majority of the last
-    window, and that one frame would set the median there)."""
-    size = min(_MAX_WINDOW, series.shape[1]) or 1
-    return ndimage.median_filter(series, size=(1, size), mode="mirror").max(axis=1)
+    running median (:func:`_running_median`)."""
+    return _running_median(series, _MAX_WINDOW).max(axis=1)
 
 
 _VARS = {
@@ -2559,11 +2575,17 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
     # the frames with two-sided motion differences (not the first and last), and in view
     # where the avalanche is in view long enough (see _maxima)
     inner = slice(1, -1) if n_t > 2 else slice(None)
+    at_end = np.zeros(n_a, dtype=bool)
     for k, long in (("area", "largest footprint area"), ("length", "largest down-slope extent"),
                     ("width", "largest cross-slope extent")):
-        v = _maxima(ds[k].values[:, inner], in_view[:, inner]) if n_a else np.zeros(0)
+        v, end = _maxima(ds[k].values[:, inner], in_view[:, inner]) if n_a else (np.zeros(0), at_end)
+        at_end |= end
         ds[f"{k}_max"] = ("avalanche", v, {"units": ds[k].attrs["units"],
                                            "long_name": f"{long} (9-frame running median)"})
+    ds["max_at_clip_end"] = ("avalanche", at_end, {
+        "units": "1", "long_name": "a maximum stands within half the running median's window "
+        "of the clip's first or last frame: the avalanche may be larger outside the clip "
+        "(a lower bound)"})
     first = np.array([t[min(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)
     last = np.array([t[max(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)
     ds["t_start"] = ("avalanche", first, {"units": "s", "long_name": "first frame the avalanche is seen"})

@@ -198,6 +198,8 @@ def write_results(
                               if k in ("n_frames", "shake_rms_px", "steadied")
                               or k.startswith("lateral_")}),
         "n_avalanches": int(len(tab)),
+        # avalanches whose size maxima stand at the clip's first or last frames (lower bounds)
+        "sizes_lower_bound": [int(i) for i in _lower_bound_ids(result)],
         "table": _jsonable(tab.to_dict(orient="records")),
         "files": sorted(written),
     }
@@ -238,6 +240,16 @@ def _write_figures(result: xr.Dataset, out: Path) -> dict[str, Path]:
             fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
         made[name] = out / name
     return made
+
+
+def _lower_bound_ids(result: xr.Dataset) -> np.ndarray:
+    """The ``avalanche_id`` of the avalanches whose lateral maxima may lie outside the clip
+    (``max_at_clip_end``, see :func:`granimg.lateral.measure`); empty without it."""
+    if "max_at_clip_end" not in result or "avalanche_id" not in result.coords:
+        return np.zeros(0, dtype=int)
+    flag = np.asarray(result["max_at_clip_end"].values)
+    ids = np.asarray(result["avalanche_id"].values)
+    return ids[flag.astype(bool) & np.isfinite(flag.astype(float))]
 
 
 def read_summary(out_dir: str | Path) -> dict[str, Any] | None:

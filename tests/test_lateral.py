@@ -216,10 +216,26 @@ def test_maxima_come_from_the_frames_in_view():
     s[0, 50:] = 81.0
     view = np.zeros((1, 60), bool)
     view[0, 10:50] = True
-    assert lateral._maxima(s, view)[0] == 80.0
+    assert lateral._maxima(s, view)[0][0] == 80.0
     # fewer in-view frames than the running median's window: all frames count
     view[0, 18:50] = False
-    assert lateral._maxima(s, view)[0] == 82.0
+    assert lateral._maxima(s, view)[0][0] == 82.0
+
+
+def test_maxima_at_the_clip_ends_are_flagged():
+    # known answers: a footprint shrinking from the clip's first frame (the avalanche was
+    # largest before the recording started), one growing to its last, and a plateau inside
+    # the clip (rising and falling around it): only the first two maxima may lie outside
+    t = np.arange(60, dtype=float)
+    s = np.stack([100 - t, 40 + t, np.minimum(np.minimum(t, 59 - t), 20.0)])
+    view = np.ones_like(s, dtype=bool)
+    value, at_end = lateral._maxima(s, view)
+    # (the 9-frame median of a ramp mirrored at its end is 2 frames in: 98 and 97)
+    np.testing.assert_array_equal(value, [98.0, 97.0, 20.0])
+    np.testing.assert_array_equal(at_end, [True, True, False])
+    # in view only inside the clip: the in-view frames' top is not at the clip's end
+    view[1, 50:] = False
+    assert lateral._maxima(s, view)[1].tolist() == [True, False, False]
 
 
 @pytest.mark.parametrize("seed", [0, 1])

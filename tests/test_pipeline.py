@@ -145,6 +145,26 @@ def test_analyze_in_memory_matches_files(fixtures_dir, tmp_path):
     # without the laser view there is no h_s, hence no Froude number: NaN, not a guess
     assert np.isnan(float(result["h_s"][0])) and np.isnan(float(result["Fr_f"][0]))
     assert result["u_f"].attrs["units"] == "m s-1"
+    # the avalanche's size plateau lies inside the clip: its maxima are not lower bounds
+    assert not bool(result["max_at_clip_end"][0])
+    assert json.loads((tmp_path / "summary.json").read_text())["sizes_lower_bound"] == []
+
+
+def test_sizes_of_a_clip_ending_before_the_maximum_are_lower_bounds(fixtures_dir, tmp_path):
+    # the committed sand case cut at half its frames: the footprint still grows when the
+    # clip ends (area_max 0.0025 against the whole clip's 0.0026 m2), so its maximum stands
+    # at the clip's end, flagged in results.nc and listed in summary.json
+    from granimg.output import write_results
+
+    files = case_files(fixtures_dir / "cases" / "sand")
+    frames = gi.open_frames(files["frames"])
+    result = gi.analyze(frames.isel(t=slice(None, frames.sizes["t"] // 2)),
+                        gi.read_experiment(files["experiment"]))
+    assert result.sizes["avalanche"] == 1 and bool(result["max_at_clip_end"][0])
+    write_results(result, tmp_path, figures=False)
+    assert json.loads((tmp_path / "summary.json").read_text())["sizes_lower_bound"] == [0]
+    with xr.open_dataset(tmp_path / "results.nc", engine="scipy") as ds:
+        assert bool(ds["max_at_clip_end"][0])
 
 
 def test_no_avalanche_gives_empty_table(tmp_path):
