@@ -1024,9 +1024,9 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     need = (0 if front_rows is None or not rows_ok
             else min(_sub_bands_needed(rows, xp, b, lag_px=lag_px), _MAX_GROUPS))
     if need:
-        verdict: list[bool] = []
+        verdict: list[bool | None] = []
 
-        def outruns() -> bool:
+        def outruns() -> bool | None:
             # computed once, and only when there are sub-bands to pool (a speed pass)
             if not verdict:
                 verdict.append(_body_outruns_front(band_rows, b, a, length, sgn, nt, nx,
@@ -1037,7 +1037,12 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
             # (sub-bands, fraction of the front band) to pool
             return (min(need, _INDICATOR_GROUPS), _INDICATOR_WIDTH) if outruns() else (need, 1.0)
 
-        if callable(front_rows):
+        if outruns() is None:
+            # the body's speed is aliased (:data:`_SPEED_MEASURED`): its speed edges are
+            # no edges, and the indicator's sub-bands, taken for an outrunning body, fail
+            # on some such clips (docs/methods.md): the centre band's own edge
+            got = None
+        elif callable(front_rows):
             got = front_rows(plan)                 # only the sub-bands pooled are read
         elif front_rows.raw.shape[1] >= 2 * _GROUP_ROWS:
             got = front_rows, _pick_groups(front_rows.raw.shape[1], plan()[0])
@@ -1469,14 +1474,18 @@ def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
 
 
 def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: float,
-                        nt: int, nx: int, *, front: float) -> bool:
+                        nt: int, nx: int, *, front: float) -> bool | None:
     """Do the grains just behind the front line x = a + b t [px] move faster than the
     front? The median surface speed (:func:`_surface_speed` of the band's rows `rows`)
     over 5 to max(30, length / 2) px behind the line, against `front` [px/frame]: the
     faster of the line's slope and pass 1's rough one (an indicator that loses a slow
     body behind its front gives too slow a line: on a heavy-noise solver-driven sand
     clip, u_p/u_f 0.46, the line read 0.125 px/frame, the body 0.128, the front 0.244).
-    On the presets: sand 1.3-1.5 x (its u_p/u_f is 1.4), beads 0.7-0.8 x (0.7)."""
+    On the presets: sand 1.3-1.5 x (its u_p/u_f is 1.4), beads 0.7-0.8 x (0.7).
+
+    None when the speed does not measure the body (:data:`_SPEED_MEASURED`): below the
+    least u / u_f searched for streaks (:data:`_U_RATIO_RANGE`) while the body behind the
+    line moves, its speed is aliased."""
     margin = _speed_margin(b)
     fill = slice(margin, max(margin, nt - margin))
     spd = _surface_speed(rows, b, fill, sgn)
@@ -1486,7 +1495,23 @@ def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: flo
     body[nt - margin:] = False
     if body.sum() < 16:
         return False
-    return float(_median(spd[body])) > front
+    speed = float(_median(spd[body]))
+    if speed < _SPEED_MEASURED * front:
+        return None
+    return speed > front
+
+
+_SPEED_MEASURED = _U_RATIO_RANGE[0]
+"""Least median surface speed behind the front [fraction of the front's speed] at which
+:func:`_surface_speed` measures the moving body (:func:`_body_outruns_front`): the least
+u / u_f that the particle speed searches (:data:`_U_RATIO_RANGE`). The speed pairs frames
+at least one frame apart; behind a front faster than ~2 px/frame the grains move several
+px per pair, beyond the gradient's linear range for grains of 2-6 px, and the speed of
+a body that moves (it is the region behind the front) reads ~0 (the 400-case sweep of
+`tests/altgen.py`: 0.00-0.14 of the front's speed on sand fronts of 2-6 px/frame, whose
+u_p/u_f is 1.4, and on bead fronts of 3-6 px/frame, 0.7). Neither the speed's sub-band
+edges (levels of that speed) nor the indicator's are pooled then: the centre band's own
+edge is the front (:func:`_ridge`)."""
 
 
 def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray,

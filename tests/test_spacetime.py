@@ -1350,6 +1350,66 @@ def test_plot_line_does_not_replace_a_tighter_rows_line():
     assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
 
 
+def _speckle_band(b, v, *, grain_px, nx=320, n_rows=10, x0=-20.0, seed=0):
+    """Band rows (:class:`spacetime._Rows`) of a front x0 + `b` t [px, px/frame]: the
+    still speckle of tests/altgen.py ahead of it, the same kind of texture moving at `v`
+    [px/frame] behind it; the front crosses 300 px. Returns the rows and x0."""
+    import altgen
+
+    nt = int(300 / b) + 20
+    rng = np.random.default_rng(seed)
+    t, x = np.arange(nt)[:, None], np.arange(nx)[None, :]
+    n_m = int(nx + v * nt + 50)
+    still = altgen.speckle_texture((n_rows, nx), grain_px=grain_px, rng=rng)
+    moving = altgen.speckle_texture((n_rows, n_m), grain_px=grain_px, rng=rng)
+    raw = np.empty((nt, n_rows, nx), np.float32)
+    for r in range(n_rows):
+        body = np.interp(x - v * t + v * nt + 20, np.arange(n_m), moving[r])
+        raw[:, r, :] = np.where(x < x0 + b * t, 100 + 20 * body, 100 + 20 * still[r][None, :])
+    raw += rng.normal(0.0, 0.5, raw.shape).astype(np.float32)
+    return st._Rows(raw, np.ones(nt), None), x0
+
+
+@pytest.mark.parametrize("grain_px", [3.0, 4.0])
+def test_aliased_body_speed_gives_no_outrun_verdict(grain_px):
+    # the verdict that picks the sub-bands' edges (spacetime._body_outruns_front) reads
+    # the body's Lucas-Kanade speed, whose frame pairs are >= 1 frame apart. Behind a
+    # front of 0.5 px/frame it measures the body (the speed / front read 0.98 and 2.06 at
+    # u / u_f 0.7 and 1.4, 3 px grains): False and True. Behind one of 5 px/frame the
+    # grains move 3.5-7 px per pair and the speed reads -0.01..+0.04 of the front's
+    # (aliased), under the least u / u_f searched for streaks (0.15): no verdict (None),
+    # where main's read "not outrun" and pooled the speed's edges of such a body (the
+    # sweep's fast coarse sand fronts, u_f +2..+5 %: test below)
+    for b, ratio, verdict in ((0.5, 0.7, False), (0.5, 1.4, True), (5.0, 1.4, None),
+                              (5.0, 0.7, None)):
+        rows, x0 = _speckle_band(b, ratio * b, grain_px=grain_px)
+        nt, _, nx = rows.raw.shape
+        got = st._body_outruns_front(rows, b, x0, 150.0, 1.0, nt, nx, front=b)
+        assert got is verdict, (b, ratio)
+
+
+@pytest.mark.parametrize("case_id", [344, 291, 172])
+def test_issue_fast_coarse_sand_front_with_aliased_body_speed(case_id):
+    # sweep cases 344, 291 (sand, clean: read noise 0.005, grains 3.9 / 3.4 px, fronts
+    # 5.8 / 4.9 px/frame in view 43 / 48 frames) and 172 (3.1 px grains, 5.3 px/frame, 41
+    # frames): the body's speed behind the front read 0.02-0.03 of the front's (aliased,
+    # see above), so its sub-bands were pooled by their speed's edges; 2 or 3 of 9-20 gave
+    # one, and their line read u_f +3.55 / +3.56 / -4.67 % with 95 % intervals that miss
+    # the truth (+0.95..+6.15, +0.59..+6.53 %; 172's -12.1..+2.8 %). The centre band's
+    # own edge reads -0.05 / +0.01 / +0.38 % (half-widths 0.8 / 1.5 / 1.4 %). 1 %: the
+    # issue's 2 % for noisy footage halved for these clean clips, above their readings
+    # (the 0.5 % of clean footage is below the half-width of a 41-48 frame passage);
+    # the truth must be inside the interval
+    from granimg import lateral
+
+    frames, truth = sweep_clip(case_id)
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    assert str(res.front_status.values[0]) == "ok"
+    u_f = truth["u_f"]
+    assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.01)
+    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+
+
 def test_narrower_compares_the_intervals_widths():
     # the plot's line replaces the rows' only where its interval is narrower; where
     # either width is not finite there is no evidence against the replacement
