@@ -661,9 +661,10 @@ def test_issue_sand_front_of_sweep_case(case_id):
     # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
     # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
     # speed, 5-34 % off. 291 (+13.6 %: the arrivals' line +0.3 %, the line with the body
-    # ahead in its first third, 0.79 by lasting change) reads +3.6 % since the pooled
-    # sub-bands' edges are their speed's area edges (spacetime._area_edge), and is no
-    # longer an xfail: not targeted at its cause, and still 3.6 % off. 101 (+6.3 %: the
+    # ahead in its first third, 0.79 by lasting change) read +3.6 % since the pooled
+    # sub-bands' edges are their speed's area edges (spacetime._area_edge), no longer an
+    # xfail, and +0.0 % since an aliased body speed pools no sub-bands (uf13,
+    # test_spacetime.py::test_issue_fast_coarse_sand_front_with_aliased_body_speed). 101 (+6.3 %: the
     # arrivals' line -1.3 %, not leading it) reads -1.0 % since pass 1 keeps a rough line
     # of 8-15 frames inside the view (spacetime._ROUGH_MIN_FRAMES, was 16): its first try,
     # against the plot's median and MAD, now gives one (9 frames), where only the second,
