@@ -2159,16 +2159,21 @@ _OWN_EDGE = 2.0
 def _median_of_three(level: np.ndarray, n: int, period: int, work: _Scratch) -> np.ndarray:
     """Per frame of a mosaic `level` (n tiles of `period` rows), the pixelwise median of
     its map and its two neighbours' in the block (a block's first and last frames: of
-    their own map twice and their neighbour's, i.e. their own map), in `work`."""
+    their own map twice and their neighbour's, i.e. their own map), in `work`.
+
+    The inner frames' from views of the mosaic shifted by one tile (no gathered copies
+    of it); the two end frames are copied (the median of ``a, a, b`` is ``a``)."""
     out = work.get("median3", level.shape, level.dtype.type)
     out[n * period :] = 0
     tl = level[: n * period].reshape(n, period, -1)
     mt = out[: n * period].reshape(n, period, -1)
-    prev, nxt = tl[np.r_[0, 0 : n - 1]], tl[np.r_[1 : n, n - 1]]
-    lo = np.minimum(prev, tl)
-    np.maximum(prev, tl, out=mt)
-    np.minimum(mt, nxt, out=mt)
-    np.maximum(lo, mt, out=mt)
+    mt[0], mt[n - 1] = tl[0], tl[n - 1]
+    if n > 2:
+        prev, cur, nxt, mid = tl[:-2], tl[1:-1], tl[2:], mt[1:-1]
+        lo = np.minimum(prev, cur, out=work.get("median3-lo", mid.shape, level.dtype.type))
+        np.maximum(prev, cur, out=mid)
+        np.minimum(mid, nxt, out=mid)
+        np.maximum(lo, mid, out=mid)
     return out
 
 

@@ -652,6 +652,26 @@ def test_threads_and_chunks_do_not_change_the_result(monkeypatch):
     xr.testing.assert_identical(ref, one)
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 6])
+def test_median_of_three_known_answer(rng, n):
+    # each frame's median with its neighbours' maps (the block's first and last frames:
+    # their own map, the median of it twice and its neighbour's), against np.median of
+    # the three stacked maps: exact (a median of three is one of them); the pads 0
+    period, pad, n_x = 12, 3, 9
+    level = np.zeros((n * period + pad, n_x), np.float32)
+    tiles = level[: n * period].reshape(n, period, n_x)[:, pad:]
+    tiles[...] = rng.standard_normal(tiles.shape)
+    got = lateral._median_of_three(level, n, period, lateral._Scratch())
+    k = np.arange(n)
+    own = np.where((k == 0) | (k == n - 1))[0]
+    want = np.median(np.stack([tiles[np.maximum(k - 1, 0)], tiles, tiles[np.minimum(k + 1, n - 1)]]),
+                     axis=0)
+    want[own] = tiles[own]
+    got_tiles = got[: n * period].reshape(n, period, n_x)
+    np.testing.assert_array_equal(got_tiles[:, pad:], want)
+    assert not got_tiles[:, :pad].any() and not got[n * period :].any()
+
+
 def test_noise_medians_are_exact_on_ties(rng):
     # difference maps of clean footage are mostly 0 (numpy's introselect slows ~20x on
     # such ties); the keyed partition must still give numpy's median exactly, for even
