@@ -312,13 +312,17 @@ def _result_dataset(
     def extra(stage: xr.Dataset | None, prefix: str = "") -> None:
         if stage is None:
             return
-        for name, var in stage.data_vars.items():
-            if name in ds or var.ndim == 0:
-                continue
-            if "avalanche" in var.dims:
-                sid = np.asarray(stage["avalanche_id"].values).astype(int)
-                var = var.assign_coords(avalanche=sid).reindex(avalanche=ids).drop_vars("avalanche")
-            ds[prefix + name] = var
+        names = [name for name, var in stage.data_vars.items()
+                 if name not in ds and var.ndim > 0]
+        # the variables along avalanche reindexed onto the table's ids together (one
+        # alignment for the stage, not one per variable) and added in one update
+        along = [name for name in names if "avalanche" in stage[name].dims]
+        if along:
+            sid = np.asarray(stage["avalanche_id"].values).astype(int)
+            moved = (stage[along].assign_coords(avalanche=sid).reindex(avalanche=ids)
+                     .drop_vars("avalanche"))
+        ds.update({prefix + name: moved[name] if name in along else stage[name]
+                   for name in names})
     extra(tracks)
     extra(speeds)
     extra(heights)

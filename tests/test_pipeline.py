@@ -282,3 +282,34 @@ def test_malloc_arenas_are_limited_on_glibc(monkeypatch):
     assert calls == [(pipeline._M_ARENA_MAX, 3)]
     monkeypatch.setattr(pipeline, "_libc", lambda name: None)  # no mallopt (macOS, musl)
     assert pipeline.limit_malloc_arenas() is False
+
+
+def test_stage_arrays_follow_the_table_ids():
+    # the stages' arrays along avalanche are put on the table's ids (NaN where a stage has
+    # no such avalanche; a stage's row the table left out is dropped), the others as they
+    # are; a name already in the table is not overwritten
+    from granimg import pipeline
+    from granimg.calibration import Calibration
+
+    t = np.arange(4) * 1e-3
+    tracks = xr.Dataset(
+        {"area": (("avalanche", "t"), np.arange(12.0).reshape(3, 4), {"units": "m2"}),
+         "area_max": ("avalanche", [9.0, 9.0, 9.0]),
+         "flag": ("t", np.array([1, 0, 1, 1]))},
+        coords={"avalanche_id": ("avalanche", [1, 2, 3]), "t": t})
+    speeds = xr.Dataset({"front_x": (("avalanche", "t"), np.full((1, 4), 5.0))},
+                        coords={"avalanche_id": ("avalanche", [2]), "t": t})
+    tab = pd.DataFrame({c: [np.nan, np.nan] for c in COLUMNS})
+    tab["avalanche_id"] = [1, 2]
+    tab["area_max"] = [0.5, 0.25]
+    tab["regime_observed"] = tab["regime_predicted"] = ["shock", "undetermined"]
+    frames = xr.DataArray(np.zeros((4, 2, 2), np.uint8), dims=("t", "y", "x"))
+    ds = pipeline._result_dataset(tab, tracks, speeds, None, Calibration(m_per_px=1e-4, fps=1000.0, theta_deg=30.0),
+                                  frames)
+    np.testing.assert_array_equal(ds["area"].values, [[0, 1, 2, 3], [4, 5, 6, 7]])
+    assert ds["area"].attrs == {"units": "m2"} and ds["area"].dims == ("avalanche", "t")
+    np.testing.assert_array_equal(ds["front_x"].values, [[np.nan] * 4, [5.0] * 4])
+    np.testing.assert_array_equal(ds["area_max"].values, [0.5, 0.25])  # the table's
+    np.testing.assert_array_equal(ds["flag"].values, [1, 0, 1, 1])
+    np.testing.assert_array_equal(ds["avalanche_id"].values, [1, 2])
+    assert list(ds.data_vars)[-3:] == ["area", "flag", "front_x"]
