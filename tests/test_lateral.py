@@ -672,6 +672,28 @@ def test_median_of_three_known_answer(rng, n):
     assert not got_tiles[:, :pad].any() and not got[n * period :].any()
 
 
+@pytest.mark.parametrize("shape", [(1, 7), (34, 4096), (3, 1), (0, 5)])
+def test_row_counts_known_answer(rng, shape):
+    # True values per row, exactly as np.count_nonzero(axis=1), also of a strided view
+    flags = rng.random(shape) < 0.3
+    np.testing.assert_array_equal(lateral._row_counts(flags), np.count_nonzero(flags, axis=1))
+    wide = rng.random((shape[0], 2 * shape[1])) < 0.6
+    np.testing.assert_array_equal(lateral._row_counts(wide[:, ::2]),
+                                  np.count_nonzero(wide[:, ::2], axis=1))
+
+
+def test_difference_medians_of_integers_are_exact(rng):
+    # rows whose middle differences are 0 (counted) and rows with a flicker offset
+    # (sorted), against np.median of the differences formed in int
+    u = rng.integers(90, 110, (40, 501)).astype(np.uint8)
+    v = u.copy()
+    noisy = rng.integers(-2, 3, u.shape)
+    v = np.clip(v.astype(int) + noisy, 0, 255).astype(np.uint8)
+    v[::3] += 7  # a brightness step: the median of those rows is -7 or so
+    want = np.median(u.astype(int) - v.astype(int), axis=1)
+    np.testing.assert_array_equal(lateral._difference_medians(u, v), want)
+
+
 def test_noise_medians_are_exact_on_ties(rng):
     # difference maps of clean footage are mostly 0 (numpy's introselect slows ~20x on
     # such ties); the keyed partition must still give numpy's median exactly, for even
