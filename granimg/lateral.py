@@ -2071,6 +2071,16 @@ def _median_mad_rows(samp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return med, _median_rows(np.abs(samp - med.astype(samp.dtype)[:, None]))
 
 
+def _row_counts(flags: np.ndarray) -> np.ndarray:
+    """The number of True values in each row of a boolean array (n, k), int32: one
+    OpenCV row sum of its bytes (exact; ~7 x faster than ``np.count_nonzero(axis=1)``,
+    which casts every value to an integer first: 8 against 58 us on 34 x 4096)."""
+    if not flags.size:
+        return np.zeros(len(flags), np.int32)
+    return cv2.reduce(np.ascontiguousarray(flags).view(np.uint8), 1, cv2.REDUCE_SUM,
+                      dtype=cv2.CV_32S).ravel()
+
+
 def _difference_medians(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Medians of the rows of ``u - v`` (n, k), float64, exact; for integers, the rows
     whose middle values are 0 (at most half the values on either side of 0, as in footage
@@ -2078,8 +2088,8 @@ def _difference_medians(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     if u.dtype.kind not in "ui":
         return _median_rows(u.astype(np.float32) - v)
     k = u.shape[1]
-    zero = (np.count_nonzero(u < v, axis=1) <= (k - 1) // 2) & (
-        np.count_nonzero(u > v, axis=1) <= k - 1 - k // 2)
+    zero = (_row_counts(np.less(u, v)) <= (k - 1) // 2) & (
+        _row_counts(np.greater(u, v)) <= k - 1 - k // 2)
     out = np.zeros(len(u))
     if not zero.all():
         out[~zero] = _median_rows(u[~zero].astype(np.int32) - v[~zero])
@@ -2162,16 +2172,21 @@ _OWN_EDGE = 2.0
 def _median_of_three(level: np.ndarray, n: int, period: int, work: _Scratch) -> np.ndarray:
     """Per frame of a mosaic `level` (n tiles of `period` rows), the pixelwise median of
     its map and its two neighbours' in the block (a block's first and last frames: of
-    their own map twice and their neighbour's, i.e. their own map), in `work`."""
+    their own map twice and their neighbour's, i.e. their own map), in `work`.
+
+    The inner frames' from views of the mosaic shifted by one tile (no gathered copies
+    of it); the two end frames are copied (the median of ``a, a, b`` is ``a``)."""
     out = work.get("median3", level.shape, level.dtype.type)
     out[n * period :] = 0
     tl = level[: n * period].reshape(n, period, -1)
     mt = out[: n * period].reshape(n, period, -1)
-    prev, nxt = tl[np.r_[0, 0 : n - 1]], tl[np.r_[1 : n, n - 1]]
-    lo = np.minimum(prev, tl)
-    np.maximum(prev, tl, out=mt)
-    np.minimum(mt, nxt, out=mt)
-    np.maximum(lo, mt, out=mt)
+    mt[0], mt[n - 1] = tl[0], tl[n - 1]
+    if n > 2:
+        prev, cur, nxt, mid = tl[:-2], tl[1:-1], tl[2:], mt[1:-1]
+        lo = np.minimum(prev, cur, out=work.get("median3-lo", mid.shape, level.dtype.type))
+        np.maximum(prev, cur, out=mid)
+        np.minimum(mid, nxt, out=mid)
+        np.maximum(lo, mid, out=mid)
     return out
 
 

@@ -668,6 +668,48 @@ def test_threads_and_chunks_do_not_change_the_result(monkeypatch):
     xr.testing.assert_identical(ref, one)
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 6])
+def test_median_of_three_known_answer(rng, n):
+    # each frame's median with its neighbours' maps (the block's first and last frames:
+    # their own map, the median of it twice and its neighbour's), against np.median of
+    # the three stacked maps: exact (a median of three is one of them); the pads 0
+    period, pad, n_x = 12, 3, 9
+    level = np.zeros((n * period + pad, n_x), np.float32)
+    tiles = level[: n * period].reshape(n, period, n_x)[:, pad:]
+    tiles[...] = rng.standard_normal(tiles.shape)
+    got = lateral._median_of_three(level, n, period, lateral._Scratch())
+    k = np.arange(n)
+    own = np.where((k == 0) | (k == n - 1))[0]
+    want = np.median(np.stack([tiles[np.maximum(k - 1, 0)], tiles, tiles[np.minimum(k + 1, n - 1)]]),
+                     axis=0)
+    want[own] = tiles[own]
+    got_tiles = got[: n * period].reshape(n, period, n_x)
+    np.testing.assert_array_equal(got_tiles[:, pad:], want)
+    assert not got_tiles[:, :pad].any() and not got[n * period :].any()
+
+
+@pytest.mark.parametrize("shape", [(1, 7), (34, 4096), (3, 1), (0, 5)])
+def test_row_counts_known_answer(rng, shape):
+    # True values per row, exactly as np.count_nonzero(axis=1), also of a strided view
+    flags = rng.random(shape) < 0.3
+    np.testing.assert_array_equal(lateral._row_counts(flags), np.count_nonzero(flags, axis=1))
+    wide = rng.random((shape[0], 2 * shape[1])) < 0.6
+    np.testing.assert_array_equal(lateral._row_counts(wide[:, ::2]),
+                                  np.count_nonzero(wide[:, ::2], axis=1))
+
+
+def test_difference_medians_of_integers_are_exact(rng):
+    # rows whose middle differences are 0 (counted) and rows with a flicker offset
+    # (sorted), against np.median of the differences formed in int
+    u = rng.integers(90, 110, (40, 501)).astype(np.uint8)
+    v = u.copy()
+    noisy = rng.integers(-2, 3, u.shape)
+    v = np.clip(v.astype(int) + noisy, 0, 255).astype(np.uint8)
+    v[::3] += 7  # a brightness step: the median of those rows is -7 or so
+    want = np.median(u.astype(int) - v.astype(int), axis=1)
+    np.testing.assert_array_equal(lateral._difference_medians(u, v), want)
+
+
 def test_noise_medians_are_exact_on_ties(rng):
     # difference maps of clean footage are mostly 0 (numpy's introselect slows ~20x on
     # such ties); the keyed partition must still give numpy's median exactly, for even
