@@ -3210,9 +3210,12 @@ def particle_speed(
     fastest bin and its neighbours, on either side, while they lie within one standard
     error of their difference from it, so that a surface slowing down behind the front
     or speeding up through a bead front's acceleration zone is not averaged in, see
-    :func:`_plateau`), refined on a fine grid with parabolic interpolation; a bootstrap
-    over the units (time block, band row) gives its 95 % interval and the standard
-    errors, widened for few units (:func:`_few_units`). Sub-pixel throughout; no
+    :func:`_plateau`), refined on a fine grid with parabolic interpolation on windows of
+    up to m consecutive time blocks joined (as long as the fine speeds' samples stay as
+    close to a window as the fastest speeds' over one block; :func:`_joined_blocks`):
+    short windows of a texture finer than the pixels lock onto whole px/frame; a
+    bootstrap over the units (m time blocks, band row) gives its 95 % interval and the
+    standard errors, widened for few units (:func:`_few_units`). Sub-pixel throughout; no
     threshold is tuned to a renderer.
 
     Parameters
@@ -3330,6 +3333,7 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     f = max(1, int(round(0.5 / abs(b))))                     # front moves ~0.5 px per step
     # a fast front (> 0.5 px/frame, f = 1) gets shorter windows, so that it still moves
     # <= wt/2 px per window and the shear of the fastest streaks searched stays small
+    wt_asked = wt
     wt = wt0 = int(np.clip(round(wt * 0.5 / (abs(b) * f)), 8, wt))
     nb = nt // f
     if nb < 8:
@@ -3376,11 +3380,13 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     xc = lo_x[j2_i] + 0.5 * wx                                 # xi of window centres
     block = blk_i                                              # time block of each window
 
-    def coherence(ratios: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    def coherence(ratios: np.ndarray, idx: np.ndarray, *, centre: np.ndarray | None = None,
+                  steps: int = wt) -> np.ndarray:
         """(n_windows, n_rows, n_ratios) coherences of the windows `idx` in each row for
-        speeds u = ratio u_f, each (window, row) normalised to sum 1 over the speeds."""
-        c = _coherence(coefs, ncoef, jc[idx], xc[idx], v=(b - ratios * b) * f * sgn,
-                       pad=pad, wt=wt, wx=wx)
+        speeds u = ratio u_f, each (window, row) normalised to sum 1 over the speeds; the
+        windows `steps` long centred at steps `centre` (by default their own)."""
+        c = _coherence(coefs, ncoef, jc[idx] if centre is None else centre, xc[idx],
+                       v=(b - ratios * b) * f * sgn, pad=pad, wt=steps, wx=wx)
         return c / np.maximum(c.sum(axis=2, keepdims=True), 1e-300)
 
     ratios = np.exp(np.linspace(math.log(lo_r), math.log(hi_r), 21))
@@ -3411,16 +3417,41 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     fine = prof[np.isin(bins, plateau)].max() * np.exp(np.linspace(-1.5, 1.5, 13) * dlog)
     dfl = math.log(fine[1] / fine[0])
     isel = np.flatnonzero(sel)
-    cf = coherence(fine, isel)                                 # (n_sel, nr, 13)
+    # the fine search on windows of up to m consecutive time blocks of a bin joined into
+    # one (_joined_blocks): a window's streak speed is read from samples interpolated
+    # between pixels, and where the texture is fine (grains of ~1 px or finer: aliased)
+    # that favours lines through whole pixels, integer px/frame in the lab, by up to
+    # ~1/duration px/frame: a fast front's windows, shortened (to 8-16 frames) for the
+    # shear of the fastest speeds searched, read u_p 0.95 px/frame +6.7 % and 4.04 -4.7 %
+    # on the sweep's bead clips. The fine speeds shear less: their windows get back the
+    # `wt_asked` steps asked for (m blocks of the shortened length `wt0`, and no more
+    # than keep the fine speeds' samples over m blocks as close to a window as the
+    # fastest speeds' over one, `pad`); a longer window averages the interpolation's
+    # phase over more of its cycle. Windows not shortened for the shear (fronts slower
+    # than 0.5 px/frame; those shortened only to fit the body seen) are not joined
+    v_fine = float(np.abs(b - fine * b).max()) * f
+    m = max(1, min(int(vmax // v_fine) if v_fine > 0 else 1, -(-wt_asked // wt0)))
+    run, first, length = _joined_blocks(block[isel], xc[isel], m)
+    one = np.empty(first.size, np.intp)
+    one[run] = isel                                            # a window of each run
+    cr = np.empty((first.size, nr, fine.size))
+    for n_blk in np.unique(length):
+        r_idx = np.flatnonzero(length == n_blk)                # the runs of n_blk blocks
+        cr[r_idx] = coherence(fine, one[r_idx], centre=off + first[r_idx] * wt
+                              + 0.5 * (n_blk * wt - 1), steps=int(n_blk * wt))
+    # each window of a run gets the run's coherence (its n_blk windows weigh what they
+    # weighed apart)
+    cf = cr[run]                                               # (n_sel, nr, 13)
     ratio = float(peak(cf.sum(axis=(0, 1)), fine, dfl))
     if not lo_r * math.exp(dlog) < ratio < hi_r * math.exp(-dlog):
         # the coherence is largest at an end of the speeds searched: no streak peak (a
         # clip cut before the body's streaks, or a wrong front), not a measurement
         return _NO_PEAK
     # 95 % interval: bootstrap over the plateau's units (time block, row)
-    blocks = np.unique(block[sel])
-    uid = (np.searchsorted(blocks, block[isel])[:, None] * nr + np.arange(nr)[None, :]).ravel()
-    n_u = blocks.size * nr
+    # (a unit is m time blocks: the joined windows' span)
+    chunks = np.unique(block[isel] // m)
+    uid = (np.searchsorted(chunks, block[isel] // m)[:, None] * nr + np.arange(nr)[None, :]).ravel()
+    n_u = chunks.size * nr
     counts = rng.multinomial(n_u, np.full(n_u, 1.0 / n_u), size=n_boot).astype(float)
     rb = peak(counts[:, uid] @ cf.reshape(-1, fine.size), fine, dfl)
     # (with fewer units the percentiles are too narrow: _few_units; with one, nothing
@@ -3439,6 +3470,24 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     geo = {"window_frames": int(wt * f), "window_blocks": int(np.unique(block).size),
            "window_fallback": int(off > 0 or wt < wt0)}
     return ratio * b, lo * b, hi * b, win, geo
+
+
+def _joined_blocks(blk: np.ndarray, xc: np.ndarray, m: int):
+    """Windows joined in time for the fine search: runs of consecutive time blocks `blk`
+    (n,) at the same distance behind the front `xc` (n,) within the same span of `m`
+    blocks (blocks k m .. k m + m - 1; a span with a block missing at that distance gives
+    shorter runs). Returns (run (n,) the run of each window, first (n_runs,) its first
+    block, length (n_runs,) its blocks); with ``m = 1`` every window is its own run."""
+    order = np.lexsort((blk, blk // m, xc))
+    b, x = blk[order], xc[order]
+    new = np.ones(b.size, bool)
+    new[1:] = (x[1:] != x[:-1]) | (b[1:] // m != b[:-1] // m) | (b[1:] != b[:-1] + 1)
+    rid = np.cumsum(new) - 1
+    run = np.empty(b.size, np.intp)
+    run[order] = rid
+    first = b[new]
+    length = np.bincount(rid)
+    return run, first, length
 
 
 def _few_units(n: int) -> float:

@@ -90,13 +90,14 @@ def test_particle_speed_analytic(u_f, u_p):
 
 
 def band_kymo(*, b, ratio, plateau_px=np.inf, decay_px=70.0, n_rows=6, nt=400, nx=256,
-              x0=120.0, noise=0.02, bump=None, seed=0):
+              x0=120.0, noise=0.02, bump=None, grain_px=2.0, seed=0):
     """A band of `n_rows` rows, each with its own grain texture, behind a front x0 + b t
     [px, frames] (1 px = 1 mm, 1000 fps): every grain within `plateau_px` of the front
     moves at exactly ratio * b; further behind the speed falls smoothly (half a cosine)
     to 0 over `decay_px` (the generator's profile: a u_p window, then the surface slows
     towards the tail). ``bump = (amplitude, xi, sigma)`` adds a feature that moves with
-    the front (a band of shading). Static texture ahead. Returns (slab (t, y, x), truth
+    the front (a band of shading). Static texture ahead; `grain_px` [px] the textures'
+    smoothing (:func:`_texture`), sampled at whole pixels. Returns (slab (t, y, x), truth
     speed [m s-1], front Dataset with the exact line).
 
     Grains follow d xi / dt = b - u(xi) (xi behind the front, u < b): a grain's label
@@ -115,7 +116,8 @@ def band_kymo(*, b, ratio, plateau_px=np.inf, decay_px=70.0, n_rows=6, nt=400, n
     q = (b - v) * (np.interp(d, xi, tau) - t)       # = x - v t + const inside the window
     rows = []
     for _ in range(n_rows):
-        static, moving = _texture(rng, nx + 10), _texture(rng, 40 * nx)
+        static = _texture(rng, nx + 10, grain_px=grain_px)
+        moving = _texture(rng, 40 * nx, grain_px=grain_px)
         k = np.where(d > 0, 1.3 + 0.3 * moving(q + 20 * nx), 1.0 + 0.3 * static(x))
         if bump is not None:
             amp, c, sg = bump
@@ -163,6 +165,35 @@ def test_particle_speed_ignores_what_moves_with_the_front():
     plain = _band_errors(range(4), b=0.117, ratio=0.7)
     shaded = _band_errors(range(4), b=0.117, ratio=0.7, bump=(0.3, 30.0, 3.0))
     assert np.abs(shaded - plain).max() < 0.1, (plain, shaded)
+
+
+def test_particle_speed_not_locked_to_whole_pixels():
+    # grains finer than a pixel (the texture smoothed over 0.3 px, then sampled at whole
+    # pixels: most of its variance lies beyond the 0.5 cycle/px of the sampling, aliased,
+    # as in the bead clips of tests/altgen.py, whose Lagrangian texture is squeezed 3.3x
+    # inside the body) moving at 0.945 px/frame behind a front at 1.35 (sweep case 164).
+    # Interpolated between pixels, such a texture is most coherent along lines through
+    # whole pixels: 12-frame windows read u_p +2.1 % (mean over these seeds, sd 0.2 %;
+    # case 164 itself +6.7 %). The fine search joins a bin's consecutive time blocks (4
+    # here: 48 frames); now +0.1 % (sd 0.14 %). The mean within 0.5 % (the issue's bound
+    # for clean footage; its standard error is ~0.06 %), each plot within 1 %
+    err = _band_errors(range(6), b=1.35, ratio=0.7, grain_px=0.3)
+    assert abs(err.mean()) < 0.5, err
+    assert np.abs(err).max() < 1.0, err
+
+
+def test_joined_blocks_are_runs_within_spans():
+    blk = np.array([0, 1, 2, 3, 5, 6, 7, 1, 2, 4])
+    xc = np.array([8, 8, 8, 8, 8, 8, 8, 16, 16, 16])
+    run, first, length = st._joined_blocks(blk, xc, 4)
+    # xi 8: blocks 0-3 (one span), 5-7 (span 4-7, block 4 missing); xi 16: 1-2, 4
+    assert list(first) == [0, 5, 1, 4] and list(length) == [4, 3, 2, 1]
+    assert list(run) == [0, 0, 0, 0, 1, 1, 1, 2, 2, 3]
+    # a gap inside a span splits it; m = 1: every window alone
+    run, first, length = st._joined_blocks(np.array([0, 2, 3]), np.array([8, 8, 8]), 4)
+    assert list(first) == [0, 2] and list(length) == [1, 2]
+    run, _, length = st._joined_blocks(blk, xc, 1)
+    assert sorted(run) == list(range(blk.size)) and (length == 1).all()
 
 
 @pytest.mark.parametrize("ratio", [1.4, 0.7])
@@ -1330,6 +1361,22 @@ def test_front_does_not_hang_on_which_rows_the_band_holds():
         assert str(res.front_status.values[0]) == "ok", shift
         assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.03), shift
         assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0]), shift
+
+
+@pytest.mark.parametrize("case_id", [164, 319])
+def test_issue_bead_u_p_of_sweep_case(case_id):
+    # sweep cases 164 (beads, clean, u_p 0.95 px/frame, 12-frame windows) and 319 (1.91
+    # px/frame, 8-frame windows): u_p read +6.7 % and +5.9 %, intervals +5.9..+7.7 and
+    # +4.6..+7.3 %: locked towards 1 and 2 px/frame by the aliased texture (see
+    # test_particle_speed_not_locked_to_whole_pixels); with the fine search on joined
+    # blocks +0.3 and -0.1 %. 1 % is three times the larger of those
+    from granimg import lateral
+
+    frames, truth = sweep_clip(case_id)
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    assert res.sizes["avalanche"] == 1
+    assert str(res.particle_status.values[0]) == "ok"
+    assert float(res.u_p[0]) == pytest.approx(truth["u_p"], rel=0.01)
 
 
 def test_plot_line_does_not_replace_a_tighter_rows_line():
