@@ -3431,7 +3431,12 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     # than 0.5 px/frame; those shortened only to fit the body seen) are not joined
     v_fine = float(np.abs(b - fine * b).max()) * f
     m = max(1, min(int(vmax // v_fine) if v_fine > 0 else 1, -(-wt_asked // wt0)))
-    run, first, length = _joined_blocks(block[isel], xc[isel], m)
+    # a window whose samples over m blocks would reach ahead of the front (xi < 1 px, left
+    # out by _coherence, more of them at the speeds that shear more) is not joined: the
+    # speed-dependent mask would pull the peak (a fast sand clip whose plateau is the bin
+    # next to the front read +0.3 % more so)
+    alone = np.rint(xc[isel] - 0.5 * wx) + 0.5 - v_fine * 0.5 * (m * wt - 1) < 1.0
+    run, first, length = _joined_blocks(block[isel], xc[isel], m, alone=alone)
     one = np.empty(first.size, np.intp)
     one[run] = isel                                            # a window of each run
     cr = np.empty((first.size, nr, fine.size))
@@ -3472,16 +3477,19 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     return ratio * b, lo * b, hi * b, win, geo
 
 
-def _joined_blocks(blk: np.ndarray, xc: np.ndarray, m: int):
+def _joined_blocks(blk: np.ndarray, xc: np.ndarray, m: int, *, alone: np.ndarray | None = None):
     """Windows joined in time for the fine search: runs of consecutive time blocks `blk`
     (n,) at the same distance behind the front `xc` (n,) within the same span of `m`
     blocks (blocks k m .. k m + m - 1; a span with a block missing at that distance gives
-    shorter runs). Returns (run (n,) the run of each window, first (n_runs,) its first
-    block, length (n_runs,) its blocks); with ``m = 1`` every window is its own run."""
+    shorter runs); a window marked in `alone` (n,) bool is a run of its own. Returns (run
+    (n,) the run of each window, first (n_runs,) its first block, length (n_runs,) its
+    blocks); with ``m = 1`` every window is its own run."""
+    solo = np.zeros(blk.size, bool) if alone is None else np.asarray(alone, bool)
     order = np.lexsort((blk, blk // m, xc))
-    b, x = blk[order], xc[order]
+    b, x, sl = blk[order], xc[order], solo[order]
     new = np.ones(b.size, bool)
-    new[1:] = (x[1:] != x[:-1]) | (b[1:] // m != b[:-1] // m) | (b[1:] != b[:-1] + 1)
+    new[1:] = ((x[1:] != x[:-1]) | (b[1:] // m != b[:-1] // m) | (b[1:] != b[:-1] + 1)
+               | sl[1:] | sl[:-1])
     rid = np.cumsum(new) - 1
     run = np.empty(b.size, np.intp)
     run[order] = rid
