@@ -3431,23 +3431,31 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     # than 0.5 px/frame; those shortened only to fit the body seen) are not joined
     v_fine = float(np.abs(b - fine * b).max()) * f
     m = max(1, min(int(vmax // v_fine) if v_fine > 0 else 1, -(-wt_asked // wt0)))
-    # a window whose samples over m blocks would reach ahead of the front (xi < 1 px, left
-    # out by _coherence, more of them at the speeds that shear more) is not joined: the
-    # speed-dependent mask would pull the peak (a fast sand clip whose plateau is the bin
-    # next to the front read +0.3 % more so)
-    alone = np.rint(xc[isel] - 0.5 * wx) + 0.5 - v_fine * 0.5 * (m * wt - 1) < 1.0
-    run, first, length = _joined_blocks(block[isel], xc[isel], m, alone=alone)
+    run, first, length = _joined_blocks(block[isel], xc[isel], m)
     one = np.empty(first.size, np.intp)
     one[run] = isel                                            # a window of each run
-    cr = np.empty((first.size, nr, fine.size))
-    for n_blk in np.unique(length):
-        r_idx = np.flatnonzero(length == n_blk)                # the runs of n_blk blocks
-        cr[r_idx] = coherence(fine, one[r_idx], centre=off + first[r_idx] * wt
-                              + 0.5 * (n_blk * wt - 1), steps=int(n_blk * wt))
-    # each window of a run gets the run's coherence (its n_blk windows weigh what they
-    # weighed apart)
-    cf = cr[run]                                               # (n_sel, nr, 13)
+
+    def joined(speeds: np.ndarray) -> np.ndarray:
+        """(n_sel, nr, n_speeds) coherences of the runs, each window given its run's
+        (its n_blk windows weigh what they weighed apart)."""
+        cr = np.empty((first.size, nr, speeds.size))
+        for n_blk in np.unique(length):
+            r_idx = np.flatnonzero(length == n_blk)            # the runs of n_blk blocks
+            cr[r_idx] = coherence(speeds, one[r_idx], centre=off + first[r_idx] * wt
+                                  + 0.5 * (n_blk * wt - 1), steps=int(n_blk * wt))
+        return cr[run]
+
+    cf = joined(fine)                                          # (n_sel, nr, 13)
     ratio = float(peak(cf.sum(axis=(0, 1)), fine, dfl))
+    if m > 1 and lo_r * math.exp(dlog) < ratio < hi_r * math.exp(-dlog):
+        # a window m times as long has a coherence peak m times as narrow in speed: a
+        # parabola through the grid's three highest speeds (3.7 % apart) is then pulled
+        # towards the grid's nearest speed (+0.13 % on every joined window alike of a
+        # band of 1 px grains at 3 px/frame). Again on a grid m times as fine about it
+        fine = ratio * np.exp(np.linspace(-6.0, 6.0, 13) * dfl / m)
+        dfl = math.log(fine[1] / fine[0])
+        cf = joined(fine)
+        ratio = float(peak(cf.sum(axis=(0, 1)), fine, dfl))
     if not lo_r * math.exp(dlog) < ratio < hi_r * math.exp(-dlog):
         # the coherence is largest at an end of the speeds searched: no streak peak (a
         # clip cut before the body's streaks, or a wrong front), not a measurement
@@ -3477,19 +3485,16 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     return ratio * b, lo * b, hi * b, win, geo
 
 
-def _joined_blocks(blk: np.ndarray, xc: np.ndarray, m: int, *, alone: np.ndarray | None = None):
+def _joined_blocks(blk: np.ndarray, xc: np.ndarray, m: int):
     """Windows joined in time for the fine search: runs of consecutive time blocks `blk`
     (n,) at the same distance behind the front `xc` (n,) within the same span of `m`
     blocks (blocks k m .. k m + m - 1; a span with a block missing at that distance gives
-    shorter runs); a window marked in `alone` (n,) bool is a run of its own. Returns (run
-    (n,) the run of each window, first (n_runs,) its first block, length (n_runs,) its
-    blocks); with ``m = 1`` every window is its own run."""
-    solo = np.zeros(blk.size, bool) if alone is None else np.asarray(alone, bool)
+    shorter runs). Returns (run (n,) the run of each window, first (n_runs,) its first
+    block, length (n_runs,) its blocks); with ``m = 1`` every window is its own run."""
     order = np.lexsort((blk, blk // m, xc))
-    b, x, sl = blk[order], xc[order], solo[order]
+    b, x = blk[order], xc[order]
     new = np.ones(b.size, bool)
-    new[1:] = ((x[1:] != x[:-1]) | (b[1:] // m != b[:-1] // m) | (b[1:] != b[:-1] + 1)
-               | sl[1:] | sl[:-1])
+    new[1:] = (x[1:] != x[:-1]) | (b[1:] // m != b[:-1] // m) | (b[1:] != b[:-1] + 1)
     rid = np.cumsum(new) - 1
     run = np.empty(b.size, np.intp)
     run[order] = rid

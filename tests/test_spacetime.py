@@ -175,8 +175,9 @@ def test_particle_speed_not_locked_to_whole_pixels():
     # Interpolated between pixels, such a texture is most coherent along lines through
     # whole pixels: 12-frame windows read u_p +2.1 % (mean over these seeds, sd 0.2 %;
     # case 164 itself +6.7 %). The fine search joins a bin's consecutive time blocks (3
-    # here: 36 frames); now +0.09 % (sd 0.17 %). The mean within 0.5 % (the bound
-    # for clean footage; its standard error is ~0.07 %), each plot within 1 %
+    # here: 36 frames; its peak again on a grid 3x as fine): now +0.02 % (sd 0.09 %).
+    # The mean within 0.5 % (the bound for clean footage; its standard error is
+    # ~0.04 %), each plot within 1 %
     err = _band_errors(range(6), b=1.35, ratio=0.7, grain_px=0.3)
     assert abs(err.mean()) < 0.5, err
     assert np.abs(err).max() < 1.0, err
@@ -194,11 +195,6 @@ def test_joined_blocks_are_runs_within_spans():
     assert list(first) == [0, 2] and list(length) == [1, 2]
     run, _, length = st._joined_blocks(blk, xc, 1)
     assert sorted(run) == list(range(blk.size)) and (length == 1).all()
-    # a window kept alone splits its run
-    alone = np.zeros(blk.size, bool)
-    alone[1] = True
-    _, first, length = st._joined_blocks(blk, xc, 4, alone=alone)
-    assert list(first) == [0, 1, 2, 5, 1, 4] and list(length) == [1, 1, 2, 3, 2, 1]
 
 
 @pytest.mark.parametrize("ratio", [1.4, 0.7])
