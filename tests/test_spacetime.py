@@ -1370,7 +1370,8 @@ def test_issue_bead_u_p_of_sweep_case(case_id):
     # px/frame, 8-frame windows): u_p read +6.7 % and +5.9 %, intervals +5.9..+7.7 and
     # +4.6..+7.3 %: locked towards 1 and 2 px/frame by the aliased texture (see
     # test_particle_speed_not_locked_to_whole_pixels); with the fine search on joined
-    # blocks +0.3 and -0.1 %. 1 % is three times the larger of those
+    # blocks +0.15 and -0.00 % (intervals -0.2..+0.5, -0.3..+0.3 %). 1 % is twice the
+    # largest of those interval ends
     from granimg import lateral
 
     frames, truth = sweep_clip(case_id)
