@@ -1319,6 +1319,21 @@ def test_front_speed_of_a_body_much_slower_than_its_front(kind, seed, old):
     assert abs(got / case.truth["u_f"] - 1) <= 0.02, (got, case.truth["u_f"])
 
 
+def _assert_sweep_front(case_id, tol):
+    """Sweep case `case_id`'s front (tests/sweepcases.py): found ("ok"), the truth inside
+    its 95 % interval, and u_f within `tol` of it (relative; None: the interval only).
+    Returns the space-time result."""
+    from granimg import lateral
+
+    frames, truth = sweep_clip(case_id)
+    res = st.measure(frames, tracks=lateral.measure(frames))
+    assert str(res.front_status.values[0]) == "ok"
+    u_f = truth["u_f"]
+    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+    if tol is not None:
+        assert float(res.u_f[0]) == pytest.approx(u_f, rel=tol)
+    return res
+
 @pytest.mark.parametrize("case_id, tol", [(290, 0.02), (226, 0.02), (207, None), (382, None)])
 def test_front_in_view_from_the_first_frame_of_a_short_clip(case_id, tol):
     # sweep clips that start with the front in view, for 24, 23, 14 and 26 frames (sand,
@@ -1328,16 +1343,8 @@ def test_front_in_view_from_the_first_frame_of_a_short_clip(case_id, tol):
     # With 8 (spacetime._ROUGH_MIN_FRAMES) they read +0.5, +0.1, +6.8, +4.7 % with 95 %
     # half-widths of 1.7, 1.4, 15, 24 %. The truth inside the interval (an honest one,
     # however wide), and within 2 % where it is narrow (its half-width is 1.4-1.7 %)
-    from granimg import lateral
-
-    frames, truth = sweep_clip(case_id)
-    res = st.measure(frames, tracks=lateral.measure(frames))
+    res = _assert_sweep_front(case_id, tol)
     assert res.sizes["avalanche"] == 1
-    assert str(res.front_status.values[0]) == "ok"
-    u_f = truth["u_f"]
-    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
-    if tol is not None:
-        assert float(res.u_f[0]) == pytest.approx(u_f, rel=tol)
 
 
 def test_front_does_not_hang_on_which_rows_the_band_holds():
@@ -1389,14 +1396,7 @@ def test_plot_line_does_not_replace_a_tighter_rows_line():
     # +2.7 % (half-width 2.5 %, the interval +0.2..+5.3 % missing the truth) when it
     # replaced it (2f7d448). 2 % is under that error and four times the rows' line's;
     # the truth must be inside the interval
-    from granimg import lateral
-
-    frames, truth = sweep_clip(125)
-    res = st.measure(frames, tracks=lateral.measure(frames))
-    assert str(res.front_status.values[0]) == "ok"
-    u_f = truth["u_f"]
-    assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.02)
-    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+    _assert_sweep_front(125, 0.02)
 
 
 def _speckle_band(b, v, *, grain_px, nx=320, n_rows=10, x0=-20.0, seed=0):
@@ -1449,14 +1449,7 @@ def test_issue_fast_coarse_sand_front_with_aliased_body_speed(case_id):
     # issue's 2 % for noisy footage halved for these clean clips, above their readings
     # (the 0.5 % of clean footage is below the half-width of a 41-48 frame passage);
     # the truth must be inside the interval
-    from granimg import lateral
-
-    frames, truth = sweep_clip(case_id)
-    res = st.measure(frames, tracks=lateral.measure(frames))
-    assert str(res.front_status.values[0]) == "ok"
-    u_f = truth["u_f"]
-    assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.01)
-    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+    _assert_sweep_front(case_id, 0.01)
 
 
 def test_narrower_compares_the_intervals_widths():
@@ -1553,11 +1546,4 @@ def test_persistent_line_replaces_a_line_inside_the_body(case_id):
     # (spacetime._persistent_instead). Sweep cases 196 and 266, the same fix, are in
     # test_generalisation.py. u_f within 5 % (the sweep's "u_f off" mark), the truth
     # inside the interval
-    from granimg import lateral
-
-    frames, truth = sweep_clip(case_id)
-    res = st.measure(frames, tracks=lateral.measure(frames))
-    assert str(res.front_status.values[0]) == "ok"
-    u_f = truth["u_f"]
-    assert float(res.u_f[0]) == pytest.approx(u_f, rel=0.05)
-    assert float(res.u_f_low[0]) <= u_f <= float(res.u_f_high[0])
+    _assert_sweep_front(case_id, 0.05)
