@@ -1026,11 +1026,16 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     if need:
         verdict: list[bool | None] = []
 
+        zero_shift: list[bool] = []
+
         def outruns() -> bool | None:
             # computed once, and only when there are sub-bands to pool (a speed pass)
             if not verdict:
+                front = max(abs(b), abs(b1))
                 verdict.append(_body_outruns_front(band_rows, b, a, length, sgn, nt, nx,
-                                                   front=max(abs(b), abs(b1))))
+                                                   front=front))
+                zero_shift.append(_zero_shift_measures(band_rows, b, a, length, sgn, nt,
+                                                       nx, front=front))
             return verdict[0]
 
         def plan() -> tuple[int, float]:
@@ -1070,7 +1075,8 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
                 fill_s = slice(max(0, on[0] - margin), min(nt, on[-1] + margin + 1))
 
                 def edge_of(sub):
-                    return _sub_band_edge(sub, fill_s, wide, a, b, length, sgn)
+                    return _sub_band_edge(sub, fill_s, wide, a, b, length, sgn,
+                                          search=not zero_shift[0])
 
             pooled = _pooled_edges(k, got[0], got[1], edge_of)
             if pooled is not None:
@@ -1485,7 +1491,18 @@ def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: flo
 
     None when the speed does not measure the body (:data:`_SPEED_MEASURED`): below the
     least u / u_f searched for streaks (:data:`_U_RATIO_RANGE`) while the body behind the
-    line moves, its speed is aliased."""
+    line moves, its speed is aliased. None also for a body that outruns its front at more
+    than :data:`_LAG_PX` px/frame: the motion indicator's pairs, whose sub-band edges are
+    pooled for an outrunning body, are then at their shortest (1 frame) and the grains
+    thrown ahead lie further than the indicator's design travel ahead of the front within
+    one pair. Until 2026-12-24 the speed itself was aliased there and the first test gave
+    None; with the speed measured (:func:`_surface_speed`) such bodies read 1.3-1.5 x
+    their front, and pooling the indicator's sub-band edges took the sweep's fast sand
+    fronts from the centre band's edge to worse readings (the first 126 of its 400 cases:
+    61 +0.3 -> +11.1 %,
+    27 +0.1 -> +8.3 %, 63 +0.4 -> -1.4 %, 11 -0.3 -> -0.9 %; docs/methods.md). A body
+    slower than its front gets its verdict at every speed: on that sweep the bead fronts
+    of 2-6 px/frame, which read None before, now pool the speed's sub-band edges."""
     margin = _speed_margin(b)
     fill = slice(margin, max(margin, nt - margin))
     spd = _surface_speed(rows, b, fill, sgn)
@@ -1498,6 +1515,8 @@ def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: flo
     speed = float(_median(spd[body]))
     if speed < _SPEED_MEASURED * front:
         return None
+    if speed > front and speed > _LAG_PX:
+        return None         # an outrunning body faster than the indicator's pairs allow
     return speed > front
 
 
@@ -1511,7 +1530,34 @@ a body that moves (it is the region behind the front) reads ~0 (the 400-case swe
 `tests/altgen.py`: 0.00-0.14 of the front's speed on sand fronts of 2-6 px/frame, whose
 u_p/u_f is 1.4, and on bead fronts of 3-6 px/frame, 0.7). Neither the speed's sub-band
 edges (levels of that speed) nor the indicator's are pooled then: the centre band's own
-edge is the front (:func:`_ridge`)."""
+edge is the front (:func:`_ridge`). Since :func:`_surface_speed` searches whole-pixel
+shifts first (2026-12-24), the speed reads 0.98-1.03 x the truth up to 3 u_f on known
+answers, so this bound is a guard for textures it still cannot follow."""
+
+
+def _zero_shift_measures(rows: _Rows, b: float, a: float, length: float, sgn: float,
+                         nt: int, nx: int, *, front: float) -> bool:
+    """Does the zero-shift speed (:func:`_zero_shift_speed`) of the band's rows `rows`
+    read the body behind the line x = a + b t [px]: its median over 5 to max(30, length
+    / 2) px behind the line at least :data:`_SPEED_MEASURED` of `front` [px/frame] (the
+    bound under which it was found aliased, 82cdfb7)? Where it does, the sub-bands' speed
+    edges (:func:`_sub_band_edge`) are of that speed, as they were until 2026-12-24: its
+    gain (1.15-2.0 on grains of 2-5 px) cancels in a level relative to the body's speed,
+    and with :func:`_surface_speed`'s instead the bead preset's clip read a u_f sd of
+    0.53 % over seeds 0-31 (0.45 % with it) and sweep case 382 (a 26-frame sand passage,
+    2 sub-bands) +15.3 % with an interval that missed the truth (+4.7 %, half-width 24 %,
+    with it). Where it does not (fronts of 2-6 px/frame), the edges are
+    :func:`_surface_speed`'s."""
+    margin = _speed_margin(b)
+    fill = slice(margin, max(margin, nt - margin))
+    spd = _zero_shift_speed(rows, b, fill, sgn)
+    body = _strip_mask(a + b * np.arange(nt, dtype=float), sgn, -max(30.0, 0.5 * length),
+                       -5, nx)
+    body[:margin] = False
+    body[nt - margin:] = False
+    if body.sum() < 16:
+        return True
+    return bool(float(_median(spd[body])) >= _SPEED_MEASURED * front)
 
 
 def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray,
@@ -1550,7 +1596,7 @@ def _about_edge(rows: np.ndarray, xp: np.ndarray, a: float, b: float, tt: np.nda
 
 
 def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float,
-                   length: float, sgn: float):
+                   length: float, sgn: float, *, search: bool = True):
     """One sub-band's part of :func:`_pooled_edges`: the edge of its grains' down-slope
     speed (:func:`_surface_speed`), where it reaches :data:`_SPEED_LEVEL` of the body's
     median speed just behind (:func:`_group_edge`), and the ridge image of its edge
@@ -1568,7 +1614,7 @@ def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float
     points returned are not the speed's crossing of that level itself but the edge of the
     area under the speed's rise about it (:func:`_area_edge`), which does not lock onto
     the texture's features as the crossing does (2.5 % instead of 2.8 %)."""
-    spd = _surface_speed(sub, b, fill, sgn)
+    spd = (_surface_speed if search else _zero_shift_speed)(sub, b, fill, sgn)
     # the sub-band's own frames with its front in view (off the nose it leaves later)
     band = band & _front_in_view(spd, band, a + b * np.arange(spd.shape[0], dtype=float),
                                  sgn, length)[:, None]
@@ -1686,8 +1732,118 @@ def _speed_margin(b: float) -> int:
     return ell // 2 + max(3, ell) // 2 + 1
 
 
+_LK_GAIN = (0.5, 2.0)
+"""Range of the Lucas-Kanade correction's gain (its reading per px of true shift) that
+:func:`_surface_speed` divides by: 1 for an exact gradient, 1.0-2.0 with the central
+difference on grains of 2 px and up; outside it (a flat texture or noise, where both
+corrections tend to 0) the gain is held at the nearer end."""
+
+
 def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray:
-    """Down-slope speed [px/frame] of a band's surface, (nt, nx) float64: per row, the
+    """Down-slope speed [px/frame] of a band's surface, (nt, nx) float64: per pixel, the
+    shift of the texture between frames t and t + l along x, the sums taken over the
+    band's rows and a box of l frames (at least 3) and 5 px; l is the frames over which
+    the front moves :data:`_SPEED_PX`. Positive down-slope (`sgn` the direction of
+    travel); the pair (t, t + l) at frame t + l // 2; only the frames `fill` are filled (0
+    elsewhere, as in :func:`_indicator_mean`).
+
+    Two steps on the same sums, taken in one pass over the rows for every whole-pixel
+    shift s = 0..S down-slope (frame t at x0, frame t + l at x0 + s, both at x0 + s // 2):
+    (1) the shift s* whose pair has the least summed squared difference; S covers the
+    fastest body the particle speed searches (:data:`_U_RATIO_RANGE`, 3 u_f: 2 px per
+    pair behind a slow front, 18 behind one of 6 px/frame, whose pairs are 1 frame
+    apart). (2) Lucas and Kanade's correction at s* and at its neighbour on the side it
+    points to, c_s = -sum K_x K_t / sum K_x^2 (K_t the pair's difference at shift s, K_x
+    the central-difference gradient of its mean): for a shift d they read g (d - s) and
+    g (d - s - 1) whatever the gain g of the gradient's estimate, so d = s + c_s / (c_s -
+    c_{s+1}), the gain held within :data:`_LK_GAIN`.
+
+    Why: the correction from zero shift alone (:func:`_zero_shift_speed`) is linear
+    only over about a grain's radius; behind fronts of 2-6 px/frame, whose grains move
+    several px per pair, it read 0.00-0.14 of the front's speed (aliased,
+    :data:`_SPEED_MEASURED`). And its gain g on grains of 2-4 px is 1.4-2.0 (tests/altgen.py's
+    speckle; 1.15-1.3 on discs of 3-5 px as the project's renderer draws them): the body
+    read that much too fast, and bead bodies (u_p / u_f 0.7) as outrunning their front
+    (:func:`_body_outruns_front`). On those textures translated by 0.3-6 px per pair
+    (known answers, read noise 0.5 count at a contrast of 20; /work/scratch/uf14/meas.py)
+    the median speed now reads 0.98-1.03 x the truth, 1.00 from 1 px per pair up, where
+    the old one read 1.05-1.97 x below 1 px and 0.0-0.7 x from 2-3 px up.
+
+    Read by the outrun verdict (:func:`_body_outruns_front`) and, where the zero-shift
+    speed does not measure the body (:func:`_zero_shift_measures`), by the sub-bands'
+    speed edges (:func:`_sub_band_edge`).
+
+    Where the texture is flat (sum K_x^2 below 1e-3 of its median) the correction tends
+    to 0 and the speed to s*. Uniform gains (flicker: removed first; PRNU) cancel in the
+    ratio."""
+    nt, nx = rows.raw.shape[0], rows.raw.shape[-1]
+    ell = _lag_frames(_SPEED_PX, b)
+    f0, f1, _ = fill.indices(nt)
+    p0, p1 = max(0, f0 - ell // 2), max(0, min(nt - ell, f1 - ell // 2))
+    if p1 <= p0:
+        return np.zeros((nt, nx))
+    m = p1 - p0
+    # shifts 0 .. n_s - 1 [px per pair]: the search, and one beyond to bracket its last
+    n_s = min(math.ceil(_U_RATIO_RANGE[1] * max(_SPEED_PX, abs(b) * ell)), nx // 4) + 2
+    n = rows.raw.shape[1]
+    box_t = max(3, ell)
+    # per shift s, at x = x0 + s // 2 (the pair's middle, x0 the first frame's pixel):
+    # sum (K(t + l, x0 + s) - K(t, x0))^2, sum K_x^2 and sum K_x K_t (OpenCV's
+    # accumulate: a product added in one pass)
+    import cv2
+
+    ssd, kxx, kxt = (np.zeros((n_s, m, nx), np.float32) for _ in range(3))
+    d = np.empty((m, nx), np.float32)
+    g = np.empty((m, nx), np.float32)
+    for r0 in range(0, n, _ROW_CHUNK):
+        for row in _steady_rows(rows, r0, min(n, r0 + _ROW_CHUNK)):
+            k0, k1 = row[p0:p1], row[p0 + ell:p1 + ell]
+            if sgn < 0:
+                k0, k1 = k0[:, ::-1], k1[:, ::-1]
+            g0, g1 = np.gradient(k0, axis=1), np.gradient(k1, axis=1)
+            for s in range(n_s):
+                h, w = s // 2, nx - s
+                ds, gs = d[:, :w], g[:, :w]
+                np.subtract(k1[:, s:], k0[:, :w], out=ds)
+                np.add(g0[:, :w], g1[:, s:], out=gs)          # 2 K_x of the pair's mean
+                cv2.accumulateProduct(gs, ds, kxt[s, :, h: h + w])
+                cv2.accumulateSquare(gs, kxx[s, :, h: h + w])
+                cv2.accumulateSquare(ds, ssd[s, :, h: h + w])
+    for s in range(n_s):
+        for a in (ssd, kxx, kxt):
+            a[s] = _box(a[s], box_t, 5)
+        if s:                                    # columns whose 5 px lack the pair
+            ssd[s, :, : s // 2 + 2] = np.inf
+            ssd[s, :, nx - s + s // 2 - 2:] = np.inf
+    best = np.argmin(ssd[:-1], axis=0)[None]    # (1, m, nx); the last shift only brackets
+    del ssd
+    pos = kxx[0][kxx[0] > 0]
+    eps = 1e-3 * float(_median(_subsample(pos))) if pos.size else 1.0
+
+    def corr(j):                     # c_s = -sum K_x K_t / sum K_x^2 at s = j (box sums)
+        j = np.clip(j, 0, n_s - 1)
+        num = np.take_along_axis(kxt, j, axis=0)[0].astype(np.float64)
+        return -2.0 * num / (np.take_along_axis(kxx, j, axis=0)[0] + eps)
+
+    c_lo, c_0, c_hi = corr(best - 1), corr(best), corr(best + 1)
+    s_bar = best[0].astype(np.float64)
+    up = c_0 >= 0                                # the bracket (s, s + 1) or (s - 1, s)
+    den = np.where(up, c_0 - c_hi, c_lo - c_0)
+    den = np.clip(den, _LK_GAIN[0], _LK_GAIN[1])
+    v = (s_bar + np.where(up, c_0, c_lo) / den - np.where(up, 0.0, 1.0)) / ell
+    at0 = ~up & (best[0] == 0)                   # no shift below 0: Lucas-Kanade's own
+    v[at0] = (c_0 / np.clip(c_0 - c_hi, _LK_GAIN[0], _LK_GAIN[1]))[at0] / ell
+    if sgn < 0:
+        v = v[:, ::-1]
+    out = np.zeros((nt, nx))
+    out[p0 + ell // 2: p1 + ell // 2] = v
+    return out
+
+
+def _zero_shift_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray:
+    """The surface speed of :func:`_surface_speed` from zero shift alone (its form until
+    2026-12-24; the sub-bands' speed edges where it measures the body,
+    :func:`_zero_shift_measures`), (nt, nx) float64 [px/frame]: per row, the
     least-squares shift of the texture between frames t and t + l (Lucas & Kanade along
     x: -sum K_t K_x / sum K_x^2, K_t = K(t + l) - K(t), K_x the gradient of their mean),
     the sums taken over the band's rows and a box of l frames (at least 3) and 5 px; l

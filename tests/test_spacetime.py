@@ -1370,18 +1370,59 @@ def _speckle_band(b, v, *, grain_px, nx=320, n_rows=10, x0=-20.0, seed=0):
     return st._Rows(raw, np.ones(nt), None), x0
 
 
+def _translated_speckle(v, *, grain_px, nt=40, n_rows=8, nx=200, seed=0):
+    """Band rows (:class:`spacetime._Rows`) of tests/altgen.py's speckle translated
+    exactly (a Fourier phase shift of a periodic strip) by `v` px/frame down +x, contrast
+    20 counts on 100, read noise sd 0.5 count."""
+    import altgen
+
+    rng = np.random.default_rng(seed)
+    n = 1024
+    tex = altgen.speckle_texture((n_rows, n), grain_px=grain_px, rng=rng)
+    f = np.fft.rfftfreq(n)
+    t = np.arange(nt)[:, None, None]
+    moved = np.fft.irfft(np.fft.rfft(tex, axis=1)[None] * np.exp(-2j * np.pi * f * v * t),
+                         n=n, axis=2)[:, :, 300:300 + nx]
+    raw = 100 + 20 * moved + rng.normal(0.0, 0.5, moved.shape)
+    return st._Rows(raw.astype(np.float32), np.ones(nt), None)
+
+
+@pytest.mark.parametrize("grain_px", [3.0, 4.0])
+@pytest.mark.parametrize("b, ratio", [(0.5, 0.7), (0.5, 1.4), (2.0, 1.4), (5.0, 0.7),
+                                      (5.0, 1.4)])
+def test_surface_speed_reads_a_translated_texture(grain_px, b, ratio):
+    # known answer: a texture translated by v = ratio x b [px/frame] behind a front of b
+    # (beads' u_p / u_f 0.7, sand's 1.4); the frame pairs are 1 frame apart, so it moves
+    # 0.35-7 px per pair. The median surface speed within 5 % of v, both directions:
+    # the two-shift correction's own error measured 0.98-1.03 x on speckle of 2-4 px and
+    # discs of 3-5 px (a gradient's S-shaped error between whole pixels), the median over
+    # ~6000 px scatters ~0.1 %. Main's zero-shift Lucas-Kanade read 1.6-1.7 x at 0.35-0.7
+    # px per pair (the central difference's gain on 3 px grains) and 0.0-0.7 x from 2.8 px
+    # per pair up (aliased)
+    v = ratio * b
+    rows = _translated_speckle(v, grain_px=grain_px)
+    nt = rows.raw.shape[0]
+    m = st._speed_margin(b)
+    for sgn, r in ((1.0, rows), (-1.0, st._Rows(rows.raw[:, :, ::-1].copy(), rows.gain, None))):
+        spd = st._surface_speed(r, b, slice(m, nt - m), sgn)
+        got = float(np.median(spd[m + 2: nt - m - 2, 30:-30]))
+        assert got == pytest.approx(v, rel=0.05), (sgn, got / v)
+
+
 @pytest.mark.parametrize("grain_px", [3.0, 4.0])
 def test_aliased_body_speed_gives_no_outrun_verdict(grain_px):
     # the verdict that picks the sub-bands' edges (spacetime._body_outruns_front) reads
-    # the body's Lucas-Kanade speed, whose frame pairs are >= 1 frame apart. Behind a
-    # front of 0.5 px/frame it measures the body (the speed / front read 0.98 and 2.06 at
-    # u / u_f 0.7 and 1.4, 3 px grains): False and True. Behind one of 5 px/frame the
-    # grains move 3.5-7 px per pair and the speed reads -0.01..+0.04 of the front's
-    # (aliased), under the least u / u_f searched for streaks (0.15): no verdict (None),
-    # where main's read "not outrun" and pooled the speed's edges of such a body (the
-    # sweep's fast coarse sand fronts, u_f +2..+5 %: test below)
+    # the body's surface speed, whose frame pairs are >= 1 frame apart. Behind a front of
+    # 0.5 px/frame: False and True at u / u_f 0.7 and 1.4. Behind one of 5 px/frame the
+    # grains move 3.5-7 px per pair: the zero-shift Lucas-Kanade speed of 7b0c383 read
+    # -0.01..+0.04 of the front's (aliased), where 82cdfb7 gave None (no sub-bands
+    # pooled; before it "not outrun", and the sweep's fast coarse sand fronts read u_f
+    # +2..+5 %: test below). The speed now searches whole-pixel shifts and measures both
+    # bodies (3.5 and 7 px/frame): the slower one is not outrunning (False); the faster
+    # one outruns its front at more than the indicator's 3 px per pair, where pooling the
+    # indicator's sub-bands is not done either (None)
     for b, ratio, verdict in ((0.5, 0.7, False), (0.5, 1.4, True), (5.0, 1.4, None),
-                              (5.0, 0.7, None)):
+                              (5.0, 0.7, False)):
         rows, x0 = _speckle_band(b, ratio * b, grain_px=grain_px)
         nt, _, nx = rows.raw.shape
         got = st._body_outruns_front(rows, b, x0, 150.0, 1.0, nt, nx, front=b)
