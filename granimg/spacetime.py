@@ -1031,11 +1031,10 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
         def outruns() -> bool | None:
             # computed once, and only when there are sub-bands to pool (a speed pass)
             if not verdict:
-                front = max(abs(b), abs(b1))
-                verdict.append(_body_outruns_front(band_rows, b, a, length, sgn, nt, nx,
-                                                   front=front))
-                zero_shift.append(_zero_shift_measures(band_rows, b, a, length, sgn, nt,
-                                                       nx, front=front))
+                got, zero = _outrun_verdict(band_rows, b, a, length, sgn, nt, nx,
+                                            front=max(abs(b), abs(b1)))
+                verdict.append(got)
+                zero_shift.append(zero)
             return verdict[0]
 
         def plan() -> tuple[int, float]:
@@ -1482,47 +1481,73 @@ def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
 def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: float,
                         nt: int, nx: int, *, front: float) -> bool | None:
     """Do the grains just behind the front line x = a + b t [px] move faster than the
-    front? The median surface speed (:func:`_surface_speed` of the band's rows `rows`)
-    over 5 to max(30, length / 2) px behind the line, against `front` [px/frame]: the
-    faster of the line's slope and pass 1's rough one (an indicator that loses a slow
-    body behind its front gives too slow a line: on a heavy-noise solver-driven sand
-    clip, u_p/u_f 0.46, the line read 0.125 px/frame, the body 0.128, the front 0.244).
-    On the presets: sand 1.3-1.5 x (its u_p/u_f is 1.4), beads 0.7-0.8 x (0.7).
+    front? The verdict of :func:`_outrun_verdict`."""
+    return _outrun_verdict(rows, b, a, length, sgn, nt, nx, front=front)[0]
 
-    None when the speed does not measure the body (:data:`_SPEED_MEASURED`): below the
-    least u / u_f searched for streaks (:data:`_U_RATIO_RANGE`) while the body behind the
-    line moves, its speed is aliased. None also for a body that outruns its front at more
-    than :data:`_LAG_PX` px/frame: the motion indicator's pairs, whose sub-band edges are
-    pooled for an outrunning body, are then at their shortest (1 frame) and the grains
-    thrown ahead lie further than the indicator's design travel ahead of the front within
-    one pair. Until 2026-12-24 the speed itself was aliased there and the first test gave
-    None; with the speed measured (:func:`_surface_speed`) such bodies read 1.3-1.5 x
-    their front, and pooling the indicator's sub-band edges took the sweep's fast sand
-    fronts from the centre band's edge to worse readings (the first 126 of its 400 cases:
-    61 +0.3 -> +11.1 %,
-    27 +0.1 -> +8.3 %, 63 +0.4 -> -1.4 %, 11 -0.3 -> -0.9 %; docs/methods.md). A body
-    slower than its front gets its verdict at every speed: on that sweep the bead fronts
-    of 2-6 px/frame, which read None before, now pool the speed's sub-band edges."""
-    margin = _speed_margin(b)
-    fill = slice(margin, max(margin, nt - margin))
-    spd = _surface_speed(rows, b, fill, sgn)
+
+def _body_speed(spd: np.ndarray, b: float, a: float, length: float, sgn: float,
+                margin: int) -> float | None:
+    """Median of a surface speed `spd` (nt, nx) [px/frame] over 5 to max(30, length / 2)
+    px behind the line x = a + b t [px], in the frames `margin` from either end; None
+    when fewer than 16 pixels lie there."""
+    nt, nx = spd.shape
     body = _strip_mask(a + b * np.arange(nt, dtype=float), sgn, -max(30.0, 0.5 * length),
                        -5, nx)
     body[:margin] = False
     body[nt - margin:] = False
     if body.sum() < 16:
-        return False
-    speed = float(_median(spd[body]))
-    if speed < _SPEED_MEASURED * front:
         return None
+    return float(_median(spd[body]))
+
+
+def _outrun_verdict(rows: _Rows, b: float, a: float, length: float, sgn: float,
+                    nt: int, nx: int, *, front: float) -> tuple[bool | None, bool]:
+    """Do the grains just behind the front line x = a + b t [px] move faster than the
+    front, and does the zero-shift speed measure them? The median surface speed of the
+    band's rows `rows` over 5 to max(30, length / 2) px behind the line (:func:`_body_speed`)
+    against `front` [px/frame]: the faster of the line's slope and pass 1's rough one (an
+    indicator that loses a slow body behind its front gives too slow a line: on a
+    heavy-noise solver-driven sand clip, u_p/u_f 0.46, the line read 0.125 px/frame, the
+    body 0.128, the front 0.244). Returns (verdict, zero_shift): True, False or None (no
+    verdict: no sub-bands are pooled), and whether the sub-bands' speed edges are the
+    zero-shift speed's (:func:`_sub_band_edge`).
+
+    The speed is the zero-shift one (:func:`_zero_shift_speed`) wherever it reads at
+    least :data:`_SPEED_MEASURED` of the front, as until 2026-12-24 (on the presets: sand
+    1.3-1.5 x, its u_p/u_f 1.4; beads 0.7-0.8 x, 0.7). Its gain of 1.15-2.0 on grains of
+    2-5 px is part of that verdict's calibration: with the gain-free speed
+    (:func:`_surface_speed`) in its place the sand preset's body just behind the front
+    read under its front on 5 of 32 seeds, whose sub-bands then pooled the speed's edges
+    over the whole width (u_f sd 0.30 -> 0.49 %, `benchmarks/bead_front.py --preset
+    sand`), and the bead preset's clip scattered 0.53 % instead of 0.45 % with the new
+    speed's edges. Below that bound the zero-shift speed is aliased (behind fronts of 2-6
+    px/frame, whose grains move several px per pair: 0.00-0.14 of the front) and the
+    speed searched over whole-pixel shifts (:func:`_surface_speed`) gives the verdict and
+    the edges: None where it too reads under the bound; None for a body that outruns its
+    front at more than :data:`_LAG_PX` px/frame (the motion indicator's pairs, whose
+    sub-band edges are pooled for an outrunning body, are then at their shortest, 1
+    frame): pooling the indicator's edges there took the sweep's fast sand fronts from the
+    centre band's edge to worse readings (the first 126 of its 400 cases: 61 +0.3 -> +11.1
+    %, 27 +0.1 -> +8.3 %, 63 +0.4 -> -1.4 %); a body slower than its front (the bead fronts
+    of 2-6 px/frame, which had no verdict) pools the new speed's sub-band edges."""
+    margin = _speed_margin(b)
+    fill = slice(margin, max(margin, nt - margin))
+    speed = _body_speed(_zero_shift_speed(rows, b, fill, sgn), b, a, length, sgn, margin)
+    if speed is None:
+        return False, True
+    if speed >= _SPEED_MEASURED * front:
+        return speed > front, True
+    speed = _body_speed(_surface_speed(rows, b, fill, sgn), b, a, length, sgn, margin)
+    if speed is None or speed < _SPEED_MEASURED * front:
+        return None, False
     if speed > front and speed > _LAG_PX:
-        return None         # an outrunning body faster than the indicator's pairs allow
-    return speed > front
+        return None, False  # an outrunning body faster than the indicator's pairs allow
+    return speed > front, False
 
 
 _SPEED_MEASURED = _U_RATIO_RANGE[0]
 """Least median surface speed behind the front [fraction of the front's speed] at which
-:func:`_surface_speed` measures the moving body (:func:`_body_outruns_front`): the least
+:func:`_zero_shift_speed` measures the moving body (:func:`_outrun_verdict`): the least
 u / u_f that the particle speed searches (:data:`_U_RATIO_RANGE`). The speed pairs frames
 at least one frame apart; behind a front faster than ~2 px/frame the grains move several
 px per pair, beyond the gradient's linear range for grains of 2-6 px, and the speed of
@@ -1530,34 +1555,10 @@ a body that moves (it is the region behind the front) reads ~0 (the 400-case swe
 `tests/altgen.py`: 0.00-0.14 of the front's speed on sand fronts of 2-6 px/frame, whose
 u_p/u_f is 1.4, and on bead fronts of 3-6 px/frame, 0.7). Neither the speed's sub-band
 edges (levels of that speed) nor the indicator's are pooled then: the centre band's own
-edge is the front (:func:`_ridge`). Since :func:`_surface_speed` searches whole-pixel
-shifts first (2026-12-24), the speed reads 0.98-1.03 x the truth up to 3 u_f on known
-answers, so this bound is a guard for textures it still cannot follow."""
-
-
-def _zero_shift_measures(rows: _Rows, b: float, a: float, length: float, sgn: float,
-                         nt: int, nx: int, *, front: float) -> bool:
-    """Does the zero-shift speed (:func:`_zero_shift_speed`) of the band's rows `rows`
-    read the body behind the line x = a + b t [px]: its median over 5 to max(30, length
-    / 2) px behind the line at least :data:`_SPEED_MEASURED` of `front` [px/frame] (the
-    bound under which it was found aliased, 82cdfb7)? Where it does, the sub-bands' speed
-    edges (:func:`_sub_band_edge`) are of that speed, as they were until 2026-12-24: its
-    gain (1.15-2.0 on grains of 2-5 px) cancels in a level relative to the body's speed,
-    and with :func:`_surface_speed`'s instead the bead preset's clip read a u_f sd of
-    0.53 % over seeds 0-31 (0.45 % with it) and sweep case 382 (a 26-frame sand passage,
-    2 sub-bands) +15.3 % with an interval that missed the truth (+4.7 %, half-width 24 %,
-    with it). Where it does not (fronts of 2-6 px/frame), the edges are
-    :func:`_surface_speed`'s."""
-    margin = _speed_margin(b)
-    fill = slice(margin, max(margin, nt - margin))
-    spd = _zero_shift_speed(rows, b, fill, sgn)
-    body = _strip_mask(a + b * np.arange(nt, dtype=float), sgn, -max(30.0, 0.5 * length),
-                       -5, nx)
-    body[:margin] = False
-    body[nt - margin:] = False
-    if body.sum() < 16:
-        return True
-    return bool(float(_median(spd[body])) >= _SPEED_MEASURED * front)
+edge is the front (:func:`_ridge`). Since 2026-12-24 the speed searched over
+whole-pixel shifts (:func:`_surface_speed`, 0.98-1.03 x the truth up to 3 u_f on known
+answers) is read there instead; the same bound on it is a guard for textures it still
+cannot follow."""
 
 
 def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray,
@@ -1613,7 +1614,9 @@ def _sub_band_edge(sub: _Rows, fill: slice, band: np.ndarray, a: float, b: float
     behind the front: its edge scatters about 40 % less (2.7-2.9 %, same seeds). The
     points returned are not the speed's crossing of that level itself but the edge of the
     area under the speed's rise about it (:func:`_area_edge`), which does not lock onto
-    the texture's features as the crossing does (2.5 % instead of 2.8 %)."""
+    the texture's features as the crossing does (2.5 % instead of 2.8 %). `search`: the
+    speed is :func:`_surface_speed`'s, else :func:`_zero_shift_speed`'s
+    (:func:`_outrun_verdict` chooses)."""
     spd = (_surface_speed if search else _zero_shift_speed)(sub, b, fill, sgn)
     # the sub-band's own frames with its front in view (off the nose it leaves later)
     band = band & _front_in_view(spd, band, a + b * np.arange(spd.shape[0], dtype=float),
@@ -1769,9 +1772,8 @@ def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray
     the median speed now reads 0.98-1.03 x the truth, 1.00 from 1 px per pair up, where
     the old one read 1.05-1.97 x below 1 px and 0.0-0.7 x from 2-3 px up.
 
-    Read by the outrun verdict (:func:`_body_outruns_front`) and, where the zero-shift
-    speed does not measure the body (:func:`_zero_shift_measures`), by the sub-bands'
-    speed edges (:func:`_sub_band_edge`).
+    Read where the zero-shift speed is aliased (:func:`_outrun_verdict`): by the outrun
+    verdict and by the sub-bands' speed edges (:func:`_sub_band_edge`).
 
     Where the texture is flat (sum K_x^2 below 1e-3 of its median) the correction tends
     to 0 and the speed to s*. Uniform gains (flicker: removed first; PRNU) cancel in the
@@ -1843,7 +1845,7 @@ def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray
 def _zero_shift_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray:
     """The surface speed of :func:`_surface_speed` from zero shift alone (its form until
     2026-12-24; the sub-bands' speed edges where it measures the body,
-    :func:`_zero_shift_measures`), (nt, nx) float64 [px/frame]: per row, the
+    :func:`_outrun_verdict`), (nt, nx) float64 [px/frame]: per row, the
     least-squares shift of the texture between frames t and t + l (Lucas & Kanade along
     x: -sum K_t K_x / sum K_x^2, K_t = K(t + l) - K(t), K_x the gradient of their mean),
     the sums taken over the band's rows and a box of l frames (at least 3) and 5 px; l
