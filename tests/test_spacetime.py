@@ -1413,14 +1413,14 @@ def test_surface_speed_reads_a_translated_texture(grain_px, b, ratio):
 def test_aliased_body_speed_gives_no_outrun_verdict(grain_px):
     # the verdict that picks the sub-bands' edges (spacetime._body_outruns_front) reads
     # the body's surface speed, whose frame pairs are >= 1 frame apart. Behind a front of
-    # 0.5 px/frame: False and True at u / u_f 0.7 and 1.4. Behind one of 5 px/frame the
-    # grains move 3.5-7 px per pair: the zero-shift Lucas-Kanade speed of 7b0c383 read
-    # -0.01..+0.04 of the front's (aliased), where 82cdfb7 gave None (no sub-bands
-    # pooled; before it "not outrun", and the sweep's fast coarse sand fronts read u_f
-    # +2..+5 %: test below). The speed now searches whole-pixel shifts and measures both
-    # bodies (3.5 and 7 px/frame): the slower one is not outrunning (False); the faster
-    # one outruns its front at more than the indicator's 3 px per pair, where pooling the
-    # indicator's sub-bands is not done either (None)
+    # 0.5 px/frame (the zero-shift speed): False and True at u / u_f 0.7 and 1.4. Behind
+    # one of 5 px/frame the grains move 3.5-7 px per pair and the zero-shift speed reads
+    # -0.01..+0.04 of the front's (aliased), where 82cdfb7 gave None for both (no
+    # sub-bands pooled; before it "not outrun", and the sweep's fast coarse sand fronts
+    # read u_f +2..+5 %: test below). There the speed searched over whole-pixel shifts
+    # measures both bodies (3.5 and 7 px/frame): the slower one is not outrunning
+    # (False); the faster one outruns its front at more than the indicator's 3 px per
+    # pair, where the indicator's sub-bands are not pooled either (None)
     for b, ratio, verdict in ((0.5, 0.7, False), (0.5, 1.4, True), (5.0, 1.4, None),
                               (5.0, 0.7, False)):
         rows, x0 = _speckle_band(b, ratio * b, grain_px=grain_px)
