@@ -196,8 +196,8 @@ def measure(
         cannot set them), over the frames where the footprint is in view when it is for
         at least 9 frames (a footprint cut by the frame's edge is a cut shape);
         ``max_at_clip_end`` (bool) marks an avalanche whose maximum stands within 4 frames
-        of the clip's first or last frame: it may be larger outside the clip (a lower
-        bound). ``attrs``
+        of the first or last frame with two-sided differences (the clip's second and last
+        but one): it may be larger outside the clip (a lower bound). ``attrs``
         hold the options used, ``body_level``: the median detection-map level over the
         footprints' cores, in noise thresholds (inf with no footprint), and
         ``noise_free``: the fraction of frames whose maps show no noise (MAD 0), so that
@@ -2529,12 +2529,6 @@ def _running_median(series: np.ndarray, size: int) -> np.ndarray:
     there)."""
     size = min(size, series.shape[1]) or 1
     return ndimage.median_filter(series, size=(1, size), mode="mirror")
-
-
-def _running_median_max(series: np.ndarray) -> np.ndarray:
-    """Per row of `series` (n, t), the largest value of its :data:`_MAX_WINDOW`-frame
-    running median (:func:`_running_median`)."""
-    return _running_median(series, _MAX_WINDOW).max(axis=1)
 
 
 _VARS = {

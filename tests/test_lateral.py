@@ -600,10 +600,11 @@ def test_maxima_are_not_set_by_one_end_frame():
     s = np.full((2, 40), 100.0)
     s[0, -1] = 150.0
     s[1, 0] = 150.0
-    np.testing.assert_array_equal(lateral._running_median_max(s), [100.0, 100.0])
+    view = np.ones_like(s, dtype=bool)
+    np.testing.assert_array_equal(lateral._maxima(s, view)[0], [100.0, 100.0])
     # a real peak of 5 frames (a majority of the window) does set it
     s[0, 10:15] = 130.0
-    assert lateral._running_median_max(s)[0] == 130.0
+    assert lateral._maxima(s, view)[0][0] == 130.0
 
 
 def test_output_units_and_names():
