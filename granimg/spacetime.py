@@ -1014,11 +1014,8 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     # are against the still background's peak
     rows_ok = band_rows is None
     if not rows_ok:
-        plot_strips = _plot_strips(k, a, b, length, lag_px=lag_px)
-        rows_strips = (ahead, behind)
-        if _blind(plot_strips[1]):
-            plot_strips = _plot_strips(k, a, b, length, lag_px=lag_px, still_peak=True)
-            rows_strips = _strip_means(ind, a, b, length, edge)
+        plot_strips, blind = _seeing_strips(k, a, b, length, lag_px=lag_px)
+        rows_strips = _strip_means(ind, a, b, length, edge) if blind else (ahead, behind)
         rows_ok = _rows_line_ok(rows_strips, plot_strips)
     strips = (ahead, behind, rows_ok)
     need = (0 if front_rows is None or not rows_ok
@@ -3136,6 +3133,19 @@ def _plot_strips(k: np.ndarray, a: float, b: float, length: float, *,
     return _strip_means(ind, a, b, length, _pair_margin(lag), stretches)
 
 
+def _seeing_strips(k: np.ndarray, a: float, b: float, length: float, *,
+                   lag_px: float = _LAG_PX, stretches: int = 1) -> tuple[tuple, bool]:
+    """:func:`_plot_strips` about the line x = a + b t [px], and whether they were taken
+    against the still background's peak: they are where the plot's own statistics see
+    no motion behind the line (:func:`_blind`: the body fills most of the plot), and a
+    verdict comparing them with other strips must then take those against it too."""
+    strips = _plot_strips(k, a, b, length, lag_px=lag_px, stretches=stretches)
+    if not _blind(strips[1]):
+        return strips, False
+    return _plot_strips(k, a, b, length, lag_px=lag_px, stretches=stretches,
+                        still_peak=True), True
+
+
 def _blind(behind) -> bool:
     """Does the plot's indicator against its own median and MAD read exactly 0 just
     behind a line in every stretch tested (`behind`, :func:`_plot_strips`)? Then those
@@ -3219,11 +3229,7 @@ def _stretch_strips(k: np.ndarray, front: xr.Dataset, kymo, dt: float, dx: float
     indicator's units; against the still background's peak where the plot's
     statistics see no motion behind the line in any stretch (:func:`_blind`)."""
     line, length = _line_px(kymo, front, dt, dx), float(front["avalanche_length"]) / dx
-    ahead, behind = _plot_strips(k, *line, length, lag_px=lag_px, stretches=_STRETCHES)
-    if _blind(behind):
-        # the plot's statistics see no motion behind the line: against the still peak
-        ahead, behind = _plot_strips(k, *line, length, lag_px=lag_px,
-                                     stretches=_STRETCHES, still_peak=True)
+    (ahead, behind), _ = _seeing_strips(k, *line, length, lag_px=lag_px, stretches=_STRETCHES)
     return np.atleast_1d(np.asarray(ahead, float)), np.atleast_1d(np.asarray(behind, float))
 
 
