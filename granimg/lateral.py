@@ -2427,7 +2427,8 @@ class _Tracker:
                 self.next_id += 1
                 self.open.append(tr)
                 x0, x1, y0, y1 = box  # later footprints of this frame may join it
-                boxes[tr.id] = (x0 - 2.0, x1 + 2.0, y0 - 2.0, y1 + 2.0)
+                boxes[tr.id] = (x0 - _TRACK_PAD, x1 + _TRACK_PAD, y0 - _TRACK_PAD,
+                                y1 + _TRACK_PAD)
                 best = tr.id
             claims.setdefault(best, []).append(j)
         for tr in self.open:
@@ -2439,6 +2440,11 @@ class _Tracker:
     def finish(self, *, min_frames: int) -> list[_Track]:
         tracks = sorted(self.closed + self.open, key=lambda tr: (min(tr.rows), tr.id))
         return [tr for tr in tracks if len(tr.rows) >= min_frames]
+
+
+#: [px] added on every side of a track's predicted box (:func:`_predict`), and of the box
+#: of a footprint that opens a track, for its frame's later footprints
+_TRACK_PAD = 2.0
 
 
 def _recent(tr: _Track, span: int) -> list[int]:
@@ -2470,7 +2476,7 @@ def _predict(tr: _Track, i: int, span: int) -> tuple[float, float, float, float]
     velocity to frame `i`, padded by the motion since its last footprint + 2 px."""
     vx, vy = (float(v) for v in tr.vel)
     moved = [(tr.rows[k][1:5].tolist(), i - k) for k in _recent(tr, span)]
-    pad = 2.0 + (abs(vx) + abs(vy)) * (i - tr.last)
+    pad = _TRACK_PAD + (abs(vx) + abs(vy)) * (i - tr.last)
     return (min(b[0] + vx * dt for b, dt in moved) - pad,
             max(b[1] + vx * dt for b, dt in moved) + pad,
             min(b[2] + vy * dt for b, dt in moved) - pad,
@@ -2587,7 +2593,7 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
     at_end = np.zeros(n_a, dtype=bool)
     for k, long in (("area", "largest footprint area"), ("length", "largest down-slope extent"),
                     ("width", "largest cross-slope extent")):
-        v, end = _maxima(ds[k].values[:, inner], in_view[:, inner]) if n_a else (np.zeros(0), at_end)
+        v, end = _maxima(ds[k].values[:, inner], in_view[:, inner])
         at_end |= end
         ds[f"{k}_max"] = ("avalanche", v, {"units": ds[k].attrs["units"],
                                            "long_name": f"{long} (9-frame running median)"})

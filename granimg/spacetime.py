@@ -1021,18 +1021,14 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
     need = (0 if front_rows is None or not rows_ok
             else min(_sub_bands_needed(rows, xp, b, lag_px=lag_px), _MAX_GROUPS))
     if need:
-        verdict: list[bool | None] = []
-
-        zero_shift: list[bool] = []
+        verdict: list[tuple[bool | None, bool]] = []  # (outruns, zero-shift speed)
 
         def outruns() -> bool | None:
             # computed once, and only when there are sub-bands to pool (a speed pass)
             if not verdict:
-                got, zero = _outrun_verdict(band_rows, b, a, length, sgn, nt, nx,
-                                            front=max(abs(b), abs(b1)))
-                verdict.append(got)
-                zero_shift.append(zero)
-            return verdict[0]
+                verdict.append(_outrun_verdict(band_rows, b, a, length, sgn, nt, nx,
+                                               front=max(abs(b), abs(b1))))
+            return verdict[0][0]
 
         def plan() -> tuple[int, float]:
             # (sub-bands, fraction of the front band) to pool
@@ -1072,7 +1068,7 @@ def _ridge(k: np.ndarray, a1: float, b1: float, length: float, band_rows: _Rows 
 
                 def edge_of(sub):
                     return _sub_band_edge(sub, fill_s, wide, a, b, length, sgn,
-                                          search=not zero_shift[0])
+                                          search=not verdict[0][1])
 
             pooled = _pooled_edges(k, got[0], got[1], edge_of)
             if pooled is not None:
@@ -1132,7 +1128,7 @@ def _front_in_view(ind: np.ndarray, band: np.ndarray, c: np.ndarray, sgn: float,
 
 _INDICATOR_WIDTH = 0.75
 """Fraction of the track's width (:func:`_front_band`) pooled when the body outruns its
-front (:func:`_body_outruns_front`) and the sub-bands' edges are the motion indicator's,
+front (:func:`_outrun_verdict`) and the sub-bands' edges are the motion indicator's,
 in at most :data:`_INDICATOR_GROUPS` sub-bands: as before the speed edges (over the whole
 width, 20 sub-bands, the sand preset's default clip read u_f rms 0.50 % over seeds 0-5
 against 0.33 %: grains thrown ahead near the lateral edges)."""
@@ -1475,13 +1471,6 @@ def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
     return out
 
 
-def _body_outruns_front(rows: _Rows, b: float, a: float, length: float, sgn: float,
-                        nt: int, nx: int, *, front: float) -> bool | None:
-    """Do the grains just behind the front line x = a + b t [px] move faster than the
-    front? The verdict of :func:`_outrun_verdict`."""
-    return _outrun_verdict(rows, b, a, length, sgn, nt, nx, front=front)[0]
-
-
 def _body_speed(spd: np.ndarray, b: float, a: float, length: float, sgn: float,
                 margin: int) -> float | None:
     """Median of a surface speed `spd` (nt, nx) [px/frame] over 5 to max(30, length / 2)
@@ -1764,7 +1753,7 @@ def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray
     :data:`_SPEED_MEASURED`). And its gain g on grains of 2-4 px is 1.4-2.0 (tests/altgen.py's
     speckle; 1.15-1.3 on discs of 3-5 px as the project's renderer draws them): the body
     read that much too fast, and bead bodies (u_p / u_f 0.7) as outrunning their front
-    (:func:`_body_outruns_front`). On those textures translated by 0.3-6 px per pair
+    (:func:`_outrun_verdict`). On those textures translated by 0.3-6 px per pair
     (known answers, read noise 0.5 count at a contrast of 20; /work/scratch/uf14/meas.py)
     the median speed now reads 0.98-1.03 x the truth, 1.00 from 1 px per pair up, where
     the old one read 1.05-1.97 x below 1 px and 0.0-0.7 x from 2-3 px up.

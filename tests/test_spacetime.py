@@ -1460,7 +1460,7 @@ def test_surface_speed_reads_a_translated_texture(grain_px, b, ratio):
 
 @pytest.mark.parametrize("grain_px", [3.0, 4.0])
 def test_aliased_body_speed_gives_no_outrun_verdict(grain_px):
-    # the verdict that picks the sub-bands' edges (spacetime._body_outruns_front) reads
+    # the verdict that picks the sub-bands' edges (spacetime._outrun_verdict) reads
     # the body's surface speed, whose frame pairs are >= 1 frame apart. Behind a front of
     # 0.5 px/frame (the zero-shift speed): False and True at u / u_f 0.7 and 1.4. Behind
     # one of 5 px/frame the grains move 3.5-7 px per pair and the zero-shift speed reads
@@ -1474,7 +1474,7 @@ def test_aliased_body_speed_gives_no_outrun_verdict(grain_px):
                               (5.0, 0.7, False)):
         rows, x0 = _speckle_band(b, ratio * b, grain_px=grain_px)
         nt, _, nx = rows.raw.shape
-        got = st._body_outruns_front(rows, b, x0, 150.0, 1.0, nt, nx, front=b)
+        got = st._outrun_verdict(rows, b, x0, 150.0, 1.0, nt, nx, front=b)[0]
         assert got is verdict, (b, ratio)
 
 
