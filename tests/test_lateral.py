@@ -1114,3 +1114,71 @@ def test_issue_fading_body_of_sweep_case_is_one_track():
     assert res.sizes["avalanche"] == 1
     for k in ("area_max", "length_max", "width_max"):
         assert abs(float(res[k][0]) / truth[k] - 1) <= 0.05, (k, float(res[k][0]) / truth[k] - 1)
+
+
+def _defocused_speckle(blur_px: float, *, seed: int = 0, grain_px: float = 2.0):
+    """Known answer for defocus: the independent renderer's speckle texture
+    (``altgen.speckle_texture``, mean 80 counts, static) with an ellipse (a = 80, b = 45 px)
+    inside which a texture of its own translates at 1.5 px/frame, the frames blurred by a
+    Gaussian of sd `blur_px` [px] (defocus) and then given 2 counts of sensor noise; uint8.
+    Returns the frames and the true footprints (t, y, x)."""
+    import altgen
+
+    ny, nx, nt, a, b, v, pad = 120, 320, 60, 80, 45, 1.5, 200
+    rng = np.random.default_rng(seed)
+    bg = 80 * altgen.speckle_texture((ny, nx), grain_px=grain_px, rng=rng)
+    tex = 80 * altgen.speckle_texture((ny, nx + pad), grain_px=grain_px, rng=rng)
+    yy, xx = np.mgrid[0:ny, 0:nx]
+    out = np.empty((nt, ny, nx))
+    masks = np.zeros((nt, ny, nx), bool)
+    for k in range(nt):
+        m = ((xx - 70 - v * k) / a) ** 2 + ((yy - ny / 2) / b) ** 2 <= 1
+        shift = round(v * k)
+        f = bg.astype(np.float64)
+        f[m] = tex[:, pad - shift : pad - shift + nx][m]
+        if blur_px > 0:
+            f = ndimage.gaussian_filter(f, blur_px)
+        out[k] = f + 2.0 * rng.standard_normal((ny, nx))
+        masks[k] = m
+    da = xr.DataArray(np.clip(np.rint(out), 0, 255).astype(np.uint8), dims=("t", "y", "x"),
+                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
+                              "x": np.arange(nx) * MPP})
+    for c, u in (("t", "s"), ("x", "m"), ("y", "m")):
+        da[c].attrs["units"] = u
+    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
+    return da, masks
+
+
+_DEFOCUS_OUT = ("issue #6, open: defocus moves the footprint's edge out. This scene on "
+                "c396c84, seeds 0-5: area_max +0.4..+0.7 % sharp, +2.5..+3.3 % at 1 px, "
+                "+2.6..+3.5 % at 1.5 px (the sweep's sand at 1.5 px: +2.8 % median). See the "
+                "notes in the test")
+
+
+@pytest.mark.parametrize("blur_px", [
+    0.0,
+    pytest.param(1.0, marks=pytest.mark.xfail(strict=True, reason=_DEFOCUS_OUT)),
+    pytest.param(1.5, marks=pytest.mark.xfail(strict=True, reason=_DEFOCUS_OUT)),
+])
+def test_issue_defocus_does_not_enlarge_the_footprint(blur_px):
+    # Known answer: a texture translating inside a known ellipse, the frames blurred before
+    # the noise (_defocused_speckle); area_max within the issue's 2 % of the true largest
+    # area (the ellipse's pixel count, which varies by 1.6 % from frame to frame with its
+    # sub-pixel position), as the sweep scores it. Measured on c396c84
+    # (seed 0): +0.57 % sharp (smooth_px 3), +2.76 % at 1 px (smooth_px 5), +2.65 % at 1.5
+    # px (7). At a fixed scale the blur alone adds +1.2..+1.5 % (smooth_px 3 / 5 / 7: sharp
+    # +0.5 / +1.5 / +0.7 %, 1.5 px +1.7 / +3.0 / +2.0 %, seeds 0-7), and texture_scale
+    # reads the blurred texture as coarser (3 -> 5-7 px). The mean profile of the boxed
+    # |difference| map across the edge keeps its half-contrast point within ~0.1 px at 0-2 px
+    # of blur on this texture (a box average of |D| is not far from linear in the moving
+    # fraction here); what grows is the footprint's boundary jitter, skewed outward: the
+    # fraction of pixels in at 1 / 1.5 / 2 / 3 px outside the true edge goes 0.45 / 0.25 /
+    # 0.10 / 0.01 sharp -> 0.52 / 0.36 / 0.24 / 0.09 at 1.5 px (smooth_px 7), 1-2 px
+    # inside 0.77-0.96 -> 0.74-0.92; without the closing the blur's part is about two
+    # thirds of it (+0.6 of +0.9 %)
+    frames, masks = _defocused_speckle(blur_px)
+    res = lateral.measure(frames)
+    assert res.sizes["avalanche"] == 1
+    truth = masks.sum((1, 2))[2:-2].max() * MPP**2
+    err = float(res.area_max[0]) / truth - 1
+    assert abs(err) <= 0.02, err
