@@ -1168,14 +1168,14 @@ def test_issue_defocus_does_not_enlarge_the_footprint(blur_px):
     # (seed 0): +0.57 % sharp (smooth_px 3), +2.76 % at 1 px (smooth_px 5), +2.65 % at 1.5
     # px (7). At a fixed scale the blur alone adds +1.2..+1.5 % (smooth_px 3 / 5 / 7: sharp
     # +0.5 / +1.5 / +0.7 %, 1.5 px +1.7 / +3.0 / +2.0 %, seeds 0-7), and texture_scale
-    # reads the blurred texture as coarser (3 -> 5-7 px). The mean profile of the boxed
-    # |difference| map across the edge keeps its half-contrast point within ~0.1 px at 0-2 px
-    # of blur on this texture (a box average of |D| is not far from linear in the moving
-    # fraction here); what grows is the footprint's boundary jitter, skewed outward: the
-    # fraction of pixels in at 1 / 1.5 / 2 / 3 px outside the true edge goes 0.45 / 0.25 /
-    # 0.10 / 0.01 sharp -> 0.52 / 0.36 / 0.24 / 0.09 at 1.5 px (smooth_px 7), 1-2 px
-    # inside 0.77-0.96 -> 0.74-0.92; without the closing the blur's part is about two
-    # thirds of it (+0.6 of +0.9 %)
+    # reads the blurred texture as coarser (3 -> 5-7 px). Why (the edge test's statistic,
+    # lv / half the local core mean, averaged by distance to the true edge, seeds 0-3): the
+    # blur acts on the frames before the |difference|, so the box average is no longer
+    # linear in the moving fraction near the edge. That mean crosses 1 at +0.15 px sharp
+    # and +1.05 px at 1.5 px of blur (smooth_px 3, bin 1); +0.4 and +0.95 px at smooth_px 7
+    # (bin 2: the binning is itself such a blur). The footprint follows it by less (its
+    # fraction of pixels in, summed across the edge, +0.13 -> +0.40 px at 3, +0.29 -> +0.53
+    # px at 7): its holes and inward jitter grow too.
     frames, masks = _defocused_speckle(blur_px)
     res = lateral.measure(frames)
     assert res.sizes["avalanche"] == 1
