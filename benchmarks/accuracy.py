@@ -29,11 +29,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-import synthetic  # noqa: E402
-from granimg.campaign import analyze_file  # noqa: E402
-from granimg.demo import case_files  # noqa: E402
+import synthetic
+from granimg.campaign import analyze_file
+from granimg.demo import case_files
 
 #: (label, preset, make_case options, write_case format)
 CASES = [

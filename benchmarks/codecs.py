@@ -29,10 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-import altgen  # noqa: E402
+import altgen
 
-import granimg  # noqa: E402
-from granimg import lateral, spacetime  # noqa: E402
+import granimg
+from granimg import lateral, spacetime
 
 SEED = 20261213
 N_FRAMES = 260

@@ -26,9 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-import altgen  # noqa: E402
+import altgen
 
-from granimg import lateral, spacetime  # noqa: E402
+from granimg import lateral, spacetime
 
 QUANTITIES = (("u_f", "u_f"), ("u_p", "u_p"), ("area_max", "area"), ("length_max", "length"),
               ("width_max", "width"))

@@ -28,12 +28,12 @@ _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
-from synthetic import make_case  # noqa: E402
-from synthetic.camera import Sensor, camera_model  # noqa: E402
-from synthetic.case import _avalanches  # noqa: E402
-from synthetic.laser import LaserView  # noqa: E402
-from synthetic.presets import get_preset  # noqa: E402
-from synthetic.render import MARGIN, TopView  # noqa: E402
+from synthetic import make_case
+from synthetic.camera import Sensor, camera_model
+from synthetic.case import _avalanches
+from synthetic.laser import LaserView
+from synthetic.presets import get_preset
+from synthetic.render import MARGIN, TopView
 
 SHAPE = (512, 512)
 

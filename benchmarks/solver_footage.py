@@ -30,8 +30,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import synthetic  # noqa: E402
-from granimg import lateral, spacetime  # noqa: E402
+import synthetic
+from granimg import lateral, spacetime
 
 QUANTITIES = ("u_f", "u_p", "area_max", "length_max", "width_max")
 

@@ -21,22 +21,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 import traceback
 import warnings
+from pathlib import Path
 
 import numpy as np
-
-from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
-import altgen  # noqa: E402
+import altgen
 
-from granimg import lateral, spacetime  # noqa: E402
+from granimg import lateral, spacetime
 
 
 def draw(case_id: int) -> dict:

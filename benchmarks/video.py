@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granimg.io import open_frames  # noqa: E402
+from granimg.io import open_frames
 
 NY = NX = 512
 CASES = {"raw-avi": ("rawvideo", "avi", "gray"), "mjpeg-avi": ("mjpeg", "avi", "yuvj420p"),

@@ -16,16 +16,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 import numpy as np
 import xarray as xr
 
 from granimg.errors import CalibrationError, ExperimentError
 
-__all__ = ["Calibration", "Experiment", "LaserSetup", "read_experiment", "G"]
+__all__ = ["Calibration", "Experiment", "G", "LaserSetup", "read_experiment"]
 
 G = 9.81
 """Standard gravity used throughout granimg [m s-2] (DESIGN.md)."""
@@ -128,7 +129,7 @@ class Calibration:
         fps: float | None = None,
         m_per_px: float | None = None,
         g: float = G,
-    ) -> "Calibration":
+    ) -> Calibration:
         """Calibration from >= 4 image/plane point pairs (OpenCV homography).
 
         Parameters
@@ -162,7 +163,7 @@ class Calibration:
         return cls(fps=fps, m_per_px=m_per_px, theta_deg=theta_deg, homography=h, g=g)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "Calibration":
+    def from_toml(cls, path: str | Path) -> Calibration:
         """The calibration of an ``experiment.toml`` (see :func:`read_experiment`)."""
         return read_experiment(path).calibration
 

@@ -30,15 +30,16 @@ import json
 import os
 import tomllib
 import traceback
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import pandas as pd
 
 from granimg.errors import ExperimentError, GranimgError
 
-__all__ = ["Video", "read_campaign", "analyze_file", "run_campaign", "CampaignResult", "fingerprint"]
+__all__ = ["CampaignResult", "Video", "analyze_file", "fingerprint", "read_campaign", "run_campaign"]
 
 CAMPAIGN_TABLE = "campaign.csv"
 FAILURES = "failures.json"

@@ -6,8 +6,8 @@ import argparse
 import contextlib
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from granimg.errors import GranimgError
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-__all__ = ["run_demo", "compare", "case_files", "QUANTITIES"]
+__all__ = ["QUANTITIES", "case_files", "compare", "run_demo"]
 
 QUANTITIES = ["u_f", "u_p", "u_p_over_u_f", "h_s", "h_m", "h_m_over_h_s", "Fr_f", "Fr_p",
               "area_max", "length_max", "width_max"]
@@ -108,7 +108,6 @@ def run_demo(out: str | Path = "granimg-demo", *, quiet: bool = False, seed: int
         One row per material and quantity: measured, truth, error [%].
     """
     import synthetic
-
     from granimg.campaign import analyze_file
     from granimg.output import atomic_path
 

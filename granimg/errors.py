@@ -7,15 +7,15 @@ that names the file (or setting) and the problem.
 from __future__ import annotations
 
 __all__ = [
-    "GranimgError",
-    "FootageError",
-    "UnknownFormatError",
     "CalibrationError",
     "ExperimentError",
+    "FootageError",
+    "FootageWarning",
+    "GranimgError",
     "MeasurementError",
     "NoLaserLineError",
     "SolverError",
-    "FootageWarning",
+    "UnknownFormatError",
 ]
 
 

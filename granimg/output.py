@@ -13,9 +13,10 @@ import math
 import os
 import platform
 import tempfile
-from datetime import datetime, timezone
+from collections.abc import Iterator, Mapping
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import dask
 import numpy as np
@@ -24,7 +25,7 @@ import xarray as xr
 
 from granimg.errors import GranimgError
 
-__all__ = ["write_results", "result_table", "atomic_path", "read_summary", "versions", "SUMMARY"]
+__all__ = ["SUMMARY", "atomic_path", "read_summary", "result_table", "versions", "write_results"]
 
 SUMMARY = "summary.json"
 
@@ -191,13 +192,13 @@ def write_results(
         written.update(_write_figures(result, out))
     summary = {
         "granimg": "analysis",
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "inputs": _jsonable(dict(inputs or {})),
         "versions": versions(),
         "footage": _jsonable({k: v for k, v in result.attrs.items()
                               if k in ("n_frames", "shake_rms_px", "steadied")
                               or k.startswith("lateral_")}),
-        "n_avalanches": int(len(tab)),
+        "n_avalanches": len(tab),
         # avalanches whose size maxima stand at the clip's first or last frames (lower bounds)
         "sizes_lower_bound": [int(i) for i in _lower_bound_ids(result)],
         "table": _jsonable(tab.to_dict(orient="records")),

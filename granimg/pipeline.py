@@ -20,11 +20,12 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granimg import lateral, laser as laser_stage, physics, spacetime, stabilize
+from granimg import laser as laser_stage
+from granimg import lateral, physics, spacetime, stabilize
 from granimg.calibration import Calibration, Experiment, LaserSetup
 from granimg.errors import MeasurementError
 
-__all__ = ["analyze", "COLUMNS", "table"]
+__all__ = ["COLUMNS", "analyze", "table"]
 
 COLUMNS = [
     "avalanche_id", "t_start", "t_end",

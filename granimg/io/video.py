@@ -16,6 +16,7 @@ camera; without ``fps=`` the reader warns.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from pathlib import Path
 
@@ -24,8 +25,6 @@ import numpy as np
 import xarray as xr
 
 from granimg.errors import FootageError
-import functools
-
 from granimg.io._common import FrameSource, MappedFrames, decode_plain, to_dataarray
 from granimg.io._registry import register
 
