@@ -14,9 +14,10 @@ of height ``H`` the lit point is where ``x = x_ref(y) + sign * H / (tan(phi) m_p
 
     H(x, y, t) = h_s + R f(x - x_c(t)) g(y),     x_c(t) = x_c0 + u_f t
 
-``f`` an asymmetric bump (steep front of width ``L_f`` down-slope, tail ``L_t`` up-slope,
-maximum 1), ``g`` a flat-topped profile across (``exp(-((y - y_c) / W)^4)``, so part of
-the line always stays on the static layer). The lit point solves the implicit equation
+``f`` an asymmetric compact bump (a front of length ``L_f`` down-slope, a tail ``L_t``
+up-slope, maximum 1, zero beyond), ``g`` a compact flat-topped profile across
+(``(1 - ((y - y_c) / W)^4)^2`` within ``W`` of ``y_c``, so a third of the line or more
+always stays on the static layer, which is not raised at all). The lit point solves the implicit equation
 by Newton's method (unique: ``L_f`` keeps the shift's slope along x below 0.7).
 
 Truth: the line's centre ``x_line(t, y)`` [px] (the incident sheet's centre: where it
@@ -169,7 +170,7 @@ def draw_scene(g: np.random.Generator) -> dict:
     phi = float(g.uniform(10.0, 45.0))
     hs_px = float(g.uniform(5.0, 30.0))           # h_s as a shift of the line [px]
     rise = float(g.uniform(0.5, 2.0)) * hs_px     # R as a shift [px]
-    lf = max(0.9 * rise, 8.0) * float(g.uniform(1.0, 2.0))
+    lf = max(2.3 * rise, 8.0) * float(g.uniform(1.0, 1.5))   # |dD/dx| <= 1.54 R / lf < 0.7
     lt = float(g.uniform(2.0, 4.0)) * lf
     u_f = float(g.uniform(0.5, 3.0))              # [px frame-1]
     ny = int(g.integers(120, 241))
@@ -184,10 +185,12 @@ def draw_scene(g: np.random.Generator) -> dict:
 
 
 def _bump(xi: np.ndarray, lf: float, lt: float) -> tuple[np.ndarray, np.ndarray]:
-    """f and df/dxi: a crest at 0, Gaussian flanks of widths lf (xi > 0) and lt."""
+    """f and df/dxi: a crest at 0, compact flanks ``(1 - (xi / L)^2)^2`` of lengths lf
+    (down-slope, the front: xi > 0) and lt (the tail); 0 beyond (the static layer ahead
+    and behind is not raised at all)."""
     L = np.where(xi > 0, lf, lt)
-    f = np.exp(-0.5 * (xi / L) ** 2)
-    return f, -xi / L**2 * f
+    s = np.clip(xi / L, -1.0, 1.0)
+    return (1 - s**2) ** 2, -4 * s * (1 - s**2) / L
 
 
 def render_laser(scene: dict, look: LaserLook, seed: int):
@@ -216,7 +219,7 @@ def render_laser(scene: dict, look: LaserLook, seed: int):
     nx = int(math.ceil(2 * pad + max_shift + tilt_span))
     x0 = (pad + tilt_span / 2) if sign > 0 else (nx - pad - tilt_span / 2)
     x_ref = x0 + slope * (y - yc)
-    gy = np.exp(-(((y - yc) / (sc["width_frac"] * ny)) ** 4))
+    gy = np.clip(1 - ((y - yc) / (sc["width_frac"] * ny)) ** 4, 0.0, None) ** 2
     lf, lt, u_f = sc["front_px"], sc["tail_px"], sc["u_f_px"]
     t_cross = sc["cross_frac"] * nt
     # the crest reaches the (static-layer) line at t_cross
