@@ -146,38 +146,64 @@ def line_centres(
 
 
 def line_width(frames: np.ndarray, *, k_sigma: float = 5.0) -> float | None:
-    """Gaussian sigma [px] of the line, from the median column profile around its peak.
+    """Gaussian-equivalent sigma [px] of the line: its median column profile's full width
+    at half maximum / 2.355.
+
+    Each column's profile (less its median, the off-line level) is aligned at the maximum
+    of its lightly smoothed copy (1 px), divided by that smoothed peak, and the profiles'
+    median is taken over the columns that hold a line. The half-maximum width is read on
+    that median by linear interpolation. Neither a speckle spike (a single bright sample:
+    the profile's curvature at its maximum made a 3 px line under fine speckle of
+    contrast 0.65 read 1.5 px) nor a flat or clipped top (a saturated line: no curvature
+    at all) decides the width; for a Gaussian it is the sigma (widened by the pixels'
+    integration and the alignment to whole pixels).
 
     Parameters
     ----------
     frames : array, dims (t, y, x)
         A few laser frames.
+    k_sigma : float, default: 5.0
+        A column holds a line when its smoothed peak stands above `k_sigma` robust noise
+        sigmas (of the smoothed residuals).
 
     Returns
     -------
     float or None
-        The sigma (the log-parabola curvature at the peak of the frames' median peak
-        profile), None when no line stands above `k_sigma` noise sigmas.
+        The sigma [px], within 0.3-20 px; None when no line stands above the noise.
     """
     f = np.asarray(frames, dtype=np.float32)
     r = f - np.median(f, axis=-1, keepdims=True)
-    noise = MAD_TO_SIGMA * float(np.median(np.abs(r))) + 1e-12
     r2 = r.reshape(-1, r.shape[-1])
-    i = np.argmax(r2, axis=1)
-    peak = r2[np.arange(len(i)), i]
-    ok = (peak > k_sigma * noise) & (i > 3) & (i < r2.shape[1] - 4)
-    if not ok.any():
+    rs = ndimage.gaussian_filter1d(r2, 1.0, axis=1, mode="nearest", truncate=3.0)
+    noise = MAD_TO_SIGMA * float(np.median(np.abs(rs))) + 1e-12
+    nx = r2.shape[1]
+    half = min(_WIDTH_HALF, (nx - 1) // 2)
+    i = np.argmax(rs, axis=1)
+    peak = rs[np.arange(len(i)), i]
+    ok = (peak > k_sigma * noise) & (i >= half) & (i < nx - half)
+    if half < 2 or not ok.any():
         return None
-    rows = r2[ok]
     ii = i[ok]
-    win = np.arange(-3, 4)
-    prof = np.median(rows[np.arange(len(ii))[:, None], ii[:, None] + win] /
-                     rows[np.arange(len(ii)), ii][:, None], axis=0)
-    lm, l0, lp = np.log(np.clip(prof[2:5], 1e-6, None))
-    curv = lm - 2 * l0 + lp
-    if curv >= 0:
+    win = np.arange(-half, half + 1)
+    prof = np.median(r2[np.flatnonzero(ok)[:, None], ii[:, None] + win] / peak[ok][:, None], axis=0)
+    k = int(np.argmax(prof))
+    top = prof[k]
+    if not top > 0:
         return None
-    return float(np.clip(math.sqrt(-1.0 / curv), 0.3, 20.0))
+    below = prof < 0.5 * top
+    left = np.flatnonzero(below[:k])
+    right = np.flatnonzero(below[k:])
+    if left.size == 0 or right.size == 0:
+        return 20.0  # wider than the window
+    a, b = left[-1], k + right[0]
+    xl = a + (prof[a] - 0.5 * top) / (prof[a] - prof[a + 1])
+    xr = b - (prof[b] - 0.5 * top) / (prof[b] - prof[b - 1])
+    return float(np.clip((xr - xl) / (2.0 * math.sqrt(2.0 * math.log(2.0))), 0.3, 20.0))
+
+
+#: half-width [px] of the window of the median line profile read by :func:`line_width`
+#: (a line of 8 px sigma still falls to half its peak within it)
+_WIDTH_HALF = 24
 
 
 def subpixel_peak(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -219,6 +245,12 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         side = _filtered(f[:, :, hi + margin : hi + margin + w], base, smooth)
     elif lo - margin - w >= 0:
         side = _filtered(f[:, :, lo - margin - w : lo - margin], base, smooth)
+    elif max(0, nx - hi - margin) + max(0, lo - margin) >= _MIN_SIDE:
+        # a wide line (a saturated, flat-topped one: its smoothing is wide too) leaves no
+        # strip as wide as the band on either side: the columns off it on both sides
+        side = np.concatenate(
+            [_filtered(f[:, :, a:b], base, smooth)
+             for a, b in ((0, lo - margin), (hi + margin, nx)) if b - a > 0], axis=2)
     else:  # the band is most of the frame: its own majority is off the line
         side = band
     pos = _tracked_peaks(band, _peaks(band, side, k_sigma), _column_noise(band, side),
@@ -236,6 +268,11 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         # ... and only where the column's own profile holds the line (gaps stay gaps)
         pos = np.where(steep | ~np.isfinite(pos_y) | ~np.isfinite(pos), pos, pos_y)
     return _reject_outliers(pos, k_sigma)
+
+
+#: fewest columns [px] off the line's band from which the noise is measured, when no
+#: strip as wide as the band fits on one side (:func:`_centres_block`)
+_MIN_SIDE = 16
 
 
 def _peaks(band: np.ndarray, side: np.ndarray, k_sigma: float) -> np.ndarray:
@@ -440,7 +477,9 @@ def measure(
     noise = _centre_noise(pos)
     base_rel = pos - x_ref[None, :] if x_ref is not None else pos
     degree = 0 if x_ref is not None else 2
-    baseline, _ = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
+    # (against a reference the noise is measured again on the static layer: see
+    # _static_baseline; it is used from here on)
+    baseline, _, noise = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
     dev = base_rel - baseline[None, :]
     sign, h_s_source = _shift_sign(dev, baseline if x_ref is not None else None,
                                    noise=noise, k_sigma=k_sigma)
@@ -448,7 +487,7 @@ def measure(
     # its static part, is taken out before the heights (see _frame_offsets)
     offset = _frame_offsets(dev, sign=sign, noise=noise, k_sigma=k_sigma)
     base_rel = base_rel - offset[:, None]
-    baseline, quiet = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
+    baseline, quiet, _ = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
     dev = base_rel - baseline[None, :]
     mpp_h = tan_phi  # x in metres already: dh = dx [m] * tan(phi)
     if x_ref is not None:
@@ -541,17 +580,60 @@ def _centre_noise(pos: np.ndarray) -> float:
 
 
 def _static_baseline(rel: np.ndarray, y: np.ndarray, *, noise: float, k_sigma: float,
-                     degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mode-seeking robust fit of the static plateau: baseline(y) and the quiet points."""
+                     degree: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Mode-seeking robust fit of the static plateau.
+
+    Parameters
+    ----------
+    rel : array (n_t, n_y)
+        Line centres [m] (less the reference's, with one), NaN in gaps.
+    y : array (n_y,)
+        Cross-slope coordinate [m].
+    noise : float
+        Robust sigma [m] of a centre (:func:`_centre_noise`).
+    k_sigma : float
+        Threshold of the quiet points [noise sigmas].
+    degree : int
+        0 (a constant offset from a reference) or 2 (a quadratic in y, without one).
+
+    Returns
+    -------
+    baseline : array (n_y,)
+        The static layer's position [m].
+    quiet : array (n_t, n_y) of bool
+        The points within `k_sigma` noise sigmas of it.
+    noise : float
+        The noise [m] used: with ``degree == 0``, the smaller of `noise` and the one
+        measured on the columns at the static layer's cluster.
+    """
     ok = np.isfinite(rel)
     _, yy = np.nonzero(ok)
     v = rel[ok]
     u = (y[yy] - y.mean()) / (np.ptp(y) or 1.0)
     A = np.vander(u, degree + 1)
     coef = np.zeros(degree + 1)
-    coef[-1] = np.median(v)
-    r = v - A @ coef
-    scale = max(4.0 * MAD_TO_SIGMA * float(np.median(np.abs(r))), 4.0 * k_sigma * noise)
+    if degree == 0 and v.size >= 20:
+        # against a reference the static layer is one sharp cluster of positions: the
+        # search starts there, at the densest of them (started from the median of all
+        # points, it stopped at a local mode of the avalanche when the avalanche held
+        # most of the points: h_s read +72 % on a clean altlaser case, 30 % static points)
+        coef[-1] = _densest(v, _DENSE_SHARE)
+        r = v - coef[-1]
+        # the centres' noise (column-to-column differences) is overstated where the
+        # avalanche's flanks hold most of the columns (0.185 px on a clean case whose
+        # centres err by 0.01 px): measured again on the columns next to each other at
+        # the cluster, it is the static layer's own
+        near = np.zeros(rel.shape, bool)
+        near[ok] = np.abs(r) <= 2.0 * k_sigma * noise
+        d = np.diff(np.where(near, rel, np.nan), axis=1)
+        d = d[np.isfinite(d)]
+        if d.size >= 20:
+            noise = min(noise, float(mad_sigma(d) / math.sqrt(2)) or noise)
+        scale = 4.0 * k_sigma * noise
+    else:
+        coef[-1] = np.median(v)
+        r = v - A @ coef
+        scale = max(4.0 * MAD_TO_SIGMA * float(np.median(np.abs(r))), 4.0 * k_sigma * noise)
     floor = k_sigma * noise
     for _ in range(40):
         w = np.clip(1 - (r / scale) ** 2, 0, None) ** 2
@@ -567,7 +649,22 @@ def _static_baseline(rel: np.ndarray, y: np.ndarray, *, noise: float, k_sigma: f
     base = np.vander(uu, degree + 1) @ coef
     quiet = np.zeros(rel.shape, bool)
     quiet[ok] = np.abs(rel[ok] - base[yy]) <= k_sigma * noise
-    return base, quiet
+    return base, quiet, noise
+
+
+#: share of the points in the densest window of positions that starts the search of the
+#: static layer against a reference (:func:`_static_baseline`): the layer must hold at
+#: least this share of the points
+_DENSE_SHARE = 0.05
+
+
+def _densest(v: np.ndarray, share: float) -> float:
+    """Median of the tightest window of ``ceil(share * n)`` (>= 3) sorted values of `v`
+    (finite, 1-D): the location of their densest cluster (a half-sample mode)."""
+    x = np.sort(v)
+    m = min(x.size, max(3, math.ceil(share * x.size)))
+    i = int(np.argmin(x[m - 1:] - x[: x.size - m + 1]))
+    return float(np.median(x[i : i + m]))
 
 
 _MIN_STATIC = 0.05
