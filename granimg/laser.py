@@ -11,7 +11,8 @@ The stages:
 1. :func:`line_centres` -- the line's centre ``x_line(t, y)`` [m] in every frame and
    column (one image column per ``y``), to a fraction of a pixel: each column's profile
    along ``x`` minus its median (the off-line level) is smoothed by a Gaussian matched to
-   the line's own width, and the centre is the Gaussian three-point (log-parabola) vertex
+   the line's own width (:func:`line_width`: from its half-maximum width, which neither
+   speckle spikes nor a saturated, flat top fool), and the centre is the Gaussian three-point (log-parabola) vertex
    at the smoothed profile's maximum -- exact for a Gaussian line, whatever the
    smoothing, since a Gaussian smoothed by a Gaussian is a Gaussian. Columns whose peak is
    below ``k_sigma`` robust noise sigmas (MAD of the frame's off-line residuals) are lost
@@ -35,12 +36,15 @@ Static baseline
 ---------------
 The static layer is the densest *sharp* plateau of line positions (it only moves by the
 noise), whereas the avalanche spreads its points over many positions. The baseline is
-found by mode-seeking: a robust (Tukey biweight) fit whose scale shrinks from the spread
-of all points to a few noise sigmas, of a constant offset from the reference (with one)
-or of a quadratic in ``y`` (without). The points within ``k_sigma`` sigmas of it are the
-quiet points; ``h_s`` is from their median shift from the reference. This works when the
-avalanche covers the line during the whole video, as long as some of the line's length
-stays on the static layer.
+found by mode-seeking: a robust (Tukey biweight) fit whose scale shrinks to a few noise
+sigmas, of a constant offset from the reference (with one) or of a quadratic in ``y``
+(without). With a reference it starts at the densest cluster of positions (5 % of the
+points), at a scale from the noise measured again on the columns at that cluster (the
+avalanche's flanks, stepping from column to column, overstate the noise of the whole
+line); without one, at the median of all points, at a scale from their spread. The
+points within ``k_sigma`` sigmas of it are the quiet points; ``h_s`` is from their
+median shift from the reference. This works when the avalanche covers the line during
+the whole video, as long as some of the line's length stays on the static layer.
 
 Shake
 -----
