@@ -249,12 +249,13 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         side = _filtered(f[:, :, hi + margin : hi + margin + w], base, smooth)
     elif lo - margin - w >= 0:
         side = _filtered(f[:, :, lo - margin - w : lo - margin], base, smooth)
-    elif max(0, nx - hi - margin) + max(0, lo - margin) >= _MIN_SIDE:
+    elif (nx - hi) + lo >= _MIN_SIDE:
         # a wide line (a saturated, flat-topped one: its smoothing is wide too) leaves no
-        # strip as wide as the band on either side: the columns off it on both sides
+        # strip as wide as the band on either side: the columns off the band on both
+        # sides (the band's own margins keep them off the line)
         side = np.concatenate(
-            [_filtered(f[:, :, a:b], base, smooth)
-             for a, b in ((0, lo - margin), (hi + margin, nx)) if b - a > 0], axis=2)
+            [_filtered(f[:, :, a:b], base, smooth) for a, b in ((0, lo), (hi, nx)) if b > a],
+            axis=2)
     else:  # the band is most of the frame: its own majority is off the line
         side = band
     pos = _tracked_peaks(band, _peaks(band, side, k_sigma), _column_noise(band, side),
