@@ -282,14 +282,17 @@ _MIN_SIDE = 16
 
 def _peaks(band: np.ndarray, side: np.ndarray, k_sigma: float) -> np.ndarray:
     """Sub-pixel peak column [px in the band] per row; NaN below k_sigma x the noise (the
-    robust sigma of `side`, the same filtering away from the line)."""
+    robust sigma of `side`, the same filtering away from the line), or where the maximum
+    is not a peak: at the band's first or last column, a ramp (ambient light rising to
+    the frame's edge in a column where the line is shadowed), not a line."""
     w = band.shape[2]
     noise = _column_noise(band, side)
     i = np.clip(np.argmax(band, axis=2), 1, w - 2)
     take = lambda k: np.take_along_axis(band, (i + k)[..., None], axis=2)[..., 0]
     left, centre, right = take(-1), take(0), take(1)
     pos = i + subpixel_peak(left, centre, right)
-    return np.where(centre > k_sigma * noise[:, None], pos, np.nan)
+    peak = (centre > k_sigma * noise[:, None]) & (centre >= left) & (centre >= right)
+    return np.where(peak, pos, np.nan)
 
 
 #: threshold [robust noise sigmas] of a column's peak found by following the line from a

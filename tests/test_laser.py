@@ -486,3 +486,24 @@ def test_against_independent_renderer(case_id):
     assert (~there).sum() == 0 or np.isfinite(pos[~there]).mean() <= 0.02
     assert res.attrs["shift_sign"] == tr["sign"]
     assert abs(float(res.h_m) / tr["h_m"] - 1) <= 0.03
+
+
+def test_shadowed_columns_beside_a_ramp_stay_gaps(rng):
+    # known answer: the line near the frame's right edge (its band reaches the edge) and
+    # ambient light rising toward that edge (+60 counts over the last 12 px, 30 noise
+    # sigmas); in 12 columns the line is shadowed. There the band's maximum was its last
+    # column, the ramp's top, well above 5 noise sigmas, and was taken for the line (a
+    # gap filled with centres 12.5 px off); it is no peak (no lower sample beyond it), so
+    # the columns stay gaps. The lit columns: the 0.1 px (clean line)
+    nt, ny, nx = 6, 80, 100
+    xc = 86 + 0.0 * _wavy(rng, nt=nt, ny=ny)
+    f = _line_frames(xc, nx=nx, noise=2.0, seed=5)
+    data = f.values.astype(float)
+    data[:, 30:42, :] = 12 + 2.0 * rng.standard_normal((nt, 12, nx))  # the line shadowed
+    ramp = 60.0 * np.clip((np.arange(nx) - 87) / 12.0, 0, None)
+    data = np.clip(np.rint(data + ramp), 0, 65535).astype(np.uint16)
+    pos = laser.line_centres(f.copy(data=data)).values / MPP
+    assert np.isnan(pos[:, 30:42]).all()
+    lit = np.r_[0:29, 43:ny]
+    assert np.isfinite(pos[:, lit]).all()
+    assert np.sqrt(np.mean((pos[:, lit] - xc[:, lit]) ** 2)) <= 0.1
