@@ -1472,13 +1472,13 @@ def _outlying_slopes(slopes: np.ndarray) -> np.ndarray:
 
 
 def _body_speed(spd: np.ndarray, b: float, a: float, length: float, sgn: float,
-                margin: int) -> float | None:
-    """Median of a surface speed `spd` (nt, nx) [px/frame] over 5 to max(30, length / 2)
-    px behind the line x = a + b t [px], in the frames `margin` from either end; None
-    when fewer than 16 pixels lie there."""
+                margin: int, *, reach: float | None = None) -> float | None:
+    """Median of a surface speed `spd` (nt, nx) [px/frame] over 5 to `reach` px (default
+    max(30, length / 2)) behind the line x = a + b t [px], in the frames `margin` from
+    either end; None when fewer than 16 pixels lie there."""
     nt, nx = spd.shape
-    body = _strip_mask(a + b * np.arange(nt, dtype=float), sgn, -max(30.0, 0.5 * length),
-                       -5, nx)
+    reach = max(30.0, 0.5 * length) if reach is None else reach
+    body = _strip_mask(a + b * np.arange(nt, dtype=float), sgn, -reach, -5, nx)
     body[:margin] = False
     body[nt - margin:] = False
     if body.sum() < 16:
@@ -1489,47 +1489,70 @@ def _body_speed(spd: np.ndarray, b: float, a: float, length: float, sgn: float,
 def _outrun_verdict(rows: _Rows, b: float, a: float, length: float, sgn: float,
                     nt: int, nx: int, *, front: float) -> tuple[bool | None, bool]:
     """Do the grains just behind the front line x = a + b t [px] move faster than the
-    front, and does the zero-shift speed measure them? The median surface speed of the
-    band's rows `rows` over 5 to max(30, length / 2) px behind the line (:func:`_body_speed`)
-    against `front` [px/frame]: the faster of the line's slope and pass 1's rough one (an
-    indicator that loses a slow body behind its front gives too slow a line: on a
-    heavy-noise solver-driven sand clip, u_p/u_f 0.46, the line read 0.125 px/frame, the
-    body 0.128, the front 0.244). Returns (verdict, zero_shift): True, False or None (no
-    verdict: no sub-bands are pooled), and whether the sub-bands' speed edges are the
-    zero-shift speed's (:func:`_sub_band_edge`).
+    front, and does the zero-shift speed measure them? The gain-free surface speed
+    (:func:`_surface_speed`) of the band's rows `rows`, its median over 5 to
+    :data:`_JUST_BEHIND` px behind the line (:func:`_body_speed`), against `front`
+    [px/frame]: the faster of the line's slope and pass 1's rough one (an indicator that
+    loses a slow body behind its front gives too slow a line: on a heavy-noise
+    solver-driven sand clip, u_p/u_f 0.46, the line read 0.125 px/frame, the body 0.128,
+    the front 0.244). Returns (verdict, zero_shift): True, False or None (no verdict: no
+    sub-bands are pooled), and whether the sub-bands' speed edges are the zero-shift
+    speed's (:func:`_sub_band_edge`): where :func:`_zero_shift_speed`'s median over 5 to
+    max(30, length / 2) px reads at least :data:`_SPEED_MEASURED` of the front, as
+    before (with the gain-free speed's edges there the bead preset's clip scattered
+    0.53 % instead of 0.45 %, /work/scratch/uf14).
 
-    The speed is the zero-shift one (:func:`_zero_shift_speed`) wherever it reads at
-    least :data:`_SPEED_MEASURED` of the front, as until 2026-12-24 (on the presets: sand
-    1.3-1.5 x, its u_p/u_f 1.4; beads 0.7-0.8 x, 0.7). Its gain of 1.15-2.0 on grains of
-    2-5 px is part of that verdict's calibration: with the gain-free speed
-    (:func:`_surface_speed`) in its place the sand preset's body just behind the front
-    read under its front on 5 of 32 seeds, whose sub-bands then pooled the speed's edges
-    over the whole width (u_f sd 0.30 -> 0.49 %, `benchmarks/bead_front.py --preset
-    sand`), and the bead preset's clip scattered 0.53 % instead of 0.45 % with the new
-    speed's edges. Below that bound the zero-shift speed is aliased (behind fronts of 2-6
-    px/frame, whose grains move several px per pair: 0.00-0.14 of the front) and the
-    speed searched over whole-pixel shifts (:func:`_surface_speed`) gives the verdict and
-    the edges: None where it too reads under the bound; None for a body that outruns its
-    front at more than :data:`_LAG_PX` px/frame (the motion indicator's pairs, whose
-    sub-band edges are pooled for an outrunning body, are then at their shortest, 1
-    frame): pooling the indicator's edges there took the sweep's fast sand fronts from the
-    centre band's edge to worse readings (the first 126 of its 400 cases: 61 +0.3 -> +11.1
-    %, 27 +0.1 -> +8.3 %, 63 +0.4 -> -1.4 %); a body slower than its front (the bead fronts
-    of 2-6 px/frame, which had no verdict) pools the new speed's sub-band edges."""
+    Why this speed and this reach (2026-12-24): the zero-shift speed's gain (1.15-2.0 on
+    grains of 2-5 px) read bead bodies (u_p/u_f 0.7) at up to 1.4 x their front, as
+    outrunning (sweep cases 93, 197, 385 of `benchmarks/sweep.py`), and it is aliased
+    behind fronts of 2-6 px/frame, where it read sand bodies (1.4) at 0.2-0.8 x their
+    front (60, 331, 352, 395). On the 252 verdicts of the 400-case sweep of
+    tests/altgen.py the gain-free speed's median over the old reach (5 .. max(30, length
+    / 2) px) against the line's slope was on the side of the truth's u_p/u_f in all but
+    one (37: 0.99 x) and the fast bead bodies that the bound below turns into None
+    (/work/scratch/uf15/sep.py). But the old reach takes
+    in the body's slower rear: on the sand preset's clip (`benchmarks/bead_front.py
+    --preset sand`, 32 seeds) the speed reads 1.37-1.42 x the line's slope from 5 to 45 px
+    behind it and 0.36-0.39 x from 90 to 130 px, its median over 5 .. 130 px 1.13-1.21 x,
+    while pass 1's rough slope reads up to 1.37 x the line's: against the faster of the
+    two that median read 5 of 32 seeds as not outrunning, and their sub-bands pooled
+    the speed's edges over the whole width (u_f sd 0.30 -> 0.49 %). Over 5 .. 30 px it
+    reads 1.39-1.40 x the line's slope on every seed. Comparing with the line's slope
+    alone instead of the faster slope gave the right verdict on sweep case 382 (sand, a
+    26-frame passage, its line +17 % and its rough slope +99 %: the speed 1.40 x the
+    truth's front) but the motion indicator's two sub-bands then read u_f -21.5 %, their
+    interval missing the truth (+4.7 % with the speed's edges).
+
+    None where the speed reads under :data:`_SPEED_MEASURED` of the front (a texture it
+    cannot follow), and for a body that outruns its front at more than :data:`_LAG_PX`
+    px/frame (the motion indicator's pairs, whose sub-band edges are pooled for an
+    outrunning body, are then at their shortest, 1 frame): pooling the indicator's edges
+    there took the sweep's fast sand fronts from the centre band's edge to worse
+    readings (the first 126 of its 400 cases: 61 +0.3 -> +11.1 %, 27 +0.1 -> +8.3 %, 63
+    +0.4 -> -1.4 %); the sweep's fast bead bodies whose whole-pixel search locks onto
+    the next grain (16, 229, 235, 287, 346: 1.3-1.9 x their front) fall there too."""
     margin = _speed_margin(b)
     fill = slice(margin, max(margin, nt - margin))
-    speed = _body_speed(_zero_shift_speed(rows, b, fill, sgn), b, a, length, sgn, margin)
-    if speed is None:
+    zero = _body_speed(_zero_shift_speed(rows, b, fill, sgn), b, a, length, sgn, margin)
+    if zero is None:
         return False, True
-    if speed >= _SPEED_MEASURED * front:
-        return speed > front, True
-    speed = _body_speed(_surface_speed(rows, b, fill, sgn), b, a, length, sgn, margin)
+    zero_ok = zero >= _SPEED_MEASURED * front
+    speed = _body_speed(_surface_speed(rows, b, fill, sgn), b, a, length, sgn, margin,
+                        reach=_JUST_BEHIND)
     if speed is None or speed < _SPEED_MEASURED * front:
-        return None, False
+        return None, zero_ok
     if speed > front and speed > _LAG_PX:
-        return None, False  # an outrunning body faster than the indicator's pairs allow
-    return speed > front, False
+        return None, zero_ok  # an outrunning body faster than the indicator's pairs allow
+    return speed > front, zero_ok
 
+
+_JUST_BEHIND = 30.0
+"""Reach [px] behind the front line to which :func:`_outrun_verdict` takes the median of
+the body's gain-free speed (from 5 px, the speed's 5 px box off the still bed ahead): the
+grains just behind the front, whether they outrun it. The least of :func:`_body_speed`'s
+default reach, max(30, length / 2), which on a long avalanche takes in its slower rear
+(the sand preset's body: 1.37-1.42 x its front from 5 to 45 px, 0.36-0.39 x from 90 to
+130 px)."""
 
 _SPEED_MEASURED = _U_RATIO_RANGE[0]
 """Least median surface speed behind the front [fraction of the front's speed] at which

@@ -1478,6 +1478,60 @@ def test_aliased_body_speed_gives_no_outrun_verdict(grain_px):
         assert got is verdict, (b, ratio)
 
 
+def _two_plug_band(b, v_near, v_rear, *, near_px, grain_px, nx=320, n_rows=10, x0=-20.0,
+                   seed=0):
+    """Band rows (:class:`spacetime._Rows`) of a front x0 + `b` t [px, px/frame] over the
+    still speckle of tests/altgen.py, behind it the same kind of texture moving at
+    `v_near` [px/frame] over the `near_px` px just behind the front and at `v_rear` further
+    back (two plugs sliding on a line that keeps `near_px` behind the front). Returns the
+    rows and x0."""
+    import altgen
+
+    nt = int(300 / b) + 20
+    rng = np.random.default_rng(seed)
+    t, x = np.arange(nt)[:, None], np.arange(nx)[None, :]
+    still = altgen.speckle_texture((n_rows, nx), grain_px=grain_px, rng=rng)
+    raw = np.empty((nt, n_rows, nx), np.float32)
+    front = x0 + b * t
+    for r, v in enumerate((v_near, v_rear)):
+        n_m = int(nx + v * nt + 50)
+        tex = altgen.speckle_texture((n_rows, n_m), grain_px=grain_px, rng=rng)
+        if r == 0:
+            near = [np.interp(x - v * t + v * nt + 20, np.arange(n_m), tex[i])
+                    for i in range(n_rows)]
+        else:
+            rear = [np.interp(x - v * t + v * nt + 20, np.arange(n_m), tex[i])
+                    for i in range(n_rows)]
+    for i in range(n_rows):
+        body = np.where(x >= front - near_px, near[i], rear[i])
+        raw[:, i, :] = np.where(x < front, 100 + 20 * body, 100 + 20 * still[i][None, :])
+    raw += rng.normal(0.0, 0.5, raw.shape).astype(np.float32)
+    return st._Rows(raw, np.ones(nt), None), x0
+
+
+@pytest.mark.parametrize("grain_px", [2.5, 3.0])
+def test_outrun_verdict_reads_the_gain_free_speed_just_behind_the_front(grain_px):
+    # known answers for spacetime._outrun_verdict behind a slow front (0.5 px/frame; the
+    # grains move 0.4-0.7 px per pair): (1) bodies at u / u_f 0.8 and 1.2, one plug: the
+    # zero-shift speed's gain on speckle of 2.5-3 px read them 1.12-1.15 and 1.76-1.84 x
+    # the front, the slower one as outrunning (main c396c84: True for both); the
+    # gain-free speed reads 0.78-0.79 and 1.21 x, 20 % from the front either way. (2)
+    # Grains at 1.4 u_f over the 40 px just behind the front, a rear at 0.3 u_f beyond
+    # (the sand preset's body slows from ~60 px behind its front, the avalanche ~260 px
+    # long): main's median over 5 .. length / 2 px read the rear, 0.48-0.50 x (False); the
+    # verdict reads 5 .. 30 px behind the line (True). Exact answers: the verdicts are
+    # booleans
+    b = 0.5
+    for v_near, v_rear, near_px, verdict in ((0.8, 0.8, 400.0, False),
+                                             (1.2, 1.2, 400.0, True),
+                                             (1.4, 0.3, 40.0, True)):
+        rows, x0 = _two_plug_band(b, v_near * b, v_rear * b, near_px=near_px,
+                                  grain_px=grain_px)
+        nt, _, nx = rows.raw.shape
+        got = st._outrun_verdict(rows, b, x0, 260.0, 1.0, nt, nx, front=b)[0]
+        assert got is verdict, (v_near, v_rear)
+
+
 @pytest.mark.parametrize("case_id", [344, 291, 172])
 def test_issue_fast_coarse_sand_front_with_aliased_body_speed(case_id):
     # sweep cases 344, 291 (sand, clean: read noise 0.005, grains 3.9 / 3.4 px, fronts
