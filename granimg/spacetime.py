@@ -1564,10 +1564,11 @@ a body that moves (it is the region behind the front) reads ~0 (the 400-case swe
 `tests/altgen.py`: 0.00-0.14 of the front's speed on sand fronts of 2-6 px/frame, whose
 u_p/u_f is 1.4, and on bead fronts of 3-6 px/frame, 0.7). Neither the speed's sub-band
 edges (levels of that speed) nor the indicator's are pooled then: the centre band's own
-edge is the front (:func:`_ridge`). Since 2026-12-24 the speed searched over
-whole-pixel shifts (:func:`_surface_speed`, 0.98-1.03 x the truth up to 3 u_f on known
-answers) is read there instead; the same bound on it is a guard for textures it still
-cannot follow."""
+edge is the front (:func:`_ridge`). Since 2026-12-24 the verdict reads the speed
+searched over whole-pixel shifts (:func:`_surface_speed`, 0.98-1.03 x the truth up to 3
+u_f on known answers) everywhere, the same bound on it a guard for textures it still
+cannot follow; this bound on the zero-shift speed picks the sub-bands' speed edges
+(:func:`_sub_band_edge`)."""
 
 
 def _indicator_sub_band_edge(k, sub: _Rows, lag: int, fill: slice, band: np.ndarray,
@@ -1781,8 +1782,8 @@ def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray
     the median speed now reads 0.98-1.03 x the truth, 1.00 from 1 px per pair up, where
     the old one read 1.05-1.97 x below 1 px and 0.0-0.7 x from 2-3 px up.
 
-    Read where the zero-shift speed is aliased (:func:`_outrun_verdict`): by the outrun
-    verdict and by the sub-bands' speed edges (:func:`_sub_band_edge`).
+    Read by the outrun verdict (:func:`_outrun_verdict`), and by the sub-bands' speed
+    edges (:func:`_sub_band_edge`) where the zero-shift speed is aliased.
 
     Where the texture is flat (sum K_x^2 below 1e-3 of its median) the correction tends
     to 0 and the speed to s*. Uniform gains (flicker: removed first; PRNU) cancel in the
