@@ -1500,7 +1500,7 @@ def _outrun_verdict(rows: _Rows, b: float, a: float, length: float, sgn: float,
     speed's (:func:`_sub_band_edge`): where :func:`_zero_shift_speed`'s median over 5 to
     max(30, length / 2) px reads at least :data:`_SPEED_MEASURED` of the front, as
     before (with the gain-free speed's edges there the bead preset's clip scattered
-    0.53 % instead of 0.45 %, /work/scratch/uf14).
+    0.53 % instead of 0.45 %).
 
     Why this speed and this reach (2026-12-24): the zero-shift speed's gain (1.15-2.0 on
     grains of 2-5 px) read bead bodies (u_p/u_f 0.7) at up to 1.4 x their front, as
@@ -1509,8 +1509,8 @@ def _outrun_verdict(rows: _Rows, b: float, a: float, length: float, sgn: float,
     front (60, 331, 352, 395). On the 252 verdicts of the 400-case sweep of
     tests/altgen.py the gain-free speed's median over the old reach (5 .. max(30, length
     / 2) px) against the line's slope was on the side of the truth's u_p/u_f in all but
-    one (37: 0.99 x) and the fast bead bodies that the bound below turns into None
-    (/work/scratch/uf15/sep.py). But the old reach takes
+    one (37: 0.99 x) and the fast bead bodies that the bound below turns into None.
+    But the old reach takes
     in the body's slower rear: on the sand preset's clip (`benchmarks/bead_front.py
     --preset sand`, 32 seeds) the speed reads 1.37-1.42 x the line's slope from 5 to 45 px
     behind it and 0.36-0.39 x from 90 to 130 px, its median over 5 .. 130 px 1.13-1.21 x,
@@ -1778,7 +1778,7 @@ def _surface_speed(rows: _Rows, b: float, fill: slice, sgn: float) -> np.ndarray
     speckle; 1.15-1.3 on discs of 3-5 px as the project's renderer draws them): the body
     read that much too fast, and bead bodies (u_p / u_f 0.7) as outrunning their front
     (:func:`_outrun_verdict`). On those textures translated by 0.3-6 px per pair
-    (known answers, read noise 0.5 count at a contrast of 20; /work/scratch/uf14/meas.py)
+    (known answers, read noise 0.5 count at a contrast of 20)
     the median speed now reads 0.98-1.03 x the truth, 1.00 from 1 px per pair up, where
     the old one read 1.05-1.97 x below 1 px and 0.0-0.7 x from 2-3 px up.
 
