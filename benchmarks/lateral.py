@@ -19,7 +19,7 @@ wall-clock rate, which depends on what else runs).
 
 Run::
 
-    /work/venv/bin/python benchmarks/lateral.py [--frames 1000] [--repeats 3] \
+    python benchmarks/lateral.py [--frames 1000] [--repeats 3] \
         [--lag-factors 4]
 
 With ``--lag-factors`` the defaults' rows (cold and warm) are also run with

@@ -8,7 +8,7 @@ Prints, as medians of repeats measured in the same run:
 - a whole ``make_case`` (set-up, spin-up, truth), frames per second of wall time;
 and the ratios of each to the baseline. The target is >= 200 frames/s for the render loop.
 
-Run: ``cd /work/main && /work/venv/bin/python benchmarks/render.py [--repeats 5]``
+Run: ``python benchmarks/render.py [--repeats 5]``
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ PyClaw is benchmark-only (``apt-get install gfortran; pip install clawpack``); w
 the comparison falls back to granimg's own first-order scheme (limiter "none") as baseline.
 Figures are medians of repeats; machine noise is large (2 shared cores).
 
-Run: ``/work/venv/bin/python benchmarks/solver.py [--quick]``
+Run: ``python benchmarks/solver.py [--quick]``
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@
    frames)) on that footage (tracks cached in ``--tracks`` so that the lateral stage is
    not timed), against REV: seconds, frames/s, per avalanche.
 
-Run:  cd /work/main && /work/venv/bin/python benchmarks/spacetime.py [--frames 600]
+Run:  python benchmarks/spacetime.py [--frames 600]
           [--against dff72ff | --against none] [--video big.tif --experiment exp.toml]
 """
 
