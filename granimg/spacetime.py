@@ -143,19 +143,22 @@ def _median_select(a: np.ndarray):
     return _median(np.ravel(a)[None, :], axis=1)[0]   # _median's partition, on one row
 
 
-def _nonneg_robust_sigma(a: np.ndarray) -> tuple[float, float]:
+def _nonneg_robust_sigma(a: np.ndarray, srt: np.ndarray | None = None
+                         ) -> tuple[float, float]:
     """:func:`_robust_sigma` of values >= 0 (and NaN), bit for bit: (0, 0) without a sort
     when more than half of the (subsampled) values are exactly 0 (the sorted middle
     value(s) are then 0, and so are those of the absolute deviations from 0, which are
     the values themselves): a still scene of integer counts, whose frame differences are
-    mostly exactly 0."""
+    mostly exactly 0. `srt`, when given, is ``np.sort(_subsample(a))`` (not sorted again:
+    :func:`_robust_sigma`)."""
     a = _subsample(a)
     if a.size - np.count_nonzero(a) > a.size // 2:
         return 0.0, 0.0
-    return _robust_sigma(a)
+    return _robust_sigma(a, srt)
 
 
-def _still_level_sigma(a: np.ndarray) -> tuple[float, float]:
+def _still_level_sigma(a: np.ndarray, srt: np.ndarray | None = None
+                       ) -> tuple[float, float]:
     """Level and sigma of the still background of motion energies `a` (values >= 0:
     motion only raises them): the half-sample mode (:func:`_half_sample_mode`, the
     densest point: the still background's peak) and 1.4826 x the median distance to it
@@ -176,15 +179,16 @@ def _still_level_sigma(a: np.ndarray) -> tuple[float, float]:
     noisier estimate than a median), and the still energies are skewed (|dK| of noise,
     brighter columns noisier): their lower side is narrower than the MAD, by 1.2-1.8
     times on this package's generator. Hence only the centre band's front search uses
-    it (:func:`_ridge`)."""
+    it (:func:`_ridge`). `srt`, when given, is ``np.sort(_subsample(a))`` (not sorted
+    again)."""
     a = _subsample(a)
     if a.size - np.count_nonzero(a) > a.size // 2:
         return 0.0, 0.0
-    srt = np.sort(a)
+    srt = np.sort(a) if srt is None else srt
     if np.isnan(srt[-1]):
-        return _robust_sigma(a)
+        return _robust_sigma(a, srt)
     peak = _peak_below(srt)
-    return _robust_sigma(a) if peak is None else peak
+    return _robust_sigma(a, srt) if peak is None else peak
 
 
 def _peak_below(srt: np.ndarray) -> tuple[float, float] | None:
@@ -253,13 +257,16 @@ def _subsample(a: np.ndarray, n: int = 65536) -> np.ndarray:
     return a[:: a.size // n] if a.size > n else a
 
 
-def _robust_sigma(a: np.ndarray) -> tuple[float, float]:
+def _robust_sigma(a: np.ndarray, srt: np.ndarray | None = None) -> tuple[float, float]:
     """Median and 1.4826 x median absolute deviation (the Gaussian-equivalent sigma);
     from an evenly strided subsample of <= 65536 values when `a` is larger (the
     median's standard error is then < 0.5 % of sigma, far below the 5-sigma margins of
-    the thresholds that use it). Equals :func:`granimg._robust.mad_sigma` exactly."""
+    the thresholds that use it). Equals :func:`granimg._robust.mad_sigma` exactly.
+    `srt`, when given, is ``np.sort(_subsample(a))``, already made (by a caller that
+    needs the same sorted values twice: :func:`_indicator`); not sorted again."""
     a = _subsample(a)
-    srt = np.sort(a)                        # as _median sorts a 1-D array
+    if srt is None:
+        srt = np.sort(a)                    # as _median sorts a 1-D array
     n = srt.size
     h = n // 2
     med = srt[h] if n % 2 else 0.5 * (srt[h] + srt[h - 1])
@@ -606,7 +613,15 @@ def _steady_rows(rows: _Rows, r0: int, r1: int) -> np.ndarray:
     (r1 - r0, nt, nx) float32, each row contiguous."""
     raw = rows.raw[:, r0:r1, :]
     out = np.empty((raw.shape[1], raw.shape[0], raw.shape[2]), dtype=np.float32)
-    np.divide(raw.transpose(1, 0, 2), rows.gain.astype(np.float32)[None, :, None], out=out)
+    gain = rows.gain.astype(np.float32)[None, :, None]
+    if np.result_type(raw.dtype, np.float32) == np.float32:
+        # the division's own loop is float32 (counts of <= 16 bits, float32 frames): the
+        # values cast first, then divided in place, are its very values, without its
+        # buffered casts of the transposed rows
+        out[...] = raw.transpose(1, 0, 2)
+        np.divide(out, gain, out=out)
+    else:
+        np.divide(raw.transpose(1, 0, 2), gain, out=out)
     if rows.shift is not None:
         for j in range(out.shape[0]):
             out[j] = _shift_rows(out[j], rows.shift, phase=rows.phase)
@@ -829,11 +844,15 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
     # the box's running sums may leave -1e-7 where all is still: 0 for the statistics
     # (below, a negative m only ever gives an indicator of 0, as 0 does)
     sub = np.maximum(_subsample(m), 0.0)
+    srt = None
+    if still_peak and add_plot is not None and sub.size - np.count_nonzero(sub) <= sub.size // 2:
+        srt = np.sort(sub)          # both statistics' sorted values, sorted once
     stats = _still_level_sigma if still_peak else _nonneg_robust_sigma
-    sets = [_indicator_scale(m, k, stats(sub))]
+    k_range = [None]                # K's range, computed once if asked (_indicator_scale)
+    sets = [_indicator_scale(m, k, stats(sub, srt), k_range)]
     outs = [add_to]
     if still_peak and add_plot is not None:
-        sets.append(_indicator_scale(m, k, _nonneg_robust_sigma(sub)))
+        sets.append(_indicator_scale(m, k, _nonneg_robust_sigma(sub, srt), k_range))
         outs.append(add_plot)
     m = m[pairs]
     if add_to is None:
@@ -848,15 +867,22 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
     return add_to
 
 
-def _indicator_scale(m: np.ndarray, k: np.ndarray, stats: tuple[float, float]):
+def _indicator_scale(m: np.ndarray, k: np.ndarray, stats: tuple[float, float],
+                     k_range: list | None = None):
     """(off, scale, cap) of :func:`_saturated` for the energies `m` of the plot `k`
-    (float32) against the noise level and sigma `stats` (:func:`_indicator`)."""
+    (float32) against the noise level and sigma `stats` (:func:`_indicator`).
+    `k_range`, a one-item list, holds k's max - min once computed (None before), for a
+    second call on the same `k`."""
     med, sig = stats
     # at least 1e-3 x the texture's sigma (a noise-free plot): that sigma is at most
     # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that. When
     # sig is 0 the range need not be computed: a (finite) plot of range 0 has a texture
     # sigma of 0 too, and max(0, 0) leaves sig at 0 as skipping the test would
-    if sig == 0.0 or sig < 1e-3 * MAD_TO_SIGMA * (float(k.max()) - float(k.min())):
+    if sig != 0.0:
+        k_range = [None] if k_range is None else k_range
+        if k_range[0] is None:
+            k_range[0] = float(k.max()) - float(k.min())
+    if sig == 0.0 or sig < 1e-3 * MAD_TO_SIGMA * k_range[0]:
         sig = max(sig, 1e-3 * _robust_sigma(k)[1])
     sig = max(sig, 1e-12)
     # ... and relative to how much the texture changes where it surely moves (z > 10):
@@ -1352,7 +1378,15 @@ def _pooled_edges(k, front_rows: _Rows, groups: list[np.ndarray],
         i0 = np.minimum(np.floor(xs).astype(np.intp), nx - 2)
         f = xs - i0
         r_on = r[on]
-        ridge[on] += sign * (r_on[:, i0] * (1.0 - f) + r_on[:, i0 + 1] * f)
+        # the same products and sum as r_on[:, i0] * (1 - f) + r_on[:, i0 + 1] * f, the
+        # columns gathered by np.take and the temporaries reused (~2x faster)
+        lerp = np.take(r_on, i0, axis=1)
+        lerp *= 1.0 - f
+        right = np.take(r_on, i0 + 1, axis=1)
+        right *= f
+        lerp += right
+        lerp *= sign                            # +-1: exact
+        ridge[on] += lerp
 
     kept = []                        # (group, slope, rows, x) of each sub-band's edge
     for g, edge in zip(groups, edges()):
@@ -1873,7 +1907,9 @@ def _body_levels(ind: np.ndarray, body: np.ndarray) -> dict[str, float]:
     its median, upper quartile and 90th percentile, and the median over frames of each
     frame's largest value (the level of a dense leading edge however thin)."""
     has = body.any(axis=1)
-    row_max = np.where(body[has], ind[has], -np.inf).max(axis=1)
+    # each frame's largest value inside the body, of the frames that have one (a max
+    # is exact in any order: the whole plot's, then those frames, without copying them)
+    row_max = np.where(body, ind, -np.inf).max(axis=1)[has]
     q50, q75, q90 = np.percentile(ind[body], [50, 75, 90])
     return {"median": float(q50), "q75": float(q75), "q90": float(q90),
             "row_max": float(_median(row_max))}
