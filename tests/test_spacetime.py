@@ -410,6 +410,113 @@ def test_still_level_sigma_is_the_still_peak_however_much_moves(moving):
     assert st._still_level_sigma(z) == st._nonneg_robust_sigma(z) == (0.0, 0.0)
 
 
+def test_presorted_statistics_are_the_sorting_ones(rng):
+    # the sorted subsample handed in (the indicator sorts it once for both of its
+    # statistics) gives each statistic's own figures bit for bit: float32 energies of a
+    # moving and a still plot, a mostly-zero still scene, values with a NaN
+    e = np.maximum(rng.normal(size=(300, 400)), 0.0).astype(np.float32)
+    e[:, :150] += rng.uniform(3.0, 9.0, size=(300, 150)).astype(np.float32)
+    nan = rng.normal(size=5000)
+    nan[17] = np.nan
+    for a in (e, e[:, 150:], np.r_[np.zeros(40), np.ones(21)], np.abs(nan),
+              rng.integers(0, 5, size=70001).astype(np.float32)):
+        srt = np.sort(st._subsample(a))
+        assert st._robust_sigma(a, srt) == st._robust_sigma(a) or np.isnan(srt[-1])
+        assert st._nonneg_robust_sigma(a, srt) == st._nonneg_robust_sigma(a)
+        assert st._still_level_sigma(a, srt) == st._still_level_sigma(a)
+    srt = np.sort(st._subsample(np.abs(nan)))
+    assert np.allclose(st._robust_sigma(np.abs(nan), srt), st._robust_sigma(np.abs(nan)),
+                       rtol=0, atol=0, equal_nan=True)
+
+
+@pytest.mark.parametrize("still", [False, True])
+def test_indicator_of_both_statistics_is_each_ones(rng, still):
+    # with still_peak and add_plot the two indicators come from one pass (one sort, K's
+    # range once): each is, bit for bit, the one made alone; a plot with a moving
+    # texture, and (`still`) a still scene of integer counts whose energies are mostly 0
+    nt, nx, lag = 160, 96, 3
+    k = rng.integers(0, 200, size=(1, nx)).repeat(nt, axis=0).astype(np.float32)
+    if not still:
+        k += rng.normal(0.0, 2.0, size=(nt, nx)).astype(np.float32)    # camera noise
+        for t in range(nt):                      # a body entering from the left
+            n = min(nx // 3, 4 + t // 6)
+            k[t, :n] = rng.integers(0, 200, size=n)
+    pairs = slice(20, 130)
+    both, plot = np.zeros((110, nx)), np.zeros((110, nx))
+    st._indicator(k, lag, pairs, add_to=both, still_peak=True, add_plot=plot)
+    alone_peak, alone_plot = np.zeros((110, nx)), np.zeros((110, nx))
+    st._indicator(k, lag, pairs, add_to=alone_peak, still_peak=True)
+    st._indicator(k, lag, pairs, add_to=alone_plot)
+    assert np.array_equal(both, alone_peak) and np.array_equal(plot, alone_plot)
+    assert still or (plot.max() > 0.5 and both.max() > 0.5)   # the body seen
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int16, np.int32, np.float32,
+                                   np.float64])
+@pytest.mark.parametrize("shaken", [False, True])
+def test_steady_rows_are_steady_row_bit_for_bit(rng, dtype, shaken):
+    # the rows cast to float32 and divided in place where the division's loop is float32
+    # (counts of <= 16 bits, float32 frames); numpy's mixed division otherwise: each
+    # row as _steady_row makes it
+    nt, n, nx = 40, 7, 64
+    raw = (rng.uniform(0, 250, size=(nt, n, nx)) * (1 if dtype != np.float64 else 1.37)
+           ).astype(dtype)
+    gain = 1.0 + 0.05 * rng.standard_normal(nt)
+    shift = 0.3 * rng.standard_normal(nt) if shaken else None
+    rows = st._steady_band(raw, gain, shift)
+    got = st._steady_rows(rows, 2, 6)
+    assert got.dtype == np.float32 and got.shape == (4, nt, nx)
+    want = np.stack([st._steady_row(rows, r) for r in range(2, 6)])
+    assert np.array_equal(got, want)
+
+
+def test_body_levels_known_answer():
+    # per frame the largest value inside the body (frames without body left out), the
+    # median of those, and numpy's percentiles of the body's values
+    ind = np.arange(48, dtype=float).reshape(6, 8) % 7
+    body = np.zeros((6, 8), bool)
+    body[0, 2:5] = body[2, 6:] = body[3, :] = body[5, 0] = True
+    lv = st._body_levels(ind, body)
+    assert lv["row_max"] == float(np.median([4.0, 3.0, 6.0, 5.0]))
+    q = np.percentile(ind[body], [50, 75, 90])
+    assert (lv["median"], lv["q75"], lv["q90"]) == tuple(float(v) for v in q)
+
+
+def test_pooled_edges_ridge_is_the_aligned_sum(rng, monkeypatch):
+    # the sub-bands' ridge images, each shifted by its offset (linear interpolation
+    # along x, the ends held), summed in their order: as the explicit formula gives it
+    monkeypatch.setattr(st, "_THREADS", 1)
+    nt, nx = 64, 48
+    offs = [0.3, -1.7, 2.25, -0.5]
+    tt = np.arange(8, 56)
+    ridges = [np.maximum(rng.normal(size=(nt, nx)), 0.0) for _ in offs]
+    regions = []
+    for j in range(len(offs)):
+        reg = np.zeros((nt, nx), bool)
+        reg[8 + j: 56, 5:40] = True
+        regions.append(reg)
+
+    def edge_of(sub):
+        j = int(sub.raw[0, 0, 0])
+        return tt, 10.0 + 0.5 * tt + offs[j], offs[j], regions[j], ridges[j]
+
+    raw = np.repeat(np.arange(len(offs)), 2)[None, :, None] * np.ones((nt, 1, nx))
+    front = st._Rows(raw, np.ones(nt), None)
+    groups = [np.array([2 * j, 2 * j + 1]) for j in range(len(offs))]
+    out = st._pooled_edges(np.zeros((nt, nx)), front, groups, edge_of)
+    want = np.zeros((nt, nx))
+    cols = np.arange(nx, dtype=float)
+    for off, reg, r in zip(offs, regions, ridges):
+        on = np.flatnonzero(reg.any(axis=1))
+        xs = np.clip(cols + off, 0.0, nx - 1.0)
+        i0 = np.minimum(np.floor(xs).astype(np.intp), nx - 2)
+        f = xs - i0
+        want[on] += 1.0 * (r[on][:, i0] * (1.0 - f) + r[on][:, i0 + 1] * f)
+    np.maximum(want, 0.0, out=want)
+    assert np.array_equal(out[2], want)
+    assert np.array_equal(out[0], tt.astype(float))
+
+
 def _line_front(kymo: xr.DataArray, a: float, b: float, first: int, last: int) -> xr.Dataset:
     """A found front of line x = a + b t [px, frames] on `kymo`, its edge points seen in
     frames first .. last."""
