@@ -344,7 +344,9 @@ def _tracked_peaks(band: np.ndarray, seeds: np.ndarray, noise: np.ndarray, *,
         return out
     offsets = np.arange(-half, half + 1)
     rows = np.arange(n)
-    thr = np.where(np.isfinite(seeds).mean(axis=1) >= _MIN_SEEDED, _K_TRACKED * noise, np.inf)
+    thr = np.where(np.isfinite(seeds).mean(axis=1) >= _MIN_SEEDED,
+                   np.fmax(_K_TRACKED * noise, _line_free_level(band, seeds, half=half)),
+                   np.inf)
     for step, order in ((1, range(1, ny)), (-1, range(ny - 2, -1, -1))):
         for y in order:
             prev = out[:, y - step]
@@ -359,6 +361,37 @@ def _tracked_peaks(band: np.ndarray, seeds: np.ndarray, noise: np.ndarray, *,
             ok = (centre > thr[r]) & (centre >= left) & (centre >= right)
             out[r[ok], y] = i[ok] + subpixel_peak(left[ok], centre[ok], right[ok])
     return out
+
+
+#: share [1] of the line-free search windows of a frame whose maximum the threshold of a
+#: followed peak must exceed (:func:`_line_free_level`): ~1 % of the windows of a column
+#: without the line give it a centre
+_FREE_QUANTILE = 0.99
+
+
+def _line_free_level(band: np.ndarray, seeds: np.ndarray, *, half: int) -> np.ndarray:
+    """Per frame (n,), the level that :data:`_FREE_QUANTILE` of the maxima of line-free
+    windows of ``2 half + 1`` px stay below: the windows of the band's columns whose line
+    was found on its own (`seeds`), centred farther than ``3 half`` from it.
+
+    The noise sigma of the side strip says how often a window of white Gaussian noise
+    peaks at 3 sigmas (~1 %), but not how often the band's own texture does: grains lit
+    by ambient light, correlated over several px and heavy-tailed, with the ambient
+    light's gradient. In the shadowed columns of altlaser cases 74 and 91 the window's
+    maximum was above 3 side-strip sigmas in 18 % and 2 % of them (a gap filled with
+    texture); measured on the band off the line, the level holds the same share of
+    line-free windows whatever the texture is. NaN (no bound) where a frame has no such
+    window."""
+    n, ny, w = band.shape
+    if w < 2 * half + 1:
+        return np.full(n, np.nan)
+    mx = ndimage.maximum_filter1d(band, size=2 * half + 1, axis=2, mode="nearest")
+    x = np.arange(w, dtype=float)
+    with np.errstate(invalid="ignore"):
+        free = np.abs(x[None, None, :] - seeds[..., None]) > 3 * half   # NaN seeds: False
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # frames without a free window
+        return np.nanquantile(np.where(free, mx, np.nan).reshape(n, -1), _FREE_QUANTILE, axis=1)
 
 
 def _column_noise(band: np.ndarray, side: np.ndarray) -> np.ndarray:
@@ -643,6 +676,38 @@ def _static_baseline(rel: np.ndarray, y: np.ndarray, *, noise: float, k_sigma: f
         r = v - A @ coef
         scale = max(4.0 * MAD_TO_SIGMA * float(np.median(np.abs(r))), 4.0 * k_sigma * noise)
     floor = k_sigma * noise
+    coef = _biweight_fit(A, v, coef, scale=scale, floor=floor, degree=degree)
+    if degree > 0 and v.size >= 20:
+        # without a reference the median of all points lands on the avalanche when it
+        # holds most of them (sign wrong, h_m -20..-31 % on wide altlaser avalanches):
+        # the search starts again from the columns where the line stays still in time,
+        # along the straight line through them that holds most of them (already within
+        # the noise of the layer: one pass at the final scale, as the median start's fit
+        # ends; wider scales, or passes repeated at this one, bend the quadratic toward
+        # the avalanche: case 133 +3.5 px, 74 and 93 h_m -4.5 %), and the fit that is
+        # more like a static layer wins: more points on it, fewer on its wrong side
+        # (_layer_score)
+        start = _still_line(rel, y, width=2.0 * floor, degree=degree)
+        if start is not None:
+            alt = _biweight_fit(A, v, start, scale=floor, floor=floor, degree=degree)
+            # only when the two fits are on different layers (otherwise they differ by
+            # a fraction of the noise, and the median start's fit stands)
+            if (np.median(np.abs(A @ (alt - coef))) > floor
+                    and _layer_score(v - A @ alt, floor) > _layer_score(v - A @ coef, floor)):
+                coef = alt
+    uu = (y - y.mean()) / (np.ptp(y) or 1.0)
+    base = np.vander(uu, degree + 1) @ coef
+    quiet = np.zeros(rel.shape, bool)
+    quiet[ok] = np.abs(rel[ok] - base[yy]) <= k_sigma * noise
+    return base, quiet, noise
+
+
+def _biweight_fit(A: np.ndarray, v: np.ndarray, coef: np.ndarray, *, scale: float,
+                  floor: float, degree: int) -> np.ndarray:
+    """Tukey-biweight least squares of ``v ~ A @ coef`` from `coef`, its scale shrinking
+    by 0.7 per pass from `scale` to `floor` (the units of `v`): mode-seeking, it stays
+    on the cluster of points nearest the start."""
+    r = v - A @ coef
     for _ in range(40):
         w = np.clip(1 - (r / scale) ** 2, 0, None) ** 2
         if w.sum() < degree + 1:
@@ -653,11 +718,76 @@ def _static_baseline(rel: np.ndarray, y: np.ndarray, *, noise: float, k_sigma: f
         if scale <= floor:
             break
         scale = max(floor, 0.7 * scale)
-    uu = (y - y.mean()) / (np.ptp(y) or 1.0)
-    base = np.vander(uu, degree + 1) @ coef
-    quiet = np.zeros(rel.shape, bool)
-    quiet[ok] = np.abs(rel[ok] - base[yy]) <= k_sigma * noise
-    return base, quiet, noise
+    return coef
+
+
+def _layer_score(r: np.ndarray, floor: float) -> int:
+    """How much a baseline looks like the static layer, from the points' residuals `r`
+    from it: the points on it (within `floor`) less those on the side it has fewer of.
+    An avalanche only raises the surface, so off the static layer the points lie on one
+    side (a baseline through the avalanche has the static layer on one side and the
+    crest on the other: on altlaser cases 7, 71, 133 the minority side held 1241-5907
+    points of 8000-14000 through the avalanche, 14-230 on the static layer)."""
+    above = int((r > floor).sum())
+    below = int((r < -floor).sum())
+    return int((np.abs(r) <= floor).sum()) - min(above, below)
+
+
+#: columns [count] at quantile-spaced positions along y whose pairs are tried as the
+#: static layer's straight start without a reference (:func:`_still_line`): 24 give 276
+#: pairs
+_N_STILL = 24
+
+
+def _still_line(rel: np.ndarray, y: np.ndarray, *, width: float,
+                degree: int) -> np.ndarray | None:
+    """Start of the static baseline without a reference: polynomial coefficients (of
+    ``(y - mean) / ptp``, highest first) of the straight line through the still columns'
+    positions that holds the largest share of the frames.
+
+    The static layer does not move: in each column its points sit in one window of
+    `width` [m] over time (the column's still position: the densest such window of its
+    frames; its weight, the share of the frames in it), whereas the avalanche moves the
+    line as it passes. Lines through pairs of :data:`_N_STILL` columns' still positions
+    are scored by the weights of the columns whose still position lies within `width` /
+    2 of the line; None when fewer than 3 columns have a still position.
+    """
+    nt, ny = rel.shape
+    fin = np.isfinite(rel)
+    if ny < 3 or not fin.any() or not width > 0:
+        return None
+    lo = float(np.nanmin(rel))
+    span = float(np.nanmax(rel)) - lo
+    big = span + 4.0 * width + 1.0
+    # each column sorted over time, gaps last; the columns laid end to end on one axis
+    x = np.sort(np.where(fin, rel - lo, np.inf), axis=0)
+    ok = np.isfinite(x)
+    flat = (np.where(ok, x, span + 2.0 * width) + big * np.arange(ny)[None, :]).T.ravel()
+    end = np.searchsorted(flat, flat + width, side="right").reshape(ny, nt).T
+    cnt = np.where(ok, end - (np.arange(ny) * nt)[None, :] - np.arange(nt)[:, None], 0)
+    first = np.argmax(cnt, axis=0)
+    n_in = cnt[first, np.arange(ny)]
+    has = n_in >= 2
+    if has.sum() < 3:
+        return None
+    k = np.arange(nt)[:, None]
+    inside = (k >= first[None, :]) & (k < (first + n_in)[None, :])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mode = np.nanmedian(np.where(inside & ok, x, np.nan), axis=0) + lo
+    weight = n_in / nt
+    cols = np.flatnonzero(has)
+    u = (y - y.mean()) / (np.ptp(y) or 1.0)
+    pick = cols[np.unique(np.linspace(0, cols.size - 1, min(_N_STILL, cols.size)).round().astype(int))]
+    i, j = np.triu_indices(pick.size, 1)
+    a, b = pick[i], pick[j]
+    slope = (mode[b] - mode[a]) / (u[b] - u[a])
+    icpt = mode[a] - slope * u[a]
+    near = np.abs(mode[cols][None, :] - (icpt[:, None] + slope[:, None] * u[cols][None, :])) <= 0.5 * width
+    best = int(np.argmax((near * weight[cols][None, :]).sum(axis=1)))
+    coef = np.zeros(degree + 1)
+    coef[-2:] = slope[best], icpt[best]
+    return coef
 
 
 #: share of the points in the densest window of positions that starts the search of the

@@ -159,6 +159,30 @@ def test_heights_without_reference_from_given_h_s(sign):
     assert abs(float(res.h_m) / h_m - 1) <= 0.03
 
 
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_static_layer_without_reference_under_a_wide_avalanche(sign):
+    # known answer: no reference, h_s given; the line is tilted (0.05 px per column) and
+    # an avalanche covers the middle 64 of its 100 columns in every frame (a flat-topped
+    # crest across, (1 - s^4)^2, a tail decaying to 0.4 of its height): the avalanche
+    # holds most of the points. Started from the median of all points the quadratic
+    # baseline sat on the avalanche (h_m -41 %, 4bdccb6); from the straight line
+    # through the still columns it is the static layer. Bounds: the issue's 3 % on h_m,
+    # and the heights along the line within 3e-5 m rms (about the centres' noise, 0.1 px
+    # = 13 um; measured 5-9 um; 4bdccb6: 840-890 um)
+    tp = math.tan(math.radians(PHI))
+    h_s, rise = 1.2e-3, 2.0e-3
+    nt, ny = 60, 100
+    t, y = np.arange(nt), np.arange(ny)
+    xref = 40 + 0.05 * (y - 50)
+    g = np.clip(1 - ((y - 50) / 33.0) ** 4, 0, None) ** 2
+    h = h_s + rise * (0.4 + 0.6 * np.exp(-t / 25.0))[:, None] * g[None, :]
+    frames = _line_frames(xref[None, :] + sign * h / tp / MPP, nx=110, noise=2.0, seed=2)
+    res = laser.measure(frames, LaserSetup(phi_deg=PHI, h_s=h_s))
+    assert res.attrs["shift_sign"] == sign
+    assert abs(float(res.h_m) / h.max() - 1) <= 0.03
+    assert np.sqrt(np.nanmean((res.h_line.values - h) ** 2)) <= 3e-5
+
 def _shaken(sign: int, seed: int = 7):
     """_bump_case with the whole line shifted from frame to frame (camera shake): an
     AR(1) shift of 0.4 px sd (lag-1 correlation 0.7, as the generator's jitter gives)."""
@@ -507,3 +531,25 @@ def test_shadowed_columns_beside_a_ramp_stay_gaps(rng):
     lit = np.r_[0:29, 43:ny]
     assert np.isfinite(pos[:, lit]).all()
     assert np.sqrt(np.mean((pos[:, lit] - xc[:, lit]) ** 2)) <= 0.1
+
+
+@pytest.mark.parametrize("case_id", [74, 91, 95])
+def test_shadowed_columns_of_independent_renderer_stay_gaps(case_id):
+    # known answer: the shadowed columns of altlaser cases 74, 91 and 95 (the truth's
+    # NaN where the laser is on) hold no line, only the static grain texture, the
+    # ambient light and noise. Following the line into them at 3 side-strip noise
+    # sigmas gave 17.8, 2.4 and 2.3 % of them a centre (4bdccb6): the band's texture
+    # and shot noise peak that high in more than 1 % of the line-free windows. At the
+    # level that 99 % of the band's own line-free windows stay below: 0.0, 0.3, 0.8 %.
+    # Bound: the issue's 2 % ("gaps marked, not filled")
+    here = str(Path(__file__).resolve().parent)
+    if here not in sys.path:
+        sys.path.insert(0, here)
+    import altlaser
+
+    frames, _, tr, p = altlaser.case(case_id)
+    pos = laser.line_centres(frames).values / p["scene"]["m_per_px"]
+    shadow = ~np.isfinite(tr["x_line"])
+    shadow[shadow.all(axis=1)] = False  # frames with the laser off: no shadow to judge
+    assert shadow.sum() >= 100
+    assert np.isfinite(pos[shadow]).mean() <= 0.02
