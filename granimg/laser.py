@@ -513,7 +513,7 @@ def measure(
             x_ref = np.nanmedian(ref.values, axis=0)
         if not np.isfinite(x_ref).any():
             raise NoLaserLineError("reference: no laser line found in any column")
-        x_ref = _fill_along(x_ref, y)
+        x_ref = _reference_line(x_ref, y)
 
     noise = _centre_noise(pos)
     base_rel = pos - x_ref[None, :] if x_ref is not None else pos
@@ -609,6 +609,63 @@ def _check(frames: xr.DataArray, name: str) -> float:
 def _fill_along(v: np.ndarray, y: np.ndarray) -> np.ndarray:
     ok = np.isfinite(v)
     return v if ok.all() else np.interp(y, y[ok], v[ok])
+
+
+#: polynomial degree in y of the bare-plane line (:func:`_reference_line`): a flat plane
+#: and a flat sheet meet in a straight line; the quadratic term takes up what is left of
+#: a lens's distortion after calibration (the static layer's baseline without a reference
+#: is a quadratic too)
+_REF_DEGREE = 2
+
+
+def _reference_line(x_cols: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The bare-plane line x_ref(y) [m]: a robust (Tukey biweight) quadratic in y through
+    the reference's per-column centres `x_cols` [m] (their median over the reference
+    frames; NaN where lost).
+
+    A bare plane and a plane sheet meet in a smooth line, and only its smooth course is
+    the zero of the heights: the per-column detail of the reference's centres is its own
+    static speckle, which the median over its frames does not take out (on altlaser's
+    speckled cases, contrast >= 0.55, 1.5 px sd per column). Taken per column, that error
+    went into every height of the column, and h_m, the maximum over columns, picked the
+    columns where it raises the surface most. The biweight's scale is 4.685 robust sigmas
+    of the residuals (95 % efficiency for Gaussian errors), so a column whose line is
+    shadowed or caught on a glint does not bend the fit.
+
+    Parameters
+    ----------
+    x_cols : array (n_y,)
+        The reference's centre per column [m], NaN where lost (at least one finite).
+    y : array (n_y,)
+        Cross-slope coordinate [m].
+
+    Returns
+    -------
+    array (n_y,)
+        The fitted line [m] at every column; the per-column centres themselves (gaps
+        filled along y) when fewer than ``3 (degree + 1)`` columns hold a centre.
+    """
+    ok = np.isfinite(x_cols)
+    if ok.sum() < 3 * (_REF_DEGREE + 1):
+        return _fill_along(x_cols, y)
+    u = (y - y.mean()) / (np.ptp(y) or 1.0)
+    A = np.vander(u[ok], _REF_DEGREE + 1)
+    v = x_cols[ok]
+    coef = np.linalg.lstsq(A, v, rcond=None)[0]
+    for _ in range(20):
+        r = v - A @ coef
+        s = 4.685 * float(mad_sigma(r))
+        if not s > 0:
+            break
+        sw = np.clip(1.0 - (r / s) ** 2, 0.0, None)
+        if (sw > 0).sum() < _REF_DEGREE + 1:
+            break
+        new = np.linalg.lstsq(A * sw[:, None], v * sw, rcond=None)[0]   # sqrt of (1 - r^2)^2
+        done = np.allclose(new, coef, rtol=0.0, atol=1e-6 * (s or 1.0))
+        coef = new
+        if done:
+            break
+    return np.vander(u, _REF_DEGREE + 1) @ coef
 
 
 def _centre_noise(pos: np.ndarray) -> float:

@@ -442,6 +442,33 @@ def test_wide_line_in_a_narrow_frame(rng):
     assert np.sqrt(np.mean(err**2)) <= 0.1
 
 
+@pytest.mark.parametrize("sign", [1, -1])
+def test_reference_speckle_does_not_move_h_m(sign):
+    # known answer: the bare-plane line is straight (0.02 px per column), but its centres
+    # carry a static per-column error, as the reference's own static speckle gives (the
+    # median over its frames cannot take it out; 1.5 px sd on altlaser's speckled cases):
+    # here 1 px sd, correlated over ~1.5 columns. Taken per column, h_m is the maximum
+    # over columns of the truth plus that error: on 7f8af94 it moved by +7.9 / +1.3
+    # points (sign +1 / -1) from h_m with a clean reference (-0.75 %, the 5x3 median on
+    # this peaked crest), and x_reference erred by 0.96 px rms. The reference is now a
+    # robust quadratic through its columns: 3 coefficients from ~24 independent grains
+    # (90 columns, ~3.8 columns a grain) leave sqrt(3 / 24) ~ 0.35 of the columns' sd
+    # (measured 0.22 px rms; h_m moves by 0.15 / 0.16 points, h_s 0.4 %). The bounds:
+    # 0.35 px rms, h_m within 0.5 points of the clean reference's, h_s within 1 %.
+    frames, ref0, h, h_s, h_m = _bump_case(sign)
+    ny = h.shape[1]
+    xref = 45 + 0.02 * (np.arange(ny) - 45)
+    e = ndimage.gaussian_filter1d(np.random.default_rng(11).standard_normal(ny), 1.5)
+    e = 1.0 * (e - e.mean()) / e.std()
+    ref = _line_frames(np.repeat((xref + e)[None], 8, 0), nx=100, seed=3)
+    clean = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref0)
+    res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert res.attrs["shift_sign"] == sign
+    assert abs(float(res.h_m) - float(clean.h_m)) / h_m <= 0.005
+    assert abs(float(res.h_s) / h_s - 1) <= 0.01
+    assert np.sqrt(np.mean((res.x_reference.values / MPP - xref) ** 2)) <= 0.35
+
+
 def test_static_layer_under_an_avalanche_holding_most_points():
     # known answer: against a reference the static layer sits at 10 px (scatter 1e-4 px);
     # an avalanche covers 70 of the 100 columns all along, a smooth crest across them
