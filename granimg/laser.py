@@ -466,7 +466,8 @@ def measure(
     Dataset
         ``x_line(t, y)`` [m] line centres; ``h_line(t, y)`` [m] surface height above the
         bare plane (NaN in gaps); ``x_static(y)`` [m] baseline of the static layer;
-        ``x_reference(y)`` [m] (with a reference); scalars ``h_s`` [m], ``h_m`` [m]
+        ``x_reference(y)`` [m] (with a reference: the bare-plane line, a robust quadratic
+        through its columns, :func:`_reference_line`); scalars ``h_s`` [m], ``h_m`` [m]
         (maximum of the smoothed ``h_line``, see Notes), ``h_m_over_h_s`` [1], ``t0`` [s]
         (the front's arrival at the line); with `u_f`, ``h(y, x_h)`` [m] on the frozen-
         profile grid ``x_h = x_line + u_f (t0 - t)`` [m] (its own down-slope
