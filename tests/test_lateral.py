@@ -1182,3 +1182,34 @@ def test_issue_defocus_does_not_enlarge_the_footprint(blur_px):
     truth = masks.sum((1, 2))[2:-2].max() * MPP**2
     err = float(res.area_max[0]) / truth - 1
     assert abs(err) <= 0.02, err
+
+
+_CROSS_CORE = ("issue #6, open: at a 3-px window the footprint's core is eroded by OpenCV's "
+               "3 x 3 MORPH_ELLIPSE, a cross that reaches 0.71 px along the diagonals, so on "
+               "diagonal edges the core (forced into the footprint) comes within the edge "
+               "ramp: +1.08..+1.63 % here. A disc fixes it (branch binabs-disc: -0.35..+0.45 "
+               "%) but takes 0.35 points more off the sweep's already small sharp bead areas "
+               "(within 2 %: 99 -> 86 of 124), whose own under-read it then no longer offsets")
+
+
+@pytest.mark.parametrize("seed", [
+    pytest.param(s, marks=pytest.mark.xfail(strict=True, reason=_CROSS_CORE)) for s in (0, 1, 2)])
+def test_issue_coarse_scale_edge_on_sharp_speckle(seed):
+    # Known answer: the sharp (blur 0) defocus scene with grains of 4 px, for which the
+    # stage picks smooth_px 5 and bins by 2 (a 3-binned-px window). Each frame's area
+    # against the ellipse's pixel count, median over the frames in view, within 0.8 %:
+    # 0.8 % of this ellipse's area is a mean edge offset of 0.22 px over its perimeter
+    # (~408 px), about a tenth of a binned pixel; the same clips read -0.12..+0.44 %
+    # (area_max) with the binning forced off (bin_px=1, 5 px window). On 7f8af94, seeds 0,
+    # 1, 2: +1.33, +1.56, +1.63 % (seeds 0-5: +1.08..+1.63 %). Not the binning before the
+    # |difference| (issue #6's hypothesis): differencing at full resolution and binning
+    # the differences reads +1.56 % (mean of seeds 0-5, against +1.44 %). The cause is the
+    # core's erosion kernel (see _CROSS_CORE): with a digital disc these read +0.11, +0.08,
+    # +0.45 %.
+    frames, masks = _defocused_speckle(0.0, seed=seed, grain_px=4.0)
+    res = lateral.measure(frames)
+    assert res.sizes["avalanche"] == 1
+    assert (res.attrs["smooth_px"], res.attrs["bin_px"]) == (5, 2)
+    truth = masks.sum((1, 2)) * MPP**2
+    err = float(np.median(res.area.values[0, 5:-5] / truth[5:-5])) - 1
+    assert abs(err) <= 0.008, err
