@@ -23,14 +23,9 @@ PHI = 15.0  # [degree]
 
 def _calibrated(img: np.ndarray) -> xr.DataArray:
     """Counts (t, y, x) as calibrated laser frames at MPP and FPS."""
-    nt, ny, nx = img.shape
-    da = xr.DataArray(img, dims=("t", "y", "x"),
-                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
-                              "x": np.arange(nx) * MPP})
-    for k, u in (("t", "s"), ("x", "m"), ("y", "m")):
-        da[k].attrs.update(units=u, long_name=k)
-    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
-    return da
+    import altlaser
+
+    return altlaser._calibrated(img, MPP, FPS)
 
 
 def _line_frames(xc, *, nx=90, amp=180.0, sigma=1.4, bg=12.0, noise=0.0, speckle=0.0,

@@ -26,6 +26,18 @@ def _texture(rng: np.random.Generator, shape: tuple[int, int], sigma: float = 1.
     return n / n.std()
 
 
+
+def _calibrated(counts: np.ndarray) -> xr.DataArray:
+    """Counts (t, y, x) as calibrated frames at MPP [m/px] and FPS [1/s], SI coordinates."""
+    nt, ny, nx = counts.shape
+    da = xr.DataArray(counts, dims=("t", "y", "x"),
+                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
+                              "x": np.arange(nx) * MPP})
+    for c, u in (("t", "s"), ("x", "m"), ("y", "m")):
+        da[c].attrs["units"] = u
+    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
+    return da
+
 def _frames(blobs, *, ny=96, nx=160, nt=60, noise=2.0, seed=0, dtype=np.uint8,
             contrast=40.0, grain=1.5):
     """Calibrated analytic footage: a static texture, and elliptical avalanches whose own
@@ -56,13 +68,7 @@ def _frames(blobs, *, ny=96, nx=160, nt=60, noise=2.0, seed=0, dtype=np.uint8,
         out[k] = f + noise * rng.standard_normal((ny, nx))
     info = np.iinfo(dtype)
     out = np.clip(np.rint(out), info.min, info.max).astype(dtype)
-    da = xr.DataArray(out, dims=("t", "y", "x"),
-                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
-                              "x": np.arange(nx) * MPP})
-    for c, u in (("t", "s"), ("x", "m"), ("y", "m")):
-        da[c].attrs["units"] = u
-    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
-    return da, masks
+    return _calibrated(out), masks
 
 
 def _truth(mask: np.ndarray) -> dict[str, np.ndarray]:
@@ -184,13 +190,7 @@ def _stripe(seed: int, *, ny=120, nx=300, nt=60, rows=(40, 80), cols=(60, 240), 
         f = bg.copy()
         f[y0:y1, x0:x1] = m[y0:y1, x0:x1]
         out[k] = f + 2.0 * rng.standard_normal((ny, nx))
-    da = xr.DataArray(np.clip(np.rint(out), 0, 255).astype(np.uint8), dims=("t", "y", "x"),
-                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
-                              "x": np.arange(nx) * MPP})
-    for c, u in (("t", "s"), ("x", "m"), ("y", "m")):
-        da[c].attrs["units"] = u
-    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
-    return da
+    return _calibrated(np.clip(np.rint(out), 0, 255).astype(np.uint8))
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -1140,12 +1140,7 @@ def _defocused_speckle(blur_px: float, *, seed: int = 0, grain_px: float = 2.0):
             f = ndimage.gaussian_filter(f, blur_px)
         out[k] = f + 2.0 * rng.standard_normal((ny, nx))
         masks[k] = m
-    da = xr.DataArray(np.clip(np.rint(out), 0, 255).astype(np.uint8), dims=("t", "y", "x"),
-                      coords={"t": np.arange(nt) / FPS, "y": np.arange(ny) * MPP,
-                              "x": np.arange(nx) * MPP})
-    for c, u in (("t", "s"), ("x", "m"), ("y", "m")):
-        da[c].attrs["units"] = u
-    da.attrs.update(m_per_px=MPP, fps=FPS, calibrated=1)
+    da = _calibrated(np.clip(np.rint(out), 0, 255).astype(np.uint8))
     return da, masks
 
 
