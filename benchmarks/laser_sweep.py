@@ -34,10 +34,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
-import altlaser  # noqa: E402
+import altlaser
 
-from granimg import laser  # noqa: E402
-from granimg.calibration import LaserSetup  # noqa: E402
+from granimg import laser
+from granimg.calibration import LaserSetup
 
 
 def run_case(cid: int) -> dict:

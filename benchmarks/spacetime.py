@@ -34,8 +34,8 @@ import xarray as xr
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import granimg.spacetime as st  # noqa: E402
-from granimg.io import open_frames  # noqa: E402
+import granimg.spacetime as st
+from granimg.io import open_frames
 
 
 def median_time(fn, repeats: int) -> float:

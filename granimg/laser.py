@@ -65,9 +65,9 @@ import numpy as np
 import xarray as xr
 from scipy import ndimage
 
-from granimg.calibration import LaserSetup
 from granimg._chunks import time_chunks
 from granimg._robust import MAD_TO_SIGMA, mad_sigma
+from granimg.calibration import LaserSetup
 from granimg.errors import MeasurementError, NoLaserLineError
 
 __all__ = ["line_centres", "line_width", "measure", "subpixel_peak"]
