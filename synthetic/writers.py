@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 __all__ = [
+    "bayer_mosaic",
     "pack_10bit",
     "pack_12bit",
     "write_cine",
@@ -201,6 +202,46 @@ def _encode_linear_10bit(frames: np.ndarray) -> np.ndarray:
     return codes.astype(np.uint16)
 
 
+#: 2x2 colour patterns by name (top row, second row; R, G, B = 0, 1, 2)
+BAYER_PATTERNS = {
+    "RGGB": ((0, 1), (1, 2)),
+    "GBRG": ((1, 2), (0, 1)),
+    "GRBG": ((1, 0), (2, 1)),
+    "BGGR": ((2, 1), (1, 0)),
+}
+
+
+def bayer_mosaic(rgb: Any, pattern: str) -> np.ndarray:
+    """Sample colour frames through a Bayer colour filter array.
+
+    Parameters
+    ----------
+    rgb : array (t, y, x, 3) or (y, x, 3)
+        Top-down R, G, B counts (any integer or float dtype; the result keeps it).
+    pattern : {"RGGB", "GBRG", "GRBG", "BGGR"}
+        The colours of the top-left 2x2 block, row by row (the top-down image's).
+
+    Returns
+    -------
+    ndarray (t, y, x)
+        Each pixel's one colour: ``mosaic[..., i, j] = rgb[..., i, j, c(i % 2, j % 2)]``.
+    """
+    a = np.asarray(getattr(rgb, "values", rgb))
+    if a.ndim == 3:
+        a = a[np.newaxis]
+    if a.ndim != 4 or a.shape[-1] != 3:
+        raise ValueError(f"rgb must have shape (t, y, x, 3), got {a.shape}")
+    try:
+        cells = BAYER_PATTERNS[pattern.upper()]
+    except KeyError:
+        raise ValueError(f"pattern={pattern!r}: expected one of {', '.join(BAYER_PATTERNS)}") from None
+    out = np.empty(a.shape[:3], dtype=a.dtype)
+    for dy in (0, 1):
+        for dx in (0, 1):
+            out[:, dy::2, dx::2] = a[:, dy::2, dx::2, cells[dy][dx]]
+    return out
+
+
 def _time64(t: float) -> tuple[int, int]:
     """Seconds since 1970 UTC -> TIME64 (fraction u32 x 2**-32 s, seconds u32)."""
     sec = int(np.floor(t))
@@ -222,8 +263,9 @@ def write_cine(
     trigger_time: datetime | float | None = None,
     black_level: int | None = None,
     white_level: int | None = None,
+    cfa: int | None = None,
 ) -> Path:
-    """Write a Phantom .cine (grey, or colour) following the Vision Research file layout.
+    """Write a Phantom .cine (grey, colour, or raw Bayer) following the Vision Research file layout.
 
     File header (Version 1, 64-bit image offsets), BITMAPINFOHEADER (positive height:
     bottom-up rows for uncompressed data), SETUP with ``Length``, ``FrameRate``,
@@ -256,6 +298,12 @@ def write_cine(
         UTC trigger time (aware datetime, or seconds since 1970); default 2020-01-01T00:00Z.
     black_level, white_level : int, optional
         SETUP levels; default 0 and 2**bit_depth - 1.
+    cfa : int, optional
+        A raw Bayer cine: ``frames`` (t, y, x) are the sensor's mosaic (e.g. from
+        :func:`bayer_mosaic`, top-down rows), written like grey frames (any ``packing``)
+        under file-header ``Compression`` 2, with this SETUP ``CFA`` code (3 GB/RG,
+        4 RG/GB, 5 GR/BG, 6 BG/GR, 1/2 VRI; high bits: grey-head flags). Default: 0 in
+        SETUP ``CFA`` and ``Compression`` 0.
 
     Returns
     -------
@@ -263,6 +311,8 @@ def write_cine(
     """
     rgb = np.asarray(getattr(frames, "values", frames))
     colour = rgb.ndim == 4 and rgb.shape[-1] == 3
+    if colour and cfa is not None:
+        raise ValueError("cfa= writes a raw Bayer mosaic (t, y, x), not R, G, B frames")
     a = _as_frames(rgb[..., 0] if colour else frames)
     if not (fps > 0 and np.isfinite(fps)):
         raise ValueError(f"fps={fps!r} must be positive")
@@ -319,6 +369,7 @@ def write_cine(
     desc = b"granimg synthetic.writers.write_cine"
     setup[SETUP["Description"]:SETUP["Description"] + len(desc)] = desc
     struct.pack_into("<ii", setup, SETUP["BlackLevel"], black, white)
+    struct.pack_into("<I", setup, SETUP["CFA"], int(cfa or 0) & 0xFFFFFFFF)
     struct.pack_into("<d", setup, SETUP["dFrameRate"], float(fps))
     times = np.array([_time64(trig + (first_image_no + i) / fps) for i in range(n)], dtype="<u4")
     block_time = struct.pack("<IHH", 8 + 8 * n, 1002, 0) + times.tobytes()
@@ -329,7 +380,7 @@ def write_cine(
     stride = 8 + img_bytes
     offsets = (first_image + stride * np.arange(n, dtype=np.int64)).astype("<i8")
     tfrac, tsec = _time64(trig)
-    header = struct.pack("<2sHHHiIiIIIIII", b"CI", 44, 0, 1, int(first_image_no), n,
+    header = struct.pack("<2sHHHiIiIIIIII", b"CI", 44, 0 if cfa is None else 2, 1, int(first_image_no), n,
                          int(first_image_no), n, off_bih, off_setup, off_offsets, tfrac, tsec)
     bih = struct.pack("<IiiHHIIiiII", 40, nx, ny, 1, bit_count, comp, img_bytes, 0, 0, 0, 2**bits)
     with _atomic(path) as tmp, open(tmp, "wb") as fh:

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy import ndimage as ndi
 
 import granimg.io as gio
 from granimg.errors import FootageError
 from granimg.io._common import unpack_10bit, unpack_12bit
-from granimg.io.cine import LINEARISE_10BIT, SETUP
+from granimg.io.cine import CFA_PATTERNS, LINEARISE_10BIT, SETUP
 from synthetic import writers
 
 
@@ -227,7 +228,7 @@ def test_corrupted_tagged_block(cine_file):
 
 def test_unsupported_compression(cine_file):
     _patch(cine_file, 4, "<H", 1)  # JPEG cine
-    with pytest.raises(FootageError, match=r"Compression=1 \(JPEG or raw Bayer\) is not supported"):
+    with pytest.raises(FootageError, match=r"a\.cine: cine Compression=1 \(JPEG\) is not supported"):
         gio.open_frames(cine_file)
 
 
@@ -271,3 +272,193 @@ def test_colour_cine_packed_is_refused(tmp_path):
     p.write_bytes(bytes(raw))
     with pytest.raises(FootageError, match=r"c\.cine: colour \(biBitCount=24\) with biCompression=256"):
         gio.open_frames(p)
+
+
+# ---- raw Bayer (file header Compression = 2) -----------------------------------------------
+
+#: SETUP CFA code -> a 2x2 pattern to mosaic the test scene through (VRI codes 1, 2 name two
+#: phases each; the reader does not depend on the phase, so either serves)
+_CFA_MOSAIC = {1: "GBRG", 2: "BGGR", 3: "GBRG", 4: "RGGB", 5: "GRBG", 6: "BGGR"}
+
+
+def _bayer_scene(n, ny, nx, top):
+    """(n, ny, nx, 3) R, G, B: regions of uniform colour, asymmetric (a bright block at the
+    top left that moves one column a frame, a dim bar at the bottom right), in the ratio of
+    a raw sensor under white light (R, G, B gains 0.55, 1, 0.8)."""
+    gains = np.array([0.55, 1.0, 0.8])
+    rgb = np.empty((n, ny, nx, 3))
+    for i in range(n):
+        s = np.full((ny, nx), 0.30)
+        s[: ny // 2 - 1, i : i + nx // 2 - 1] = 0.95
+        s[-3:, -5:-1] = 0.10
+        rgb[i] = s[..., None] * gains * top
+    return rgb
+
+
+def _binomial(mosaic):
+    """Independent reference: [1 2 1]/4 along rows then columns, mirrored borders."""
+    k = np.array([1.0, 2.0, 1.0]) / 4
+    m = mosaic.astype(np.float64)
+    return ndi.correlate1d(ndi.correlate1d(m, k, axis=1, mode="mirror"), k, axis=2, mode="mirror")
+
+
+def test_bayer_mosaic_sites():
+    # the writer's mosaic: the named colour at each site of the top-left 2x2 block
+    rgb = np.zeros((1, 4, 4, 3), np.uint8)
+    rgb[..., 0], rgb[..., 1], rgb[..., 2] = 10, 20, 30  # R, G, B
+    for name, want in {"RGGB": [[10, 20], [20, 30]], "GBRG": [[20, 30], [10, 20]],
+                       "GRBG": [[20, 10], [30, 20]], "BGGR": [[30, 20], [20, 10]]}.items():
+        m = writers.bayer_mosaic(rgb, name)
+        np.testing.assert_array_equal(m[0, :2, :2], want)
+        np.testing.assert_array_equal(m[0, 2:, 2:], want)  # period 2
+
+
+@pytest.mark.parametrize("cfa", sorted(_CFA_MOSAIC))
+@pytest.mark.parametrize(("dtype", "packing", "shape"), [
+    (np.uint16, None, (12, 16)), (np.uint8, None, (11, 15)),  # odd: the flip moves the phase
+    (np.uint16, "12bit", (12, 16)), (np.uint16, "10bit", (12, 16)),
+])
+def test_raw_bayer_reads_as_grey(tmp_path, cfa, dtype, packing, shape):
+    n, (ny, nx) = 4, shape
+    top = 255 if dtype == np.uint8 else 4000
+    rgb = np.rint(_bayer_scene(n, ny, nx, top))
+    if packing == "10bit":  # counts the packed 10-bit table can hold
+        rgb = LINEARISE_10BIT[np.abs(LINEARISE_10BIT[None, :].astype(float) - rgb.reshape(-1, 1)).argmin(1)].reshape(rgb.shape)
+    rgb = rgb.astype(dtype)
+    mosaic = writers.bayer_mosaic(rgb, _CFA_MOSAIC[cfa])
+    p = writers.write_cine(tmp_path / "b.cine", mosaic, fps=2500.0, cfa=cfa, packing=packing,
+                           first_image_no=-2, exposure_s=1e-4)
+    assert struct.unpack_from("<H", p.read_bytes(), 4)[0] == 2  # Compression: raw Bayer
+    f = gio.open_frames(p, chunks=3)
+    assert f.shape == (n, ny, nx) and f.dtype == dtype
+    got = f.values.astype(float)
+    # the whole frame, borders included, against an independent binomial filter of the
+    # top-down mosaic (a bottom-up or mirrored read fails it): to 0.5 count, the rounding
+    np.testing.assert_allclose(got, _binomial(mosaic), rtol=0, atol=0.5)
+    # physics: inside each uniform region the grey is R/4 + G/2 + B/4 of its colour,
+    # whatever the pattern (exact to the rounding of the output, 0.5 count)
+    grey = rgb.astype(float) @ np.array([0.25, 0.5, 0.25])
+    flat = np.ones_like(got, bool)
+    for i in range(n):
+        for c in range(3):
+            v = rgb[i, ..., c].astype(float)
+            flat[i] &= (ndi.maximum_filter(v, 3, mode="mirror") == ndi.minimum_filter(v, 3, mode="mirror"))
+    assert flat.sum() > 0.4 * flat.size
+    np.testing.assert_allclose(got[flat], grey[flat], rtol=0, atol=0.5)
+    assert got[0, 1, 1] > 2 * got[0, -2, -2]  # the bright block is at the top left
+    # the pattern from SETUP, and the rest as for grey cines
+    assert f.attrs["cine_cfa"] == cfa
+    assert CFA_PATTERNS[cfa] in f.attrs["cine_colour"] and "R/4 + G/2 + B/4" in f.attrs["cine_colour"]
+    assert f.attrs["fps"] == 2500.0
+    np.testing.assert_array_equal(f["frame"].values, np.arange(-2, n - 2))
+    np.testing.assert_allclose(f["time_from_trigger"].values, np.arange(-2, n - 2) / 2500.0, atol=2e-6)
+    assert f.attrs["exposure_s"] == pytest.approx(1e-4, rel=1e-12)
+    assert f.attrs["bit_depth"] == (8 if dtype == np.uint8 else 12 if packing else 16)
+
+
+def test_raw_bayer_lazy_bands_and_chunks(tmp_path, rng):
+    mosaic = rng.integers(0, 4096, (5, 10, 12)).astype(np.uint16)
+    p = writers.write_cine(tmp_path / "b.cine", mosaic, fps=100.0, cfa=4, bit_depth=12)
+    whole = gio.open_frames(p).values
+    np.testing.assert_array_equal(gio.open_frames(p, chunks=2).values, whole)
+    f = gio.open_frames(p, chunks=2)
+    # a band of rows needs the rows beside it: the same as cut from whole frames
+    np.testing.assert_array_equal(f[:, 3:6].values, whole[:, 3:6])
+    np.testing.assert_array_equal(f[1:4, 0].values, whole[1:4, 0])
+    np.testing.assert_allclose(whole, _binomial(mosaic), rtol=0, atol=0.5)
+    s = gio.open_frames(p, scale=True)  # levels of the SETUP, as for grey
+    np.testing.assert_allclose(s.values, whole / 4095.0, rtol=1e-6)
+
+
+def test_raw_bayer_uniform_mosaic_is_exact(tmp_path):
+    # a grey scene (R = G = B) through any pattern is a uniform mosaic: read back exactly
+    p = writers.write_cine(tmp_path / "g.cine", np.full((2, 6, 8), 1234, np.uint16), fps=10.0, cfa=3)
+    np.testing.assert_array_equal(gio.open_frames(p).values, 1234)
+
+
+@pytest.fixture
+def bayer_file(tmp_path, rng):
+    return writers.write_cine(tmp_path / "b.cine", rng.integers(0, 4096, (3, 8, 10)).astype(np.uint16),
+                              fps=100.0, cfa=3)
+
+
+@pytest.mark.parametrize(("cfa", "message"), [
+    (7, r"b\.cine: raw Bayer cine \(Compression=2\) with CFA=7 \(not a known colour filter array"),
+    (0, r"b\.cine: raw Bayer cine \(Compression=2\) with CFA=0 \(a grey sensor"),
+    (0x00010003, r"b\.cine: raw Bayer cine \(Compression=2\) with CFA=65539 \(not a known"),
+    (0x80000002, r"b\.cine: CFA=0x80000002 flags grey heads in a multi-head colour image"),
+])
+def test_raw_bayer_bad_cfa(bayer_file, cfa, message):
+    _patch(bayer_file, 84 + SETUP["CFA"], "<I", cfa)
+    with pytest.raises(FootageError, match=message) as err:
+        gio.open_frames(bayer_file)
+    assert "\n" not in str(err.value)
+
+
+def test_raw_bayer_setup_without_cfa(bayer_file):
+    _patch(bayer_file, 84 + SETUP["Length"], "<H", SETUP["CFA"])  # SETUP ends where CFA starts
+    with pytest.raises(FootageError, match=r"b\.cine: raw Bayer cine .* ends before its CFA field at 0x328"):
+        gio.open_frames(bayer_file)
+
+
+def test_raw_bayer_colour_words_refused(tmp_path):
+    p = writers.write_cine(tmp_path / "c.cine", np.zeros((1, 2, 4, 3), np.uint8), fps=1.0)
+    _patch(p, 4, "<H", 2)  # Compression 2 on 24-bit B, G, R words
+    with pytest.raises(FootageError, match=r"c\.cine: raw Bayer cine \(Compression=2\) with biBitCount=24"):
+        gio.open_frames(p)
+
+
+def test_bayer_grey_against_demosaicing():
+    """Why the raw Bayer grey is the binomial mean, not OpenCV's demosaicing: on a colour
+    scene of discs (the figures of granimg.io.cine's docstring and docs/methods.md), its rms
+    error against its grey R/4 + G/2 + B/4 is within 25 % of demosaicing's against BT.601
+    with the right phase (measured 15-17 % more: the blur of the 3x3 kernel), and less than
+    half of demosaicing's with the phase one row off (measured 0.21-0.41 of it). The scene is
+    seeded: the figures are exact, the margins are for the choice, not for scatter."""
+    import cv2
+
+    from granimg.io.cine import bayer_grey
+
+    rng = np.random.default_rng(1)
+    ny, nx = 256, 320
+    rgb = np.zeros((ny, nx, 3))
+    rgb[:] = (0.30, 0.35, 0.25)
+    yy, xx = np.mgrid[:ny, :nx]
+    for _ in range(120):
+        cy, cx, r = rng.uniform(0, ny), rng.uniform(0, nx), rng.uniform(3, 9)
+        col = rng.uniform(0.4, 1.0) * np.array([1.0, 0.9, 0.7]) * rng.uniform(0.8, 1.2, 3)
+        rgb[(yy - cy) ** 2 + (xx - cx) ** 2 < r**2] = col
+    # OpenCV names a pattern by its second row's second and third pixels: usual RGGB is
+    # its BayerBG (checked here too: the right code gives the smaller error)
+    cv_code = {"RGGB": cv2.COLOR_BayerBG2GRAY, "GBRG": cv2.COLOR_BayerGR2GRAY,
+               "GRBG": cv2.COLOR_BayerGB2GRAY, "BGGR": cv2.COLOR_BayerRG2GRAY}
+    row_shift = {"RGGB": "GBRG", "GBRG": "RGGB", "GRBG": "BGGR", "BGGR": "GRBG"}
+    inner = (slice(4, -4), slice(4, -4))
+    for psf in (0.6, 1.0):
+        img = np.clip(np.stack([ndi.gaussian_filter(rgb[..., c], psf) for c in range(3)], -1) * 3000, 0, 4095)
+        mosaic = {name: np.rint(writers.bayer_mosaic(img, name)[0]).astype(np.uint16) for name in cv_code}
+        for name, m in mosaic.items():
+            def rms(a, want):
+                return float(np.sqrt(np.mean((a.astype(float)[inner] - want[inner]) ** 2)))
+
+            binomial = rms(bayer_grey(m[None])[0], img @ [0.25, 0.5, 0.25])
+            right = rms(cv2.cvtColor(m, cv_code[name]), img @ [0.299, 0.587, 0.114])
+            wrong = rms(cv2.cvtColor(m, cv_code[row_shift[name]]), img @ [0.299, 0.587, 0.114])
+            assert binomial <= 1.25 * right, (psf, name, binomial, right)
+            assert binomial <= 0.5 * wrong, (psf, name, binomial, wrong)
+
+
+@pytest.mark.parametrize(("cfa", "pix_fmt"), [(3, "bayer_gbrg16le"), (4, "bayer_rggb16le")])
+def test_raw_bayer_writer_read_by_ffmpeg(tmp_path, rng, cfa, pix_fmt):
+    """The writer's raw Bayer cines as an independent reader sees them: FFmpeg's cine
+    demuxer (through PyAV) takes Compression 2 and the CFA code at SETUP + 0x328 to its
+    Bayer pixel formats (3 -> GBRG, 4 -> RGGB) and returns the top-down mosaic, scaled from
+    RealBPP (12) to 16 bits (so the top 12 bits are the counts, exactly)."""
+    import av  # a dependency of granimg (the video reader)
+
+    mosaic = rng.integers(0, 4096, (3, 6, 8)).astype(np.uint16)
+    p = writers.write_cine(tmp_path / "b.cine", mosaic, fps=100.0, cfa=cfa, bit_depth=12)
+    with av.open(str(p)) as container:
+        frames = [fr for fr in container.decode(video=0)]
+    assert [fr.format.name for fr in frames] == [pix_fmt] * 3
+    np.testing.assert_array_equal(np.stack([fr.to_ndarray() for fr in frames]) >> 4, mosaic)

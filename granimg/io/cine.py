@@ -19,6 +19,43 @@ DIB) are read as grey: the ITU-R BT.601 luma 0.299 R + 0.587 G + 0.114 B, rounde
 file's 8/16-bit words (the measurements need intensity only; no real colour file was
 available to check the channel order). Every size and offset is checked against the file's
 length before anything is mapped.
+
+Raw Bayer cines (file header ``Compression`` = 2, "uninterpolated colour image": the
+sensor's colour-filter mosaic, one 8/16-bit or packed 10/12-bit word per pixel, stored
+like grey images) are read as grey. The facts relied on, and where they come from:
+
+* ``Compression`` 0 is grey or RGB, 1 LEAD JPEG, 2 uninterpolated (the ``CFA`` field tells
+  the colour order): the manual's CINEFILEHEADER, as FFmpeg's ``libavformat/cinedec.c``
+  quotes it (``CC_RGB``, ``CC_LEAD``, ``CC_UNINT``).
+* ``CFA`` is the u32 at SETUP + 0x328, after ``RecordingTimeZone`` (Vision Research's
+  ``PhInt.h`` SETUP structure, shipped with the Phantom SDK; FFmpeg and pims read it at the
+  same place; checked on the real ``cine_781.cine``: ``FrameRate`` 90000 at 0x300,
+  ``RealBPP`` 12 at 0x380, ``CFA`` 0 on its grey camera). Only its low byte is the code
+  (the SDK's ``CFA_MASK`` = 0xFF): 0 grey, 1 VRI (gbrg/rggb), 2 VRIV6 (bggr/grbg),
+  3 Bayer GB/RG, 4 BayerFlip RG/GB (SDK ``PhConConst``, ``PhInt.h``, FFmpeg, pims), 5 GR/BG
+  and 6 BG/GR (later manuals, as the Rust ``cine`` readers quote version 3.11.11.806).
+  The high nibble flags multi-head images whose top-left / top-right / bottom-left /
+  bottom-right head is grey (0x80000000, 0x40000000, 0x20000000, 0x10000000).
+* The pattern's phase against the stored rows is not stated in the manual text available
+  to us: FFmpeg and pycine apply it to the image after turning it top-down, but their
+  rules for when a file is bottom-up disagree (FFmpeg follows ``bFlipV`` at SETUP + 0x2F8;
+  pims, whose frames the real file's reference hashes are, follows the sign of
+  ``biHeight``: checked, FFmpeg 8 (libavformat 62) through PyAV returns ``cine_781.cine``, ``bFlipV`` = 1,
+  in the stored row order, upside down against the reference), and a one-row shift turns
+  GB/RG into RG/GB. (FFmpeg does read this module's synthetic raw Bayer files as the
+  writer meant them: ``test_raw_bayer_writer_read_by_ffmpeg``.) So the grey read here does not depend on the
+  phase: every pixel becomes the 3x3 binomial mean ``[1 2 1]^T [1 2 1] / 16`` of the
+  mosaic, which at any site of any 2x2 Bayer phase weighs the colours exactly
+  R/4 + G/2 + B/4 (the filter's zeros at the half-sampling frequencies remove the mosaic's
+  colour carriers), centred on the pixel (a 2x2 mean would shift the image by half a
+  pixel), with mirrored borders (``reflect-101`` keeps the phase). Measured on a
+  synthetic colour scene of discs (PSF sigma 0.6 / 1.0 px): rms error against the true
+  grey 38.8 / 18.9 counts of 3000, against 33.7 / 16.2 for OpenCV's demosaicing with the
+  right phase and 95 / 89 with the phase off by one row
+  (``tests/test_io_cine.py::test_bayer_grey_against_demosaicing``). The pattern and its
+  code are kept in the attrs (``cine_colour``, ``cine_cfa``).
+  Mixed grey/colour multi-head images, unknown codes, and colour (24/48-bit) or JPEG data
+  are refused with a FootageError.
 """
 
 from __future__ import annotations
@@ -58,6 +95,7 @@ SETUP = {
     "RealBPP": 0x380,      # u32, bits used in each pixel word
     "ShutterNs": 0x620,    # u32 [ns]
     "Description": 0x63C,  # char[4096]
+    "CFA": 0x328,          # u32, colour filter array code (low byte) and grey-head flags
     "BlackLevel": 0x1664,  # i32
     "WhiteLevel": 0x1668,  # i32
     "dFrameRate": 0x28A0,  # f64, the exact rate
@@ -68,6 +106,56 @@ SETUP_LENGTH = SETUP["dFrameRate"] + 12  # what write_cine writes (room for dFra
 
 COMPRESSION_NONE, COMPRESSION_PACKED10, COMPRESSION_PACKED12 = 0, 256, 1024
 TAG_TIME_ONLY, TAG_EXPOSURE_ONLY = 1002, 1003
+
+#: file header ``Compression``: grey/RGB, LEAD JPEG, uninterpolated colour (raw Bayer)
+CC_RGB, CC_LEAD, CC_UNINT = 0, 1, 2
+
+#: SETUP ``CFA`` low byte -> the 2x2 colour pattern, top row / second row (manual; see above)
+CFA_PATTERNS = {
+    1: "VRI gbrg/rggb",
+    2: "VRIV6 bggr/grbg",
+    3: "Bayer GB/RG",
+    4: "BayerFlip RG/GB",
+    5: "Bayer GR/BG",
+    6: "Bayer BG/GR",
+}
+CFA_CODE_MASK = 0x000000FF
+CFA_GREY_HEADS = 0xF0000000  # TL, TR, BL, BR head is grey (multi-head Phantom v6)
+
+
+def bayer_grey(mosaic: np.ndarray) -> np.ndarray:
+    """Grey frames from Bayer mosaics, whatever the pattern's phase.
+
+    Parameters
+    ----------
+    mosaic : ndarray (k, ny, nx), uint8 or uint16
+        Raw colour-filter-array counts, top-down rows; ``ny, nx >= 2``.
+
+    Returns
+    -------
+    ndarray (k, ny, nx), same dtype
+        The 3x3 binomial mean ``[1 2 1]^T [1 2 1] / 16`` of each pixel's neighbourhood
+        (borders mirrored without repeating the edge, which keeps the 2x2 phase), rounded
+        to the nearest count (halves up): R/4 + G/2 + B/4 of the local colours at every
+        site of any 2x2 Bayer phase [counts]. A uniform mosaic stays exactly itself.
+    """
+    k, ny, nx = mosaic.shape
+    out = np.empty((k, ny, nx), dtype=mosaic.dtype)
+    # frame by frame: one frame's uint32 temporaries, not a chunk's (a chunk is ~48 MB)
+    for i in range(k):
+        p = np.pad(mosaic[i].astype(np.uint32), 1, mode="reflect")
+        v = p[:-2] + 2 * p[1:-1] + p[2:]
+        h = v[:, :-2] + 2 * v[:, 1:-1] + v[:, 2:]
+        h += 8
+        h >>= 4
+        out[i] = h
+    return out
+
+
+def decode_bayer(raw: np.ndarray, frame_shape: tuple[int, int], *, inner: Any) -> np.ndarray:
+    """Raw Bayer pixels ``raw`` (k, nbytes): the mosaic by ``inner`` (the grey decoder of
+    the storage), then :func:`bayer_grey`; (k, ny, nx) of the storage's dtype."""
+    return bayer_grey(inner(raw, frame_shape))
 
 
 def _linearise_10bit() -> np.ndarray:
@@ -152,9 +240,9 @@ def read_cine_header(path: Path) -> CineHeader:
          off_bih, off_setup, off_offsets, trig_frac, trig_sec) = FILE_HEADER.unpack(head)
         if kind != b"CI":
             raise FootageError(f"{path}: not a Phantom cine file (starts with {kind!r}, expected b'CI')")
-        if compression != 0:
-            raise FootageError(f"{path}: cine Compression={compression} (JPEG or raw Bayer) is not supported; "
-                               "only grey uncompressed/packed cines are")
+        if compression not in (CC_RGB, CC_UNINT):
+            raise FootageError(f"{path}: cine Compression={compression} (JPEG) is not supported; "
+                               "only uncompressed/packed grey, colour and raw Bayer cines are")
         if count == 0:
             raise FootageError(f"{path}: cine header says ImageCount=0 (no images)")
         check_span(path, off_bih, BITMAP_HEADER.size, size, "bitmap header")
@@ -194,6 +282,23 @@ def read_cine_header(path: Path) -> CineHeader:
         if off + struct.calcsize(fmt) > length:
             return None
         return struct.unpack_from("<" + fmt, setup, off)[0]
+
+    cfa = field("CFA", "I")
+    if compression == CC_UNINT:
+        if bit_count not in (8, 16):
+            raise FootageError(f"{path}: raw Bayer cine (Compression=2) with biBitCount={bit_count}; "
+                               "expected 8 or 16 (one word per sensor pixel)")
+        if cfa is None:
+            raise FootageError(f"{path}: raw Bayer cine (Compression=2) whose SETUP ({length} bytes) "
+                               f"ends before its CFA field at {SETUP['CFA']:#x}")
+        if cfa & CFA_GREY_HEADS:
+            raise FootageError(f"{path}: CFA={cfa:#010x} flags grey heads in a multi-head colour image; "
+                               "mixed grey/colour images are not supported")
+        if cfa & ~CFA_CODE_MASK & 0xFFFFFFFF or (cfa & CFA_CODE_MASK) not in CFA_PATTERNS:
+            what = "a grey sensor" if cfa == 0 else "not a known colour filter array (1..6)"
+            raise FootageError(f"{path}: raw Bayer cine (Compression=2) with CFA={cfa} ({what}; corrupted header?)")
+        if ny < 2 or nx < 2:
+            raise FootageError(f"{path}: raw Bayer image of {nx} x {ny} px; a Bayer mosaic needs 2 x 2 px at least")
 
     frame_rate_int = field("FrameRate", "I")
     d_rate = field("dFrameRate", "d")
@@ -268,7 +373,7 @@ def read_cine_header(path: Path) -> CineHeader:
         real_bpp=real_bpp, shutter_ns=shutter_ns, black=black, white=white, description=desc,
         trigger=(trig_sec, trig_frac), stamps=stamps, exposures=exposures,
         pixel_offsets=pixel_offsets, nbytes=need, setup_length=length,
-        pels_per_m=(xppm, yppm),
+        pels_per_m=(xppm, yppm), raw_bayer=compression == CC_UNINT, cfa=cfa,
     )
 
 
@@ -277,7 +382,8 @@ class CineReader:
 
     name = "cine"
     extensions = (".cine",)
-    description = "Phantom cine: 8/16-bit, packed 10/12-bit grey; 24/48-bit colour read as grey (memory-mapped)"
+    description = ("Phantom cine: 8/16-bit, packed 10/12-bit grey; 24/48-bit colour and raw Bayer "
+                   "(Compression 2) read as grey (memory-mapped)")
 
     def can_read(self, path: Path) -> bool:
         return path.suffix.lower() in self.extensions and path.is_file()
@@ -310,9 +416,14 @@ class CineReader:
         # multiple of 4 at 10 bits, of 2 at 12); the packed decoder never flips
         packed = not colour and h["compression"] != COMPRESSION_NONE
         row_bits = nx * (bits if packed else h["bit_count"])
+        row_bytes = row_bits // 8 if row_bits % 8 == 0 else None
+        if h["raw_bayer"]:
+            # the grey of a row needs the rows beside it: bands are cut from whole frames
+            decode = functools.partial(decode_bayer, inner=decode)
+            row_bytes = None
+            pattern = CFA_PATTERNS[h["cfa"] & CFA_CODE_MASK]
         source = MappedFrames(path, h["pixel_offsets"], h["nbytes"], (ny, nx), dtype, decode,
-                              row_bytes=row_bits // 8 if row_bits % 8 == 0 else None,
-                              bottom_up=h["bottom_up"] and not packed)
+                              row_bytes=row_bytes, bottom_up=h["bottom_up"] and not packed)
         sec, frac = h["trigger"]
         trigger = _time64(frac, sec)
         exposure = h["shutter_ns"] * 1e-9 if h["shutter_ns"] else None
@@ -337,8 +448,11 @@ class CineReader:
             "white_level": h["white"],
             "cine_version": h["version"],
             "cine_compression": {0: "none", 256: "packed 10-bit", 1024: "packed 12-bit"}[h["compression"]],
-            "cine_colour": ("BGR, read as grey: 0.299 R + 0.587 G + 0.114 B (ITU-R BT.601)"
-                            if colour else "grey"),
+            "cine_colour": ("BGR, read as grey: 0.299 R + 0.587 G + 0.114 B (ITU-R BT.601)" if colour else
+                            f"raw {pattern} (CFA {h['cfa']}), not demosaiced, read as grey: R/4 + G/2 + B/4, "
+                            "the 3x3 binomial mean of the mosaic (independent of the pattern's phase)"
+                            if h["raw_bayer"] else "grey"),
+            "cine_cfa": h["cfa"] if h["raw_bayer"] else None,
             "description": h["description"],
             "sensor_pels_per_m_x": h["pels_per_m"][0] or None,
             "sensor_pels_per_m_y": h["pels_per_m"][1] or None,
