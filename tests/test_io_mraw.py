@@ -105,6 +105,18 @@ def test_colour_rejected(mraw_file):
         gio.open_frames(mraw_file)
 
 
+def test_colour_cihx_rejected(tmp_path, rng):
+    # the XML header's imageDataInfo/colorInfo/type: one line naming the header
+    p = writers.write_mraw(tmp_path / "c.mraw", rng.integers(0, 9, (1, 2, 2), dtype=np.uint16), fps=10)
+    cihx = p.with_suffix(".cihx")
+    raw = cihx.read_bytes()
+    assert b"<type>Mono</type>" in raw
+    cihx.write_bytes(raw.replace(b"<type>Mono</type>", b"<type>Color</type>"))
+    with pytest.raises(FootageError, match=r"c\.cihx: colour type 'Color'; only mono MRAW is supported") as err:
+        gio.open_frames(p)
+    assert "\n" not in str(err.value)
+
+
 def test_unsupported_bits(mraw_file):
     _edit_cih(mraw_file, "Color Bit : 16", "Color Bit : 10")
     with pytest.raises(FootageError, match=r"Color Bit = 10; supported: 8, 12 \(packed\), 16"):

@@ -5,6 +5,12 @@ one after another with no header or padding; 8-bit, 16-bit little-endian words, 
 packed (2 pixels in 3 bytes, most significant bits first). The header beside it (same
 stem) gives size, frame count, bit depth, effective bits, rate and shutter. 8/16-bit data
 are memory-mapped; 12-bit packed data are unpacked chunk by chunk.
+
+Colour MRAW (``.cih`` ``Color Type`` or ``.cihx`` ``imageDataInfo/colorInfo/type`` other
+than Mono) is refused with a FootageError: how Photron stores colour frames (a raw Bayer
+mosaic at 8/12/16 bits and its pattern, or interleaved RGB and its channel and byte order)
+is not stated by any public reader or document we could find (pyMRAW and the other public
+readers handle mono only), and a guessed layout would give wrong pixels silently.
 """
 
 from __future__ import annotations
@@ -130,7 +136,7 @@ class MrawReader:
 
     name = "mraw"
     extensions = (".mraw", ".cih", ".cihx")
-    description = "Photron MRAW with .cih/.cihx header: 8/16-bit (memory-mapped), packed 12-bit"
+    description = "Photron MRAW with .cih/.cihx header: mono 8/16-bit (memory-mapped), packed 12-bit"
 
     def can_read(self, path: Path) -> bool:
         return path.suffix.lower() in self.extensions and path.is_file()
@@ -144,7 +150,8 @@ class MrawReader:
                 raise FootageError(f"{header}: header gives {key} = {h[key]!r}; expected a positive integer")
         nx, ny, n, bit = int(h["width"]), int(h["height"]), int(h["frames"]), int(h["bit"])
         if str(h["colour"]).strip().lower() not in ("mono", "monochrome", "b/w"):
-            raise FootageError(f"{header}: colour type {h['colour']!r}; only mono MRAW is supported")
+            raise FootageError(f"{header}: colour type {h['colour']!r}; only mono MRAW is supported (the layout of "
+                               "colour frames, raw Bayer or RGB, is not established; export mono or TIFF from PFV)")
         if h["file_format"] and h["file_format"].strip().lower() != "mraw":
             raise FootageError(f"{header}: file format {h['file_format']!r}, expected MRaw")
         if bit == 8:
