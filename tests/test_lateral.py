@@ -1186,9 +1186,9 @@ _CROSS_CORE = ("issue #6, open: at a 3-px window the footprint's core is eroded 
                "%) but takes 0.35 points more off the sweep's already small sharp bead areas "
                "(within 2 %: 99 -> 86 of 124), whose own under-read it then no longer offsets. "
                "The disc for the edge's core only, the body's level as before (branch "
-               "edge-split): +0.08..+0.47 % here (seeds 0-2), but sharp beads 100 -> 93 of 125 and the "
-               "project generator's sand width_max -1.40 -> -2.75 % (its slow lateral rim; "
-               "bound 2 %)")
+               "edge-split): +0.08..+0.47 % here (seeds 0-2), but sharp beads 100 -> 93 of "
+               "125 and the project generator's sand width_max -1.40 -> -2.75 % (its slow "
+               "lateral rim; bound 2 %)")
 
 
 @pytest.mark.parametrize("seed", [
