@@ -16,7 +16,12 @@ The stages:
    at the smoothed profile's maximum -- exact for a Gaussian line, whatever the
    smoothing, since a Gaussian smoothed by a Gaussian is a Gaussian. Columns whose peak is
    below ``k_sigma`` robust noise sigmas (MAD of the frame's off-line residuals) are lost
-   (NaN); speckle outliers, centres off the line's local course by more than ``k_sigma``
+   (NaN). That peak is blended with the centroid of the raw profile over +-3 line sigmas
+   (less a straight-line local background), by the weight with the least variance given
+   the two estimators' scatter measured along the line on the same footage
+   (:func:`_blend_weight`): speckle on the line makes the peak jitter and favours the
+   centroid, texture or noise beside it makes the centroid jitter and favours the peak.
+   Speckle outliers, centres off the line's local course by more than ``k_sigma``
    robust sigmas of the frame's column-to-column scatter, are rejected (NaN). Gaps are
    marked, never filled.
 2. :func:`measure` -- the static-layer baseline, the sign of the shift, heights
@@ -81,6 +86,7 @@ def line_centres(
     k_sigma: float = 5.0,
     smooth_px: float | None = None,
     smooth_y_px: float = 1.0,
+    centroid_weight: float | None = None,
     name: str = "laser_frames",
 ) -> xr.DataArray:
     """Sub-pixel centre of the laser line in every frame and column.
@@ -101,6 +107,10 @@ def line_centres(
         neighbouring columns (about 20 % less centre scatter under strong speckle). It is
         not used where the line is steep (more than 0.5 px per column: an avalanche's
         flank), where it would bias the centre.
+    centroid_weight : float, optional
+        Weight [0-1] of the centroid in each column's centre, ``peak + w (centroid -
+        peak)``; default: measured on these frames (:func:`_blend_weight`). :func:`measure`
+        gives the reference the frames' weight.
     name : str
         Name of the input in error messages.
 
@@ -108,7 +118,8 @@ def line_centres(
     -------
     DataArray, dims ("t", "y")
         ``x_line`` [m]: the line centre, NaN where the line is lost or an outlier. Attrs:
-        ``line_sigma_px`` (the line's Gaussian sigma), ``smooth_px``.
+        ``line_sigma_px`` (the line's Gaussian sigma), ``smooth_px``,
+        ``centroid_weight`` (the weight used; 0 without smoothing).
 
     Raises
     ------
@@ -127,8 +138,19 @@ def line_centres(
     s = float(sigma_line if smooth_px is None else smooth_px)
     if not (np.isfinite(s) and s >= 0):
         raise MeasurementError(f"laser: smooth_px = {smooth_px!r} must be a finite number >= 0")
-    pos = np.concatenate([_centres_block(np.asarray(b), s, float(smooth_y_px), k_sigma)
-                          for b in time_chunks(frames)])
+    if centroid_weight is not None and not (np.isfinite(centroid_weight)
+                                            and 0 <= centroid_weight <= 1):
+        raise MeasurementError(
+            f"laser: centroid_weight = {centroid_weight!r} must be a number in [0, 1]")
+    blocks = [_centres_block(np.asarray(b), s, float(smooth_y_px), k_sigma)
+              for b in time_chunks(frames)]
+    pos = np.concatenate([p for p, _ in blocks])
+    w = 0.0
+    if all(c is not None for _, c in blocks):
+        cen = np.concatenate([c for _, c in blocks])
+        w = _blend_weight(pos, cen) if centroid_weight is None else float(centroid_weight)
+        pos = np.where(np.isfinite(cen), pos + w * (cen - pos), pos)
+    pos = _reject_outliers(pos, k_sigma)
     n_t = pos.shape[0]
     lost = ~np.isfinite(pos).any(axis=1)
     if n_t and lost.all():
@@ -144,7 +166,7 @@ def line_centres(
         name="x_line",
         attrs={"units": "m", "long_name": "laser line centre (down-slope position)",
                "line_sigma_px": float(sigma_line), "smooth_px": s,
-               "frames_without_line": int(lost.sum())},
+               "frames_without_line": int(lost.sum()), "centroid_weight": float(w)},
     )
     return da
 
@@ -228,8 +250,10 @@ def subpixel_peak(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np
 
 
 def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
-                   k_sigma: float) -> np.ndarray:
-    """Line centres [px from the first column] of a block (n, ny, nx); NaN where lost.
+                   k_sigma: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """Matched-filter peaks and centroids [px from the first column] of a block (n, ny,
+    nx), each (n, ny), NaN where lost; the centroids None without smoothing (or
+    :data:`_BLEND` off). Outliers are not yet rejected.
 
     Only a band of columns around the line is filtered: the rows' maxima (robust 2-98 %
     range over the block) plus a margin of the smoothing; the noise comes from a strip of
@@ -260,6 +284,13 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         side = band
     pos = _tracked_peaks(band, _peaks(band, side, k_sigma), _column_noise(band, side),
                          half=math.ceil(2 * max(smooth, 1.0)) + 1) + lo
+    raw = cen = None
+    if _BLEND and smooth > 0:
+        # the centroid's window and background strips reach past the band: their columns too
+        reach = math.ceil(_CEN_W * smooth * (1.0 + _CEN_B / _CEN_W)) + 4
+        c0, c1 = max(0, lo - reach), min(nx, hi + reach)
+        raw = f[:, :, c0:c1].astype(np.float32) - base
+        start = pos
     if smooth_y > 0 and ny > 2:
         # across columns too (speckle of neighbouring columns averages out), but not where
         # the line is steep (an avalanche's flank): there smoothing across y would bias it
@@ -271,8 +302,136 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         steep = ~(slope <= 0.5)  # NaN neighbours count as steep
         steep = ndimage.binary_dilation(steep, structure=np.ones((1, 3), bool))
         # ... and only where the column's own profile holds the line (gaps stay gaps)
-        pos = np.where(steep | ~np.isfinite(pos_y) | ~np.isfinite(pos), pos, pos_y)
-    return _reject_outliers(pos, k_sigma)
+        keep = steep | ~np.isfinite(pos_y) | ~np.isfinite(pos)
+        if raw is not None:  # the centroid of the same profiles as the peak
+            raw = np.where(keep[..., None], raw, ys(raw))
+            start = np.where(keep, pos, pos_y)
+        pos = np.where(keep, pos, pos_y)
+    if raw is not None:
+        cen = _centroid(raw, start - c0, half=_CEN_W * smooth) + c0
+    return pos, cen
+
+
+#: combine each column's matched-filter peak with :func:`_centroid` of its raw profile,
+#: weighted by their measured scatter (:func:`_blend_weight`); False: the peak alone
+_BLEND = True
+
+#: half-width of the centroid's window [line sigmas]: +-3 sigma holds 99.7 % of a
+#: Gaussian line's light
+_CEN_W = 3.0
+
+#: width of the background strips just outside the centroid's window, on each side
+#: [line sigmas] (at least 2 px)
+_CEN_B = 4.0
+
+#: iterations of the centroid on its own centre
+_CEN_IT = 3
+
+
+def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
+    """Iterated centroid [px] of each column's profile about its peak, less a local
+    linear background.
+
+    Under speckle the matched-filter peak follows the brightest speckle grains near the
+    line's top; the centroid of the whole line averages all of them (on altlaser's
+    speckled cases about 20-35 % less centre scatter). The ambient light's gradient
+    inside a wide window would pull a bare centroid toward the brighter side, so a
+    straight line is fitted (least squares) to the profile in strips of
+    ``max(2, _CEN_B half / _CEN_W)`` px just outside the window on both sides and taken
+    out first; what is left is clipped at 0. The window is ``c +- half`` px with
+    fractional edge pixels, ``c`` the previous centre (starting at `start`); a centre
+    that moves more than `half` from `start` is not taken. Texture or noise beside the
+    line weighs in its outer pixels, where the matched filter gives them little weight:
+    there it scatters more than the peak (a 1.4 px line beside a grain texture of 15 %
+    of its peak: 0.36-0.41 px rms against 0.25-0.28), hence :func:`_blend_weight`.
+
+    Parameters
+    ----------
+    r : array (n, ny, nx)
+        Profiles along x less the row's off-line level (counts).
+    start : array (n, ny)
+        Start centres [px]: the peaks; NaN where lost.
+    half : float
+        Half-width of the window [px].
+
+    Returns
+    -------
+    array (n, ny)
+        Centres [px], NaN where `start` is NaN.
+    """
+    nx = r.shape[2]
+    bw = max(2.0, _CEN_B * half / _CEN_W)
+    K = math.ceil(half + bw) + 2
+    k = np.arange(-K, K + 1, dtype=np.float32)
+    ok = np.isfinite(start)
+    c = np.where(ok, start, 0.0).astype(np.float32)
+    c0 = c.copy()
+    for _ in range(_CEN_IT):
+        j = np.floor(c + 0.5)[..., None] + k
+        inside = (j >= 0) & (j <= nx - 1)
+        v = np.take_along_axis(r, np.clip(j, 0, nx - 1).astype(np.intp), axis=2)
+        d = j - c[..., None]
+        bg = inside & (np.abs(d) > half + 0.5) & (np.abs(d) <= half + 0.5 + bw)
+        wb = bg.astype(np.float32)
+        s0 = wb.sum(-1); s1 = (wb * d).sum(-1); s2 = (wb * d * d).sum(-1)
+        t0 = (wb * v).sum(-1); t1 = (wb * v * d).sum(-1)
+        det = s0 * s2 - s1 * s1
+        good = det > 1e-6
+        detg = np.where(good, det, 1.0)
+        b = np.where(good, (s0 * t1 - s1 * t0) / detg, 0.0)
+        a = np.where(good, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0),
+                     np.where(s0 > 0, t0 / np.where(s0 > 0, s0, 1.0), 0.0))
+        w = np.clip(np.minimum(j + 0.5, c[..., None] + half)
+                    - np.maximum(j - 0.5, c[..., None] - half), 0, 1) * inside
+        val = np.clip(v - (a[..., None] + b[..., None] * d), 0, None) * w
+        tot = val.sum(-1)
+        new = np.where(tot > 0, (val * j).sum(-1) / np.where(tot > 0, tot, 1), c)
+        c = np.where(np.abs(new - c0) <= half, new, c)
+    return np.where(ok, c, np.nan)
+
+
+def _blend_weight(peak: np.ndarray, cen: np.ndarray) -> float:
+    """Weight [0-1] of the centroid in ``peak + w (cen - peak)``, from the two
+    estimators' own scatter along the line.
+
+    The line is smooth along ``y``; each estimator's error is not: speckle on the line
+    makes the matched filter's peak jitter from column to column (it follows the
+    brightest grains near the line's top), texture or noise beside the line makes the
+    centroid's outer pixels do so. The second difference along ``y`` keeps these errors
+    and takes out the line's course up to its curvature. With ``a``, ``b`` and ``d`` the
+    robust variances (squared median absolute second differences, over all frames and
+    columns) of the peak, of the centroid and of their difference, the weight of two
+    correlated estimators with the least variance is ``w = (a - cov) / (a + b - 2 cov)
+    = (a - b + d) / (2 d)``, clipped to [0, 1]. Nothing of a renderer's look enters: the
+    variances are measured on the footage itself. One weight for the whole video: the
+    look (speckle, texture, noise) is the set-up's, and a weight that changed from frame
+    to frame or along the line would carry the two estimators' different responses to
+    the line's shape (a sub-surface tail moves the centroid, not the peak) into the
+    heights.
+
+    Parameters
+    ----------
+    peak, cen : array (n, ny)
+        The two estimators' centres [px]; NaN where lost.
+
+    Returns
+    -------
+    float
+        The centroid's weight; 0.5 when they agree everywhere, 0 without three
+        neighbouring columns holding both.
+    """
+    if peak.shape[1] < 3:
+        return 0.0
+    d2 = lambda v: (v[:, :-2] - 2.0 * v[:, 1:-1] + v[:, 2:]).ravel()
+    dp, dc = d2(peak), d2(cen)
+    ok = np.isfinite(dp) & np.isfinite(dc)
+    if not ok.any():
+        return 0.0
+    mad2 = lambda v: float(np.median(np.abs(v[ok]))) ** 2
+    a, b, d = mad2(dp), mad2(dc), mad2(dc - dp)
+    if not d > 0:
+        return 0.5
+    return float(np.clip((a - b + d) / (2.0 * d), 0.0, 1.0))
 
 
 #: fewest columns [px] off the line's band from which the noise is measured, when no
@@ -504,7 +663,10 @@ def measure(
 
     x_ref = None
     if reference is not None:
-        ref = line_centres(reference, k_sigma=k_sigma, name="reference")
+        # the frames' weight of the centroid: the heights are differences from the
+        # reference, so a line shape that moves the two estimators apart cancels
+        ref = line_centres(reference, k_sigma=k_sigma, name="reference",
+                           centroid_weight=xl.attrs["centroid_weight"])
         if ref.sizes["y"] != xl.sizes["y"] or not np.allclose(ref["y"].values, y):
             raise MeasurementError(
                 "laser.measure: reference and laser_frames have different y coordinates; "

@@ -410,6 +410,69 @@ def test_line_width_under_fine_speckle(rng):
     assert np.sqrt(np.nanmean(err**2)) <= 0.42
 
 
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_speckled_line_centre_meets_the_issue(seed, monkeypatch):
+    # known answer: a Gaussian line of sigma 3 px under speckle of contrast 0.6 (~1 px
+    # grain) and read noise of 2 counts. The matched filter's peak follows the brightest
+    # speckle grains near the line's top: 0.353 / 0.369 / 0.375 px rms on seeds 1-3,
+    # above the issue's 0.3 px. The centroid of the whole line averages them, and the
+    # blend, weighted by the two estimators' measured scatter, takes it: 0.216 / 0.225 /
+    # 0.230 px. Bound: the issue's 0.3 px
+    xc = _wavy(np.random.default_rng(0))
+    f = _line_frames(xc, nx=120, sigma=3.0, speckle=0.6, noise=2.0, seed=seed)
+    err = laser.line_centres(f).values / MPP - xc
+    assert np.isfinite(err).mean() >= 0.99
+    assert np.sqrt(np.nanmean(err**2)) <= 0.3
+    monkeypatch.setattr(laser, "_BLEND", False)  # the matched filter alone misses it
+    err = laser.line_centres(f).values / MPP - xc
+    assert np.sqrt(np.nanmean(err**2)) > 0.3
+
+
+@pytest.mark.parametrize(("s_peak", "s_cen", "share", "expect"), [
+    (0.3, 0.1, 0.0, 0.9),    # independent errors: a^2 / (a^2 + b^2)
+    (0.1, 0.3, 0.0, 0.1),
+    (0.3, 0.2, 0.5, 0.72),   # the centroid shares half the peak's error: 0.045 / 0.0625
+    (0.2, 0.0, 1.0, 0.5),    # the same estimate twice
+])
+def test_blend_weight_is_the_minimum_variance_weight(s_peak, s_cen, share, expect):
+    # known answer: centres along a curved line (the ripple of _wavy) plus Gaussian
+    # errors of sd s_peak (peak), and share x that error + sd s_cen (centroid); 40 frames
+    # of 256 columns. The weight of two correlated estimators with the least variance is
+    # (a - cov) / (a + b - 2 cov). Tolerance 0.03: the MAD of ~10^4 second differences
+    # scatters by ~1 %, the ripple's curvature (0.03 px at most) adds less
+    r = np.random.default_rng(7)
+    x = _wavy(r, nt=40, ny=256)
+    e1 = s_peak * r.standard_normal(x.shape)
+    e2 = s_cen * r.standard_normal(x.shape)
+    p = x + e1
+    p[:, 100:110] = np.nan  # lost columns (NaN in both) are left out
+    c = x + share * e1 + e2
+    c[:, 100:110] = np.nan
+    assert abs(laser._blend_weight(p, c) - expect) <= 0.03
+
+
+def test_reference_takes_the_frames_centroid_weight(rng, monkeypatch):
+    # the heights are differences from the reference: the reference is measured with the
+    # frames' weight, so a line shape that moves the two estimators apart cancels
+    xc = _wavy(rng, nt=8, ny=120)
+    f = _line_frames(xc, nx=120, sigma=3.0, speckle=0.6, noise=2.0, seed=1)
+    w = laser.line_centres(f).attrs["centroid_weight"]
+    assert 0.5 < w <= 1.0  # speckle on the line: the centroid
+    ref = _line_frames(40 + 0.0 * xc, nx=120, sigma=3.0, noise=2.0, seed=2)
+    assert laser.line_centres(ref).attrs["centroid_weight"] < 0.5  # white noise: the peak
+    seen = []
+    line_centres = laser.line_centres
+    def spy(frames, **kw):
+        out = line_centres(frames, **kw)
+        seen.append((kw.get("name"), out.attrs["centroid_weight"]))
+        return out
+    monkeypatch.setattr(laser, "line_centres", spy)
+    laser.measure(f, LaserSetup(phi_deg=PHI), reference=ref)
+    assert seen == [("laser_frames", w), ("reference", w)]
+    with pytest.raises(MeasurementError, match="centroid_weight = 1.5"):
+        line_centres(f, centroid_weight=1.5)
+
+
 def test_line_width_of_a_saturated_line():
     # known answer: a Gaussian line of sigma 2 px at 2.1 and 6 x the sensor's full scale,
     # clipped: its top is flat over 3-5 samples, so the curvature at the maximum was 0 and
@@ -497,9 +560,9 @@ _ALT_CASES = {
         "the line's 2.4 px width): the smoothed profile's maximum sits 0.25 px toward the "
         "tail from the incident centre (rms 0.246 px against the issue's 0.1); h_s and "
         "h_m within 0.01 %: the reference's line has the same tail",
-    0: "fine speckle (contrast 0.58, ~1 px grain) on a 4.2 px saturated line: 0.52 px "
-       "rms (bias +0.04 px), 3.8 % of the lit columns lost as outliers: the speckle's own "
-       "scatter of the centre (main c396c84: 1.16 px, 8.8 %)",
+    0: "fine speckle (contrast 0.58, ~1 px grain) on a 4.2 px saturated line: 0.46 px "
+       "rms, 2.4 % of the lit columns lost as outliers (the matched peak alone: 0.52 px, "
+       "3.8 %; main c396c84: 1.16 px, 8.8 %): the speckle's own scatter of the centre",
 }
 
 
