@@ -416,9 +416,11 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
     ctx = max((lag,) + long) + n_integrate  # frames each block's maps need on either side
-    windows = _windows(_binned_pieces(frames, b), n_t, block, ctx, ctx)
     # the blocks are independent but for the rolling background: two at a time without it
     workers = 1 if background is not None else _WORKERS
+    # the first piece read holds the first blocks' windows: every worker starts at once
+    windows = _windows(_binned_pieces(frames, b, head=workers * block + ctx), n_t, block,
+                       ctx, ctx)
     tables = [stats for comps in _ordered_map(det.process, windows, workers) for stats in comps]
     body = det.body_level()
     # footprints far fainter than the video's bodies are not avalanches (see _PEAK_MIN);
@@ -515,12 +517,15 @@ def _check_frames(frames: xr.DataArray) -> float:
 _PIECE = 256
 
 
-def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+def _binned_pieces(frames: xr.DataArray, b: int, head: int = 0
+                   ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """The video binned by `b` (:func:`_bin_block`) and its frames' noise samples
     (:func:`_sample`, :func:`_noise_step`), dask chunk by dask chunk (pieces of
     :data:`_PIECE` frames for numpy-backed frames), read one piece ahead in a background
     thread (:func:`_read_ahead`): the chunk is computed and binned while the previous one
-    is analysed."""
+    is analysed. The first `head` frames (when fewer than the first piece's) are a piece
+    of their own, so that the analysis can start before the whole first chunk is read
+    (the frames are binned one by one: the same values in any pieces)."""
     data = frames.data
     chunks = getattr(data, "chunks", None)
     n_t = data.shape[0]
@@ -528,6 +533,8 @@ def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[tuple[np.ndarray, n
         bounds = np.cumsum((0,) + tuple(chunks[0]))
     else:
         bounds = np.append(np.arange(0, n_t, _PIECE), n_t)
+    if len(bounds) > 1 and 0 < head < bounds[1]:
+        bounds = np.insert(bounds, 1, head)
 
     def load(a: int, c: int) -> tuple[np.ndarray, np.ndarray]:
         x = data[a:c]
@@ -2386,6 +2393,8 @@ class _Track:
     rows: dict[int, np.ndarray]          # frame index -> aggregated (7,) component row
     last: int
     vel: np.ndarray                      # centroid velocity (vx, vy) [px frame-1]
+    # the rows as Python floats (what _predict and _velocity read: each row converted once)
+    floats: dict[int, list[float]] = field(default_factory=dict)
 
 
 @dataclass
@@ -2412,6 +2421,8 @@ class _Tracker:
             if i - tr.last > self.max_gap + 1:
                 self.open.remove(tr)
                 self.closed.append(tr)
+        if not len(comps):  # nothing to claim (the boxes only serve the claims)
+            return
         span = self.max_gap + 1
         boxes = {tr.id: _predict(tr, i, span) for tr in self.open}
         claims: dict[int, list[int]] = {}
@@ -2434,6 +2445,7 @@ class _Tracker:
         for tr in self.open:
             if tr.id in claims:
                 tr.rows[i] = _aggregate(comps[claims[tr.id]])
+                tr.floats[i] = tr.rows[i].tolist()
                 tr.last = i
                 tr.vel = _velocity(tr, span)
 
@@ -2464,7 +2476,7 @@ def _velocity(tr: _Track, span: int) -> np.ndarray:
     ks = _recent(tr, span)
     if len(ks) < 2:
         return np.zeros(2)
-    c = [tr.rows[k][5:7].tolist() for k in ks]
+    c = [tr.floats[k][5:7] for k in ks]
     steps = [((c1[0] - c0[0]) / (k1 - k0), (c1[1] - c0[1]) / (k1 - k0))
              for k0, k1, c0, c1 in zip(ks, ks[1:], c, c[1:])]
     return np.array([statistics.median(v[0] for v in steps),
@@ -2475,7 +2487,7 @@ def _predict(tr: _Track, i: int, span: int) -> tuple[float, float, float, float]
     """The union of `tr`'s boxes of its last `span` frames, each moved by the track's
     velocity to frame `i`, padded by the motion since its last footprint + 2 px."""
     vx, vy = (float(v) for v in tr.vel)
-    moved = [(tr.rows[k][1:5].tolist(), i - k) for k in _recent(tr, span)]
+    moved = [(tr.floats[k][1:5], i - k) for k in _recent(tr, span)]
     pad = _TRACK_PAD + (abs(vx) + abs(vy)) * (i - tr.last)
     return (min(b[0] + vx * dt for b, dt in moved) - pad,
             max(b[1] + vx * dt for b, dt in moved) + pad,
