@@ -1770,8 +1770,9 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     # times faster than float64's; the same order): its extremes, and the clipping's;
     # integer samples' median and MAD from it (the same values as _median_mad_rows's)
     ordered = np.sort(samp, axis=1)
+    keys = _row_keys(ordered)  # (integer rows: their counts by one search, _sorted_count)
     if samp.dtype.kind in "ui" and samp.shape[1]:
-        med, mad = _sorted_median_mad(ordered)
+        med, mad = _sorted_median_mad(ordered, keys=keys)
     else:
         med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
@@ -1785,8 +1786,10 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     clip = part | skew
     if clip.any():
         g_clip = np.where(skew[clip], _SKEW_CLIP * MAD_TO_SIGMA, g)
-        med[clip], mad[clip] = _clipped_median_mad(ordered[clip], med[clip], mad[clip],
-                                                   g_clip, floor[clip])
+        every = bool(clip.all())  # (usually: no copy of the rows, the same keys)
+        med[clip], mad[clip] = _clipped_median_mad(
+            ordered if every else ordered[clip], med[clip], mad[clip], g_clip, floor[clip],
+            keys=keys if every else None)
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
     maybe = (med - ordered[:, 0]) + g * mad > _CONTAMINATED * floor
@@ -1836,14 +1839,14 @@ def _upper_heavy(ordered: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.
     medians of the deviations on either side), and by more than `floor` (n,), the least
     gap of a threshold above the level (quantised maps of clean footage: ratios of 2 at a
     0.04-count difference)."""
-    s = ordered.astype(np.float64)
-    k = s.shape[1]
+    k = ordered.shape[1]
     h = k // 2
     if not h:
-        return np.zeros(len(s), bool)
+        return np.zeros(len(ordered), bool)
     a, b = (h - 1) // 2, h // 2  # the medians of the lower and upper halves
-    lo = med - 0.5 * (s[:, a] + s[:, b])
-    up = 0.5 * (s[:, k - h + a] + s[:, k - h + b]) - med
+    s = ordered[:, [a, b, k - h + a, k - h + b]].astype(np.float64)  # (the columns read)
+    lo = med - 0.5 * (s[:, 0] + s[:, 1])
+    up = 0.5 * (s[:, 2] + s[:, 3]) - med
     return (lo > 0) & (up > _SKEW * lo) & (up - lo > floor)
 
 
@@ -1852,8 +1855,8 @@ _CLIP_ROUNDS = 8
 
 
 def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
-                        g: float | np.ndarray, floor: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray]:
+                        g: float | np.ndarray, floor: np.ndarray, *,
+                        keys: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Median and MAD of each row of noise samples (n, k), `ordered` (each row sorted),
     float64, without the samples above the threshold they set: from the rows' own `med`,
     `mad` (n,), the samples above ``med + max(g mad, floor)`` (`g` a scalar or one per
@@ -1861,7 +1864,8 @@ def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
     changes side (at most :data:`_CLIP_ROUNDS` rounds). Each round's MAD is picked from
     the sorted rows (:func:`_deviation_ranks`), without forming and sorting the
     deviations (the same values: before 2026-12-24 each round sorted them, most of the
-    noise statistics' CPU time).
+    noise statistics' CPU time). The rows are read in their own dtype (the values picked
+    are exact in float64); `keys`, when given, :func:`_row_keys` of `ordered`.
 
     An avalanche's map only stands above the static level. While its footprint covers a
     small part of the frame its samples barely move the frame's median and MAD, but as
@@ -1882,33 +1886,38 @@ def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
     blurred sand of case 350 +32 % (area) and +71 % (length) large: the quietest tiles
     are quieter than the frame's static majority where the lighting varies.
     """
-    s = ordered.astype(np.float64)
+    s = ordered
+    if keys is None:
+        keys = _row_keys(s)
     n = len(s)
     idx = np.arange(n)
     med, mad = med.copy(), mad.copy()
     thr = med + np.maximum(g * mad, floor)
     kept = np.full(n, -1)
     for _ in range(_CLIP_ROUNDS):
-        new = np.maximum(_sorted_count(s, thr, right=True), 1)
+        new = np.maximum(_sorted_count(s, thr, right=True, keys=keys), 1)
         if np.array_equal(new, kept):
             break
         kept = new
         lo, hi = (kept - 1) // 2, kept // 2
-        med = 0.5 * (s[idx, lo] + s[idx, hi])
-        dev_lo, dev_hi = _deviation_ranks(s, med, kept, (lo, hi))
+        med = 0.5 * (s[idx, lo].astype(np.float64) + s[idx, hi])
+        dev_lo, dev_hi = _deviation_ranks(s, med, kept, (lo, hi), keys=keys)
         mad = 0.5 * (dev_lo + dev_hi)
         thr = med + np.maximum(g * mad, floor)
     return med, mad
 
 
-def _sorted_median_mad(ordered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _sorted_median_mad(ordered: np.ndarray, *, keys: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """Median and MAD (n,) float64 of each row of `ordered` (n, k), each row sorted
-    (:func:`_deviation_ranks`); for integers, the values of :func:`_median_mad_rows`."""
+    (:func:`_deviation_ranks`; `keys`, when given, :func:`_row_keys` of `ordered`); for
+    integers, the values of :func:`_median_mad_rows`."""
     n, k = ordered.shape
-    s = ordered.astype(np.float64)
+    s = ordered
     lo, hi = np.full(n, (k - 1) // 2), np.full(n, k // 2)
-    med = (s[:, (k - 1) // 2] + s[:, k // 2]) / 2.0 if not k % 2 else s[:, k // 2].copy()
-    dev_lo, dev_hi = _deviation_ranks(s, med, np.full(n, k), (lo, hi))
+    med = ((s[:, (k - 1) // 2].astype(np.float64) + s[:, k // 2]) / 2.0 if not k % 2
+           else s[:, k // 2].astype(np.float64))
+    dev_lo, dev_hi = _deviation_ranks(s, med, np.full(n, k), (lo, hi), keys=keys)
     return med, 0.5 * (dev_lo + dev_hi)
 
 
@@ -1917,11 +1926,46 @@ def _sorted_median_mad(ordered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 _RANK_WAYS = 64
 
 
-def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False) -> np.ndarray:
+def _row_keys(s: np.ndarray) -> np.ndarray | None:
+    """For integer rows `s` (n, k), each sorted: their values as one ascending run of
+    integers (row r's values less the smallest of all, plus r times their range + 2,
+    flat), which one :func:`numpy.searchsorted` counts in for all rows
+    (:func:`_sorted_count`); None for other rows (or too wide a range)."""
+    n, k = s.shape
+    if s.dtype.kind not in "ui" or s.dtype.itemsize > 4 or not s.size:
+        return None
+    lo, hi = int(s[:, 0].min()), int(s[:, -1].max())
+    span = hi - lo + 2
+    # (8- and 16-bit values are exact in int32 before the subtraction)
+    dtype = np.int32 if s.dtype.itemsize <= 2 and n * span < 2**31 else np.int64
+    keys = np.subtract(s, lo, dtype=dtype)
+    keys += (np.arange(n, dtype=dtype) * dtype(span))[:, None]
+    return keys.reshape(-1)
+
+
+def _keyed_count(keys: np.ndarray, s: np.ndarray, v: np.ndarray, right: bool) -> np.ndarray:
+    """:func:`_sorted_count` of integer rows `s` by one search of their :func:`_row_keys`:
+    ``x <= v`` is ``x <= floor(v)`` for an integer x, ``x < v`` is ``x <= ceil(v) - 1``."""
+    n, k = s.shape
+    lo = int(s[:, 0].min())
+    span = int(s[:, -1].max()) - lo + 2
+    q = np.floor(v) if right else np.ceil(v) - 1.0
+    q = np.where(np.isnan(q), lo - 1, np.clip(q, lo - 1, lo + span - 2)) - lo  # in the run
+    rows = np.arange(n, dtype=np.int64)
+    at = np.searchsorted(keys, (q.astype(np.int64) + rows * span).astype(keys.dtype),
+                         side="right")
+    return at - rows * k
+
+
+def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False,
+                  keys: np.ndarray | None = None) -> np.ndarray:
     """How many values of each row of `s` (n, k), each row sorted, are under `v` (n,)
     (at most `v` with `right`): :func:`numpy.searchsorted` of each row, all rows at once
     (a search of :data:`_RANK_WAYS` ways a step; counting the comparisons over the
-    whole rows costs several times more)."""
+    whole rows costs several times more); with `keys` (:func:`_row_keys` of integer
+    rows), one search of them (the same counts, ~20 x faster on 32 rows of 4096)."""
+    if keys is not None:
+        return _keyed_count(keys, s, v, right)
     n, k = s.shape
     flat = s.reshape(-1)
     base = (np.arange(n) * k)[:, None]
@@ -1941,10 +1985,12 @@ def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False) -> np.nd
 
 
 def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
-                     ranks: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+                     ranks: tuple[np.ndarray, ...], *, keys: np.ndarray | None = None
+                     ) -> list[np.ndarray]:
     """The `ranks`-th smallest (from 0; each (n,) int) of ``|s[r, j] - med[r]|`` over
-    ``j < kept[r]``, per row r of `s` (n, k) float64, each row sorted, with ``med[r]``
-    within the kept part.
+    ``j < kept[r]``, per row r of `s` (n, k) (any real dtype: the values picked are
+    exact in float64), each row sorted, with ``med[r]`` (float64) within the kept part;
+    `keys`, when given, :func:`_row_keys` of `s`.
 
     The deviations below the median, ``med - s[p - 1 - i]``, and from it on, ``s[p + i] -
     med``, are two ascending runs (p samples under the median); the t-th of their merge
@@ -1955,7 +2001,7 @@ def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
     n, k = s.shape
     q = len(ranks)
     flat = s.reshape(-1)
-    p = _sorted_count(s, med)  # the first run's length, per row
+    p = _sorted_count(s, med, keys=keys)  # the first run's length, per row
     base = np.tile(np.arange(n) * k + p, q)          # the median's position in `flat`
     t = np.concatenate(ranks)
     m2, a = np.tile(med, q), np.tile(p, q)

@@ -754,6 +754,52 @@ def test_noise_statistics_from_sorted_rows_are_exact(rng):
                 np.testing.assert_array_equal(a, b)
 
 
+def test_noise_statistics_in_the_rows_own_dtype_are_exact(rng):
+    # the sorted rows are searched in their own dtype (no float64 copy) and integer rows'
+    # counts come from one search of their keys (lateral._row_keys): the same values as
+    # numpy's searchsorted and as the float64 rows' searches, to the bit, for thresholds
+    # on values, between them, outside the rows' range, infinite and NaN (no sample is
+    # under NaN), and for uint8 / uint16 / int32 / uint32 rows. Exact: any difference fails
+    for trial in range(60):
+        n, k = int(rng.integers(1, 40)), int(rng.integers(1, 700))
+        dtype = (np.uint8, np.uint16, np.int32, np.uint32)[trial % 4]
+        top = {np.uint8: 255, np.uint16: 40000, np.int32: 10**6, np.uint32: 4 * 10**9}[dtype]
+        base = 0 if dtype is not np.uint32 else top - 10**5  # large values, small range
+        x = (base + rng.integers(0, min(top - base, 60 + 300 * (trial % 3)), (n, k))
+             * (rng.random((n, k)) < 0.7)).astype(dtype)
+        s = np.sort(x, axis=1)
+        keys = lateral._row_keys(s)
+        assert keys is not None and np.all(np.diff(keys.astype(np.int64)) >= 0)
+        v = np.concatenate([s[:, 0] - 1.0, s[:, -1] + 1.0]).reshape(2, n)
+        v = np.vstack([v, rng.choice(s.ravel(), (2, n)).astype(float)
+                       + [[0.0], [0.5]]]).astype(np.float64)
+        v[rng.integers(0, 4), rng.integers(0, n)] = rng.choice([np.inf, -np.inf, np.nan])
+        for vv in v:
+            for right in (False, True):
+                want = [np.searchsorted(r, q, "right" if right else "left") if q == q else 0
+                        for r, q in zip(s.astype(np.float64), vv)]
+                for kk in (keys, None):
+                    got = lateral._sorted_count(s, vv, right=right, keys=kk)
+                    np.testing.assert_array_equal(got, want)
+        kept = rng.integers(1, k + 1, n)
+        f = s.astype(np.float64)
+        med = 0.5 * (f[np.arange(n), (kept - 1) // 2] + f[np.arange(n), kept // 2])
+        ranks = ((kept - 1) // 2, kept // 2)
+        want = lateral._deviation_ranks(f, med, kept, ranks)
+        for kk in (keys, None):
+            for a, b in zip(lateral._deviation_ranks(s, med, kept, ranks, keys=kk), want):
+                np.testing.assert_array_equal(a, b)
+        if dtype in (np.uint8, np.uint16):
+            for a, b in zip(lateral._sorted_median_mad(s, keys=keys), lateral._median_mad_rows(x)):
+                np.testing.assert_array_equal(a, b)
+        floor = np.full(n, 0.5)
+        for a, b in zip(lateral._clipped_median_mad(s, med, 0.5 + 0 * med, 3.0, floor, keys=keys),
+                        lateral._clipped_median_mad(f, med, 0.5 + 0 * med, 3.0, floor)):
+            np.testing.assert_array_equal(a, b)
+    assert lateral._row_keys(np.zeros((2, 3), np.float32)) is None
+    assert lateral._row_keys(np.zeros((2, 3), np.int64)) is None
+
+
 def _every_round_match(u, v, rounds=None):
     """lateral._brightness_match as it was before 2026-12-24: every row through all
     `rounds` (default _MATCH_ROUNDS) rounds, its own median and MAD per pair (the
