@@ -2087,7 +2087,8 @@ def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
         key <<= sh
     key |= np.arange(k, dtype=key.dtype)
     h = k // 2
-    p = np.partition(key, h, axis=1)
+    key.partition(h, axis=1)  # (in place: the keys are this function's own)
+    p = key
     rows, mask = np.arange(n), (1 << sh) - 1
     upper = a[rows, p[:, h] & mask].astype(np.float64)
     if k % 2:
@@ -2635,15 +2636,15 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
         "y_max": y[0] + y1 * mpp,
     }
     dims = ("avalanche", "t")
-    ds = xr.Dataset(
-        {k: (dims, v, {"units": _VARS[k][0], "long_name": _VARS[k][1]}) for k, v in data.items()},
-        coords={
-            "avalanche_id": ("avalanche", np.array([tr.id for tr in tracks], dtype=np.int64),
-                             {"units": "1", "long_name": "avalanche number"}),
-            "t": ("t", t, {"units": "s", "long_name": "time"}),
-        },
-    )
-    ds["in_view"] = (dims, in_view, {"units": "1", "long_name": "footprint clear of the frame edges"})
+    # every variable first, then one Dataset (each assignment to a Dataset aligns and
+    # merges it again: ~0.5 ms a variable)
+    variables = {k: (dims, v, {"units": _VARS[k][0], "long_name": _VARS[k][1]})
+                 for k, v in data.items()}
+    variables["avalanche_id"] = ("avalanche", np.array([tr.id for tr in tracks], dtype=np.int64),
+                                 {"units": "1", "long_name": "avalanche number"})
+    variables["t"] = ("t", t, {"units": "s", "long_name": "time"})
+    variables["in_view"] = (dims, in_view, {"units": "1",
+                                            "long_name": "footprint clear of the frame edges"})
     # maxima of the 9-frame running median (a single frame's noise cannot set them), over
     # the frames with two-sided motion differences (not the first and last), and in view
     # where the avalanche is in view long enough (see _maxima)
@@ -2651,21 +2652,26 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
     at_end = np.zeros(n_a, dtype=bool)
     for k, long in (("area", "largest footprint area"), ("length", "largest down-slope extent"),
                     ("width", "largest cross-slope extent")):
-        v, end = _maxima(ds[k].values[:, inner], in_view[:, inner])
+        v, end = _maxima(data[k][:, inner], in_view[:, inner])
         at_end |= end
-        ds[f"{k}_max"] = ("avalanche", v, {"units": ds[k].attrs["units"],
-                                           "long_name": f"{long} (9-frame running median)"})
-    ds["max_at_clip_end"] = ("avalanche", at_end, {
+        variables[f"{k}_max"] = ("avalanche", v, {
+            "units": _VARS[k][0], "long_name": f"{long} (9-frame running median)"})
+    variables["max_at_clip_end"] = ("avalanche", at_end, {
         "units": "1", "long_name": "a maximum stands within half the running median's window "
         "of the clip's first or last frame: the avalanche may be larger outside the clip "
         "(a lower bound)"})
     first = np.array([t[min(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)
     last = np.array([t[max(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)
-    ds["t_start"] = ("avalanche", first, {"units": "s", "long_name": "first frame the avalanche is seen"})
-    ds["t_end"] = ("avalanche", last, {"units": "s", "long_name": "last frame the avalanche is seen"})
+    variables["t_start"] = ("avalanche", first, {"units": "s",
+                                                 "long_name": "first frame the avalanche is seen"})
+    variables["t_end"] = ("avalanche", last, {"units": "s",
+                                              "long_name": "last frame the avalanche is seen"})
     if h_s is not None:
-        ds["A_max"] = ("avalanche", ds["area_max"].values / h_s**2,
-                       {"units": "1", "long_name": "dimensionless area area_max / h_s**2"})
+        variables["A_max"] = ("avalanche", variables["area_max"][1] / h_s**2,
+                              {"units": "1", "long_name": "dimensionless area area_max / h_s**2"})
+    # (the coordinates where they were: after the per-frame variables)
+    ds = xr.Dataset(variables).set_coords("avalanche_id")
+    if h_s is not None:
         ds.attrs["h_s"] = float(h_s)
     method = "three-frame motion differencing"
     if meta.get("cue") == "both":
