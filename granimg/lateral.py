@@ -421,18 +421,51 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
     # the first piece read holds the first blocks' windows: every worker starts at once
     windows = _windows(_binned_pieces(frames, b, head=workers * block + ctx), n_t, block,
                        ctx, ctx)
-    tables = [stats for comps in _ordered_map(det.process, windows, workers) for stats in comps]
+
+    def peak_floor() -> float:
+        # footprints far fainter than the video's bodies are not avalanches (see
+        # _PEAK_MIN); they are dropped before tracking, so that no track claims them
+        body = det.body_level()
+        return _PEAK_MIN * body if math.isfinite(body) else 0.0
+
+    tracker = _tracks(_ordered_map(det.process, windows, workers), peak_floor,
+                      max_gap=max_gap)
     body = det.body_level()
-    # footprints far fainter than the video's bodies are not avalanches (see _PEAK_MIN);
-    # they are dropped before tracking, so that no track claims them
-    floor = _PEAK_MIN * body if math.isfinite(body) else 0.0
-    tracker = _Tracker(max_gap=max_gap)
-    for i, stats in enumerate(tables):  # the tracker takes the frames in order
-        tracker.update(i, stats[stats[:, 7] >= floor] if len(stats) else stats)
     # a video shorter than min_frames keeps what is seen in every frame
     kept = tracker.finish(min_frames=min(min_frames, n_t))
     return _Pass(kept, b, int(min_area_px), body, det.body_level(counts=True),
                  det.floor_frames() / n_t if n_t else 0.0)
+
+
+def _tracks(blocks: Iterator[list[np.ndarray]], floor: Callable[[], float], *,
+            max_gap: int) -> _Tracker:
+    """The tracker (:class:`_Tracker`) of the footprints (component tables, column 7
+    their peak) whose peak reaches ``floor()`` once every block is in: `blocks` yields
+    each block's tables, frame by frame, in frame order.
+
+    The tracker takes each block's frames as they come in (while the workers analyse the
+    next blocks, so that tracking is no serial tail of its own), with the floor as it
+    stands then (``floor()`` is called once a block, and once at the end: the bodies'
+    level so far); if the final floor keeps or drops another footprint in any frame, the
+    frames are tracked again with it. The tracks are those of the final floor either way.
+    """
+    tables: list[np.ndarray] = []
+    kept: list[np.ndarray | None] = []  # each frame's footprints tracked
+    tracker = _Tracker(max_gap=max_gap)
+    for block in blocks:
+        now = floor()
+        for stats in block:
+            keep = stats[:, 7] >= now if len(stats) else None
+            tracker.update(len(tables), stats[keep] if keep is not None else stats)
+            tables.append(stats)
+            kept.append(keep)
+    final = floor()
+    if any(keep is not None and not np.array_equal(stats[:, 7] >= final, keep)
+           for stats, keep in zip(tables, kept)):
+        tracker = _Tracker(max_gap=max_gap)
+        for i, stats in enumerate(tables):  # the tracker takes the frames in order
+            tracker.update(i, stats[stats[:, 7] >= final] if len(stats) else stats)
+    return tracker
 
 
 def texture_scale(image: np.ndarray, *, lo: int = 3, hi: int = 15) -> int:

@@ -1114,6 +1114,44 @@ def _fading_body(fragments):
     return tables
 
 
+def test_tracks_streamed_block_by_block_are_those_of_the_final_floor():
+    # lateral._tracks tracks each block as it comes in, at the floor of the bodies' level
+    # so far, and again at the final floor when that keeps or drops another footprint:
+    # the tracks must be those of tracking every frame at the final floor, whatever the
+    # floors along the way. Two bodies, one faint (peak 2) and one bright (peak 9), and
+    # noise pieces (peak 1) in some frames; blocks of 8 frames. Exact
+    bright = _fading_body({15: [(70.0, 100.0)], 16: [(0.0, 60.0), (75.0, 100.0)]})
+    faint = _fading_body({})
+    tables = []
+    for i, (a, b) in enumerate(zip(bright, faint)):
+        b = b.copy()
+        b[:, [3, 4, 6]] += 80.0
+        b[:, 7] = 2.0
+        rows = [a, b] if i % 5 else [a]
+        if i % 7 == 3:
+            rows.append(np.array([[20.0, 300.0, 305.0, 200.0, 204.0, 302.0, 202.0, 1.0]]))
+        tables.append(np.vstack(rows))
+    tables[20:24] = [np.zeros((0, 8))] * 4
+
+    def plain(final):
+        tracker = lateral._Tracker(max_gap=5)
+        for i, comps in enumerate(tables):
+            tracker.update(i, comps[comps[:, 7] >= final])
+        return tracker.finish(min_frames=1)
+
+    blocks = [tables[k : k + 8] for k in range(0, len(tables), 8)]
+    for floors in ([0.0] * 6, [np.inf, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.5, 1.5, 3.0, 1.5, 1.5],
+                   [9.5, 9.5, 2.0, 2.0, 2.0, 0.0], [1.5] * 6, [0.0, 0.0, 0.0, 0.0, 0.0, 9.5]):
+        it = iter(floors)
+        got = lateral._tracks(iter(blocks), lambda: next(it), max_gap=5).finish(min_frames=1)
+        want = plain(floors[-1])
+        assert [t.id for t in got] == [t.id for t in want], floors
+        for g, w in zip(got, want):
+            assert list(g.rows) == list(w.rows)
+            assert all(np.array_equal(g.rows[k], w.rows[k]) for k in g.rows)
+    assert len(plain(0.0)) == 8 and len(plain(1.5)) == 2 and len(plain(9.5)) == 0
+
+
 def test_a_fading_body_stays_one_track():
     # sweep case 329 (beads, flicker 0.1, read noise 0.04: bodies at 2.2 thresholds): in
     # the frames where the light dims the body falls under the threshold and only pieces
