@@ -1889,7 +1889,7 @@ _CLIP_ROUNDS = 8
 
 def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
                         g: float | np.ndarray, floor: np.ndarray, *,
-                        keys: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                        keys: _RowKeys | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Median and MAD of each row of noise samples (n, k), `ordered` (each row sorted),
     float64, without the samples above the threshold they set: from the rows' own `med`,
     `mad` (n,), the samples above ``med + max(g mad, floor)`` (`g` a scalar or one per
@@ -1940,7 +1940,7 @@ def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
     return med, mad
 
 
-def _sorted_median_mad(ordered: np.ndarray, *, keys: np.ndarray | None = None
+def _sorted_median_mad(ordered: np.ndarray, *, keys: _RowKeys | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:
     """Median and MAD (n,) float64 of each row of `ordered` (n, k), each row sorted
     (:func:`_deviation_ranks`; `keys`, when given, :func:`_row_keys` of `ordered`); for
@@ -1959,11 +1959,19 @@ def _sorted_median_mad(ordered: np.ndarray, *, keys: np.ndarray | None = None
 _RANK_WAYS = 64
 
 
-def _row_keys(s: np.ndarray) -> np.ndarray | None:
+class _RowKeys(NamedTuple):
+    """Integer rows' values as one ascending run (:func:`_row_keys`)."""
+
+    flat: np.ndarray  # (n k,) int32 or int64: row r's values - lo + r span
+    lo: int           # the smallest value of all rows
+    span: int         # their range + 2
+
+
+def _row_keys(s: np.ndarray) -> _RowKeys | None:
     """For integer rows `s` (n, k), each sorted: their values as one ascending run of
     integers (row r's values less the smallest of all, plus r times their range + 2,
     flat), which one :func:`numpy.searchsorted` counts in for all rows
-    (:func:`_sorted_count`); None for other rows (or too wide a range)."""
+    (:func:`_sorted_count`); None for other rows (or 64-bit integers)."""
     n, k = s.shape
     if s.dtype.kind not in "ui" or s.dtype.itemsize > 4 or not s.size:
         return None
@@ -1973,25 +1981,25 @@ def _row_keys(s: np.ndarray) -> np.ndarray | None:
     dtype = np.int32 if s.dtype.itemsize <= 2 and n * span < 2**31 else np.int64
     keys = np.subtract(s, lo, dtype=dtype)
     keys += (np.arange(n, dtype=dtype) * dtype(span))[:, None]
-    return keys.reshape(-1)
+    return _RowKeys(keys.reshape(-1), lo, span)
 
 
-def _keyed_count(keys: np.ndarray, s: np.ndarray, v: np.ndarray, right: bool) -> np.ndarray:
+def _keyed_count(keys: _RowKeys, s: np.ndarray, v: np.ndarray, right: bool) -> np.ndarray:
     """:func:`_sorted_count` of integer rows `s` by one search of their :func:`_row_keys`:
     ``x <= v`` is ``x <= floor(v)`` for an integer x, ``x < v`` is ``x <= ceil(v) - 1``."""
     n, k = s.shape
-    lo = int(s[:, 0].min())
-    span = int(s[:, -1].max()) - lo + 2
     q = np.floor(v) if right else np.ceil(v) - 1.0
-    q = np.where(np.isnan(q), lo - 1, np.clip(q, lo - 1, lo + span - 2)) - lo  # in the run
-    rows = np.arange(n, dtype=np.int64)
-    at = np.searchsorted(keys, (q.astype(np.int64) + rows * span).astype(keys.dtype),
-                         side="right")
+    q -= keys.lo  # within the run: -1 (under every value) .. span - 2 (at most the largest)
+    np.clip(q, -1.0, keys.span - 2.0, out=q)
+    q[np.isnan(q)] = -1.0
+    rows = np.arange(n)
+    q += rows * float(keys.span)  # (exact: far below 2**53)
+    at = np.searchsorted(keys.flat, q.astype(keys.flat.dtype), side="right")
     return at - rows * k
 
 
 def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False,
-                  keys: np.ndarray | None = None) -> np.ndarray:
+                  keys: _RowKeys | None = None) -> np.ndarray:
     """How many values of each row of `s` (n, k), each row sorted, are under `v` (n,)
     (at most `v` with `right`): :func:`numpy.searchsorted` of each row, all rows at once
     (a search of :data:`_RANK_WAYS` ways a step; counting the comparisons over the
@@ -2018,7 +2026,7 @@ def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False,
 
 
 def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
-                     ranks: tuple[np.ndarray, ...], *, keys: np.ndarray | None = None
+                     ranks: tuple[np.ndarray, ...], *, keys: _RowKeys | None = None
                      ) -> list[np.ndarray]:
     """The `ranks`-th smallest (from 0; each (n,) int) of ``|s[r, j] - med[r]|`` over
     ``j < kept[r]``, per row r of `s` (n, k) (any real dtype: the values picked are
@@ -2035,10 +2043,13 @@ def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
     q = len(ranks)
     flat = s.reshape(-1)
     p = _sorted_count(s, med, keys=keys)  # the first run's length, per row
-    base = np.tile(np.arange(n) * k + p, q)          # the median's position in `flat`
+    def tile(x: np.ndarray) -> np.ndarray:  # (np.tile's values, without its overhead)
+        return np.concatenate((x,) * q)
+
+    base = tile(np.arange(n) * k + p)               # the median's position in `flat`
     t = np.concatenate(ranks)
-    m2, a = np.tile(med, q), np.tile(p, q)
-    lo = np.maximum(0, t + 1 - (np.tile(kept, q) - a))  # taken from the first run
+    m2, a = tile(med), tile(p)
+    lo = np.maximum(0, t + 1 - (tile(kept) - a))  # taken from the first run
     hi = np.minimum(t + 1, a)
     up, down = (base + t)[:, None], (base - 1)[:, None]
     j = np.arange(_RANK_WAYS)
@@ -2056,7 +2067,8 @@ def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
         hi = np.where(more, hi[:, None], mid).min(axis=1)
     first = np.where(lo > 0, m2 - flat.take(base - lo, mode="clip"), -np.inf)
     second = np.where(t >= lo, flat.take(base + t - lo, mode="clip") - m2, -np.inf)
-    return np.split(np.maximum(first, second), q)
+    out = np.maximum(first, second)
+    return [out[i * n : (i + 1) * n] for i in range(q)]  # (np.split's views)
 
 
 def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]

@@ -769,7 +769,7 @@ def test_noise_statistics_in_the_rows_own_dtype_are_exact(rng):
              * (rng.random((n, k)) < 0.7)).astype(dtype)
         s = np.sort(x, axis=1)
         keys = lateral._row_keys(s)
-        assert keys is not None and np.all(np.diff(keys.astype(np.int64)) >= 0)
+        assert keys is not None and np.all(np.diff(keys.flat.astype(np.int64)) >= 0)
         v = np.concatenate([s[:, 0] - 1.0, s[:, -1] + 1.0]).reshape(2, n)
         v = np.vstack([v, rng.choice(s.ravel(), (2, n)).astype(float)
                        + [[0.0], [0.5]]]).astype(np.float64)
