@@ -1972,7 +1972,7 @@ def _row_keys(s: np.ndarray) -> _RowKeys | None:
     integers (row r's values less the smallest of all, plus r times their range + 2,
     flat), which one :func:`numpy.searchsorted` counts in for all rows
     (:func:`_sorted_count`); None for other rows (or 64-bit integers)."""
-    n, k = s.shape
+    n = len(s)
     if s.dtype.kind not in "ui" or s.dtype.itemsize > 4 or not s.size:
         return None
     lo, hi = int(s[:, 0].min()), int(s[:, -1].max())

@@ -776,7 +776,7 @@ def test_noise_statistics_in_the_rows_own_dtype_are_exact(rng):
         v[rng.integers(0, 4), rng.integers(0, n)] = rng.choice([np.inf, -np.inf, np.nan])
         for vv in v:
             for right in (False, True):
-                want = [np.searchsorted(r, q, "right" if right else "left") if q == q else 0
+                want = [0 if np.isnan(q) else np.searchsorted(r, q, "right" if right else "left")
                         for r, q in zip(s.astype(np.float64), vv)]
                 for kk in (keys, None):
                     got = lateral._sorted_count(s, vv, right=right, keys=kk)
@@ -1142,8 +1142,7 @@ def test_tracks_streamed_block_by_block_are_those_of_the_final_floor():
     blocks = [tables[k : k + 8] for k in range(0, len(tables), 8)]
     for floors in ([0.0] * 6, [np.inf, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.5, 1.5, 3.0, 1.5, 1.5],
                    [9.5, 9.5, 2.0, 2.0, 2.0, 0.0], [1.5] * 6, [0.0, 0.0, 0.0, 0.0, 0.0, 9.5]):
-        it = iter(floors)
-        got = lateral._tracks(iter(blocks), lambda: next(it), max_gap=5).finish(min_frames=1)
+        got = lateral._tracks(iter(blocks), iter(floors).__next__, max_gap=5).finish(min_frames=1)
         want = plain(floors[-1])
         assert [t.id for t in got] == [t.id for t in want], floors
         for g, w in zip(got, want):
