@@ -416,21 +416,56 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
     ctx = max((lag,) + long) + n_integrate  # frames each block's maps need on either side
-    windows = _windows(_binned_pieces(frames, b), n_t, block, ctx, ctx)
     # the blocks are independent but for the rolling background: two at a time without it
     workers = 1 if background is not None else _WORKERS
-    tables = [stats for comps in _ordered_map(det.process, windows, workers) for stats in comps]
+    # the first piece read holds the first blocks' windows: every worker starts at once
+    windows = _windows(_binned_pieces(frames, b, head=workers * block + ctx), n_t, block,
+                       ctx, ctx)
+
+    def peak_floor() -> float:
+        # footprints far fainter than the video's bodies are not avalanches (see
+        # _PEAK_MIN); they are dropped before tracking, so that no track claims them
+        body = det.body_level()
+        return _PEAK_MIN * body if math.isfinite(body) else 0.0
+
+    tracker = _tracks(_ordered_map(det.process, windows, workers), peak_floor,
+                      max_gap=max_gap)
     body = det.body_level()
-    # footprints far fainter than the video's bodies are not avalanches (see _PEAK_MIN);
-    # they are dropped before tracking, so that no track claims them
-    floor = _PEAK_MIN * body if math.isfinite(body) else 0.0
-    tracker = _Tracker(max_gap=max_gap)
-    for i, stats in enumerate(tables):  # the tracker takes the frames in order
-        tracker.update(i, stats[stats[:, 7] >= floor] if len(stats) else stats)
     # a video shorter than min_frames keeps what is seen in every frame
     kept = tracker.finish(min_frames=min(min_frames, n_t))
     return _Pass(kept, b, int(min_area_px), body, det.body_level(counts=True),
                  det.floor_frames() / n_t if n_t else 0.0)
+
+
+def _tracks(blocks: Iterator[list[np.ndarray]], floor: Callable[[], float], *,
+            max_gap: int) -> _Tracker:
+    """The tracker (:class:`_Tracker`) of the footprints (component tables, column 7
+    their peak) whose peak reaches ``floor()`` once every block is in: `blocks` yields
+    each block's tables, frame by frame, in frame order.
+
+    The tracker takes each block's frames as they come in (while the workers analyse the
+    next blocks, so that tracking is no serial tail of its own), with the floor as it
+    stands then (``floor()`` is called once a block, and once at the end: the bodies'
+    level so far); if the final floor keeps or drops another footprint in any frame, the
+    frames are tracked again with it. The tracks are those of the final floor either way.
+    """
+    tables: list[np.ndarray] = []
+    kept: list[np.ndarray | None] = []  # each frame's footprints tracked
+    tracker = _Tracker(max_gap=max_gap)
+    for block in blocks:
+        now = floor()
+        for stats in block:
+            keep = stats[:, 7] >= now if len(stats) else None
+            tracker.update(len(tables), stats[keep] if keep is not None else stats)
+            tables.append(stats)
+            kept.append(keep)
+    final = floor()
+    if any(keep is not None and not np.array_equal(stats[:, 7] >= final, keep)
+           for stats, keep in zip(tables, kept)):
+        tracker = _Tracker(max_gap=max_gap)
+        for i, stats in enumerate(tables):  # the tracker takes the frames in order
+            tracker.update(i, stats[stats[:, 7] >= final] if len(stats) else stats)
+    return tracker
 
 
 def texture_scale(image: np.ndarray, *, lo: int = 3, hi: int = 15) -> int:
@@ -515,12 +550,15 @@ def _check_frames(frames: xr.DataArray) -> float:
 _PIECE = 256
 
 
-def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+def _binned_pieces(frames: xr.DataArray, b: int, head: int = 0
+                   ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """The video binned by `b` (:func:`_bin_block`) and its frames' noise samples
     (:func:`_sample`, :func:`_noise_step`), dask chunk by dask chunk (pieces of
     :data:`_PIECE` frames for numpy-backed frames), read one piece ahead in a background
     thread (:func:`_read_ahead`): the chunk is computed and binned while the previous one
-    is analysed."""
+    is analysed. The first `head` frames (when fewer than the first piece's) are a piece
+    of their own, so that the analysis can start before the whole first chunk is read
+    (the frames are binned one by one: the same values in any pieces)."""
     data = frames.data
     chunks = getattr(data, "chunks", None)
     n_t = data.shape[0]
@@ -528,6 +566,8 @@ def _binned_pieces(frames: xr.DataArray, b: int) -> Iterator[tuple[np.ndarray, n
         bounds = np.cumsum((0,) + tuple(chunks[0]))
     else:
         bounds = np.append(np.arange(0, n_t, _PIECE), n_t)
+    if len(bounds) > 1 and 0 < head < bounds[1]:
+        bounds = np.insert(bounds, 1, head)
 
     def load(a: int, c: int) -> tuple[np.ndarray, np.ndarray]:
         x = data[a:c]
@@ -1763,8 +1803,9 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     # times faster than float64's; the same order): its extremes, and the clipping's;
     # integer samples' median and MAD from it (the same values as _median_mad_rows's)
     ordered = np.sort(samp, axis=1)
+    keys = _row_keys(ordered)  # (integer rows: their counts by one search, _sorted_count)
     if samp.dtype.kind in "ui" and samp.shape[1]:
-        med, mad = _sorted_median_mad(ordered)
+        med, mad = _sorted_median_mad(ordered, keys=keys)
     else:
         med, mad = _median_mad_rows(samp)
     g = k_sigma * MAD_TO_SIGMA
@@ -1778,8 +1819,10 @@ def _static_median_mad(samp: np.ndarray, grid: tuple[int, int], k_sigma: float,
     clip = part | skew
     if clip.any():
         g_clip = np.where(skew[clip], _SKEW_CLIP * MAD_TO_SIGMA, g)
-        med[clip], mad[clip] = _clipped_median_mad(ordered[clip], med[clip], mad[clip],
-                                                   g_clip, floor[clip])
+        every = bool(clip.all())  # (usually: no copy of the rows, the same keys)
+        med[clip], mad[clip] = _clipped_median_mad(
+            ordered if every else ordered[clip], med[clip], mad[clip], g_clip, floor[clip],
+            keys=keys if every else None)
     # the quiet tiles' median is at least the lowest sample: a frame under this bound
     # keeps its own values whatever its tiles
     maybe = (med - ordered[:, 0]) + g * mad > _CONTAMINATED * floor
@@ -1829,14 +1872,14 @@ def _upper_heavy(ordered: np.ndarray, med: np.ndarray, floor: np.ndarray) -> np.
     medians of the deviations on either side), and by more than `floor` (n,), the least
     gap of a threshold above the level (quantised maps of clean footage: ratios of 2 at a
     0.04-count difference)."""
-    s = ordered.astype(np.float64)
-    k = s.shape[1]
+    k = ordered.shape[1]
     h = k // 2
     if not h:
-        return np.zeros(len(s), bool)
+        return np.zeros(len(ordered), bool)
     a, b = (h - 1) // 2, h // 2  # the medians of the lower and upper halves
-    lo = med - 0.5 * (s[:, a] + s[:, b])
-    up = 0.5 * (s[:, k - h + a] + s[:, k - h + b]) - med
+    s = ordered[:, [a, b, k - h + a, k - h + b]].astype(np.float64)  # (the columns read)
+    lo = med - 0.5 * (s[:, 0] + s[:, 1])
+    up = 0.5 * (s[:, 2] + s[:, 3]) - med
     return (lo > 0) & (up > _SKEW * lo) & (up - lo > floor)
 
 
@@ -1845,8 +1888,8 @@ _CLIP_ROUNDS = 8
 
 
 def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
-                        g: float | np.ndarray, floor: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray]:
+                        g: float | np.ndarray, floor: np.ndarray, *,
+                        keys: _RowKeys | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Median and MAD of each row of noise samples (n, k), `ordered` (each row sorted),
     float64, without the samples above the threshold they set: from the rows' own `med`,
     `mad` (n,), the samples above ``med + max(g mad, floor)`` (`g` a scalar or one per
@@ -1854,7 +1897,8 @@ def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
     changes side (at most :data:`_CLIP_ROUNDS` rounds). Each round's MAD is picked from
     the sorted rows (:func:`_deviation_ranks`), without forming and sorting the
     deviations (the same values: before 2026-12-24 each round sorted them, most of the
-    noise statistics' CPU time).
+    noise statistics' CPU time). The rows are read in their own dtype (the values picked
+    are exact in float64); `keys`, when given, :func:`_row_keys` of `ordered`.
 
     An avalanche's map only stands above the static level. While its footprint covers a
     small part of the frame its samples barely move the frame's median and MAD, but as
@@ -1875,33 +1919,38 @@ def _clipped_median_mad(ordered: np.ndarray, med: np.ndarray, mad: np.ndarray,
     blurred sand of case 350 +32 % (area) and +71 % (length) large: the quietest tiles
     are quieter than the frame's static majority where the lighting varies.
     """
-    s = ordered.astype(np.float64)
+    s = ordered
+    if keys is None:
+        keys = _row_keys(s)
     n = len(s)
     idx = np.arange(n)
     med, mad = med.copy(), mad.copy()
     thr = med + np.maximum(g * mad, floor)
     kept = np.full(n, -1)
     for _ in range(_CLIP_ROUNDS):
-        new = np.maximum(_sorted_count(s, thr, right=True), 1)
+        new = np.maximum(_sorted_count(s, thr, right=True, keys=keys), 1)
         if np.array_equal(new, kept):
             break
         kept = new
         lo, hi = (kept - 1) // 2, kept // 2
-        med = 0.5 * (s[idx, lo] + s[idx, hi])
-        dev_lo, dev_hi = _deviation_ranks(s, med, kept, (lo, hi))
+        med = 0.5 * (s[idx, lo].astype(np.float64) + s[idx, hi])
+        dev_lo, dev_hi = _deviation_ranks(s, med, kept, (lo, hi), keys=keys)
         mad = 0.5 * (dev_lo + dev_hi)
         thr = med + np.maximum(g * mad, floor)
     return med, mad
 
 
-def _sorted_median_mad(ordered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _sorted_median_mad(ordered: np.ndarray, *, keys: _RowKeys | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """Median and MAD (n,) float64 of each row of `ordered` (n, k), each row sorted
-    (:func:`_deviation_ranks`); for integers, the values of :func:`_median_mad_rows`."""
+    (:func:`_deviation_ranks`; `keys`, when given, :func:`_row_keys` of `ordered`); for
+    integers, the values of :func:`_median_mad_rows`."""
     n, k = ordered.shape
-    s = ordered.astype(np.float64)
+    s = ordered
     lo, hi = np.full(n, (k - 1) // 2), np.full(n, k // 2)
-    med = (s[:, (k - 1) // 2] + s[:, k // 2]) / 2.0 if not k % 2 else s[:, k // 2].copy()
-    dev_lo, dev_hi = _deviation_ranks(s, med, np.full(n, k), (lo, hi))
+    med = ((s[:, (k - 1) // 2].astype(np.float64) + s[:, k // 2]) / 2.0 if not k % 2
+           else s[:, k // 2].astype(np.float64))
+    dev_lo, dev_hi = _deviation_ranks(s, med, np.full(n, k), (lo, hi), keys=keys)
     return med, 0.5 * (dev_lo + dev_hi)
 
 
@@ -1910,11 +1959,54 @@ def _sorted_median_mad(ordered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 _RANK_WAYS = 64
 
 
-def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False) -> np.ndarray:
+class _RowKeys(NamedTuple):
+    """Integer rows' values as one ascending run (:func:`_row_keys`)."""
+
+    flat: np.ndarray  # (n k,) int32 or int64: row r's values - lo + r span
+    lo: int           # the smallest value of all rows
+    span: int         # their range + 2
+
+
+def _row_keys(s: np.ndarray) -> _RowKeys | None:
+    """For integer rows `s` (n, k), each sorted: their values as one ascending run of
+    integers (row r's values less the smallest of all, plus r times their range + 2,
+    flat), which one :func:`numpy.searchsorted` counts in for all rows
+    (:func:`_sorted_count`); None for other rows (or 64-bit integers)."""
+    n = len(s)
+    if s.dtype.kind not in "ui" or s.dtype.itemsize > 4 or not s.size:
+        return None
+    lo, hi = int(s[:, 0].min()), int(s[:, -1].max())
+    span = hi - lo + 2
+    # (8- and 16-bit values are exact in int32 before the subtraction)
+    dtype = np.int32 if s.dtype.itemsize <= 2 and n * span < 2**31 else np.int64
+    keys = np.subtract(s, lo, dtype=dtype)
+    keys += (np.arange(n, dtype=dtype) * dtype(span))[:, None]
+    return _RowKeys(keys.reshape(-1), lo, span)
+
+
+def _keyed_count(keys: _RowKeys, s: np.ndarray, v: np.ndarray, right: bool) -> np.ndarray:
+    """:func:`_sorted_count` of integer rows `s` by one search of their :func:`_row_keys`:
+    ``x <= v`` is ``x <= floor(v)`` for an integer x, ``x < v`` is ``x <= ceil(v) - 1``."""
+    n, k = s.shape
+    q = np.floor(v) if right else np.ceil(v) - 1.0
+    q -= keys.lo  # within the run: -1 (under every value) .. span - 2 (at most the largest)
+    np.clip(q, -1.0, keys.span - 2.0, out=q)
+    q[np.isnan(q)] = -1.0
+    rows = np.arange(n)
+    q += rows * float(keys.span)  # (exact: far below 2**53)
+    at = np.searchsorted(keys.flat, q.astype(keys.flat.dtype), side="right")
+    return at - rows * k
+
+
+def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False,
+                  keys: _RowKeys | None = None) -> np.ndarray:
     """How many values of each row of `s` (n, k), each row sorted, are under `v` (n,)
     (at most `v` with `right`): :func:`numpy.searchsorted` of each row, all rows at once
     (a search of :data:`_RANK_WAYS` ways a step; counting the comparisons over the
-    whole rows costs several times more)."""
+    whole rows costs several times more); with `keys` (:func:`_row_keys` of integer
+    rows), one search of them (the same counts, ~20 x faster on 32 rows of 4096)."""
+    if keys is not None:
+        return _keyed_count(keys, s, v, right)
     n, k = s.shape
     flat = s.reshape(-1)
     base = (np.arange(n) * k)[:, None]
@@ -1934,10 +2026,12 @@ def _sorted_count(s: np.ndarray, v: np.ndarray, *, right: bool = False) -> np.nd
 
 
 def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
-                     ranks: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+                     ranks: tuple[np.ndarray, ...], *, keys: _RowKeys | None = None
+                     ) -> list[np.ndarray]:
     """The `ranks`-th smallest (from 0; each (n,) int) of ``|s[r, j] - med[r]|`` over
-    ``j < kept[r]``, per row r of `s` (n, k) float64, each row sorted, with ``med[r]``
-    within the kept part.
+    ``j < kept[r]``, per row r of `s` (n, k) (any real dtype: the values picked are
+    exact in float64), each row sorted, with ``med[r]`` (float64) within the kept part;
+    `keys`, when given, :func:`_row_keys` of `s`.
 
     The deviations below the median, ``med - s[p - 1 - i]``, and from it on, ``s[p + i] -
     med``, are two ascending runs (p samples under the median); the t-th of their merge
@@ -1948,11 +2042,14 @@ def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
     n, k = s.shape
     q = len(ranks)
     flat = s.reshape(-1)
-    p = _sorted_count(s, med)  # the first run's length, per row
-    base = np.tile(np.arange(n) * k + p, q)          # the median's position in `flat`
+    p = _sorted_count(s, med, keys=keys)  # the first run's length, per row
+    def tile(x: np.ndarray) -> np.ndarray:  # (np.tile's values, without its overhead)
+        return np.concatenate((x,) * q)
+
+    base = tile(np.arange(n) * k + p)               # the median's position in `flat`
     t = np.concatenate(ranks)
-    m2, a = np.tile(med, q), np.tile(p, q)
-    lo = np.maximum(0, t + 1 - (np.tile(kept, q) - a))  # taken from the first run
+    m2, a = tile(med), tile(p)
+    lo = np.maximum(0, t + 1 - (tile(kept) - a))  # taken from the first run
     hi = np.minimum(t + 1, a)
     up, down = (base + t)[:, None], (base - 1)[:, None]
     j = np.arange(_RANK_WAYS)
@@ -1970,7 +2067,8 @@ def _deviation_ranks(s: np.ndarray, med: np.ndarray, kept: np.ndarray,
         hi = np.where(more, hi[:, None], mid).min(axis=1)
     first = np.where(lo > 0, m2 - flat.take(base - lo, mode="clip"), -np.inf)
     second = np.where(t >= lo, flat.take(base + t - lo, mode="clip") - m2, -np.inf)
-    return np.split(np.maximum(first, second), q)
+    out = np.maximum(first, second)
+    return [out[i * n : (i + 1) * n] for i in range(q)]  # (np.split's views)
 
 
 def _quiet_median_mad(samp: np.ndarray, grid: tuple[int, int]
@@ -2034,7 +2132,8 @@ def _median_rows(a: np.ndarray, *, bits: int | None = None) -> np.ndarray:
         key <<= sh
     key |= np.arange(k, dtype=key.dtype)
     h = k // 2
-    p = np.partition(key, h, axis=1)
+    key.partition(h, axis=1)  # (in place: the keys are this function's own)
+    p = key
     rows, mask = np.arange(n), (1 << sh) - 1
     upper = a[rows, p[:, h] & mask].astype(np.float64)
     if k % 2:
@@ -2386,6 +2485,8 @@ class _Track:
     rows: dict[int, np.ndarray]          # frame index -> aggregated (7,) component row
     last: int
     vel: np.ndarray                      # centroid velocity (vx, vy) [px frame-1]
+    # the rows as Python floats (what _predict and _velocity read: each row converted once)
+    floats: dict[int, list[float]] = field(default_factory=dict)
 
 
 @dataclass
@@ -2412,6 +2513,8 @@ class _Tracker:
             if i - tr.last > self.max_gap + 1:
                 self.open.remove(tr)
                 self.closed.append(tr)
+        if not len(comps):  # nothing to claim (the boxes only serve the claims)
+            return
         span = self.max_gap + 1
         boxes = {tr.id: _predict(tr, i, span) for tr in self.open}
         claims: dict[int, list[int]] = {}
@@ -2434,6 +2537,7 @@ class _Tracker:
         for tr in self.open:
             if tr.id in claims:
                 tr.rows[i] = _aggregate(comps[claims[tr.id]])
+                tr.floats[i] = tr.rows[i].tolist()
                 tr.last = i
                 tr.vel = _velocity(tr, span)
 
@@ -2464,7 +2568,7 @@ def _velocity(tr: _Track, span: int) -> np.ndarray:
     ks = _recent(tr, span)
     if len(ks) < 2:
         return np.zeros(2)
-    c = [tr.rows[k][5:7].tolist() for k in ks]
+    c = [tr.floats[k][5:7] for k in ks]
     steps = [((c1[0] - c0[0]) / (k1 - k0), (c1[1] - c0[1]) / (k1 - k0))
              for k0, k1, c0, c1 in zip(ks, ks[1:], c, c[1:])]
     return np.array([statistics.median(v[0] for v in steps),
@@ -2475,7 +2579,7 @@ def _predict(tr: _Track, i: int, span: int) -> tuple[float, float, float, float]
     """The union of `tr`'s boxes of its last `span` frames, each moved by the track's
     velocity to frame `i`, padded by the motion since its last footprint + 2 px."""
     vx, vy = (float(v) for v in tr.vel)
-    moved = [(tr.rows[k][1:5].tolist(), i - k) for k in _recent(tr, span)]
+    moved = [(tr.floats[k][1:5], i - k) for k in _recent(tr, span)]
     pad = _TRACK_PAD + (abs(vx) + abs(vy)) * (i - tr.last)
     return (min(b[0] + vx * dt for b, dt in moved) - pad,
             max(b[1] + vx * dt for b, dt in moved) + pad,
@@ -2577,15 +2681,15 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
         "y_max": y[0] + y1 * mpp,
     }
     dims = ("avalanche", "t")
-    ds = xr.Dataset(
-        {k: (dims, v, {"units": _VARS[k][0], "long_name": _VARS[k][1]}) for k, v in data.items()},
-        coords={
-            "avalanche_id": ("avalanche", np.array([tr.id for tr in tracks], dtype=np.int64),
-                             {"units": "1", "long_name": "avalanche number"}),
-            "t": ("t", t, {"units": "s", "long_name": "time"}),
-        },
-    )
-    ds["in_view"] = (dims, in_view, {"units": "1", "long_name": "footprint clear of the frame edges"})
+    # every variable first, then one Dataset (each assignment to a Dataset aligns and
+    # merges it again: ~0.5 ms a variable)
+    variables = {k: (dims, v, {"units": _VARS[k][0], "long_name": _VARS[k][1]})
+                 for k, v in data.items()}
+    variables["avalanche_id"] = ("avalanche", np.array([tr.id for tr in tracks], dtype=np.int64),
+                                 {"units": "1", "long_name": "avalanche number"})
+    variables["t"] = ("t", t, {"units": "s", "long_name": "time"})
+    variables["in_view"] = (dims, in_view, {"units": "1",
+                                            "long_name": "footprint clear of the frame edges"})
     # maxima of the 9-frame running median (a single frame's noise cannot set them), over
     # the frames with two-sided motion differences (not the first and last), and in view
     # where the avalanche is in view long enough (see _maxima)
@@ -2593,21 +2697,26 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
     at_end = np.zeros(n_a, dtype=bool)
     for k, long in (("area", "largest footprint area"), ("length", "largest down-slope extent"),
                     ("width", "largest cross-slope extent")):
-        v, end = _maxima(ds[k].values[:, inner], in_view[:, inner])
+        v, end = _maxima(data[k][:, inner], in_view[:, inner])
         at_end |= end
-        ds[f"{k}_max"] = ("avalanche", v, {"units": ds[k].attrs["units"],
-                                           "long_name": f"{long} (9-frame running median)"})
-    ds["max_at_clip_end"] = ("avalanche", at_end, {
+        variables[f"{k}_max"] = ("avalanche", v, {
+            "units": _VARS[k][0], "long_name": f"{long} (9-frame running median)"})
+    variables["max_at_clip_end"] = ("avalanche", at_end, {
         "units": "1", "long_name": "a maximum stands within half the running median's window "
         "of the clip's first or last frame: the avalanche may be larger outside the clip "
         "(a lower bound)"})
     first = np.array([t[min(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)
     last = np.array([t[max(tr.rows)] for tr in tracks]) if n_a else np.zeros(0)
-    ds["t_start"] = ("avalanche", first, {"units": "s", "long_name": "first frame the avalanche is seen"})
-    ds["t_end"] = ("avalanche", last, {"units": "s", "long_name": "last frame the avalanche is seen"})
+    variables["t_start"] = ("avalanche", first, {"units": "s",
+                                                 "long_name": "first frame the avalanche is seen"})
+    variables["t_end"] = ("avalanche", last, {"units": "s",
+                                              "long_name": "last frame the avalanche is seen"})
     if h_s is not None:
-        ds["A_max"] = ("avalanche", ds["area_max"].values / h_s**2,
-                       {"units": "1", "long_name": "dimensionless area area_max / h_s**2"})
+        variables["A_max"] = ("avalanche", variables["area_max"][1] / h_s**2,
+                              {"units": "1", "long_name": "dimensionless area area_max / h_s**2"})
+    # (the coordinates where they were: after the per-frame variables)
+    ds = xr.Dataset(variables).set_coords("avalanche_id")
+    if h_s is not None:
         ds.attrs["h_s"] = float(h_s)
     method = "three-frame motion differencing"
     if meta.get("cue") == "both":

@@ -754,6 +754,52 @@ def test_noise_statistics_from_sorted_rows_are_exact(rng):
                 np.testing.assert_array_equal(a, b)
 
 
+def test_noise_statistics_in_the_rows_own_dtype_are_exact(rng):
+    # the sorted rows are searched in their own dtype (no float64 copy) and integer rows'
+    # counts come from one search of their keys (lateral._row_keys): the same values as
+    # numpy's searchsorted and as the float64 rows' searches, to the bit, for thresholds
+    # on values, between them, outside the rows' range, infinite and NaN (no sample is
+    # under NaN), and for uint8 / uint16 / int32 / uint32 rows. Exact: any difference fails
+    for trial in range(60):
+        n, k = int(rng.integers(1, 40)), int(rng.integers(1, 700))
+        dtype = (np.uint8, np.uint16, np.int32, np.uint32)[trial % 4]
+        top = {np.uint8: 255, np.uint16: 40000, np.int32: 10**6, np.uint32: 4 * 10**9}[dtype]
+        base = 0 if dtype is not np.uint32 else top - 10**5  # large values, small range
+        x = (base + rng.integers(0, min(top - base, 60 + 300 * (trial % 3)), (n, k))
+             * (rng.random((n, k)) < 0.7)).astype(dtype)
+        s = np.sort(x, axis=1)
+        keys = lateral._row_keys(s)
+        assert keys is not None and np.all(np.diff(keys.flat.astype(np.int64)) >= 0)
+        v = np.concatenate([s[:, 0] - 1.0, s[:, -1] + 1.0]).reshape(2, n)
+        v = np.vstack([v, rng.choice(s.ravel(), (2, n)).astype(float)
+                       + [[0.0], [0.5]]]).astype(np.float64)
+        v[rng.integers(0, 4), rng.integers(0, n)] = rng.choice([np.inf, -np.inf, np.nan])
+        for vv in v:
+            for right in (False, True):
+                want = [0 if np.isnan(q) else np.searchsorted(r, q, "right" if right else "left")
+                        for r, q in zip(s.astype(np.float64), vv)]
+                for kk in (keys, None):
+                    got = lateral._sorted_count(s, vv, right=right, keys=kk)
+                    np.testing.assert_array_equal(got, want)
+        kept = rng.integers(1, k + 1, n)
+        f = s.astype(np.float64)
+        med = 0.5 * (f[np.arange(n), (kept - 1) // 2] + f[np.arange(n), kept // 2])
+        ranks = ((kept - 1) // 2, kept // 2)
+        want = lateral._deviation_ranks(f, med, kept, ranks)
+        for kk in (keys, None):
+            for a, b in zip(lateral._deviation_ranks(s, med, kept, ranks, keys=kk), want):
+                np.testing.assert_array_equal(a, b)
+        if dtype in (np.uint8, np.uint16):
+            for a, b in zip(lateral._sorted_median_mad(s, keys=keys), lateral._median_mad_rows(x)):
+                np.testing.assert_array_equal(a, b)
+        floor = np.full(n, 0.5)
+        for a, b in zip(lateral._clipped_median_mad(s, med, 0.5 + 0 * med, 3.0, floor, keys=keys),
+                        lateral._clipped_median_mad(f, med, 0.5 + 0 * med, 3.0, floor)):
+            np.testing.assert_array_equal(a, b)
+    assert lateral._row_keys(np.zeros((2, 3), np.float32)) is None
+    assert lateral._row_keys(np.zeros((2, 3), np.int64)) is None
+
+
 def _every_round_match(u, v, rounds=None):
     """lateral._brightness_match as it was before 2026-12-24: every row through all
     `rounds` (default _MATCH_ROUNDS) rounds, its own median and MAD per pair (the
@@ -1066,6 +1112,43 @@ def _fading_body(fragments):
                 for a, b in parts]
         tables.append(np.array(rows))
     return tables
+
+
+def test_tracks_streamed_block_by_block_are_those_of_the_final_floor():
+    # lateral._tracks tracks each block as it comes in, at the floor of the bodies' level
+    # so far, and again at the final floor when that keeps or drops another footprint:
+    # the tracks must be those of tracking every frame at the final floor, whatever the
+    # floors along the way. Two bodies, one faint (peak 2) and one bright (peak 9), and
+    # noise pieces (peak 1) in some frames; blocks of 8 frames. Exact
+    bright = _fading_body({15: [(70.0, 100.0)], 16: [(0.0, 60.0), (75.0, 100.0)]})
+    faint = _fading_body({})
+    tables = []
+    for i, (a, b) in enumerate(zip(bright, faint)):
+        b = b.copy()
+        b[:, [3, 4, 6]] += 80.0
+        b[:, 7] = 2.0
+        rows = [a, b] if i % 5 else [a]
+        if i % 7 == 3:
+            rows.append(np.array([[20.0, 300.0, 305.0, 200.0, 204.0, 302.0, 202.0, 1.0]]))
+        tables.append(np.vstack(rows))
+    tables[20:24] = [np.zeros((0, 8))] * 4
+
+    def plain(final):
+        tracker = lateral._Tracker(max_gap=5)
+        for i, comps in enumerate(tables):
+            tracker.update(i, comps[comps[:, 7] >= final])
+        return tracker.finish(min_frames=1)
+
+    blocks = [tables[k : k + 8] for k in range(0, len(tables), 8)]
+    for floors in ([0.0] * 6, [np.inf, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.5, 1.5, 3.0, 1.5, 1.5],
+                   [9.5, 9.5, 2.0, 2.0, 2.0, 0.0], [1.5] * 6, [0.0, 0.0, 0.0, 0.0, 0.0, 9.5]):
+        got = lateral._tracks(iter(blocks), iter(floors).__next__, max_gap=5).finish(min_frames=1)
+        want = plain(floors[-1])
+        assert [t.id for t in got] == [t.id for t in want], floors
+        for g, w in zip(got, want):
+            assert list(g.rows) == list(w.rows)
+            assert all(np.array_equal(g.rows[k], w.rows[k]) for k in g.rows)
+    assert len(plain(0.0)) == 8 and len(plain(1.5)) == 2 and len(plain(9.5)) == 0
 
 
 def test_a_fading_body_stays_one_track():
