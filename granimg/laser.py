@@ -324,7 +324,7 @@ _CEN_W = 3.0
 #: [line sigmas] (at least 2 px)
 _CEN_B = 4.0
 
-#: iterations of the centroid on its own centre
+#: iterations of the centroid on its own centre (at most)
 _CEN_IT = 3
 
 
@@ -345,6 +345,10 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     there it scatters more than the peak (a 1.4 px line beside a grain texture of 15 %
     of its peak: 0.36-0.41 px rms against 0.25-0.28), hence :func:`_blend_weight`.
 
+    Only the columns with a peak are gathered, on a stencil of ``2 ceil(half + bw + 1)
+    + 1`` samples (all that the window and its strips can reach), the sums as float32
+    dot products.
+
     Parameters
     ----------
     r : array (n, ny, nx)
@@ -361,33 +365,39 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     """
     nx = r.shape[2]
     bw = max(2.0, _CEN_B * half / _CEN_W)
-    K = math.ceil(half + bw) + 2
+    K = math.ceil(half + bw + 1.0)  # |j - c| <= |k| + 1/2 must reach half + 1/2 + bw
     k = np.arange(-K, K + 1, dtype=np.float32)
-    ok = np.isfinite(start)
-    c = np.where(ok, start, 0.0).astype(np.float32)
-    c0 = c.copy()
+    rr = r.reshape(-1, nx)
+    rows = np.flatnonzero(np.isfinite(start))
+    c0 = start.ravel()[rows].astype(np.float32)
+    c = c0.copy()
     for _ in range(_CEN_IT):
-        j = np.floor(c + 0.5)[..., None] + k
+        ca = c
+        j = np.floor(ca + 0.5)[:, None] + k
         inside = (j >= 0) & (j <= nx - 1)
-        v = np.take_along_axis(r, np.clip(j, 0, nx - 1).astype(np.intp), axis=2)
-        d = j - c[..., None]
-        bg = inside & (np.abs(d) > half + 0.5) & (np.abs(d) <= half + 0.5 + bw)
-        wb = bg.astype(np.float32)
-        s0 = wb.sum(-1); s1 = (wb * d).sum(-1); s2 = (wb * d * d).sum(-1)
-        t0 = (wb * v).sum(-1); t1 = (wb * v * d).sum(-1)
+        v = rr[rows[:, None], np.clip(j, 0, nx - 1).astype(np.intp)]
+        d = j - ca[:, None]
+        ad = np.abs(d)
+        db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
+        bg = (db != 0).astype(np.float32)    # d = 0 only at the centre, never a strip
+        s0 = bg.sum(-1)
+        s1 = db.sum(-1)
+        s2 = np.einsum("ij,ij->i", db, d)
+        t0 = np.einsum("ij,ij->i", bg, v)
+        t1 = np.einsum("ij,ij->i", db, v)
         det = s0 * s2 - s1 * s1
         good = det > 1e-6
-        detg = np.where(good, det, 1.0)
-        b = np.where(good, (s0 * t1 - s1 * t0) / detg, 0.0)
-        a = np.where(good, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0),
-                     np.where(s0 > 0, t0 / np.where(s0 > 0, s0, 1.0), 0.0))
-        w = np.clip(np.minimum(j + 0.5, c[..., None] + half)
-                    - np.maximum(j - 0.5, c[..., None] - half), 0, 1) * inside
-        val = np.clip(v - (a[..., None] + b[..., None] * d), 0, None) * w
+        b = np.where(good, (s0 * t1 - s1 * t0) / np.where(good, det, 1.0), 0.0)
+        a = np.where(s0 > 0, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0), 0.0)
+        w = np.clip(np.minimum(j + 0.5, ca[:, None] + half)
+                    - np.maximum(j - 0.5, ca[:, None] - half), 0, 1) * inside
+        val = np.clip(v - (a[:, None] + b[:, None] * d), 0, None) * w
         tot = val.sum(-1)
-        new = np.where(tot > 0, (val * j).sum(-1) / np.where(tot > 0, tot, 1), c)
-        c = np.where(np.abs(new - c0) <= half, new, c)
-    return np.where(ok, c, np.nan)
+        new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), ca)
+        c = np.where(np.abs(new - c0) <= half, new, ca)
+    out = np.full(start.size, np.nan)
+    out[rows] = c
+    return out.reshape(start.shape)
 
 
 def _blend_weight(peak: np.ndarray, cen: np.ndarray) -> float:
