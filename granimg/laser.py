@@ -57,8 +57,10 @@ Camera shake or a wobbling sheet moves the whole line from frame to frame. On th
 layer that common shift is all there is, so it is measured there in each frame (the
 lowest tight cluster of the frame's raised positions, :func:`_frame_offsets`) and taken
 out before the heights; a frame with too little of the line on the static layer takes it
-from the frames around. The shifts are ``line_offset(t)`` [m], their robust sd
-``attrs["line_jitter_m"]``.
+from the frames around. A shake is zero-mean, so the shifts are taken about their mean
+over the frames: the static layer's unshaken position is its mean position in time (not
+the densest window of all frames' points pooled, which sits at the shake's mode). The
+shifts are ``line_offset(t)`` [m], their robust sd ``attrs["line_jitter_m"]``.
 """
 
 from __future__ import annotations
@@ -700,6 +702,12 @@ def measure(
     # the line's common shift in each frame (camera shake, a wobbling sheet), measured on
     # its static part, is taken out before the heights (see _frame_offsets)
     offset = _frame_offsets(dev, sign=sign, noise=noise, k_sigma=k_sigma)
+    # ... about their mean over the clip: a shake is zero-mean, so the static layer's
+    # unshaken position is its mean position over time. The shifts are measured from the
+    # first baseline, the densest window of all frames' points pooled, which sits at the
+    # shake's mode and moves with the centres' noise (sand heavy seed 100: 0.05 px off
+    # the frames' mean, h_s +1.44 %, +1.57 % with the centroid blend)
+    offset = offset - offset.mean()
     base_rel = base_rel - offset[:, None]
     baseline, quiet, _ = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
     dev = base_rel - baseline[None, :]
@@ -739,7 +747,8 @@ def measure(
         ds["x_reference"] = ("y", x_ref, {"units": "m", "long_name": "laser line on the bare plane"})
     ds["quiet"] = (("t", "y"), quiet, {"units": "1", "long_name": "line on the static layer"})
     ds["line_offset"] = ("t", offset, {"units": "m", "long_name": "the line's common shift "
-                                       "along x on the static layer, taken out"})
+                                       "along x on the static layer (about its mean over "
+                                       "the frames), taken out"})
     ds["h_s"] = ((), hs, {"units": "m", "long_name": "static-layer thickness"})
     ds["h_m"] = ((), h_m, {"units": "m", "long_name": "maximum avalanche height (smoothed, total)"})
     ds["h_m_over_h_s"] = ((), h_m / hs, {"units": "1", "long_name": "h_m / h_s"})

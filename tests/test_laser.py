@@ -178,16 +178,18 @@ def test_static_layer_without_reference_under_a_wide_avalanche(sign):
     assert abs(float(res.h_m) / h.max() - 1) <= 0.03
     assert np.sqrt(np.nanmean((res.h_line.values - h) ** 2)) <= 3e-5
 
-def _shaken(sign: int, seed: int = 7):
+def _shaken(sign: int, seed: int = 7, shift=None):
     """_bump_case with the whole line shifted from frame to frame (camera shake): an
-    AR(1) shift of 0.4 px sd (lag-1 correlation 0.7, as the generator's jitter gives)."""
+    AR(1) shift of 0.4 px sd (lag-1 correlation 0.7, as the generator's jitter gives), or
+    `shift` (120 frames) [px]."""
     rng = np.random.default_rng(seed)
     nt = 120
-    e = rng.normal(size=nt) * 0.4 * math.sqrt(1 - 0.7**2)
-    shift = np.zeros(nt)
-    shift[0] = 0.4 * rng.normal()
-    for i in range(1, nt):
-        shift[i] = 0.7 * shift[i - 1] + e[i]
+    if shift is None:
+        e = rng.normal(size=nt) * 0.4 * math.sqrt(1 - 0.7**2)
+        shift = np.zeros(nt)
+        shift[0] = 0.4 * rng.normal()
+        for i in range(1, nt):
+            shift[i] = 0.7 * shift[i - 1] + e[i]
     tp = math.tan(math.radians(PHI))
     h_s, h_m = 1.2e-3, 3.0e-3
     t, y = np.arange(nt), np.arange(90)
@@ -220,6 +222,30 @@ def test_shaken_line_heights(sign, monkeypatch):
     monkeypatch.setattr(laser, "_frame_offsets", lambda dev, **kw: np.zeros(dev.shape[0]))
     res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
     assert np.sqrt(np.nanmean((res.h_line.values - h) ** 2)) > 4e-5
+
+
+@pytest.mark.parametrize("seed", [8, 9])
+@pytest.mark.parametrize("sign", [1, -1])
+def test_h_s_of_a_shaken_line_is_its_mean_position(sign, seed):
+    # Known answer: a zero-mean shake whose most common position is not its mean (the
+    # square of an AR(1) series of 0.5 px sd, less its mean: the camera rests near -0.25
+    # px and kicks up to +1-1.5 px); the unshaken static layer is where the line sits on
+    # average over time. The shifts were taken about the densest window of all frames'
+    # points pooled, near the rest position, and h_s kept it: 2.3-3.1 % off on these
+    # seeds (1707895), 0.10 % now. Bound: h_s within 0.5 % (0.045 px of the 9 px shift:
+    # the largest kicks leave their course in time and take interpolated shifts,
+    # 0.07-0.09 px rms of shift error over the frames); h_m within the issue's 3 %
+    rng = np.random.default_rng(seed)
+    e = rng.normal(size=120) * 0.5 * math.sqrt(1 - 0.7**2)
+    g = np.zeros(120)
+    g[0] = 0.5 * rng.normal()
+    for i in range(1, 120):
+        g[i] = 0.7 * g[i - 1] + e[i]
+    frames, ref, h, _ = _shaken(sign, shift=g**2 - np.mean(g**2))
+    res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert abs(float(res.h_s) / 1.2e-3 - 1) <= 0.005
+    assert abs(float(res.h_m) / float(h.max()) - 1) <= 0.03
+    assert abs(float(res.line_offset.mean())) <= 1e-12  # about their mean
 
 
 def test_frame_offsets_of_frames_without_static_points_are_interpolated():
