@@ -291,7 +291,8 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         # the centroid's window and background strips reach past the band: their columns too
         reach = math.ceil(_CEN_W * smooth * (1.0 + _CEN_B / _CEN_W)) + 4
         c0, c1 = max(0, lo - reach), min(nx, hi + reach)
-        raw = f[:, :, c0:c1].astype(np.float32) - base
+        raw = f[:, :, c0:c1].astype(np.float32)
+        raw -= base
         start = pos
     if smooth_y > 0 and ny > 2:
         # across columns too (speckle of neighbouring columns averages out), but not where
@@ -306,7 +307,9 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         # ... and only where the column's own profile holds the line (gaps stay gaps)
         keep = steep | ~np.isfinite(pos_y) | ~np.isfinite(pos)
         if raw is not None:  # the centroid of the same profiles as the peak
-            raw = np.where(keep[..., None], raw, ys(raw))
+            raw_y = ys(raw)
+            np.copyto(raw_y, raw, where=keep[..., None])
+            raw = raw_y
             start = np.where(keep, pos, pos_y)
         pos = np.where(keep, pos, pos_y)
     if raw is not None:
@@ -372,13 +375,29 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     rr = r.reshape(-1, nx)
     rows = np.flatnonzero(np.isfinite(start))
     c0 = start.ravel()[rows].astype(np.float32)
-    c = c0.copy()
+    out = np.full(start.size, np.nan)
+    for i in range(0, rows.size, _CEN_CHUNK):  # chunks of columns: temporaries in cache
+        sl = slice(i, i + _CEN_CHUNK)
+        out[rows[sl]] = _centroid_rows(rr, rows[sl], c0[sl], k, half=half, bw=bw)
+    return out.reshape(start.shape)
+
+
+#: columns per chunk of :func:`_centroid` (its (chunk, stencil) float32 temporaries stay
+#: in cache: ~0.4 MB each; 16384: 4 % slower, all at once: 40 %)
+_CEN_CHUNK = 4096
+
+
+def _centroid_rows(rr: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarray, *,
+                   half: float, bw: float) -> np.ndarray:
+    """:func:`_centroid` of the profiles ``rr[rows]`` (counts, (m, nx)) from the start
+    centres `c0` [px] (float32, finite), on the stencil offsets `k` [px]."""
+    nx = rr.shape[1]
+    c = c0
     for _ in range(_CEN_IT):
-        ca = c
-        j = np.floor(ca + 0.5)[:, None] + k
+        j = np.floor(c + 0.5)[:, None] + k
         inside = (j >= 0) & (j <= nx - 1)
         v = rr[rows[:, None], np.clip(j, 0, nx - 1).astype(np.intp)]
-        d = j - ca[:, None]
+        d = j - c[:, None]
         ad = np.abs(d)
         db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
         bg = (db != 0).astype(np.float32)    # d = 0 only at the centre, never a strip
@@ -391,15 +410,13 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
         good = det > 1e-6
         b = np.where(good, (s0 * t1 - s1 * t0) / np.where(good, det, 1.0), 0.0)
         a = np.where(s0 > 0, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0), 0.0)
-        w = np.clip(np.minimum(j + 0.5, ca[:, None] + half)
-                    - np.maximum(j - 0.5, ca[:, None] - half), 0, 1) * inside
+        w = np.clip(np.minimum(j + 0.5, c[:, None] + half)
+                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1) * inside
         val = np.clip(v - (a[:, None] + b[:, None] * d), 0, None) * w
         tot = val.sum(-1)
-        new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), ca)
-        c = np.where(np.abs(new - c0) <= half, new, ca)
-    out = np.full(start.size, np.nan)
-    out[rows] = c
-    return out.reshape(start.shape)
+        new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), c)
+        c = np.where(np.abs(new - c0) <= half, new, c)
+    return c
 
 
 def _blend_weight(peak: np.ndarray, cen: np.ndarray) -> float:
