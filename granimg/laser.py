@@ -57,8 +57,10 @@ Camera shake or a wobbling sheet moves the whole line from frame to frame. On th
 layer that common shift is all there is, so it is measured there in each frame (the
 lowest tight cluster of the frame's raised positions, :func:`_frame_offsets`) and taken
 out before the heights; a frame with too little of the line on the static layer takes it
-from the frames around. The shifts are ``line_offset(t)`` [m], their robust sd
-``attrs["line_jitter_m"]``.
+from the frames around. A shake is zero-mean, so the shifts are taken about their mean
+over the frames: the static layer's unshaken position is its mean position in time (not
+the densest window of all frames' points pooled, which sits at the shake's mode). The
+shifts are ``line_offset(t)`` [m], their robust sd ``attrs["line_jitter_m"]``.
 """
 
 from __future__ import annotations
@@ -289,7 +291,8 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         # the centroid's window and background strips reach past the band: their columns too
         reach = math.ceil(_CEN_W * smooth * (1.0 + _CEN_B / _CEN_W)) + 4
         c0, c1 = max(0, lo - reach), min(nx, hi + reach)
-        raw = f[:, :, c0:c1].astype(np.float32) - base
+        raw = f[:, :, c0:c1].astype(np.float32)
+        raw -= base
         start = pos
     if smooth_y > 0 and ny > 2:
         # across columns too (speckle of neighbouring columns averages out), but not where
@@ -304,7 +307,9 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
         # ... and only where the column's own profile holds the line (gaps stay gaps)
         keep = steep | ~np.isfinite(pos_y) | ~np.isfinite(pos)
         if raw is not None:  # the centroid of the same profiles as the peak
-            raw = np.where(keep[..., None], raw, ys(raw))
+            raw_y = ys(raw)
+            np.copyto(raw_y, raw, where=keep[..., None])
+            raw = raw_y
             start = np.where(keep, pos, pos_y)
         pos = np.where(keep, pos, pos_y)
     if raw is not None:
@@ -324,7 +329,7 @@ _CEN_W = 3.0
 #: [line sigmas] (at least 2 px)
 _CEN_B = 4.0
 
-#: iterations of the centroid on its own centre
+#: iterations of the centroid on its own centre (at most)
 _CEN_IT = 3
 
 
@@ -345,6 +350,10 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     there it scatters more than the peak (a 1.4 px line beside a grain texture of 15 %
     of its peak: 0.36-0.41 px rms against 0.25-0.28), hence :func:`_blend_weight`.
 
+    Only the columns with a peak are gathered, on a stencil of ``2 ceil(half + bw + 1)
+    + 1`` samples (all that the window and its strips can reach), the sums as float32
+    dot products.
+
     Parameters
     ----------
     r : array (n, ny, nx)
@@ -361,33 +370,53 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     """
     nx = r.shape[2]
     bw = max(2.0, _CEN_B * half / _CEN_W)
-    K = math.ceil(half + bw) + 2
+    K = math.ceil(half + bw + 1.0)  # |j - c| <= |k| + 1/2 must reach half + 1/2 + bw
     k = np.arange(-K, K + 1, dtype=np.float32)
-    ok = np.isfinite(start)
-    c = np.where(ok, start, 0.0).astype(np.float32)
-    c0 = c.copy()
+    rr = r.reshape(-1, nx)
+    rows = np.flatnonzero(np.isfinite(start))
+    c0 = start.ravel()[rows].astype(np.float32)
+    out = np.full(start.size, np.nan)
+    for i in range(0, rows.size, _CEN_CHUNK):  # chunks of columns: temporaries in cache
+        sl = slice(i, i + _CEN_CHUNK)
+        out[rows[sl]] = _centroid_rows(rr, rows[sl], c0[sl], k, half=half, bw=bw)
+    return out.reshape(start.shape)
+
+
+#: columns per chunk of :func:`_centroid` (its (chunk, stencil) float32 temporaries stay
+#: in cache: ~0.4 MB each; 16384: 4 % slower, all at once: 40 %)
+_CEN_CHUNK = 4096
+
+
+def _centroid_rows(rr: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarray, *,
+                   half: float, bw: float) -> np.ndarray:
+    """:func:`_centroid` of the profiles ``rr[rows]`` (counts, (m, nx)) from the start
+    centres `c0` [px] (float32, finite), on the stencil offsets `k` [px]."""
+    nx = rr.shape[1]
+    c = c0
     for _ in range(_CEN_IT):
-        j = np.floor(c + 0.5)[..., None] + k
+        j = np.floor(c + 0.5)[:, None] + k
         inside = (j >= 0) & (j <= nx - 1)
-        v = np.take_along_axis(r, np.clip(j, 0, nx - 1).astype(np.intp), axis=2)
-        d = j - c[..., None]
-        bg = inside & (np.abs(d) > half + 0.5) & (np.abs(d) <= half + 0.5 + bw)
-        wb = bg.astype(np.float32)
-        s0 = wb.sum(-1); s1 = (wb * d).sum(-1); s2 = (wb * d * d).sum(-1)
-        t0 = (wb * v).sum(-1); t1 = (wb * v * d).sum(-1)
+        v = rr[rows[:, None], np.clip(j, 0, nx - 1).astype(np.intp)]
+        d = j - c[:, None]
+        ad = np.abs(d)
+        db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
+        bg = (db != 0).astype(np.float32)    # d = 0 only at the centre, never a strip
+        s0 = bg.sum(-1)
+        s1 = db.sum(-1)
+        s2 = np.einsum("ij,ij->i", db, d)
+        t0 = np.einsum("ij,ij->i", bg, v)
+        t1 = np.einsum("ij,ij->i", db, v)
         det = s0 * s2 - s1 * s1
         good = det > 1e-6
-        detg = np.where(good, det, 1.0)
-        b = np.where(good, (s0 * t1 - s1 * t0) / detg, 0.0)
-        a = np.where(good, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0),
-                     np.where(s0 > 0, t0 / np.where(s0 > 0, s0, 1.0), 0.0))
-        w = np.clip(np.minimum(j + 0.5, c[..., None] + half)
-                    - np.maximum(j - 0.5, c[..., None] - half), 0, 1) * inside
-        val = np.clip(v - (a[..., None] + b[..., None] * d), 0, None) * w
+        b = np.where(good, (s0 * t1 - s1 * t0) / np.where(good, det, 1.0), 0.0)
+        a = np.where(s0 > 0, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0), 0.0)
+        w = np.clip(np.minimum(j + 0.5, c[:, None] + half)
+                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1) * inside
+        val = np.clip(v - (a[:, None] + b[:, None] * d), 0, None) * w
         tot = val.sum(-1)
-        new = np.where(tot > 0, (val * j).sum(-1) / np.where(tot > 0, tot, 1), c)
+        new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), c)
         c = np.where(np.abs(new - c0) <= half, new, c)
-    return np.where(ok, c, np.nan)
+    return c
 
 
 def _blend_weight(peak: np.ndarray, cen: np.ndarray) -> float:
@@ -690,6 +719,12 @@ def measure(
     # the line's common shift in each frame (camera shake, a wobbling sheet), measured on
     # its static part, is taken out before the heights (see _frame_offsets)
     offset = _frame_offsets(dev, sign=sign, noise=noise, k_sigma=k_sigma)
+    # ... about their mean over the clip: a shake is zero-mean, so the static layer's
+    # unshaken position is its mean position over time. The shifts are measured from the
+    # first baseline, the densest window of all frames' points pooled, which sits at the
+    # shake's mode and moves with the centres' noise (sand heavy seed 100: 0.05 px off
+    # the frames' mean, h_s +1.44 %, +1.57 % with the centroid blend)
+    offset = offset - offset.mean()
     base_rel = base_rel - offset[:, None]
     baseline, quiet, _ = _static_baseline(base_rel, y, noise=noise, k_sigma=k_sigma, degree=degree)
     dev = base_rel - baseline[None, :]
@@ -729,7 +764,8 @@ def measure(
         ds["x_reference"] = ("y", x_ref, {"units": "m", "long_name": "laser line on the bare plane"})
     ds["quiet"] = (("t", "y"), quiet, {"units": "1", "long_name": "line on the static layer"})
     ds["line_offset"] = ("t", offset, {"units": "m", "long_name": "the line's common shift "
-                                       "along x on the static layer, taken out"})
+                                       "along x on the static layer (about its mean over "
+                                       "the frames), taken out"})
     ds["h_s"] = ((), hs, {"units": "m", "long_name": "static-layer thickness"})
     ds["h_m"] = ((), h_m, {"units": "m", "long_name": "maximum avalanche height (smoothed, total)"})
     ds["h_m_over_h_s"] = ((), h_m / hs, {"units": "1", "long_name": "h_m / h_s"})
