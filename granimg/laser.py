@@ -1084,7 +1084,16 @@ def _frame_offsets(dev: np.ndarray, *, sign: int, noise: float, k_sigma: float) 
     positions ``sign * dev``, the first run of m sorted ones within ``2 k_sigma`` noise
     sigmas (m = :data:`_MIN_STATIC` of the columns, at least 8; a flat crest is a tight
     cluster too, but above them), refined by a Tukey biweight location at ``k_sigma``
-    noise sigmas (all frames at once). A frame without such a run, or whose location
+    noise sigmas (all frames at once). Static speckle moves each column's static position
+    by its own fixed amount (0.5-2 px sd per column on tests/altlaser.py), and a frame's
+    location then depends on which columns the avalanche leaves static: so each column's
+    static position (its median over the frames where it is within ``k_sigma`` sigmas of
+    the frame's location, about the columns' median; 3 frames at least) is taken out
+    and the locations found again, three times (a shake is common to the columns, the
+    speckle fixed in time: the two separate). On altlaser, which has no shake, the
+    shifts' rms (truth 0) went median / p90 0.022 / 0.177 -> 0.008 / 0.023 px over 74
+    cases; the project generator's heavy shake is measured as before (rms error 0.046 ->
+    0.045 px sand, 0.042 -> 0.041 px beads, seed 100). A frame without such a run, or whose location
     leaves its course in time (:func:`_off_course`), takes the shift interpolated from
     the frames around it (0 when no frame has one). `noise` is the centres' robust sigma
     [m] (:func:`_centre_noise`).
@@ -1101,22 +1110,52 @@ def _frame_offsets(dev: np.ndarray, *, sign: int, noise: float, k_sigma: float) 
     has = tight.any(axis=1)
     start = np.argmax(tight, axis=1)                                     # the first run
     loc = np.where(has, v[np.arange(nt), start + m // 2], 0.0)
-    ok = np.isfinite(raised)
-    x = np.where(ok, raised, 0.0)
-    for _ in range(10):
-        r = (x - loc[:, None]) / scale
-        w = np.where(ok, np.clip(1.0 - r * r, 0.0, None) ** 2, 0.0)
-        sw = w.sum(axis=1)
-        new = np.where(sw > 0, (w * x).sum(axis=1) / np.where(sw > 0, sw, 1.0), loc)
-        done = np.allclose(new, loc, rtol=0.0, atol=1e-3 * scale)
-        loc = new
-        if done:
+    fin = np.isfinite(raised)
+    loc = _row_biweight(raised, fin, loc, scale)
+    col = np.zeros(ny)
+    for _ in range(_COLUMN_PASSES):
+        r = raised - loc[:, None]
+        # static: within the scale of the frame's location, each column's position out
+        st = fin & (np.abs(np.where(fin, r - np.nan_to_num(col)[None, :], np.inf)) <= scale)
+        n_st = st.sum(axis=0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)          # never-static columns
+            col = np.nanmedian(np.where(st, r, np.nan), axis=0)
+        col = np.where(n_st >= 3, col, np.nan)
+        if not np.isfinite(col).any():
             break
+        col -= np.nanmedian(col)          # about the columns' median: the level stays in loc
+        x = raised - col[None, :]
+        loc = _row_biweight(x, np.isfinite(x), loc, scale)
     has &= ~_off_course(loc, has, floor=2.0 * scale)
     if not has.any():
         return np.zeros(nt)
     t = np.arange(nt, dtype=float)
     return sign * np.interp(t, t[has], loc[has])
+
+
+#: passes of :func:`_frame_offsets` that take each column's static position out (on 7
+#: altlaser cases the shifts' rms, truth 0, is settled by the second or third: 0.06-0.59
+#: -> 0.007-0.55 px; later passes move them by 1e-5-9e-2 px, and on case 124 drift them
+#: 0.064 -> 0.087 px by the sixth)
+_COLUMN_PASSES = 3
+
+
+def _row_biweight(x: np.ndarray, ok: np.ndarray, loc: np.ndarray, scale: float) -> np.ndarray:
+    """Tukey-biweight location of each row of `x` (n_t, n_y) [m] over its `ok` entries,
+    from `loc` (n_t,) [m] at the fixed `scale` [m] (at most 10 passes; a row with no
+    point within `scale` keeps its start)."""
+    xx = np.where(ok, x, 0.0)
+    for _ in range(10):
+        r = (xx - loc[:, None]) / scale
+        w = np.where(ok, np.clip(1.0 - r * r, 0.0, None) ** 2, 0.0)
+        sw = w.sum(axis=1)
+        new = np.where(sw > 0, (w * xx).sum(axis=1) / np.where(sw > 0, sw, 1.0), loc)
+        done = np.allclose(new, loc, rtol=0.0, atol=1e-3 * scale)
+        loc = new
+        if done:
+            break
+    return loc
 
 
 def _off_course(loc: np.ndarray, has: np.ndarray, *, floor: float,

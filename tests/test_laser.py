@@ -270,6 +270,35 @@ def test_frame_offsets_of_frames_without_static_points_are_interpolated():
                                     k_sigma=5.0).any()
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_frame_offsets_under_static_speckle(seed):
+    # Known answer: each column's static position is off by its own fixed amount (static
+    # speckle: 2 noise sigmas sd, correlated over ~3 columns), the frames' points by 0.1
+    # sigma of frame-to-frame noise, and an avalanche covers a band of columns that widens
+    # and moves along y; the line shakes (AR(1), 0.5 sigma sd). The shifts, about their
+    # mean, are the shake's. Taken as each frame's location over its static columns,
+    # they moved with the columns the avalanche left static: 0.22-0.30 sigma rms of error
+    # (b5f1593); with each column's static position out, 0.010-0.011 sigma, the frame
+    # noise over ~100 static columns (0.1 / sqrt(100)). Bound: 0.03 sigma rms (3 x that)
+    rng = np.random.default_rng(seed)
+    nt, ny, noise = 120, 150, 1e-5
+    c = ndimage.gaussian_filter1d(rng.normal(size=ny), 3.0)
+    col = 2 * noise * c / c.std()
+    e = rng.normal(size=nt) * 0.5 * noise * math.sqrt(1 - 0.7**2)
+    shift = np.zeros(nt)
+    for i in range(1, nt):
+        shift[i] = 0.7 * shift[i - 1] + e[i]
+    dev = shift[:, None] + col[None, :] + 0.1 * noise * rng.normal(size=(nt, ny))
+    t = np.arange(nt)
+    lo, hi = (10 + 0.5 * t).astype(int), np.minimum((40 + 0.8 * t).astype(int), ny)
+    for k in range(nt):
+        dev[k, lo[k]:hi[k]] += 30 * noise * (1 + 0.3 * np.sin(np.arange(hi[k] - lo[k]) / 5))
+    for sign in (1, -1):
+        got = sign * laser._frame_offsets(sign * dev, sign=sign, noise=noise, k_sigma=5.0)
+        err = (got - got.mean()) - (shift - shift.mean())
+        assert np.sqrt(np.mean(err**2)) <= 0.03 * noise
+
+
 def test_frozen_profile_map():
     frames, ref, _, _, h_m = _bump_case(1)
     u_f = 0.2
