@@ -55,8 +55,9 @@ Shake
 -----
 Camera shake or a wobbling sheet moves the whole line from frame to frame. On the static
 layer that common shift is all there is, so it is measured there in each frame (the
-lowest tight cluster of the frame's raised positions, :func:`_frame_offsets`) and taken
-out before the heights; a frame with too little of the line on the static layer takes it
+lowest tight cluster of the frame's raised positions, less each column's own static
+position, which static speckle sets: :func:`_frame_offsets`) and taken out before the
+heights; a frame with too little of the line on the static layer takes it
 from the frames around. A shake is zero-mean, so the shifts are taken about their mean
 over the frames: the static layer's unshaken position is its mean position in time (not
 the densest window of all frames' points pooled, which sits at the shake's mode). The
