@@ -56,6 +56,7 @@ fraction of the cost.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
@@ -678,7 +679,8 @@ def _ordered_map(fn, items: Iterator[tuple], workers: int) -> Iterator:
         for item in items:
             yield fn(*item)
         return
-    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="granimg-lateral") as ex:
+    with (_opencv_serial(),
+          ThreadPoolExecutor(max_workers=workers, thread_name_prefix="granimg-lateral") as ex):
         pending: deque = deque()
         try:
             for item in items:
@@ -690,6 +692,38 @@ def _ordered_map(fn, items: Iterator[tuple], workers: int) -> Iterator:
         finally:
             for fut in pending:
                 fut.cancel()
+
+
+_CV_LOCK = threading.Lock()
+_cv_users = 0       # _opencv_serial blocks running now, in any thread
+_cv_saved = 0       # OpenCV's thread count before the first of them
+
+
+@contextlib.contextmanager
+def _opencv_serial() -> Iterator[None]:
+    """OpenCV's own thread pool down to one thread while the stage's workers run.
+
+    The workers already keep both cores busy; OpenCV splitting each of their filters over
+    its own pool as well only adds threads that wait for cores (benchmarks/lateral.py's
+    warm child, 15 fresh-process pairs on a quiet machine, 2026-12-24: CPU 779 -> 672
+    us/frame, rate 2136 -> 2350 frames/s, medians). The results are the same (each
+    OpenCV call computes the same values on any number of threads). The count is
+    restored when the last block running in the process ends (a counter: blocks may run
+    at once in several threads, e.g. dask.distributed tasks).
+    """
+    global _cv_users, _cv_saved
+    with _CV_LOCK:
+        if _cv_users == 0:
+            _cv_saved = cv2.getNumThreads()
+            cv2.setNumThreads(1)
+        _cv_users += 1
+    try:
+        yield
+    finally:
+        with _CV_LOCK:
+            _cv_users -= 1
+            if _cv_users == 0:
+                cv2.setNumThreads(_cv_saved)
 
 
 def _bin(frame: np.ndarray, b: int) -> np.ndarray:

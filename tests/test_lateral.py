@@ -1295,3 +1295,46 @@ def test_issue_coarse_scale_edge_on_sharp_speckle(seed):
     truth = masks.sum((1, 2)) * MPP**2
     err = float(np.median(res.area.values[0, 5:-5] / truth[5:-5])) - 1
     assert abs(err) <= 0.008, err
+
+
+def test_opencv_pool_is_serial_while_the_workers_run_and_restored_after(monkeypatch):
+    # the stage's two workers keep the cores busy; OpenCV's own pool is down to one
+    # thread while they run (while any block in the process runs: a counter, since
+    # blocks may run at once in several threads) and back to its count after
+    import threading
+
+    import cv2
+
+    before = cv2.getNumThreads()
+    inside, release = threading.Event(), threading.Event()
+    seen = []
+
+    def other():
+        with lateral._opencv_serial():
+            inside.set()
+            release.wait(10)
+
+    th = threading.Thread(target=other)
+    th.start()
+    assert inside.wait(10)
+    with lateral._opencv_serial():
+        seen.append(cv2.getNumThreads())
+    seen.append(cv2.getNumThreads())  # the other block still runs
+    release.set()
+    th.join(10)
+    assert seen == [1, 1]
+    assert cv2.getNumThreads() == before
+    # and the stage itself: serial in its workers, the count as it found it after
+    frames = _calibrated(np.random.default_rng(0).integers(90, 110, (40, 48, 64), dtype=np.uint8))
+    in_pass = []
+    real = lateral._Detector.process
+
+    def spy(self, *args):
+        in_pass.append(cv2.getNumThreads())
+        return real(self, *args)
+
+    monkeypatch.setattr(lateral._Detector, "process", spy)
+    monkeypatch.setattr(lateral, "_WORKERS", 2)
+    assert lateral.measure(frames).sizes["avalanche"] == 0
+    assert in_pass and set(in_pass) == {1}
+    assert cv2.getNumThreads() == before
