@@ -818,6 +818,14 @@ def _fill_along(v: np.ndarray, y: np.ndarray) -> np.ndarray:
 _REF_DEGREE = 2
 
 
+def _unit_y(y: np.ndarray) -> np.ndarray:
+    """The cross-slope coordinate of each column, centred and scaled to a unit range:
+    ``(y - mean) / ptp`` [1], the variable of every polynomial in y of this module (the
+    bare-plane line, the static baseline and its straight start from the still columns,
+    whose coefficients pass between them)."""
+    return (y - y.mean()) / (np.ptp(y) or 1.0)
+
+
 def _reference_line(x_cols: np.ndarray, y: np.ndarray) -> np.ndarray:
     """The bare-plane line x_ref(y) [m]: a robust (Tukey biweight) quadratic in y through
     the reference's per-column centres `x_cols` [m] (their median over the reference
@@ -848,7 +856,7 @@ def _reference_line(x_cols: np.ndarray, y: np.ndarray) -> np.ndarray:
     ok = np.isfinite(x_cols)
     if ok.sum() < 3 * (_REF_DEGREE + 1):
         return _fill_along(x_cols, y)
-    u = (y - y.mean()) / (np.ptp(y) or 1.0)
+    u = _unit_y(y)
     A = np.vander(u[ok], _REF_DEGREE + 1)
     v = x_cols[ok]
     coef = np.linalg.lstsq(A, v, rcond=None)[0]
@@ -907,8 +915,8 @@ def _static_baseline(rel: np.ndarray, y: np.ndarray, *, noise: float, k_sigma: f
     ok = np.isfinite(rel)
     _, yy = np.nonzero(ok)
     v = rel[ok]
-    u = (y[yy] - y.mean()) / (np.ptp(y) or 1.0)
-    A = np.vander(u, degree + 1)
+    uu = _unit_y(y)
+    A = np.vander(uu[yy], degree + 1)
     coef = np.zeros(degree + 1)
     if degree == 0 and v.size >= 20:
         # against a reference the static layer is one sharp cluster of positions: the
@@ -952,7 +960,6 @@ def _static_baseline(rel: np.ndarray, y: np.ndarray, *, noise: float, k_sigma: f
             if (np.median(np.abs(A @ (alt - coef))) > floor
                     and _layer_score(v - A @ alt, floor) > _layer_score(v - A @ coef, floor)):
                 coef = alt
-    uu = (y - y.mean()) / (np.ptp(y) or 1.0)
     base = np.vander(uu, degree + 1) @ coef
     quiet = np.zeros(rel.shape, bool)
     quiet[ok] = np.abs(rel[ok] - base[yy]) <= k_sigma * noise
@@ -1034,7 +1041,7 @@ def _still_line(rel: np.ndarray, y: np.ndarray, *, width: float,
         mode = np.nanmedian(np.where(inside & ok, x, np.nan), axis=0) + lo
     weight = n_in / nt
     cols = np.flatnonzero(has)
-    u = (y - y.mean()) / (np.ptp(y) or 1.0)
+    u = _unit_y(y)
     pick = cols[np.unique(np.linspace(0, cols.size - 1, min(_N_STILL, cols.size)).round().astype(int))]
     i, j = np.triu_indices(pick.size, 1)
     a, b = pick[i], pick[j]
