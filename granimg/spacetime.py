@@ -30,6 +30,7 @@ converted to [m s-1] once at the end with the kymograph's uniform spacings.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Callable
@@ -848,7 +849,7 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
     if still_peak and add_plot is not None and sub.size - np.count_nonzero(sub) <= sub.size // 2:
         srt = np.sort(sub)          # both statistics' sorted values, sorted once
     stats = _still_level_sigma if still_peak else _nonneg_robust_sigma
-    k_range = [None]                # K's range, computed once if asked (_indicator_scale)
+    k_range = functools.cache(lambda: float(k.max()) - float(k.min()))  # once, if asked
     sets = [_indicator_scale(m, k, stats(sub, srt), k_range)]
     outs = [add_to]
     if still_peak and add_plot is not None:
@@ -868,21 +869,20 @@ def _indicator(k: np.ndarray, lag: int, pairs: slice = slice(None),
 
 
 def _indicator_scale(m: np.ndarray, k: np.ndarray, stats: tuple[float, float],
-                     k_range: list | None = None):
+                     k_range: Callable[[], float] | None = None):
     """(off, scale, cap) of :func:`_saturated` for the energies `m` of the plot `k`
     (float32) against the noise level and sigma `stats` (:func:`_indicator`).
-    `k_range`, a one-item list, holds k's max - min once computed (None before), for a
-    second call on the same `k`."""
+    `k_range`, when given, returns k's max - min (cached by the caller, for a second
+    call on the same `k`)."""
     med, sig = stats
     # at least 1e-3 x the texture's sigma (a noise-free plot): that sigma is at most
     # 1.4826 x the range of K, so it is only needed when sig is below 1e-3 of that. When
     # sig is 0 the range need not be computed: a (finite) plot of range 0 has a texture
     # sigma of 0 too, and max(0, 0) leaves sig at 0 as skipping the test would
-    if sig != 0.0:
-        k_range = [None] if k_range is None else k_range
-        if k_range[0] is None:
-            k_range[0] = float(k.max()) - float(k.min())
-    if sig == 0.0 or sig < 1e-3 * MAD_TO_SIGMA * k_range[0]:
+    if k_range is None:
+        def k_range() -> float:
+            return float(k.max()) - float(k.min())
+    if sig == 0.0 or sig < 1e-3 * MAD_TO_SIGMA * k_range():
         sig = max(sig, 1e-3 * _robust_sigma(k)[1])
     sig = max(sig, 1e-12)
     # ... and relative to how much the texture changes where it surely moves (z > 10):
