@@ -186,7 +186,7 @@ def main():
     ap.add_argument("--ablate-each", action="store_true")
     args = ap.parse_args()
     ids = args.ids if args.ids else range(args.start, args.start + args.n * args.step, args.step)
-    runs = [()] + [(k,) for k in blindgen.ABLATIONS] if args.ablate_each else [tuple(args.ablate)]
+    runs = [()] + [(k,) for k in blindgen.GROUPS] if args.ablate_each else [tuple(args.ablate)]
     with open(args.out, "a") as fh:
         for cid in ids:
             for ab in runs:

@@ -50,7 +50,7 @@ import xarray as xr
 from granimg.calibration import Calibration
 
 __all__ = ["Blind", "render_blind", "geometry", "speed_field", "footprint_truth",
-           "grain_texture", "ABLATIONS", "ablated"]
+           "grain_texture", "ABLATIONS", "GROUPS", "ablated"]
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,14 @@ ABLATIONS: dict[str, dict] = {
     "h264": dict(h264_crf=0),
     "wall": dict(wall=0, ruler=False),
     "jitter": dict(jitter=0.0),
+    "release": dict(release="top"),
+    # the profile's two halves apart (not in --ablate-each's default list)
+    "across": dict(alpha=0.0),
+    "along": dict(tail=False),
 }
+
+#: the groups --ablate-each runs
+GROUPS = tuple(k for k in ABLATIONS if k not in ("across", "along"))
 
 
 def ablated(b: Blind, *names: str) -> Blind:
