@@ -25,7 +25,6 @@ tolerances (u_f 2 %, u_p 3 %, sizes 5 % from the nearer truth). Not a test.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -38,9 +37,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
-import blindgen  # noqa: E402
+import blindgen
 
-import granimg  # noqa: E402
+import granimg
 
 
 def draw(case_id: int) -> dict:
@@ -50,34 +49,34 @@ def draw(case_id: int) -> dict:
     p["kind"] = kind
     p["seed"] = int(g.integers(1, 10**6))
     bit = int(g.choice([8, 8, 10, 12]))
-    look = dict(
-        growth_w=float(g.uniform(0.0, 0.8)),
-        growth_l=float(g.uniform(0.0, 0.6)),
-        alpha=float(g.uniform(0.3, 1.5)),
-        tail=bool(g.random() < 0.85),
-        release=str(g.choice(["top", "top", "inside"])),
-        grain_px=float(g.uniform(3.0, 6.0)),
-        poly=0.0 if kind == "beads" else float(g.uniform(0.15, 0.4)),
-        irregular=kind == "sand",
-        specular=kind == "beads",
-        body_packing=float(g.uniform(0.6, 0.85)),
-        flow_gain=float(g.choice([0.7, 0.85, 1.0, 1.15, 1.3])),
-        exposure=float(g.choice([0.0, 0.3, 0.6, 1.0])),
-        rolling=float(g.choice([0.0, 0.0, 0.2, 0.5])),
-        vignette=float(g.uniform(0.0, 0.4)),
-        gradient=float(g.uniform(0.0, 0.4)),
-        prnu=float(g.choice([0.0, 0.01, 0.02])),
-        hot=int(g.choice([0, 10, 50])),
-        full_well=float(g.choice([1000.0, 4000.0, 20000.0])),
-        read_noise=float(g.choice([0.003, 0.01, 0.02])),
-        bit_depth=bit,
-        black=int(g.choice([0, 64])) if bit > 8 else 0,
-        h264_crf=int(g.choice([0, 0, 0, 23])) if bit == 8 else 0,
-        wall=int(g.choice([0, 12, 24])),
-        ruler=bool(g.random() < 0.6),
-        jitter=float(g.choice([0.0, 0.1, 0.25, 0.5])),
-        downslope=str(g.choice(["+x", "-x", "+y", "-y"])),
-    )
+    look = {
+        "growth_w": float(g.uniform(0.0, 0.8)),
+        "growth_l": float(g.uniform(0.0, 0.6)),
+        "alpha": float(g.uniform(0.3, 1.5)),
+        "tail": bool(g.random() < 0.85),
+        "release": str(g.choice(["top", "top", "inside"])),
+        "grain_px": float(g.uniform(3.0, 6.0)),
+        "poly": 0.0 if kind == "beads" else float(g.uniform(0.15, 0.4)),
+        "irregular": kind == "sand",
+        "specular": kind == "beads",
+        "body_packing": float(g.uniform(0.6, 0.85)),
+        "flow_gain": float(g.choice([0.7, 0.85, 1.0, 1.15, 1.3])),
+        "exposure": float(g.choice([0.0, 0.3, 0.6, 1.0])),
+        "rolling": float(g.choice([0.0, 0.0, 0.2, 0.5])),
+        "vignette": float(g.uniform(0.0, 0.4)),
+        "gradient": float(g.uniform(0.0, 0.4)),
+        "prnu": float(g.choice([0.0, 0.01, 0.02])),
+        "hot": int(g.choice([0, 10, 50])),
+        "full_well": float(g.choice([1000.0, 4000.0, 20000.0])),
+        "read_noise": float(g.choice([0.003, 0.01, 0.02])),
+        "bit_depth": bit,
+        "black": int(g.choice([0, 64])) if bit > 8 else 0,
+        "h264_crf": int(g.choice([0, 0, 0, 23])) if bit == 8 else 0,
+        "wall": int(g.choice([0, 12, 24])),
+        "ruler": bool(g.random() < 0.6),
+        "jitter": float(g.choice([0.0, 0.1, 0.25, 0.5])),
+        "downslope": str(g.choice(["+x", "-x", "+y", "-y"])),
+    }
     p["look"] = look
     n_s = int(g.choice([256, 320, 384, 512, 512, 640, 768, 1024]))
     n_c = int(g.integers(160, 385))

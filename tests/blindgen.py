@@ -49,8 +49,17 @@ import xarray as xr
 
 from granimg.calibration import Calibration
 
-__all__ = ["Blind", "render_blind", "geometry", "speed_field", "footprint_truth",
-           "grain_texture", "ABLATIONS", "GROUPS", "ablated"]
+__all__ = [
+    "ABLATIONS",
+    "GROUPS",
+    "Blind",
+    "ablated",
+    "footprint_truth",
+    "geometry",
+    "grain_texture",
+    "render_blind",
+    "speed_field",
+]
 
 
 @dataclass(frozen=True)
@@ -114,23 +123,23 @@ class Blind:
 #: renderer the two others share (rigid uniform ellipse, flat grains, ideal camera,
 #: empty scene)
 ABLATIONS: dict[str, dict] = {
-    "shape": dict(shape="ellipse"),
-    "growth": dict(growth_w=0.0, growth_l=0.0),
-    "profile": dict(alpha=0.0, tail=False),
-    "lit": dict(lit=False, specular=False, shadows=False, irregular=False),
-    "dilated": dict(body_packing=None, flow_gain=1.0),
-    "blur": dict(exposure=0.0),
-    "rolling": dict(rolling=0.0),
-    "light": dict(vignette=0.0, gradient=0.0),
-    "fpn": dict(prnu=0.0, hot=0),
-    "noise": dict(full_well=0.0, read_noise=0.0),
-    "h264": dict(h264_crf=0),
-    "wall": dict(wall=0, ruler=False),
-    "jitter": dict(jitter=0.0),
-    "release": dict(release="top"),
+    "shape": {"shape": "ellipse"},
+    "growth": {"growth_w": 0.0, "growth_l": 0.0},
+    "profile": {"alpha": 0.0, "tail": False},
+    "lit": {"lit": False, "specular": False, "shadows": False, "irregular": False},
+    "dilated": {"body_packing": None, "flow_gain": 1.0},
+    "blur": {"exposure": 0.0},
+    "rolling": {"rolling": 0.0},
+    "light": {"vignette": 0.0, "gradient": 0.0},
+    "fpn": {"prnu": 0.0, "hot": 0},
+    "noise": {"full_well": 0.0, "read_noise": 0.0},
+    "h264": {"h264_crf": 0},
+    "wall": {"wall": 0, "ruler": False},
+    "jitter": {"jitter": 0.0},
+    "release": {"release": "top"},
     # the profile's two halves apart (not in --ablate-each's default list)
-    "across": dict(alpha=0.0),
-    "along": dict(tail=False),
+    "across": {"alpha": 0.0},
+    "along": {"tail": False},
 }
 
 #: the groups --ablate-each runs
@@ -171,11 +180,11 @@ def geometry(kind: str, rng: np.random.Generator, n_s: int, n_c: int, n_frames: 
         t0 = float(rng.integers(6, 16))
         travel = n_s + L_end + 8
     U_f = travel / max(n_frames - t0 - 2, 1)
-    return dict(ratio=float(ratio), U_f=float(U_f), U_p=float(ratio * U_f), W0=W0, L0=L0,
-                c0=float(c0), s0=float(s0), t0=t0, n_s=n_s, n_c=n_c,
-                gw=gw, gl=look.growth_l, shape=look.shape, alpha=look.alpha, tail=look.tail,
-                delta=(look.delta_frac if kind == "beads" else 0.0), release=look.release,
-                eta_n=0.3, w_tail=0.35, eta_t=0.85, eta_d=0.35, p_tail=1.5)
+    return {"ratio": float(ratio), "U_f": float(U_f), "U_p": float(ratio * U_f), "W0": W0, "L0": L0,
+                "c0": float(c0), "s0": float(s0), "t0": t0, "n_s": n_s, "n_c": n_c,
+                "gw": gw, "gl": look.growth_l, "shape": look.shape, "alpha": look.alpha, "tail": look.tail,
+                "delta": (look.delta_frac if kind == "beads" else 0.0), "release": look.release,
+                "eta_n": 0.3, "w_tail": 0.35, "eta_t": 0.85, "eta_d": 0.35, "p_tail": 1.5}
 
 
 def _front(ge: dict, t) -> np.ndarray:
@@ -287,7 +296,7 @@ def grain_texture(shape: tuple[int, int], rng: np.random.Generator, *, grain_px:
     base = rng.uniform(0, 0.3, n) * r
     alb = rng.uniform(0.55, 1.0, n) if poly > 0 else rng.uniform(0.85, 1.0, n)
     ph = rng.uniform(0, 2 * np.pi, n)
-    R = int(math.ceil(r.max() * 1.25)) + 1
+    R = math.ceil(r.max() * 1.25) + 1
     H = np.zeros(ny * nx, np.float32)
     ID = np.full(ny * nx, -1, np.int64)
     iy0, ix0 = np.floor(cy).astype(int), np.floor(cx).astype(int)
@@ -334,7 +343,7 @@ def grain_texture(shape: tuple[int, int], rng: np.random.Generator, *, grain_px:
         sh = np.zeros_like(H)
         tan_el = math.tan(light_el)
         for k in (1, 2, 3, 4):
-            oy, ox = int(round(k * math.sin(light_az))), int(round(k * math.cos(light_az)))
+            oy, ox = round(k * math.sin(light_az)), round(k * math.cos(light_az))
             Hs = np.roll(np.roll(H, -oy, axis=0), -ox, axis=1)
             sh = np.maximum(sh, (Hs - H - k * tan_el * 0.35 > 0.3).astype(np.float32))
         img = img * (1 - 0.55 * sh)
@@ -431,12 +440,12 @@ def render_blind(
     wall_side = int(rng.integers(0, 2))
     ge = geometry(kind, rng, n_s, n_c, n_frames, lk, wall_side)
     K = max(1, int(lk.subframes))
-    n_exp = max(1, int(round(lk.exposure * K))) if lk.exposure > 0 else 1
-    k_ro = int(round(lk.rolling * K))
+    n_exp = max(1, round(lk.exposure * K)) if lk.exposure > 0 else 1
+    k_ro = round(lk.rolling * K)
     az = rng.uniform(0, 2 * np.pi)
     # the advected grid reaches E px up-slope of the view: everything the footprint
     # covers from frame 0 on; textures reach further up by the largest displacement
-    E = int(math.ceil(ge["U_f"] * ge["t0"] + ge["L0"] * (1 + ge["gl"]) + 4 * lk.grain_px + 8))
+    E = math.ceil(ge["U_f"] * ge["t0"] + ge["L0"] * (1 + ge["gl"]) + 4 * lk.grain_px + 8)
     if kind == "sand":
         disp = ge["U_p"] * n_frames
     else:
@@ -444,8 +453,8 @@ def render_blind(
                    * (1 + ge["gl"]) + 20) if ge["ratio"] < 1 else ge["U_p"] * n_frames
     pad_up = int(E + disp + 4 * lk.grain_px + 16)
     m = 8
-    tex_kw = dict(grain_px=lk.grain_px, poly=lk.poly, irregular=lk.irregular, lit=lk.lit,
-                  specular=lk.specular, shadows=lk.shadows, light_az=az)
+    tex_kw = {"grain_px": lk.grain_px, "poly": lk.poly, "irregular": lk.irregular, "lit": lk.lit,
+                  "specular": lk.specular, "shadows": lk.shadows, "light_az": az}
     bed = grain_texture((n_c + 2 * m, n_s + 2 * m + pad_up), rng, packing=0.95, **tex_kw)
     if kind == "sand":
         body = grain_texture((n_c + 2 * m, n_s + 2 * m + pad_up), rng,
@@ -460,14 +469,14 @@ def render_blind(
         w = lk.wall + m
         sl = slice(0, w) if wall_side == 0 else slice(n_c + 2 * m - w, None)
         struct_a[sl] = 0.0
-        struct_b[sl] = 0.05 + 0.02 * rng.random((struct_a[sl].shape))
+        struct_b[sl] = 0.05 + 0.02 * rng.random(struct_a[sl].shape)
         rim = w - 1 if wall_side == 0 else n_c + 2 * m - w
         struct_b[rim] = 0.7
     if lk.ruler:
         side = slice(n_c + 2 * m - 14 - m, n_c + m) if wall_side == 0 else slice(m, m + 14)
         struct_a[side] = 0.0
         struct_b[side] = 0.8
-        ticks = np.arange(m, n_s + m, max(4, int(round(1e-3 / m_per_px))))
+        ticks = np.arange(m, n_s + m, max(4, round(1e-3 / m_per_px)))
         rows = np.arange(side.start, side.stop)
         row_t = rows[:5] if wall_side == 1 else rows[-5:]
         for j, tc in enumerate(ticks):
@@ -499,7 +508,7 @@ def render_blind(
     covered = np.zeros((n_c, Ns), bool)
     dt = 1.0 / K
     vs = np.s_[:, E:]                                       # the view
-    cgv, sgv = cgrid[vs], sgrid[vs]
+    _cgv, _sgv = cgrid[vs], sgrid[vs]
 
     A2 = sgrid.copy()
     half = 20 * K                                           # substeps between renewals
@@ -618,17 +627,17 @@ def _truth(ge, n_frames, n_s, n_c, fps, mpp, kind, lk) -> dict:
     st10 = footprint_truth(ge, t, n_s, n_c, level=0.1)
     xf = _front(ge, t)
     front_in = int(np.sum((xf > 0) & (xf < n_s - 1)))
-    tr = dict(u_f=ge["U_f"] * mpp * fps, u_p=ge["U_p"] * mpp * fps, u_p_over_u_f=ge["ratio"],
-              regime="roll" if kind == "sand" else "flood",
-              area_max=float(st["area"].max()) * mpp**2, length_max=float(st["length"].max()) * mpp,
-              width_max=float(st["width"].max()) * mpp,
-              area_max_10=float(st10["area"].max()) * mpp**2,
-              length_max_10=float(st10["length"].max()) * mpp,
-              width_max_10=float(st10["width"].max()) * mpp,
-              m_per_px=mpp, fps=fps, downslope=lk.downslope, front_in=front_in,
-              series={k: v.tolist() for k, v in st.items()},
-              geometry={k: (float(v) if isinstance(v, (int, float, np.floating)) else v)
-                        for k, v in ge.items()})
+    tr = {"u_f": ge["U_f"] * mpp * fps, "u_p": ge["U_p"] * mpp * fps, "u_p_over_u_f": ge["ratio"],
+              "regime": "roll" if kind == "sand" else "flood",
+              "area_max": float(st["area"].max()) * mpp**2, "length_max": float(st["length"].max()) * mpp,
+              "width_max": float(st["width"].max()) * mpp,
+              "area_max_10": float(st10["area"].max()) * mpp**2,
+              "length_max_10": float(st10["length"].max()) * mpp,
+              "width_max_10": float(st10["width"].max()) * mpp,
+              "m_per_px": mpp, "fps": fps, "downslope": lk.downslope, "front_in": front_in,
+              "series": {k: v.tolist() for k, v in st.items()},
+              "geometry": {k: (float(v) if isinstance(v, (int, float, np.floating)) else v)
+                        for k, v in ge.items()}}
     return tr
 
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 import dataclasses
 import warnings
 
+import blindgen as bg
 import numpy as np
 import pytest
 
-import blindgen as bg
 import granimg
 
 #: an ideal camera and an empty scene: only the grains and their motion are drawn
@@ -33,7 +33,7 @@ def test_truth_front_matches_the_moving_pixels():
     raw, cal, tr = bg.render_blind("beads", seed=5, n_s=300, n_c=130, n_frames=120,
                                    look=dataclasses.replace(IDEAL, poly=0.0, irregular=False))
     ge = tr["geometry"]
-    c0 = int(round(ge["c0"]))
+    c0 = round(ge["c0"])
     v = raw.values
     lead, fr = [], []
     for f in range(20, 80):
@@ -80,12 +80,12 @@ def test_rendered_grains_move_at_the_field_speed():
                                                             tail=False, growth_w=0.0,
                                                             growth_l=0.0))
     ge = tr["geometry"]
-    c0 = int(round(ge["c0"]))
+    c0 = round(ge["c0"])
     gap = 4                       # frames: a one-frame shift's parabolic peak is biased
     shifts = []
     for f in (70, 90, 100):
         xf = float(bg._front(ge, f))
-        W, L = bg._sizes(ge, xf)
+        _W, L = bg._sizes(ge, xf)
         lo, hi = int(xf - 0.5 * L), int(xf - 0.2 * L)
         a = raw.values[f, c0 - 1:c0 + 2, lo - 40:hi + 40].astype(float).mean(axis=0)
         b = raw.values[f + gap, c0 - 1:c0 + 2, lo - 40:hi + 40].astype(float).mean(axis=0)
@@ -100,24 +100,24 @@ def test_rendered_grains_move_at_the_field_speed():
 
 # ------------------------------------------------------------------ the analysis on it
 #: two cases of ``benchmarks/blind_sweep.py`` (its draw(3) and draw(8)), spelled out
-CASE3 = dict(kind="beads", seed=85650, n_s=384, n_c=231, n_frames=126, fps=1000.0,
-             m_per_px=7.502490530654463e-05,
-             look=dict(growth_w=0.6410195721651175, growth_l=0.34929722163862065,
-                       alpha=0.412954370688479, tail=True, release="top",
-                       grain_px=4.437153894422503, poly=0.0, irregular=False, specular=True,
-                       body_packing=0.6399347286592696, flow_gain=1.15, exposure=0.6,
-                       rolling=0.0, vignette=0.15649127619826483, gradient=0.20669607304854548,
-                       prnu=0.0, hot=10, full_well=4000.0, read_noise=0.01, bit_depth=8,
-                       black=0, h264_crf=0, wall=0, ruler=False, jitter=0.25, downslope="-y"))
-CASE8 = dict(kind="beads", seed=326972, n_s=384, n_c=260, n_frames=139, fps=1000.0,
-             m_per_px=0.00012257935801703095,
-             look=dict(growth_w=0.2549686707884134, growth_l=0.47312936149201734,
-                       alpha=1.3438758140354592, tail=True, release="inside",
-                       grain_px=4.313645619368396, poly=0.0, irregular=False, specular=True,
-                       body_packing=0.6931872257723383, flow_gain=0.7, exposure=0.0,
-                       rolling=0.2, vignette=0.09654085803387291, gradient=0.1028580994204519,
-                       prnu=0.01, hot=0, full_well=1000.0, read_noise=0.01, bit_depth=8,
-                       black=0, h264_crf=0, wall=24, ruler=True, jitter=0.5, downslope="+x"))
+CASE3 = {"kind": "beads", "seed": 85650, "n_s": 384, "n_c": 231, "n_frames": 126, "fps": 1000.0,
+             "m_per_px": 7.502490530654463e-05,
+             "look": {"growth_w": 0.6410195721651175, "growth_l": 0.34929722163862065,
+                       "alpha": 0.412954370688479, "tail": True, "release": "top",
+                       "grain_px": 4.437153894422503, "poly": 0.0, "irregular": False, "specular": True,
+                       "body_packing": 0.6399347286592696, "flow_gain": 1.15, "exposure": 0.6,
+                       "rolling": 0.0, "vignette": 0.15649127619826483, "gradient": 0.20669607304854548,
+                       "prnu": 0.0, "hot": 10, "full_well": 4000.0, "read_noise": 0.01, "bit_depth": 8,
+                       "black": 0, "h264_crf": 0, "wall": 0, "ruler": False, "jitter": 0.25, "downslope": "-y"}}
+CASE8 = {"kind": "beads", "seed": 326972, "n_s": 384, "n_c": 260, "n_frames": 139, "fps": 1000.0,
+             "m_per_px": 0.00012257935801703095,
+             "look": {"growth_w": 0.2549686707884134, "growth_l": 0.47312936149201734,
+                       "alpha": 1.3438758140354592, "tail": True, "release": "inside",
+                       "grain_px": 4.313645619368396, "poly": 0.0, "irregular": False, "specular": True,
+                       "body_packing": 0.6931872257723383, "flow_gain": 0.7, "exposure": 0.0,
+                       "rolling": 0.2, "vignette": 0.09654085803387291, "gradient": 0.1028580994204519,
+                       "prnu": 0.01, "hot": 0, "full_well": 1000.0, "read_noise": 0.01, "bit_depth": 8,
+                       "black": 0, "h264_crf": 0, "wall": 24, "ruler": True, "jitter": 0.5, "downslope": "+x"}}
 
 
 def _analyse(case: dict, **change):
