@@ -90,6 +90,7 @@ def line_centres(
     smooth_px: float | None = None,
     smooth_y_px: float = 1.0,
     centroid_weight: float | None = None,
+    tail: bool = True,
     name: str = "laser_frames",
 ) -> xr.DataArray:
     """Sub-pixel centre of the laser line in every frame and column.
@@ -114,6 +115,11 @@ def line_centres(
         Weight [0-1] of the centroid in each column's centre, ``peak + w (centroid -
         peak)``; default: measured on these frames (:func:`_blend_weight`). :func:`measure`
         gives the reference the frames' weight.
+    tail : bool, default: True
+        Take out the offset of a one-sided (sub-surface scattering) tail: every centre is
+        moved by the same amount, from where the estimator lands on the line's measured
+        shape to its incident centre (:func:`_tail_offset`); a symmetric line is left
+        unchanged.
     name : str
         Name of the input in error messages.
 
@@ -122,7 +128,10 @@ def line_centres(
     DataArray, dims ("t", "y")
         ``x_line`` [m]: the line centre, NaN where the line is lost or an outlier. Attrs:
         ``line_sigma_px`` (the line's Gaussian sigma), ``smooth_px``,
-        ``centroid_weight`` (the weight used; 0 without smoothing).
+        ``centroid_weight`` (the weight used; 0 without smoothing), ``line_tail_offset_px``
+        (the tail's offset added to every centre [px]; 0 when none is found or `tail` is
+        False) and ``line_tail_sd_px`` (the standard error of the tail's part of it [px],
+        NaN when not measured).
 
     Raises
     ------
@@ -161,6 +170,14 @@ def line_centres(
             f"{name}: no laser line found in any of the {n_t} frames (no column has a "
             f"peak above {k_sigma:g} x the noise); check the laser view and its calibration"
         )
+    tail_off, tail_sd = 0.0, math.nan
+    if tail and n_t:
+        # the line's shape, once per input, from frames spread over it
+        idx = np.unique(np.linspace(0, n_t - 1, min(_TAIL_FRAMES, n_t)).round().astype(int))
+        tail_off, info = _tail_offset(np.asarray(frames.isel(t=idx).values), pos[idx],
+                                      float(sigma_line))
+        tail_sd = info["sd"]
+        pos = pos + tail_off
     x = np.asarray(frames["x"].values, dtype=float)
     da = xr.DataArray(
         x[0] + pos * mpp,
@@ -169,7 +186,8 @@ def line_centres(
         name="x_line",
         attrs={"units": "m", "long_name": "laser line centre (down-slope position)",
                "line_sigma_px": float(sigma_line), "smooth_px": s,
-               "frames_without_line": int(lost.sum()), "centroid_weight": float(w)},
+               "frames_without_line": int(lost.sum()), "centroid_weight": float(w),
+               "line_tail_offset_px": float(tail_off), "line_tail_sd_px": float(tail_sd)},
     )
     return da
 
@@ -619,6 +637,215 @@ def _reject_outliers(pos: np.ndarray, k_sigma: float, half: int = 4) -> np.ndarr
     return np.where(bad, np.nan, pos)
 
 
+# ---------------------------------------------------------------------------- tail offset
+#: frames [count], evenly spaced over the input, whose columns give the line's spectrum
+#: (:func:`_tail_offset`): 16 x a line of 120-240 columns is 2000-4000 profiles (48 frames
+#: measured the same offsets on 6 altlaser cases, within 0.05 px, at 2-3 x the time)
+_TAIL_FRAMES = 16
+
+#: most column profiles [count] that give the spectrum (:func:`_line_spectra`): the
+#: medians over them cost most of :func:`_tail_offset` (12800 profiles of 300 frames x
+#: 800 columns: 1.0 of its 3.6 s CPU)
+_TAIL_PROFILES = 4096
+
+#: contiguous blocks of columns of the delete-one-block jackknife that gives the
+#: uncertainty of the tail's offset (:func:`_tail_offset`): blocks along y, since
+#: speckle and the smoothing across columns correlate neighbouring columns
+_TAIL_GROUPS = 16
+
+#: a tail is taken out when its offset from the symmetric centre exceeds this many
+#: standard errors (its jackknife sd): the Gaussian 3-sigma false-alarm rate (0.27 %,
+#: two-sided) with the jackknife's ``_TAIL_GROUPS - 1`` degrees of freedom (Student's t:
+#: 3.63 for 15)
+_TAIL_P = 0.0027
+
+#: how near 1 the fitted share ``k`` counts as on its bound: the bounded least squares
+#: (trust-region reflective) approaches a bound without reaching it (0.99996 on a
+#: speckled altlaser reference)
+_TAIL_K_BOUND = 1e-3
+
+#: the phase is read where the line's normalised spectrum stays above this fraction of
+#: its zero-frequency value (up to the first frequency below it): beyond, the phase of a
+#: Gaussian core is noise and a top-hat's spectrum nears its first zero
+_TAIL_BAND = 0.05
+
+
+def _tail_offset(frames: np.ndarray, pos: np.ndarray, sigma: float) -> tuple[float, dict]:
+    """Offset [px] from where the centre estimator lands to the incident centre of a
+    line with a one-sided (sub-surface scattering) tail; 0 for a symmetric line.
+
+    Light that enters translucent grains leaves them displaced along the sheet's
+    direction of travel: the imaged line is its incident profile ``S`` (symmetric about
+    the incident centre, of any shape: Gaussian, flat-topped, saturated, Lorentzian
+    wings) convolved with the grains' response ``R = (1 - k) delta + k E``, a share
+    ``k`` of the light scattered by a one-sided kernel ``E`` (an exponential of decay
+    ``tau`` [px], signed by its side). Every estimator that weighs the light moves
+    toward the tail. The line's shape is measured once per input: each column's profile
+    (less the row's median, less a straight background from its outer quarter-strips,
+    over +-(8 sigma + 4) px) aligned at the column's own centre `pos` and normalised to
+    unit light, its Fourier transform at 0.02-3 / sigma [rad px-1], and the median over
+    the columns of its real and imaginary parts. The incident profile's transform is
+    real about its centre, so the phase is ``-omega mu + arg R(omega)``, ``mu`` the
+    incident centre in the aligned frame, whatever ``S`` is: a symmetric line (Gaussian,
+    top-hat, saturated, pseudo-Voigt) has a linear phase, ``mu`` its slope. The
+    parameters ``mu``, ``k`` in [0, 1] and ``tau`` are fitted to the phase (weighted by
+    the inverse of the columns' own phase scatter, :func:`_phase_weights`, over the
+    band above :data:`_TAIL_BAND`), with ``|tau| >=
+    1 / omega_max``: a tail shorter than the core's resolution only translates the line
+    (any ``k tau`` fits a linear phase) and cannot be told from a shift. ``mu`` is also
+    read from a purely linear phase (``mu0``, the symmetric centre); the tail's part
+    ``mu - mu0`` gets a standard error from a delete-one-block jackknife over
+    :data:`_TAIL_GROUPS` blocks of columns, and ``mu`` is applied only when the tail's
+    part exceeds the Student-t quantile of :data:`_TAIL_P` (two-sided) times that
+    standard error, and only when the fitted share ``k`` is inside its range (``k < 1 -``
+    :data:`_TAIL_K_BOUND`):
+    on the bound, all the light displaced and no incident line left, the fit is outside
+    the model's regular interior and its jackknife does not hold (on the speckled
+    bare-plane references of tests/altlaser.py such fits read 1.4-2.1 px with a
+    jackknife sd of 0.17-0.26 px, where the truth is no tail). A symmetric line, or
+    speckle whose own asymmetry from column to column is as large as the fitted tail's,
+    is left unchanged; so is a line with no unscattered light at all (``k = 1``: a
+    clean one with ``tau`` 1.5 px keeps its 1.30 px bias).
+
+    Parameters
+    ----------
+    frames : array (n, ny, nx)
+        A few frames of the input (counts).
+    pos : array (n, ny)
+        The centres [px from the first column] of those frames; NaN where lost.
+    sigma : float
+        The line's Gaussian-equivalent sigma [px] (:func:`line_width`).
+
+    Returns
+    -------
+    offset : float
+        The offset [px] to add to every centre of the input (0 when no tail is found).
+    info : dict
+        ``mu`` [px] (the fitted incident centre, applied or not), ``mu0`` [px] (the
+        symmetric centre), ``sd`` [px] (standard error of ``mu - mu0``), ``k`` [1],
+        ``tau`` [px] (signed: + toward +x), ``detected`` (bool).
+    """
+    none = {"mu": 0.0, "mu0": 0.0, "sd": math.nan, "k": 0.0, "tau": 0.0, "detected": False}
+    spec, col, w = _line_spectra(frames, pos, sigma)
+    if spec.shape[0] < 4 * _TAIL_GROUPS:
+        return 0.0, none
+    med = _median_spectrum(spec)
+    low = np.flatnonzero(np.abs(med) < _TAIL_BAND)
+    nb = low[0] if low.size else med.size
+    if nb < 6:
+        return 0.0, none
+    w, med, spec = w[:nb], med[:nb], spec[:, :nb]
+    tau_min = 1.0 / float(w[-1])
+    wt = _phase_weights(spec, med)
+    q, mu0, on_bound = _tail_fit(w, med, wt, tau_min=tau_min)
+    grp = np.minimum(((col - col.min()) * _TAIL_GROUPS) // (np.ptp(col) + 1), _TAIL_GROUPS - 1)
+    part = []
+    for g in range(_TAIL_GROUPS):
+        sel = grp != g
+        if sel.sum() < 4:
+            continue
+        qg, m0g, _ = _tail_fit(w, _median_spectrum(spec[sel]), wt, tau_min=tau_min)
+        part.append(qg[0] - m0g)
+    if len(part) < 3:
+        return 0.0, none
+    part = np.asarray(part)
+    m = part.size
+    sd = math.sqrt((m - 1) / m * float(np.sum((part - part.mean()) ** 2)))
+    from scipy.stats import t as student_t
+
+    z = float(student_t.ppf(1.0 - 0.5 * _TAIL_P, m - 1))
+    detected = bool(abs(q[0] - mu0) > z * sd and not on_bound)
+    info = {"mu": float(q[0]), "mu0": float(mu0), "sd": sd, "k": float(q[1]),
+            "tau": float(q[2]), "detected": detected}
+    return (float(q[0]) if detected else 0.0), info
+
+
+def _line_spectra(frames: np.ndarray, pos: np.ndarray,
+                  sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each column's line profile aligned at its centre, as a spectrum: (m, n_w) complex,
+    normalised to 1 at zero frequency, the column index of each (m,), and the angular
+    frequencies [rad px-1] (n_w,); see :func:`_tail_offset`. Profiles whose window
+    leaves the frame, or with no light above their background, are left out."""
+    f = np.asarray(frames, dtype=np.float32)
+    _, ny, nx = f.shape
+    half = min(math.ceil(8.0 * sigma) + 4, (nx - 1) // 2)
+    w = np.linspace(0.02, 3.0, 60) / sigma
+    w = w[w < 0.9 * math.pi]              # below the pixels' Nyquist frequency
+    ok = np.isfinite(pos)
+    if half < 4 or w.size < 6 or not ok.any():
+        return np.zeros((0, w.size), complex), np.zeros(0, np.intp), w
+    r = (f - np.median(f, axis=-1, keepdims=True)).reshape(-1, nx)
+    flat = np.flatnonzero(ok.ravel())
+    if flat.size > _TAIL_PROFILES:     # evenly over the frames and columns
+        flat = flat[np.linspace(0, flat.size - 1, _TAIL_PROFILES).astype(np.intp)]
+    c = pos.ravel()[flat]
+    i0 = np.rint(c).astype(np.intp)
+    inside = (i0 - half >= 0) & (i0 + half < nx)
+    flat, c, i0 = flat[inside], c[inside], i0[inside]
+    k = np.arange(-half, half + 1)
+    v = r[flat[:, None], i0[:, None] + k].astype(np.float64)
+    outer = np.abs(k) > half - max(2, half // 4)
+    ko = k[outer] - k[outer].mean()
+    vo = v[:, outer]
+    slope = (vo - vo.mean(axis=1, keepdims=True)) @ ko / float(ko @ ko)
+    v -= vo.mean(axis=1, keepdims=True) + slope[:, None] * (k - k[outer].mean())[None, :]
+    # d = k + (i0 - c): the integer offsets' transform, then each column's sub-pixel shift
+    spec = (v @ np.exp(-1j * np.outer(k, w))) * np.exp(-1j * np.outer(i0 - c, w))
+    tot = v.sum(axis=1)
+    good = tot > 0
+    return spec[good] / tot[good, None], (flat[good] % ny), w
+
+
+def _median_spectrum(spec: np.ndarray) -> np.ndarray:
+    """Median over the columns of the real and the imaginary parts (robust to a minority
+    of columns on an avalanche's flank or a glint)."""
+    return np.median(spec.real, axis=0) + 1j * np.median(spec.imag, axis=0)
+
+
+def _phase_weights(spec: np.ndarray, med: np.ndarray) -> np.ndarray:
+    """Weights (n_w,) of the median spectrum's phase at each frequency: the inverse of
+    the columns' robust scatter about it in phase (the component of each column's
+    spectrum across the median's direction, over its magnitude). Speckle and noise
+    scatter the columns' phases most where the line's spectrum is faint."""
+    mag = np.abs(med)
+    across = (spec * np.conj(med)[None, :]).imag / np.where(mag > 0, mag, 1.0) ** 2
+    sd = mad_sigma(across, axis=0)
+    return 1.0 / np.maximum(sd, 1e-9 + 1e-6 * float(np.max(sd)))
+
+
+def _tail_fit(w: np.ndarray, spec: np.ndarray, wt: np.ndarray, *, tau_min: float,
+              start: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
+    """Fit of the phase of `spec` at `w` [rad px-1], weighted by `wt` (the inverse of
+    the phase's scatter, :func:`_phase_weights`): ``(mu, k, tau)`` of
+    ``-w mu + arg((1 - k) + k / (1 + i w tau))`` (``|tau|`` in [`tau_min`, 20
+    `tau_min`] px, either sign tried unless `start` is given), ``mu0``, the slope of a
+    purely linear phase, and whether the fitted ``k`` is on its upper bound (1)."""
+    from scipy.optimize import least_squares
+
+    mag = wt
+    ph = np.unwrap(np.angle(spec))
+    mu0 = -float(np.sum(mag**2 * w * ph) / np.sum(mag**2 * w**2))
+
+    def resid(q):
+        mu, k, tau = q
+        # Re R = 1 - k + k / (1 + (w tau)^2) > 0: its argument needs no unwrapping
+        return mag * (ph + w * mu - np.angle((1.0 - k) + k / (1.0 + 1j * w * tau)))
+
+    top = 20.0 * tau_min
+    starts = ([(mu0, 0.2, s * a * tau_min) for s in (1.0, -1.0) for a in (1.0, 3.0)]
+              if start is None else [tuple(start)])
+    best = None
+    for q0 in starts:
+        sgn = 1.0 if q0[2] > 0 else -1.0
+        lo = [-np.inf, 0.0, tau_min if sgn > 0 else -top]
+        hi = [np.inf, 1.0, top if sgn > 0 else -tau_min]
+        q0 = np.clip(np.asarray(q0, float), np.add(lo, 1e-9 * top), np.subtract(hi, 1e-9 * top))
+        fit = least_squares(resid, q0, bounds=(lo, hi))
+        if best is None or fit.cost < best.cost:
+            best = fit
+    return best.x, mu0, bool(best.x[1] > 1.0 - _TAIL_K_BOUND)
+
+
 # ---------------------------------------------------------------------------- heights
 def measure(
     laser_frames: xr.DataArray,
@@ -661,7 +888,11 @@ def measure(
         (the front's arrival at the line); with `u_f`, ``h(y, x_h)`` [m] on the frozen-
         profile grid ``x_h = x_line + u_f (t0 - t)`` [m] (its own down-slope
         coordinate, see :func:`_frozen_map`). Attrs: ``shift_sign``, ``phi_deg``,
-        ``h_s_source`` ("reference", "given" or "setup"), ``frames_without_line``.
+        ``h_s_source`` ("reference", "given" or "setup"), ``frames_without_line``,
+        ``line_tail_offset_px`` and, with a reference, ``reference_tail_offset_px`` (the
+        sub-surface tail's offset taken out of each input's centres [px], each measured
+        on its own input: an opaque bare plane has no tail, translucent grains do;
+        :func:`_tail_offset`).
 
     Raises
     ------
@@ -778,7 +1009,10 @@ def measure(
                     frames_without_line=int(xl.attrs["frames_without_line"]),
                     line_sigma_px=xl.attrs["line_sigma_px"],
                     centre_noise_m=float(noise), sign_source=h_s_source,
-                    line_jitter_m=float(mad_sigma(offset)))
+                    line_jitter_m=float(mad_sigma(offset)),
+                    line_tail_offset_px=float(xl.attrs["line_tail_offset_px"]))
+    if x_ref is not None:
+        ds.attrs["reference_tail_offset_px"] = float(ref.attrs["line_tail_offset_px"])
     if h_s_meas is not None:
         ds.attrs["h_s_measured"] = h_s_meas
     return ds

@@ -608,13 +608,12 @@ def test_static_layer_under_an_avalanche_holding_most_points():
 #: cases of tests/altlaser.py (benchmarks/laser_sweep.py's ids): the issue's bounds on
 #: each. 24 (clean pseudo-Voigt) and 70 (clean top-hat) raised NoLaserLineError on main
 #: c396c84 (a line wider than its flat top's curvature said); 52, 64 and 40 are saturated
-#: lines (1.6-2.6 x full scale) under speckle of contrast 0.36-0.55
+#: lines (1.6-2.6 x full scale) under speckle of contrast 0.36-0.55. 10 is clean and
+#: asymmetric (a sub-surface scattering tail of weight 0.25, decay 0.51 x the line's 2.4
+#: px width): the blend's centres sat 0.25 px toward the tail (rms 0.246 px, a strict
+#: xfail on main b9109b6); with the tail's offset taken out (laser._tail_offset) 0.009 px
 _ALT_CASES = {
-    24: None, 70: None, 101: None, 52: None, 64: None, 40: None,
-    10: "clean, asymmetric (a sub-surface scattering tail of weight 0.25, decay 0.51 x "
-        "the line's 2.4 px width): the smoothed profile's maximum sits 0.25 px toward the "
-        "tail from the incident centre (rms 0.246 px against the issue's 0.1); h_s and "
-        "h_m within 0.01 %: the reference's line has the same tail",
+    24: None, 70: None, 101: None, 52: None, 64: None, 40: None, 10: None,
     0: "fine speckle (contrast 0.58, ~1 px grain) on a 4.2 px saturated line: 0.46 px "
        "rms, 2.4 % of the lit columns lost as outliers (the matched peak alone: 0.52 px, "
        "3.8 %; main c396c84: 1.16 px, 8.8 %): the speckle's own scatter of the centre",
@@ -693,3 +692,116 @@ def test_shadowed_columns_of_independent_renderer_stay_gaps(case_id):
     shadow[shadow.all(axis=1)] = False  # frames with the laser off: no shadow to judge
     assert shadow.sum() >= 100
     assert np.isfinite(pos[shadow]).mean() <= 0.02
+
+
+# ------------------------------------------------------ sub-surface scattering tails
+def _tailed(k: float, tau: float, *, sigma: float = 2.0, shape: float = 1.0):
+    """A line whose light partly scatters below the surface: a Gaussian core of `sigma`
+    [px] convolved with ``(1 - k) delta + k E``, ``E`` a one-sided gamma kernel of mean
+    ``|tau|`` [px] and shape `shape` (1: an exponential) toward +x (``tau > 0``) or -x;
+    distance from the incident centre [px] -> [0, 1]. Convolved numerically (0.02 px
+    grid), not from a closed form."""
+    g = np.linspace(-40.0, 40.0, 4001)
+    core = np.exp(-0.5 * (g / sigma) ** 2)
+    s = np.clip(g, 0.0, None)
+    e = np.where(g >= 0, s ** (shape - 1.0) * np.exp(-s * shape / abs(tau)), 0.0)
+    e = e / e.sum()
+    if tau < 0:
+        e = e[::-1]
+    prof = (1.0 - k) * core + k * np.convolve(core, e, mode="same")
+    prof = prof / prof.max()
+    return lambda d: np.interp(d, g, prof)
+
+
+@pytest.mark.parametrize(("k", "tau"), [(0.25, 1.2), (0.25, -2.0), (0.4, 1.5), (0.15, -3.0),
+                                        (0.5, 2.0)])
+def test_incident_centre_of_a_tailed_line(k, tau):
+    # known answer: a Gaussian core of 2 px with a share k of its light scattered by a
+    # one-sided exponential of decay tau [px], clean, 20 frames x 120 columns, the line
+    # moving by sub-pixel steps. Every estimator that weighs the light moves toward the
+    # tail: without the tail's offset the centres sit 0.17-0.68 px off (the peak/centroid
+    # blend, weight 0 on clean lines; as on main b9109b6). Taken out (measured from the
+    # phase of the line's aligned spectrum), within the issue's 0.1 px (measured rms
+    # 0.002-0.004 px)
+    xc = 40 + 0.0 * _wavy(np.random.default_rng(5), nt=20, ny=120) + np.linspace(0, 1, 20)[:, None]
+    xc = xc + 0.02 * (np.arange(120) - 60)[None, :]
+    f = _profile_frames(_tailed(k, tau), xc, nx=110)
+    old = laser.line_centres(f, tail=False).values / MPP - xc
+    new = laser.line_centres(f)
+    err = new.values / MPP - xc
+    assert np.abs(np.mean(old)) > 0.15          # the tail's bias, left in
+    assert np.isfinite(err).all()
+    assert abs(np.mean(err)) <= 0.1 and np.sqrt(np.mean(err**2)) <= 0.1
+    assert np.sign(new.attrs["line_tail_offset_px"]) == -np.sign(tau)
+
+
+@pytest.mark.parametrize("tau", [(0.7, 3.0), (-1.0, -4.0)])
+def test_incident_centre_of_a_tail_not_exactly_exponential(tau):
+    # known answer: real tails are not one exponential: here the scattered share (0.3)
+    # is half an exponential of decay tau[0] and half one of tau[1] [px]; Gaussian core
+    # of 2 px, clean. Left in, the tail moves the centres by +0.279 / -0.307 px; the
+    # one-exponential model takes out most of it (left: +0.076 / -0.079 px). Bound: the
+    # issue's 0.1 px (a kernel that peaks away from the incident point, a gamma of shape
+    # 2, is over-corrected instead: +0.37 -> -0.33 px; see docs/methods.md section 4)
+    a, b = _tailed(0.3, tau[0]), _tailed(0.3, tau[1])
+    xc = 40 + np.linspace(0, 1, 20)[:, None] + 0.02 * (np.arange(120) - 60)[None, :]
+    f = _profile_frames(lambda d: 0.5 * (a(d) + b(d)), xc, nx=110)
+    old = laser.line_centres(f, tail=False).values / MPP - xc
+    err = laser.line_centres(f).values / MPP - xc
+    assert abs(np.mean(old)) > 0.25
+    assert abs(np.mean(err)) <= 0.1
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_h_s_with_a_tail_on_the_grains_and_none_on_the_bare_plane(sign):
+    # known answer: the grains are translucent (a share 0.3 of the light scattered below
+    # the surface by an exponential of 1.5 px, toward the sheet's far side, -sign along
+    # x), the bare plane opaque (no tail: a Gaussian line); Gaussian core of 2 px,
+    # clean, h_s a shift of 8.96 px. The frames' centres then sit toward the tail and
+    # the reference's do not: h_s reads -3.50 % (both signs) without the tail's offset
+    # (the tailed line's 0.31 px bias on a 8.96 px shift), as on main b9109b6. Each
+    # input's offset measured on its own line: h_s within 1 % (reads -0.05 / -0.06 %); the
+    # reference's offset is 0 (a symmetric line)
+    _, _, h, h_s, _ = _bump_case(sign)
+    tp = math.tan(math.radians(PHI))
+    y = np.arange(h.shape[1])
+    xref = 45 + 0.02 * (y - 45)
+    xc = xref[None, :] + sign * h / tp / MPP
+    gauss = lambda d: np.exp(-0.5 * (d / 2.0) ** 2)
+    frames = _profile_frames(_tailed(0.3, -sign * 1.5), xc, nx=100)
+    ref = _profile_frames(gauss, np.repeat(xref[None], 8, 0), nx=100)
+    res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert res.attrs["shift_sign"] == sign
+    assert abs(float(res.h_s) / h_s - 1) <= 0.01
+    assert res.attrs["reference_tail_offset_px"] == 0.0
+    assert sign * res.attrs["line_tail_offset_px"] > 0.2
+    with pytest.MonkeyPatch.context() as mp:   # the tail left in: the bias the test is for
+        line_centres = laser.line_centres
+        mp.setattr(laser, "line_centres", lambda fr, **kw: line_centres(fr, tail=False, **kw))
+        old = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert abs(float(old.h_s) / h_s - 1) > 0.02
+
+
+@pytest.mark.parametrize("name", ["gaussian", "top hat", "saturated", "pseudo-voigt"])
+@pytest.mark.parametrize("noise", [0.0, 2.0])
+def test_symmetric_lines_have_no_tail_offset(name, noise):
+    # a symmetric line has a linear phase whatever its shape: no tail is found and the
+    # centres are those of the estimator alone, within 0.02 px (measured: 0, the offset
+    # not applied, on all eight), clean and with read noise of 2 counts (1 % of the peak)
+    profile, clip, peak = {
+        "gaussian": (lambda d: np.exp(-0.5 * (d / 2.0) ** 2), None, 180.0),
+        "top hat": (_top_hat(6.0, 0.7), None, 180.0),
+        "saturated": (lambda d: np.exp(-0.5 * (d / 2.0) ** 2), 255.0, 540.0),
+        "pseudo-voigt": (lambda d: 0.5 / (1 + (d / 2.4) ** 2) + 0.5 * np.exp(-0.5 * (d / 2.0) ** 2),
+                         None, 180.0),
+    }[name]
+    xc = 40 + np.linspace(0, 1, 20)[:, None] + 0.02 * (np.arange(120) - 60)[None, :]
+    f = _profile_frames(profile, xc, nx=110, peak=peak, clip=clip)
+    if noise:
+        r = np.random.default_rng(9)
+        f = f.copy(data=np.clip(np.rint(f.values + noise * r.standard_normal(f.shape)),
+                                0, 255).astype(np.uint8))
+    new = laser.line_centres(f)
+    old = laser.line_centres(f, tail=False)
+    assert np.nanmax(np.abs(new.values - old.values)) / MPP <= 0.02
+    assert abs(new.attrs["line_tail_offset_px"]) <= 0.02
