@@ -23,7 +23,10 @@ The stages:
    centroid, texture or noise beside it makes the centroid jitter and favours the peak.
    Speckle outliers, centres off the line's local course by more than ``k_sigma``
    robust sigmas of the frame's column-to-column scatter, are rejected (NaN). Gaps are
-   marked, never filled.
+   marked, never filled. A line on translucent grains has a one-sided tail (sub-surface
+   scattering) that pulls every centre toward it: its offset from the incident centre
+   is measured once per input from the phase of the columns' aligned spectrum and taken
+   out (:func:`_tail_offset`; none for a symmetric line).
 2. :func:`measure` -- the static-layer baseline, the sign of the shift, heights
    ``h_line(t, y)``, ``h_s``, ``h_m``, and the frozen-profile map ``h(x, y)``.
 
