@@ -834,6 +834,14 @@ def _tail_fit(w: np.ndarray, spec: np.ndarray, wt: np.ndarray, *, tau_min: float
         # Re R = 1 - k + k / (1 + (w tau)^2) > 0: its argument needs no unwrapping
         return mag * (ph + w * mu - np.angle((1.0 - k) + k / (1.0 + 1j * w * tau)))
 
+    def jac(q):
+        # d arg(z) / dq = Im(dz/dq / z), z = (1 - k) + k / (1 + i w tau)
+        _, k, tau = q
+        e = 1.0 / (1.0 + 1j * w * tau)
+        z = (1.0 - k) + k * e
+        return np.column_stack([mag * w, -mag * (((e - 1.0) / z).imag),
+                                mag * ((1j * k * w * e * e / z).imag)])
+
     top = 20.0 * tau_min
     starts = ([(mu0, 0.2, s * a * tau_min) for s in (1.0, -1.0) for a in (1.0, 3.0)]
               if start is None else [tuple(start)])
@@ -843,7 +851,7 @@ def _tail_fit(w: np.ndarray, spec: np.ndarray, wt: np.ndarray, *, tau_min: float
         lo = [-np.inf, 0.0, tau_min if sgn > 0 else -top]
         hi = [np.inf, 1.0, top if sgn > 0 else -tau_min]
         q0 = np.clip(np.asarray(q0, float), np.add(lo, 1e-9 * top), np.subtract(hi, 1e-9 * top))
-        fit = least_squares(resid, q0, bounds=(lo, hi))
+        fit = least_squares(resid, q0, jac=jac, bounds=(lo, hi))
         if best is None or fit.cost < best.cost:
             best = fit
     return best.x, mu0, bool(best.x[1] > 1.0 - _TAIL_K_BOUND)
