@@ -79,6 +79,31 @@ def test_subpixel_peak_is_exact_for_a_sampled_gaussian(rng):
     np.testing.assert_allclose(laser.subpixel_peak(g(-1), g(0), g(1)), d, atol=1e-9)
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int32, np.int64,
+                                   np.float32, np.float64])
+@pytest.mark.parametrize("shape, axis", [((7,), None), ((8,), 0), ((3, 5, 128), 2),
+                                         ((4, 6, 129), -1), ((6, 33, 4), 1), ((2, 9), 0)])
+def test_median_is_numpys_median_bit_for_bit(rng, dtype, shape, axis):
+    # laser._median selects the middle element alone (the vectorised selection) and must
+    # give np.median's values exactly (exact: it replaces it on the line centres' path),
+    # its dtype and shape; odd and even lengths, ties, extreme integers, NaN in floats
+    if np.dtype(dtype).kind == "f":
+        wide = rng.normal(size=shape).astype(dtype)
+        wide[rng.random(shape) < 0.05] = np.nan
+        ties = np.round(3 * rng.normal(size=shape)).astype(dtype)
+    else:
+        info = np.iinfo(dtype)
+        wide = rng.integers(info.min, info.max, size=shape, endpoint=True, dtype=dtype)
+        ties = rng.integers(0, 3, size=shape).astype(dtype)
+    for a in (wide, ties):
+        before = a.copy()
+        want, got = np.median(a, axis=axis), laser._median(a, axis=axis)
+        assert np.asarray(got).dtype == np.asarray(want).dtype
+        assert np.shape(got) == np.shape(want)
+        np.testing.assert_array_equal(got, want)   # NaN where numpy's is NaN, else equal
+        np.testing.assert_array_equal(a, before)   # the input is not modified
+
+
 def test_lost_line_is_nan_not_filled(rng):
     xc = _wavy(rng, nt=10, ny=60)
     da = _line_frames(xc)
