@@ -315,62 +315,101 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
     Only a band of columns around the line is filtered: the rows' maxima (robust 2-98 %
     range over the block) plus a margin of the smoothing; the noise comes from a strip of
     the same width away from the line, filtered the same way.
+
+    Apart from the band's bounds, every step is frame by frame, so the frames are taken
+    :func:`_sub_blocks` at a time (the same numbers as the whole block at once; each
+    part's float32 temporaries stay in cache: on 300 x 512 x 1024 sand frames about 25 %
+    less CPU), in two passes around :func:`_tracked_peaks`, which runs on the whole
+    block (its Python loop over the columns runs once).
     """
     f = np.asarray(block)
-    _, ny, nx = f.shape
+    n, ny, nx = f.shape
     margin = math.ceil(4 * max(smooth, 1.0)) + 4
     i0 = np.argmax(f, axis=2)
     lo = max(0, int(np.percentile(i0, 2)) - margin)
     hi = min(nx, int(np.percentile(i0, 98)) + margin + 1)
+    del i0
     step = max(1, nx // 128)
-    base = _median(f[:, :, ::step], axis=2)[..., None].astype(np.float32)
-    band = _filtered(f[:, :, lo:hi], base, smooth)
     w = hi - lo
     if hi + margin + w <= nx:
-        side = _filtered(f[:, :, hi + margin : hi + margin + w], base, smooth)
+        strips = [(hi + margin, hi + margin + w)]
     elif lo - margin - w >= 0:
-        side = _filtered(f[:, :, lo - margin - w : lo - margin], base, smooth)
+        strips = [(lo - margin - w, lo - margin)]
     elif (nx - hi) + lo >= _MIN_SIDE:
         # a wide line (a saturated, flat-topped one: its smoothing is wide too) leaves no
         # strip as wide as the band on either side: the columns off the band on both
         # sides (the band's own margins keep them off the line)
-        side = np.concatenate(
-            [_filtered(f[:, :, a:b], base, smooth) for a, b in ((0, lo), (hi, nx)) if b > a],
-            axis=2)
+        strips = [(a, b) for a, b in ((0, lo), (hi, nx)) if b > a]
     else:  # the band is most of the frame: its own majority is off the line
-        side = band
-    noise = _column_noise(band, side)
-    pos = _tracked_peaks(band, _peaks(band, side, k_sigma, noise=noise), noise,
-                         half=math.ceil(2 * max(smooth, 1.0)) + 1) + lo
-    raw = cen = None
-    if _BLEND and smooth > 0:
+        strips = None
+    parts = _sub_blocks(n, ny * nx)
+    base = np.empty((n, ny, 1), np.float32)
+    band = np.empty((n, ny, w), np.float32)
+    side = band if strips is None else np.empty((n, ny, sum(b - a for a, b in strips)),
+                                                np.float32)
+    noise = np.empty(n, np.float32)
+    seeds = np.empty((n, ny))
+    for s in parts:
+        fs = f[s]
+        base[s] = _median(fs[:, :, ::step], axis=2)[..., None]
+        band[s] = _filtered(fs[:, :, lo:hi], base[s], smooth)
+        if strips is not None:
+            side[s] = np.concatenate([_filtered(fs[:, :, a:b], base[s], smooth)
+                                      for a, b in strips], axis=2)
+        noise[s] = _column_noise(band[s], side[s])
+        seeds[s] = _peaks(band[s], side[s], k_sigma, noise=noise[s])
+    pos = _tracked_peaks(band, seeds, noise, half=math.ceil(2 * max(smooth, 1.0)) + 1) + lo
+    blend = _BLEND and smooth > 0
+    cen = np.empty((n, ny)) if blend else None
+    if blend:
         # the centroid's window and background strips reach past the band: their columns too
         reach = math.ceil(_CEN_W * smooth * (1.0 + _CEN_B / _CEN_W)) + 4
         c0, c1 = max(0, lo - reach), min(nx, hi + reach)
-        raw = f[:, :, c0:c1].astype(np.float32)
-        raw -= base
-        start = pos
-    if smooth_y > 0 and ny > 2:
-        # across columns too (speckle of neighbouring columns averages out), but not where
-        # the line is steep (an avalanche's flank): there smoothing across y would bias it
-        ys = lambda a: ndimage.gaussian_filter1d(a, smooth_y, axis=1, mode="nearest", truncate=3.0)
-        pos_y = _peaks(ys(band), ys(side), k_sigma) + lo
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            slope = np.abs(np.gradient(pos_y, axis=1)) if ny > 1 else np.zeros_like(pos_y)
-        steep = ~(slope <= 0.5)  # NaN neighbours count as steep
-        steep = ndimage.binary_dilation(steep, structure=np.ones((1, 3), bool))
-        # ... and only where the column's own profile holds the line (gaps stay gaps)
-        keep = steep | ~np.isfinite(pos_y) | ~np.isfinite(pos)
-        if raw is not None:  # the centroid of the same profiles as the peak
-            raw_y = ys(raw)
-            np.copyto(raw_y, raw, where=keep[..., None])
-            raw = raw_y
-            start = np.where(keep, pos, pos_y)
-        pos = np.where(keep, pos, pos_y)
-    if raw is not None:
-        cen = _centroid(raw, start - c0, half=_CEN_W * smooth) + c0
+    across = smooth_y > 0 and ny > 2
+    if not (blend or across):
+        return pos, cen
+    for s in parts:
+        p = pos[s]
+        if blend:
+            raw = f[s, :, c0:c1].astype(np.float32)
+            raw -= base[s]
+            start = p
+        if across:
+            # across columns too (speckle of neighbouring columns averages out), but not
+            # where the line is steep (an avalanche's flank): there smoothing across y
+            # would bias it
+            ys = lambda a: ndimage.gaussian_filter1d(a, smooth_y, axis=1, mode="nearest",
+                                                     truncate=3.0)
+            pos_y = _peaks(ys(band[s]), ys(side[s]), k_sigma) + lo
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                slope = np.abs(np.gradient(pos_y, axis=1))
+            steep = ~(slope <= 0.5)  # NaN neighbours count as steep
+            steep = ndimage.binary_dilation(steep, structure=np.ones((1, 3), bool))
+            # ... and only where the column's own profile holds the line (gaps stay gaps)
+            keep = steep | ~np.isfinite(pos_y) | ~np.isfinite(p)
+            if blend:  # the centroid of the same profiles as the peak
+                raw_y = ys(raw)
+                np.copyto(raw_y, raw, where=keep[..., None])
+                raw = raw_y
+                start = np.where(keep, p, pos_y)
+            pos[s] = np.where(keep, p, pos_y)
+        if blend:
+            cen[s] = _centroid(raw, start - c0, half=_CEN_W * smooth) + c0
     return pos, cen
+
+
+#: values [count] of a block's frames taken at a time by :func:`_centres_block` (a part
+#: of 2**24 bytes of uint8 frames: 32 frames of 512 x 1024, whose float32 band and strip
+#: temporaries fit the 2 MiB L2 cache of this machine's cores; 8-100 frames were tried)
+_SUB_VALUES = 2**24
+
+
+def _sub_blocks(n: int, frame_size: int) -> list[slice]:
+    """Slices of ``n`` frames of `frame_size` values each, about :data:`_SUB_VALUES`
+    values per slice (at least one frame)."""
+    k = max(1, _SUB_VALUES // max(frame_size, 1))
+    return [slice(a, min(a + k, n)) for a in range(0, n, k)]
 
 
 #: combine each column's matched-filter peak with :func:`_centroid` of its raw profile,

@@ -137,6 +137,27 @@ def test_speckle_outlier_is_rejected(rng):
     assert abs(xl.values[2, 20] / MPP - xc[2, 20]) <= 0.1
 
 
+@pytest.mark.parametrize("per_part", [1, 3])
+def test_centres_block_in_parts_is_the_whole_block(rng, monkeypatch, per_part):
+    # _centres_block takes the frames a few at a time (cache-sized parts): every step but
+    # the band's bounds is frame by frame, so the parts must give the whole block's
+    # numbers exactly: peaks and centroids, with columns followed from their neighbours
+    # (a textured surface), a steep flank (no smoothing across y there) and a frame
+    # without the line
+    xc = _wavy(rng, nt=7, ny=120)
+    xc[:, 60:] += np.linspace(0, 12, 60)[None, :] * (np.arange(7)[:, None] > 2)
+    f = _line_frames(xc, nx=160, texture=0.15 * 180.0, noise=3.0, speckle=0.3, seed=4)
+    data = f.values.copy()
+    data[5] = data[5, :, ::-1].min()  # the laser off for a frame
+    whole = laser._centres_block(data, 1.4, 1.0, 5.0)
+    monkeypatch.setattr(laser, "_SUB_VALUES", per_part * 120 * 160)
+    assert len(laser._sub_blocks(7, 120 * 160)) == math.ceil(7 / per_part)
+    parts = laser._centres_block(data, 1.4, 1.0, 5.0)
+    for a, b in zip(whole, parts):
+        np.testing.assert_array_equal(a, b)
+    assert np.isnan(whole[0][5]).all() and np.isfinite(whole[0][:5]).mean() > 0.9
+
+
 def _bump_case(sign: int, *, noise=0.0, speckle=0.0):
     """A bare-plane line, a static layer h_s and an avalanche crossing the line."""
     tp = math.tan(math.radians(PHI))
