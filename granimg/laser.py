@@ -467,7 +467,7 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     bw = max(2.0, _CEN_B * half / _CEN_W)
     K = math.ceil(half + bw + 1.0)  # |j - c| <= |k| + 1/2 must reach half + 1/2 + bw
     k = np.arange(-K, K + 1, dtype=np.float32)
-    rr = r.reshape(-1, nx)
+    rr = np.ascontiguousarray(r.reshape(-1, nx))  # (flat takes from it)
     rows = np.flatnonzero(np.isfinite(start))
     c0 = start.ravel()[rows].astype(np.float32)
     out = np.full(start.size, np.nan)
@@ -487,16 +487,18 @@ def _centroid_rows(rr: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarr
     """:func:`_centroid` of the profiles ``rr[rows]`` (counts, (m, nx)) from the start
     centres `c0` [px] (float32, finite), on the stencil offsets `k` [px]."""
     nx = rr.shape[1]
+    flat = rr.reshape(-1)
+    base = (rows * nx)[:, None]   # a flat take: ~3x faster than the 2-D fancy index
     c = c0
     for _ in range(_CEN_IT):
         j = np.floor(c + 0.5)[:, None] + k
         inside = (j >= 0) & (j <= nx - 1)
-        v = rr[rows[:, None], np.clip(j, 0, nx - 1).astype(np.intp)]
+        v = np.take(flat, base + np.clip(j, 0, nx - 1).astype(np.intp))  # rr[rows, j]
         d = j - c[:, None]
         ad = np.abs(d)
         db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
         bg = (db != 0).astype(np.float32)    # d = 0 only at the centre, never a strip
-        s0 = bg.sum(-1)
+        s0 = np.einsum("ij->i", bg)          # a count (exact in any order)
         s1 = db.sum(-1)
         s2 = np.einsum("ij,ij->i", db, d)
         t0 = np.einsum("ij,ij->i", bg, v)
