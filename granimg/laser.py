@@ -467,13 +467,25 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     bw = max(2.0, _CEN_B * half / _CEN_W)
     K = math.ceil(half + bw + 1.0)  # |j - c| <= |k| + 1/2 must reach half + 1/2 + bw
     k = np.arange(-K, K + 1, dtype=np.float32)
-    rr = np.ascontiguousarray(r.reshape(-1, nx))  # (flat takes from it)
+    # the profiles padded with their edge samples (the stencil's samples past the ends,
+    # clipped to the edge; a centre is at most `half` from its start, inside the
+    # profile), so that each column's stencil is one contiguous window of them
+    pad = K + math.ceil(half) + 2
     rows = np.flatnonzero(np.isfinite(start))
+    if rows.size == 0:
+        return np.full(start.shape, np.nan)
+    rr = r.reshape(-1, nx)
+    padded = np.empty((rr.shape[0], nx + 2 * pad), rr.dtype)  # np.pad's "edge", faster
+    padded[:, pad : pad + nx] = rr
+    padded[:, :pad] = rr[:, :1]
+    padded[:, pad + nx :] = rr[:, -1:]
+    win = np.lib.stride_tricks.sliding_window_view(padded, 2 * K + 1, axis=1)
     c0 = start.ravel()[rows].astype(np.float32)
     out = np.full(start.size, np.nan)
     for i in range(0, rows.size, _CEN_CHUNK):  # chunks of columns: temporaries in cache
         sl = slice(i, i + _CEN_CHUNK)
-        out[rows[sl]] = _centroid_rows(rr, rows[sl], c0[sl], k, half=half, bw=bw)
+        out[rows[sl]] = _centroid_rows(win, rows[sl], c0[sl], k, nx=nx, first=pad - K,
+                                       half=half, bw=bw)
     return out.reshape(start.shape)
 
 
@@ -482,18 +494,19 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
 _CEN_CHUNK = 4096
 
 
-def _centroid_rows(rr: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarray, *,
-                   half: float, bw: float) -> np.ndarray:
-    """:func:`_centroid` of the profiles ``rr[rows]`` (counts, (m, nx)) from the start
-    centres `c0` [px] (float32, finite), on the stencil offsets `k` [px]."""
-    nx = rr.shape[1]
-    flat = rr.reshape(-1)
-    base = (rows * nx)[:, None]   # a flat take: ~3x faster than the 2-D fancy index
+def _centroid_rows(win: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarray, *,
+                   nx: int, first: int, half: float, bw: float) -> np.ndarray:
+    """:func:`_centroid` of the profiles ``rows`` (counts, nx samples each) from the start
+    centres `c0` [px] (float32, finite), on the stencil offsets `k` [px]; `win` (m, ., k.size)
+    holds each profile's windows of ``k.size`` samples, the window at ``i + first`` the
+    stencil about sample i (the samples past the profile's ends: its edge samples)."""
     c = c0
     for _ in range(_CEN_IT):
-        j = np.floor(c + 0.5)[:, None] + k
+        j0 = np.floor(c + 0.5)
+        j = j0[:, None] + k
         inside = (j >= 0) & (j <= nx - 1)
-        v = np.take(flat, base + np.clip(j, 0, nx - 1).astype(np.intp))  # rr[rows, j]
+        # the stencil about sample j0, one window per column (rr[rows, clip(j)])
+        v = win[rows, j0.astype(np.intp) + first]
         d = j - c[:, None]
         ad = np.abs(d)
         db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
