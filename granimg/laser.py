@@ -306,6 +306,41 @@ def _median(a: np.ndarray, axis: int | None = None) -> np.ndarray:
     return med[()] if med.ndim == 0 else med
 
 
+def _nanmedian(a: np.ndarray, axis: int | None = None) -> np.ndarray:
+    """``np.nanmedian(a, axis)`` of a float array, the same values, by one sort.
+
+    numpy's takes the median of fewer than 600 values along `axis` through a masked
+    array, and of more one 1-D median at a time in a Python loop; both give the mean of
+    the two middle finite values (the middle one twice for an odd count), as here. NaN
+    where a slice has no finite value (without numpy's warning).
+
+    Parameters
+    ----------
+    a : array of float
+        Not modified.
+    axis : int, optional
+        Reduce along this axis; by default over all values.
+
+    Returns
+    -------
+    array or numpy float
+        The medians, float of `a`'s dtype, `axis` removed.
+    """
+    a = np.asarray(a)
+    if axis is None:
+        a, axis = a.reshape(-1), 0
+    s = np.sort(np.moveaxis(a, axis, -1), axis=-1)       # NaN sort last
+    if s.shape[-1] == 0:
+        return np.full(s.shape[:-1], np.nan, s.dtype)[()]
+    cnt = np.count_nonzero(~np.isnan(s), axis=-1)[..., None]
+    h = cnt // 2
+    lo = np.take_along_axis(s, np.where(cnt % 2 == 1, h, h - 1), axis=-1)[..., 0]
+    hi = np.take_along_axis(s, np.minimum(h, s.shape[-1] - 1), axis=-1)[..., 0]
+    med = (lo + hi) / 2
+    med = np.where(cnt[..., 0] > 0, med, np.nan).astype(s.dtype, copy=False)
+    return med[()] if med.ndim == 0 else med
+
+
 def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
                    k_sigma: float) -> tuple[np.ndarray, np.ndarray | None]:
     """Matched-filter peaks and centroids [px from the first column] of a block (n, ny,
@@ -688,11 +723,46 @@ def _line_free_level(band: np.ndarray, seeds: np.ndarray, *, half: int) -> np.nd
         return np.full(n, np.nan)
     mx = ndimage.maximum_filter1d(band, size=2 * half + 1, axis=2, mode="nearest")
     x = np.arange(w, dtype=float)
+    # frame by frame (np.nanquantile over the frames' rows loops over them too, and
+    # selects with the generic introselect): the frame's mask in cache, one selection
+    level = np.full(n, np.nan, dtype=mx.dtype)         # NaN: no free window
     with np.errstate(invalid="ignore"):
-        free = np.abs(x[None, None, :] - seeds[..., None]) > 3 * half   # NaN seeds: False
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)   # frames without a free window
-        return np.nanquantile(np.where(free, mx, np.nan).reshape(n, -1), _FREE_QUANTILE, axis=1)
+        for i in range(n):
+            free = np.abs(x[None, :] - seeds[i][:, None]) > 3 * half   # NaN seeds: False
+            level[i] = _quantile(mx[i][free], _FREE_QUANTILE)
+    return level
+
+
+def _quantile(v: np.ndarray, q: float) -> float:
+    """``np.quantile(v, q)`` (the default, linear method), the same value bit for bit, by
+    one single-``kth`` selection (the vectorised one; see :func:`_median`).
+
+    Parameters
+    ----------
+    v : array, 1-D
+        Real numbers, no NaN (float32 or float64); not modified.
+    q : float
+        The quantile, in [0, 1].
+
+    Returns
+    -------
+    numpy float of `v`'s dtype
+        NaN when `v` is empty (``np.nanquantile``'s value, without its warning).
+    """
+    n = v.size
+    if n == 0:
+        return v.dtype.type(np.nan)
+    virt = (n - 1) * q                     # numpy's virtual index, gamma and lerp below
+    if virt >= n - 1:
+        a = b = v.max()
+        t = virt + 1.0
+    else:
+        k = math.floor(virt) + 1
+        part = np.partition(v, k)
+        a, b = part[:k].max(), part[k]
+        t = virt - (k - 1)
+    d = b - a
+    return b - d * (1 - t) if t >= 0.5 else a + d * t
 
 
 def _column_noise(band: np.ndarray, side: np.ndarray) -> np.ndarray:
@@ -724,8 +794,8 @@ def _reject_outliers(pos: np.ndarray, k_sigma: float, half: int = 4) -> np.ndarr
         return pos
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # frames with no line: all-NaN
-        fill = np.nan_to_num(np.nanmedian(pos, axis=1, keepdims=True), nan=0.0)
-        step = np.nanmedian(np.abs(np.diff(pos, axis=1)), axis=1) * MAD_TO_SIGMA / math.sqrt(2)
+        fill = np.nan_to_num(_nanmedian(pos, axis=1)[:, None], nan=0.0)
+        step = _nanmedian(np.abs(np.diff(pos, axis=1)), axis=1) * MAD_TO_SIGMA / math.sqrt(2)
     filled = np.where(np.isfinite(pos), pos, fill)
     med = ndimage.median_filter(filled, size=(1, 2 * half + 1), mode="nearest")
     tol = np.maximum(k_sigma * np.nan_to_num(step, nan=1.0), 1.0)
@@ -1242,11 +1312,11 @@ def _frame_offsets(dev: np.ndarray, *, sign: int, noise: float, k_sigma: float) 
         n_st = st.sum(axis=0)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)          # never-static columns
-            col = np.nanmedian(np.where(st, r, np.nan), axis=0)
+            col = _nanmedian(np.where(st, r, np.nan), axis=0)
         col = np.where(n_st >= 3, col, np.nan)
         if not np.isfinite(col).any():
             break
-        col -= np.nanmedian(col)          # about the columns' median: the level stays in loc
+        col -= _nanmedian(col)            # about the columns' median: the level stays in loc
         x = raised - col[None, :]
         loc = _row_biweight(x, np.isfinite(x), loc, scale)
     has &= ~_off_course(loc, has, floor=2.0 * scale)

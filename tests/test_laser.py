@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 import sys
 from pathlib import Path
 
@@ -135,6 +136,45 @@ def test_speckle_outlier_is_rejected(rng):
     assert np.isfinite(xl.values[3, 32]) and np.isfinite(xl.values[3, 34])
     # far from the line it is outside the searched band: the centre is unharmed
     assert abs(xl.values[2, 20] / MPP - xc[2, 20]) <= 0.1
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape, axis", [((7,), None), ((8,), 0), ((300, 64), 0),
+                                         ((40, 65), 1), ((700, 6), 0), ((3, 4, 601), 2)])
+def test_nanmedian_is_numpys_nanmedian_bit_for_bit(rng, dtype, shape, axis):
+    # laser._nanmedian (one sort) must give np.nanmedian's values exactly, through both of
+    # numpy's paths (fewer than 600 values along the axis: a masked array; more: a loop of
+    # 1-D medians): odd and even counts of finite values, ties, all-NaN slices
+    for frac, ties in ((0.0, False), (0.3, True), (0.9, False)):
+        a = rng.normal(size=shape)
+        a = (np.round(3 * a) if ties else a).astype(dtype)
+        a[rng.random(shape) < frac] = np.nan
+        if a.ndim == 2:
+            a[:, 1] = np.nan
+            a[2, :] = np.nan
+        before = a.copy()
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)   # numpy's all-NaN slices
+            want = np.nanmedian(a, axis=axis)
+        got = laser._nanmedian(a, axis=axis)
+        assert np.asarray(got).dtype == np.asarray(want).dtype
+        assert np.shape(got) == np.shape(want)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(a, before)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_quantile_is_numpys_quantile_bit_for_bit(rng, dtype):
+    # laser._quantile (one selection) must give np.quantile's linear value exactly: every
+    # branch of numpy's interpolation (gamma below and above 1/2, the last value), sizes
+    # 1-40 and larger, ties; the empty array is NaN (np.nanquantile of an all-NaN row)
+    for size in [*range(1, 41), 99, 100, 101, 4097]:
+        for q in (0.99, 0.5, 0.02, 0.0, 1.0, 0.37):
+            for v in (rng.normal(size=size), np.round(2 * rng.normal(size=size))):
+                v = v.astype(dtype)
+                want, got = np.quantile(v, q), laser._quantile(v, q)
+                assert got == want and np.asarray(got).dtype == np.asarray(want).dtype, (size, q)
+    assert np.isnan(laser._quantile(np.zeros(0, dtype), 0.99))
 
 
 @pytest.mark.parametrize("per_part", [1, 3])
