@@ -260,7 +260,8 @@ def _median(a: np.ndarray, axis: int | None = None) -> np.ndarray:
     ``kth`` in a 16-, 32- or 64-bit dtype runs the vectorised selection (x86-simd-sort;
     on this machine 7x faster for float32 rows of 20 000, 5x for uint16 rows of 128). So
     the upper middle element is selected alone, the lower one is the maximum of the part
-    below it, and they are averaged as numpy averages them (in float64 for integers, in
+    below it (rows of up to :data:`_SORT_BELOW` values are sorted instead: faster still),
+    and they are averaged as numpy averages them (in float64 for integers, in
     the input's float type otherwise); a NaN anywhere gives NaN, as numpy's does. 8-bit
     integers are selected as 16-bit ones (same values; 8-bit selection is not
     vectorised).
@@ -287,12 +288,13 @@ def _median(a: np.ndarray, axis: int | None = None) -> np.ndarray:
     if a.dtype.itemsize == 1:
         a = a.astype(np.int16 if a.dtype.kind == "i" else np.uint16)
     k = n // 2
-    part = np.partition(a, k, axis=-1)
+    # short rows (the rows' off-line level: 128 samples) sort faster than they select
+    part = np.sort(a, axis=-1) if n <= _SORT_BELOW else np.partition(a, k, axis=-1)
     hi = part[..., k]
     if n % 2:
         med = hi.astype(np.float64) if a.dtype.kind in "iu" else hi.copy()
     else:
-        lo = part[..., :k].max(axis=-1)
+        lo = part[..., k - 1] if n <= _SORT_BELOW else part[..., :k].max(axis=-1)
         if a.dtype.kind in "iu":
             med = (lo.astype(np.float64) + hi.astype(np.float64)) / 2
         else:
@@ -304,6 +306,12 @@ def _median(a: np.ndarray, axis: int | None = None) -> np.ndarray:
         elif nan:
             med = np.full_like(med, np.nan)
     return med[()] if med.ndim == 0 else med
+
+
+#: longest rows [values] whose median :func:`_median` takes by a sort (the vectorised
+#: sort of up to ~256 values beat the selection and the maximum below it: 128 uint16
+#: values, 2.1 against 3.3 + 0.7 ms for 32 x 512 rows)
+_SORT_BELOW = 256
 
 
 def _nanmedian(a: np.ndarray, axis: int | None = None) -> np.ndarray:

@@ -83,7 +83,8 @@ def test_subpixel_peak_is_exact_for_a_sampled_gaussian(rng):
 @pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int32, np.int64,
                                    np.float32, np.float64])
 @pytest.mark.parametrize("shape, axis", [((7,), None), ((8,), 0), ((3, 5, 128), 2),
-                                         ((4, 6, 129), -1), ((6, 33, 4), 1), ((2, 9), 0)])
+                                         ((4, 6, 129), -1), ((6, 33, 4), 1), ((2, 9), 0),
+                                         ((3, 1001), 1), ((4, 1000), -1)])  # select, not sort
 def test_median_is_numpys_median_bit_for_bit(rng, dtype, shape, axis):
     # laser._median selects the middle element alone (the vectorised selection) and must
     # give np.median's values exactly (exact: it replaces it on the line centres' path),
