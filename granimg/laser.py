@@ -547,12 +547,16 @@ def _centroid_rows(win: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndar
     for _ in range(_CEN_IT):
         j0 = np.floor(c + 0.5)
         j = j0[:, None] + k
-        inside = (j >= 0) & (j <= nx - 1)
+        # (the stencils inside the profiles, as nearly always: no mask to apply)
+        reach = int(k[-1])
+        inside = (True if j0.min() - reach >= 0 and j0.max() + reach <= nx - 1
+                  else (j >= 0) & (j <= nx - 1))
         # the stencil about sample j0, one window per column (rr[rows, clip(j)])
         v = win[rows, j0.astype(np.intp) + first]
         d = j - c[:, None]
         ad = np.abs(d)
-        db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
+        strip = (ad > half + 0.5) & (ad <= half + 0.5 + bw)
+        db = np.where(strip if inside is True else strip & inside, d, np.float32(0))
         bg = (db != 0).astype(np.float32)    # d = 0 only at the centre, never a strip
         s0 = np.einsum("ij->i", bg)          # a count (exact in any order)
         s1 = db.sum(-1)
@@ -564,7 +568,9 @@ def _centroid_rows(win: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndar
         b = np.where(good, (s0 * t1 - s1 * t0) / np.where(good, det, 1.0), 0.0)
         a = np.where(s0 > 0, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0), 0.0)
         w = np.clip(np.minimum(j + 0.5, c[:, None] + half)
-                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1) * inside
+                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1)
+        if inside is not True:
+            w *= inside
         val = np.clip(v - (a[:, None] + b[:, None] * d), 0, None) * w
         tot = val.sum(-1)
         new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), c)

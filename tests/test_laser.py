@@ -178,6 +178,62 @@ def test_quantile_is_numpys_quantile_bit_for_bit(rng, dtype):
     assert np.isnan(laser._quantile(np.zeros(0, dtype), 0.99))
 
 
+def _centroid_by_samples(r, start, *, half):
+    """laser._centroid as it was written first (b9109b6): each stencil sample gathered
+    with its index clipped to the profile and masked outside it, every iteration over
+    all columns at once; the reference for the windowed gather and the skipped mask."""
+    nx = r.shape[2]
+    bw = max(2.0, laser._CEN_B * half / laser._CEN_W)
+    K = math.ceil(half + bw + 1.0)
+    k = np.arange(-K, K + 1, dtype=np.float32)
+    rr = r.reshape(-1, nx)
+    rows = np.flatnonzero(np.isfinite(start))
+    c0 = start.ravel()[rows].astype(np.float32)
+    c = c0
+    for _ in range(laser._CEN_IT):
+        j = np.floor(c + 0.5)[:, None] + k
+        inside = (j >= 0) & (j <= nx - 1)
+        v = rr[rows[:, None], np.clip(j, 0, nx - 1).astype(np.intp)]
+        d = j - c[:, None]
+        ad = np.abs(d)
+        db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
+        bg = (db != 0).astype(np.float32)
+        s0, s1 = bg.sum(-1), db.sum(-1)
+        s2 = np.einsum("ij,ij->i", db, d)
+        t0, t1 = np.einsum("ij,ij->i", bg, v), np.einsum("ij,ij->i", db, v)
+        det = s0 * s2 - s1 * s1
+        good = det > 1e-6
+        b = np.where(good, (s0 * t1 - s1 * t0) / np.where(good, det, 1.0), 0.0)
+        a = np.where(s0 > 0, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0), 0.0)
+        w = np.clip(np.minimum(j + 0.5, c[:, None] + half)
+                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1) * inside
+        val = np.clip(v - (a[:, None] + b[:, None] * d), 0, None) * w
+        tot = val.sum(-1)
+        new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), c)
+        c = np.where(np.abs(new - c0) <= half, new, c)
+    out = np.full(start.size, np.nan)
+    out[rows] = c
+    return out.reshape(start.shape)
+
+
+@pytest.mark.parametrize("where", ["middle", "left edge", "right edge"])
+def test_centroid_is_the_sample_by_sample_centroid(rng, where):
+    # laser._centroid reads each stencil as one window of the edge-padded profile and
+    # skips the inside mask when every stencil is inside: the same numbers as gathering
+    # sample by sample, also where stencils pass the profile's ends (a line at its edge)
+    nx, sigma = 40, 1.6
+    xc = {"middle": 20.0, "left edge": 2.0, "right edge": 37.5}[where] \
+        + rng.uniform(-0.8, 0.8, (6, 50))
+    f = _line_frames(xc, nx=nx, sigma=sigma, noise=4.0, speckle=0.3, seed=2)
+    r = f.values.astype(np.float32) - 12.0
+    start = xc + rng.normal(0, 0.3, xc.shape)
+    start[0, :5] = np.nan                                  # columns without a peak
+    half = laser._CEN_W * sigma
+    got = laser._centroid(r, start, half=half)
+    np.testing.assert_array_equal(got, _centroid_by_samples(r, start, half=half))
+    assert np.isnan(got[0, :5]).all() and np.isfinite(got[1:]).all()
+
+
 @pytest.mark.parametrize("per_part", [1, 3])
 def test_centres_block_in_parts_is_the_whole_block(rng, monkeypatch, per_part):
     # _centres_block takes the frames a few at a time (cache-sized parts): every step but
