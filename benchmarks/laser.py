@@ -17,8 +17,10 @@ process and interleaved (one round of every job, ``--repeats`` rounds):
 Each figure is the median over the fresh children; each child reports its wall time,
 its CPU time (all threads: on a shared machine the CPU per frame is steadier than the
 wall-clock rate) and its peak RSS (VmHWM, the rendering's memory not counted). The
-outputs of REV and of this tree are compared too (``same``: every variable of the
-Dataset equal, NaN where NaN).
+outputs of REV and of this tree are compared too ("identical": the SHA-1 of every
+variable's values and of the attrs is the same). Beside the medians, the median over
+the rounds of each round's ratio (the two trees run one after the other, at about the
+same load) is printed.
 
 Run::
 
@@ -210,8 +212,13 @@ def main() -> None:
                 a, b = med[f"{pre}laser.measure (this tree)"], med[f"{pre}laser.measure ({rev})"]
                 da = {r["digest"] for r in runs[f"{pre}laser.measure (this tree)"]}
                 db = {r["digest"] for r in runs[f"{pre}laser.measure ({rev})"]}
+                # each round's pair (run one after the other, at about the same load)
+                ra, rb = runs[f"{pre}laser.measure (this tree)"], runs[f"{pre}laser.measure ({rev})"]
+                pw = statistics.median(y["s"] / x["s"] for x, y in zip(ra, rb))
+                pc = statistics.median(y["cpu_s"] / x["cpu_s"] for x, y in zip(ra, rb))
                 print(f"{pre or 'sand: '}this tree against {rev}: {b[0] / a[0]:.2f}x faster "
-                      f"(wall), {b[1] / a[1]:.2f}x (CPU); outputs "
+                      f"(wall), {b[1] / a[1]:.2f}x (CPU); median of the rounds' pair ratios "
+                      f"{pw:.2f}x (wall), {pc:.2f}x (CPU); outputs "
                       f"{'identical' if da == db and len(da) == 1 else 'DIFFERENT'}")
 
 
