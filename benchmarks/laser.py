@@ -160,6 +160,7 @@ def main() -> None:
         _child(kind, folder, "" if rev == "-" else rev, int(inner))
         return
     import altlaser
+
     import synthetic
 
     rev = "" if args.against.lower() == "none" else args.against
