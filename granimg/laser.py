@@ -222,10 +222,10 @@ def line_width(frames: np.ndarray, *, k_sigma: float = 5.0) -> float | None:
         The sigma [px], within 0.3-20 px; None when no line stands above the noise.
     """
     f = np.asarray(frames, dtype=np.float32)
-    r = f - np.median(f, axis=-1, keepdims=True)
+    r = f - _median(f, axis=-1)[..., None]
     r2 = r.reshape(-1, r.shape[-1])
     rs = ndimage.gaussian_filter1d(r2, 1.0, axis=1, mode="nearest", truncate=3.0)
-    noise = MAD_TO_SIGMA * float(np.median(np.abs(rs))) + 1e-12
+    noise = MAD_TO_SIGMA * float(_median(np.abs(rs))) + 1e-12
     nx = r2.shape[1]
     half = min(_WIDTH_HALF, (nx - 1) // 2)
     i = np.argmax(rs, axis=1)
@@ -235,7 +235,7 @@ def line_width(frames: np.ndarray, *, k_sigma: float = 5.0) -> float | None:
         return None
     ii = i[ok]
     win = np.arange(-half, half + 1)
-    prof = np.median(r2[np.flatnonzero(ok)[:, None], ii[:, None] + win] / peak[ok][:, None], axis=0)
+    prof = _median(r2[np.flatnonzero(ok)[:, None], ii[:, None] + win] / peak[ok][:, None], axis=0)
     k = int(np.argmax(prof))
     top = prof[k]
     if not top > 0:
@@ -273,6 +273,103 @@ def subpixel_peak(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np
     return np.clip(np.nan_to_num(d, nan=0.0, posinf=0.0, neginf=0.0), -0.5, 0.5)
 
 
+def _median(a: np.ndarray, axis: int | None = None) -> np.ndarray:
+    """``np.median(a, axis)``, the same values bit for bit, by one selection.
+
+    numpy's median selects the two middle elements together (and the last, for its NaN
+    check): its partition with several ``kth`` runs the generic introselect, whereas one
+    ``kth`` in a 16-, 32- or 64-bit dtype runs the vectorised selection (x86-simd-sort;
+    on this machine 7x faster for float32 rows of 20 000, 5x for uint16 rows of 128). So
+    the upper middle element is selected alone, the lower one is the maximum of the part
+    below it (rows of up to :data:`_SORT_BELOW` values are sorted instead: faster still),
+    and they are averaged as numpy averages them (in float64 for integers, in
+    the input's float type otherwise); a NaN anywhere gives NaN, as numpy's does. 8-bit
+    integers are selected as 16-bit ones (same values; 8-bit selection is not
+    vectorised).
+
+    Parameters
+    ----------
+    a : array
+        Real numbers (integer or float); not modified.
+    axis : int, optional
+        Reduce along this axis; by default over all values.
+
+    Returns
+    -------
+    array or numpy scalar
+        The medians, of ``np.median``'s dtype and shape (no axis kept).
+    """
+    a = np.asarray(a)
+    if axis is None:
+        a, axis = a.reshape(-1), 0
+    a = np.moveaxis(a, axis, -1)
+    n = a.shape[-1]
+    if n == 0 or a.dtype.kind not in "iuf" or a.dtype == np.float16:
+        return np.median(a, axis=-1)
+    if a.dtype.itemsize == 1:
+        a = a.astype(np.int16 if a.dtype.kind == "i" else np.uint16)
+    k = n // 2
+    # short rows (the rows' off-line level: 128 samples) sort faster than they select
+    part = np.sort(a, axis=-1) if n <= _SORT_BELOW else np.partition(a, k, axis=-1)
+    hi = part[..., k]
+    if n % 2:
+        med = hi.astype(np.float64) if a.dtype.kind in "iu" else hi.copy()
+    else:
+        lo = part[..., k - 1] if n <= _SORT_BELOW else part[..., :k].max(axis=-1)
+        if a.dtype.kind in "iu":
+            med = (lo.astype(np.float64) + hi.astype(np.float64)) / 2
+        else:
+            med = (lo + hi) / 2
+    if a.dtype.kind == "f":
+        nan = np.isnan(part[..., k:]).any(axis=-1)
+        if np.ndim(med):
+            med[nan] = np.nan
+        elif nan:
+            med = np.full_like(med, np.nan)
+    return med[()] if med.ndim == 0 else med
+
+
+#: longest rows [values] whose median :func:`_median` takes by a sort (the vectorised
+#: sort of up to ~256 values beat the selection and the maximum below it: 128 uint16
+#: values, 2.1 against 3.3 + 0.7 ms for 32 x 512 rows)
+_SORT_BELOW = 256
+
+
+def _nanmedian(a: np.ndarray, axis: int | None = None) -> np.ndarray:
+    """``np.nanmedian(a, axis)`` of a float array, the same values, by one sort.
+
+    numpy's takes the median of fewer than 600 values along `axis` through a masked
+    array, and of more one 1-D median at a time in a Python loop; both give the mean of
+    the two middle finite values (the middle one twice for an odd count), as here. NaN
+    where a slice has no finite value (without numpy's warning).
+
+    Parameters
+    ----------
+    a : array of float
+        Not modified.
+    axis : int, optional
+        Reduce along this axis; by default over all values.
+
+    Returns
+    -------
+    array or numpy float
+        The medians, float of `a`'s dtype, `axis` removed.
+    """
+    a = np.asarray(a)
+    if axis is None:
+        a, axis = a.reshape(-1), 0
+    s = np.sort(np.moveaxis(a, axis, -1), axis=-1)       # NaN sort last
+    if s.shape[-1] == 0:
+        return np.full(s.shape[:-1], np.nan, s.dtype)[()]
+    cnt = np.count_nonzero(~np.isnan(s), axis=-1)[..., None]
+    h = cnt // 2
+    lo = np.take_along_axis(s, np.where(cnt % 2 == 1, h, h - 1), axis=-1)[..., 0]
+    hi = np.take_along_axis(s, np.minimum(h, s.shape[-1] - 1), axis=-1)[..., 0]
+    med = (lo + hi) / 2
+    med = np.where(cnt[..., 0] > 0, med, np.nan).astype(s.dtype, copy=False)
+    return med[()] if med.ndim == 0 else med
+
+
 def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
                    k_sigma: float) -> tuple[np.ndarray, np.ndarray | None]:
     """Matched-filter peaks and centroids [px from the first column] of a block (n, ny,
@@ -282,61 +379,101 @@ def _centres_block(block: np.ndarray, smooth: float, smooth_y: float,
     Only a band of columns around the line is filtered: the rows' maxima (robust 2-98 %
     range over the block) plus a margin of the smoothing; the noise comes from a strip of
     the same width away from the line, filtered the same way.
+
+    Apart from the band's bounds, every step is frame by frame, so the frames are taken
+    :func:`_sub_blocks` at a time (the same numbers as the whole block at once; each
+    part's float32 temporaries stay in cache: on 300 x 512 x 1024 sand frames about 25 %
+    less CPU), in two passes around :func:`_tracked_peaks`, which runs on the whole
+    block (its Python loop over the columns runs once).
     """
     f = np.asarray(block)
-    _, ny, nx = f.shape
+    n, ny, nx = f.shape
     margin = math.ceil(4 * max(smooth, 1.0)) + 4
     i0 = np.argmax(f, axis=2)
     lo = max(0, int(np.percentile(i0, 2)) - margin)
     hi = min(nx, int(np.percentile(i0, 98)) + margin + 1)
+    del i0
     step = max(1, nx // 128)
-    base = np.median(f[:, :, ::step], axis=2, keepdims=True).astype(np.float32)
-    band = _filtered(f[:, :, lo:hi], base, smooth)
     w = hi - lo
     if hi + margin + w <= nx:
-        side = _filtered(f[:, :, hi + margin : hi + margin + w], base, smooth)
+        strips = [(hi + margin, hi + margin + w)]
     elif lo - margin - w >= 0:
-        side = _filtered(f[:, :, lo - margin - w : lo - margin], base, smooth)
+        strips = [(lo - margin - w, lo - margin)]
     elif (nx - hi) + lo >= _MIN_SIDE:
         # a wide line (a saturated, flat-topped one: its smoothing is wide too) leaves no
         # strip as wide as the band on either side: the columns off the band on both
         # sides (the band's own margins keep them off the line)
-        side = np.concatenate(
-            [_filtered(f[:, :, a:b], base, smooth) for a, b in ((0, lo), (hi, nx)) if b > a],
-            axis=2)
+        strips = [(a, b) for a, b in ((0, lo), (hi, nx)) if b > a]
     else:  # the band is most of the frame: its own majority is off the line
-        side = band
-    pos = _tracked_peaks(band, _peaks(band, side, k_sigma), _column_noise(band, side),
-                         half=math.ceil(2 * max(smooth, 1.0)) + 1) + lo
-    raw = cen = None
-    if _BLEND and smooth > 0:
+        strips = None
+    parts = _sub_blocks(n, ny * nx)
+    base = np.empty((n, ny, 1), np.float32)
+    band = np.empty((n, ny, w), np.float32)
+    side = band if strips is None else np.empty((n, ny, sum(b - a for a, b in strips)),
+                                                np.float32)
+    noise = np.empty(n, np.float32)
+    seeds = np.empty((n, ny))
+    for s in parts:
+        fs = f[s]
+        base[s] = _median(fs[:, :, ::step], axis=2)[..., None]
+        band[s] = _filtered(fs[:, :, lo:hi], base[s], smooth)
+        if strips is not None:
+            side[s] = np.concatenate([_filtered(fs[:, :, a:b], base[s], smooth)
+                                      for a, b in strips], axis=2)
+        noise[s] = _column_noise(band[s], side[s])
+        seeds[s] = _peaks(band[s], side[s], k_sigma, noise=noise[s])
+    pos = _tracked_peaks(band, seeds, noise, half=math.ceil(2 * max(smooth, 1.0)) + 1) + lo
+    blend = _BLEND and smooth > 0
+    cen = np.empty((n, ny)) if blend else None
+    if blend:
         # the centroid's window and background strips reach past the band: their columns too
         reach = math.ceil(_CEN_W * smooth * (1.0 + _CEN_B / _CEN_W)) + 4
         c0, c1 = max(0, lo - reach), min(nx, hi + reach)
-        raw = f[:, :, c0:c1].astype(np.float32)
-        raw -= base
-        start = pos
-    if smooth_y > 0 and ny > 2:
-        # across columns too (speckle of neighbouring columns averages out), but not where
-        # the line is steep (an avalanche's flank): there smoothing across y would bias it
-        ys = lambda a: ndimage.gaussian_filter1d(a, smooth_y, axis=1, mode="nearest", truncate=3.0)
-        pos_y = _peaks(ys(band), ys(side), k_sigma) + lo
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            slope = np.abs(np.gradient(pos_y, axis=1)) if ny > 1 else np.zeros_like(pos_y)
-        steep = ~(slope <= 0.5)  # NaN neighbours count as steep
-        steep = ndimage.binary_dilation(steep, structure=np.ones((1, 3), bool))
-        # ... and only where the column's own profile holds the line (gaps stay gaps)
-        keep = steep | ~np.isfinite(pos_y) | ~np.isfinite(pos)
-        if raw is not None:  # the centroid of the same profiles as the peak
-            raw_y = ys(raw)
-            np.copyto(raw_y, raw, where=keep[..., None])
-            raw = raw_y
-            start = np.where(keep, pos, pos_y)
-        pos = np.where(keep, pos, pos_y)
-    if raw is not None:
-        cen = _centroid(raw, start - c0, half=_CEN_W * smooth) + c0
+    across = smooth_y > 0 and ny > 2
+    if not (blend or across):
+        return pos, cen
+    for s in parts:
+        p = pos[s]
+        if blend:
+            raw = f[s, :, c0:c1].astype(np.float32)
+            raw -= base[s]
+            start = p
+        if across:
+            # across columns too (speckle of neighbouring columns averages out), but not
+            # where the line is steep (an avalanche's flank): there smoothing across y
+            # would bias it
+            ys = lambda a: ndimage.gaussian_filter1d(a, smooth_y, axis=1, mode="nearest",
+                                                     truncate=3.0)
+            pos_y = _peaks(ys(band[s]), ys(side[s]), k_sigma) + lo
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                slope = np.abs(np.gradient(pos_y, axis=1))
+            steep = ~(slope <= 0.5)  # NaN neighbours count as steep
+            steep = ndimage.binary_dilation(steep, structure=np.ones((1, 3), bool))
+            # ... and only where the column's own profile holds the line (gaps stay gaps)
+            keep = steep | ~np.isfinite(pos_y) | ~np.isfinite(p)
+            if blend:  # the centroid of the same profiles as the peak
+                raw_y = ys(raw)
+                np.copyto(raw_y, raw, where=keep[..., None])
+                raw = raw_y
+                start = np.where(keep, p, pos_y)
+            pos[s] = np.where(keep, p, pos_y)
+        if blend:
+            cen[s] = _centroid(raw, start - c0, half=_CEN_W * smooth) + c0
     return pos, cen
+
+
+#: values [count] of a block's frames taken at a time by :func:`_centres_block` (a part
+#: of 2**24 bytes of uint8 frames: 32 frames of 512 x 1024, whose float32 band and strip
+#: temporaries fit the 2 MiB L2 cache of this machine's cores; 8-100 frames were tried)
+_SUB_VALUES = 2**24
+
+
+def _sub_blocks(n: int, frame_size: int) -> list[slice]:
+    """Slices of ``n`` frames of `frame_size` values each, about :data:`_SUB_VALUES`
+    values per slice (at least one frame)."""
+    k = max(1, _SUB_VALUES // max(frame_size, 1))
+    return [slice(a, min(a + k, n)) for a in range(0, n, k)]
 
 
 #: combine each column's matched-filter peak with :func:`_centroid` of its raw profile,
@@ -394,13 +531,25 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
     bw = max(2.0, _CEN_B * half / _CEN_W)
     K = math.ceil(half + bw + 1.0)  # |j - c| <= |k| + 1/2 must reach half + 1/2 + bw
     k = np.arange(-K, K + 1, dtype=np.float32)
-    rr = r.reshape(-1, nx)
+    # the profiles padded with their edge samples (the stencil's samples past the ends,
+    # clipped to the edge; a centre is at most `half` from its start, inside the
+    # profile), so that each column's stencil is one contiguous window of them
+    pad = K + math.ceil(half) + 2
     rows = np.flatnonzero(np.isfinite(start))
+    if rows.size == 0:
+        return np.full(start.shape, np.nan)
+    rr = r.reshape(-1, nx)
+    padded = np.empty((rr.shape[0], nx + 2 * pad), rr.dtype)  # np.pad's "edge", faster
+    padded[:, pad : pad + nx] = rr
+    padded[:, :pad] = rr[:, :1]
+    padded[:, pad + nx :] = rr[:, -1:]
+    win = np.lib.stride_tricks.sliding_window_view(padded, 2 * K + 1, axis=1)
     c0 = start.ravel()[rows].astype(np.float32)
     out = np.full(start.size, np.nan)
     for i in range(0, rows.size, _CEN_CHUNK):  # chunks of columns: temporaries in cache
         sl = slice(i, i + _CEN_CHUNK)
-        out[rows[sl]] = _centroid_rows(rr, rows[sl], c0[sl], k, half=half, bw=bw)
+        out[rows[sl]] = _centroid_rows(win, rows[sl], c0[sl], k, nx=nx, first=pad - K,
+                                       half=half, bw=bw)
     return out.reshape(start.shape)
 
 
@@ -409,21 +558,28 @@ def _centroid(r: np.ndarray, start: np.ndarray, *, half: float) -> np.ndarray:
 _CEN_CHUNK = 4096
 
 
-def _centroid_rows(rr: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarray, *,
-                   half: float, bw: float) -> np.ndarray:
-    """:func:`_centroid` of the profiles ``rr[rows]`` (counts, (m, nx)) from the start
-    centres `c0` [px] (float32, finite), on the stencil offsets `k` [px]."""
-    nx = rr.shape[1]
+def _centroid_rows(win: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarray, *,
+                   nx: int, first: int, half: float, bw: float) -> np.ndarray:
+    """:func:`_centroid` of the profiles ``rows`` (counts, nx samples each) from the start
+    centres `c0` [px] (float32, finite), on the stencil offsets `k` [px]; `win` (m, ., k.size)
+    holds each profile's windows of ``k.size`` samples, the window at ``i + first`` the
+    stencil about sample i (the samples past the profile's ends: its edge samples)."""
     c = c0
     for _ in range(_CEN_IT):
-        j = np.floor(c + 0.5)[:, None] + k
-        inside = (j >= 0) & (j <= nx - 1)
-        v = rr[rows[:, None], np.clip(j, 0, nx - 1).astype(np.intp)]
+        j0 = np.floor(c + 0.5)
+        j = j0[:, None] + k
+        # (the stencils inside the profiles, as nearly always: no mask to apply)
+        reach = int(k[-1])
+        inside = (True if j0.min() - reach >= 0 and j0.max() + reach <= nx - 1
+                  else (j >= 0) & (j <= nx - 1))
+        # the stencil about sample j0, one window per column (rr[rows, clip(j)])
+        v = win[rows, j0.astype(np.intp) + first]
         d = j - c[:, None]
         ad = np.abs(d)
-        db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
+        strip = (ad > half + 0.5) & (ad <= half + 0.5 + bw)
+        db = np.where(strip if inside is True else strip & inside, d, np.float32(0))
         bg = (db != 0).astype(np.float32)    # d = 0 only at the centre, never a strip
-        s0 = bg.sum(-1)
+        s0 = np.einsum("ij->i", bg)          # a count (exact in any order)
         s1 = db.sum(-1)
         s2 = np.einsum("ij,ij->i", db, d)
         t0 = np.einsum("ij,ij->i", bg, v)
@@ -433,7 +589,9 @@ def _centroid_rows(rr: np.ndarray, rows: np.ndarray, c0: np.ndarray, k: np.ndarr
         b = np.where(good, (s0 * t1 - s1 * t0) / np.where(good, det, 1.0), 0.0)
         a = np.where(s0 > 0, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0), 0.0)
         w = np.clip(np.minimum(j + 0.5, c[:, None] + half)
-                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1) * inside
+                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1)
+        if inside is not True:
+            w *= inside
         val = np.clip(v - (a[:, None] + b[:, None] * d), 0, None) * w
         tot = val.sum(-1)
         new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), c)
@@ -490,13 +648,16 @@ def _blend_weight(peak: np.ndarray, cen: np.ndarray) -> float:
 _MIN_SIDE = 16
 
 
-def _peaks(band: np.ndarray, side: np.ndarray, k_sigma: float) -> np.ndarray:
+def _peaks(band: np.ndarray, side: np.ndarray, k_sigma: float, *,
+           noise: np.ndarray | None = None) -> np.ndarray:
     """Sub-pixel peak column [px in the band] per row; NaN below k_sigma x the noise (the
     robust sigma of `side`, the same filtering away from the line), or where the maximum
     is not a peak: at the band's first or last column, a ramp (ambient light rising to
-    the frame's edge in a column where the line is shadowed), not a line."""
+    the frame's edge in a column where the line is shadowed), not a line. `noise` is
+    ``_column_noise(band, side)`` when the caller has it already."""
     w = band.shape[2]
-    noise = _column_noise(band, side)
+    if noise is None:
+        noise = _column_noise(band, side)
     i = np.clip(np.argmax(band, axis=2), 1, w - 2)
     take = lambda k: np.take_along_axis(band, (i + k)[..., None], axis=2)[..., 0]
     left, centre, right = take(-1), take(0), take(1)
@@ -597,17 +758,54 @@ def _line_free_level(band: np.ndarray, seeds: np.ndarray, *, half: int) -> np.nd
         return np.full(n, np.nan)
     mx = ndimage.maximum_filter1d(band, size=2 * half + 1, axis=2, mode="nearest")
     x = np.arange(w, dtype=float)
+    # frame by frame (np.nanquantile over the frames' rows loops over them too, and
+    # selects with the generic introselect): the frame's mask in cache, one selection
+    level = np.full(n, np.nan, dtype=mx.dtype)         # NaN: no free window
     with np.errstate(invalid="ignore"):
-        free = np.abs(x[None, None, :] - seeds[..., None]) > 3 * half   # NaN seeds: False
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)   # frames without a free window
-        return np.nanquantile(np.where(free, mx, np.nan).reshape(n, -1), _FREE_QUANTILE, axis=1)
+        for i in range(n):
+            free = np.abs(x[None, :] - seeds[i][:, None]) > 3 * half   # NaN seeds: False
+            level[i] = _quantile(mx[i][free], _FREE_QUANTILE)
+    return level
+
+
+def _quantile(v: np.ndarray, q: float) -> float:
+    """``np.quantile(v, q)`` (the default, linear method), the same value bit for bit, by
+    one single-``kth`` selection (the vectorised one; see :func:`_median`).
+
+    Parameters
+    ----------
+    v : array, 1-D
+        Real numbers, no NaN (float32 or float64); not modified.
+    q : float
+        The quantile, in [0, 1].
+
+    Returns
+    -------
+    numpy float of `v`'s dtype
+        NaN when `v` is empty (``np.nanquantile``'s value, without its warning).
+    """
+    n = v.size
+    if n == 0:
+        return v.dtype.type(np.nan)
+    virt = (n - 1) * q                     # numpy's virtual index, gamma and lerp below
+    if virt >= n - 1:
+        a = b = v.max()
+        t = virt + 1.0
+    else:
+        k = math.floor(virt) + 1
+        part = np.partition(v, k)
+        a, b = part[:k].max(), part[k]
+        t = virt - (k - 1)
+    d = b - a
+    return b - d * (1 - t) if t >= 0.5 else a + d * t
 
 
 def _column_noise(band: np.ndarray, side: np.ndarray) -> np.ndarray:
     """Robust noise sigma per frame (n,) of the filtered side strip (floored above 0)."""
     n = band.shape[0]
-    noise = mad_sigma(side.reshape(n, -1), axis=1)
+    a = side.reshape(n, -1)
+    d = np.abs(a - _median(a, axis=1)[:, None])
+    noise = MAD_TO_SIGMA * _median(d, axis=1)     # mad_sigma's values, by _median
     return np.maximum(noise, 1e-6 * (np.abs(band).reshape(n, -1).max(axis=1) + 1e-12))
 
 
@@ -631,8 +829,8 @@ def _reject_outliers(pos: np.ndarray, k_sigma: float, half: int = 4) -> np.ndarr
         return pos
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # frames with no line: all-NaN
-        fill = np.nan_to_num(np.nanmedian(pos, axis=1, keepdims=True), nan=0.0)
-        step = np.nanmedian(np.abs(np.diff(pos, axis=1)), axis=1) * MAD_TO_SIGMA / math.sqrt(2)
+        fill = np.nan_to_num(_nanmedian(pos, axis=1)[:, None], nan=0.0)
+        step = _nanmedian(np.abs(np.diff(pos, axis=1)), axis=1) * MAD_TO_SIGMA / math.sqrt(2)
     filled = np.where(np.isfinite(pos), pos, fill)
     med = ndimage.median_filter(filled, size=(1, 2 * half + 1), mode="nearest")
     tol = np.maximum(k_sigma * np.nan_to_num(step, nan=1.0), 1.0)
@@ -1373,11 +1571,11 @@ def _frame_offsets(dev: np.ndarray, *, sign: int, noise: float, k_sigma: float) 
         n_st = st.sum(axis=0)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)          # never-static columns
-            col = np.nanmedian(np.where(st, r, np.nan), axis=0)
+            col = _nanmedian(np.where(st, r, np.nan), axis=0)
         col = np.where(n_st >= 3, col, np.nan)
         if not np.isfinite(col).any():
             break
-        col -= np.nanmedian(col)          # about the columns' median: the level stays in loc
+        col -= _nanmedian(col)            # about the columns' median: the level stays in loc
         x = raised - col[None, :]
         loc = _row_biweight(x, np.isfinite(x), loc, scale)
     has &= ~_off_course(loc, has, floor=2.0 * scale)

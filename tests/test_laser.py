@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +80,32 @@ def test_subpixel_peak_is_exact_for_a_sampled_gaussian(rng):
     np.testing.assert_allclose(laser.subpixel_peak(g(-1), g(0), g(1)), d, atol=1e-9)
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int32, np.int64,
+                                   np.float32, np.float64])
+@pytest.mark.parametrize("shape, axis", [((7,), None), ((8,), 0), ((3, 5, 128), 2),
+                                         ((4, 6, 129), -1), ((6, 33, 4), 1), ((2, 9), 0),
+                                         ((3, 1001), 1), ((4, 1000), -1)])  # select, not sort
+def test_median_is_numpys_median_bit_for_bit(rng, dtype, shape, axis):
+    # laser._median selects the middle element alone (the vectorised selection) and must
+    # give np.median's values exactly (exact: it replaces it on the line centres' path),
+    # its dtype and shape; odd and even lengths, ties, extreme integers, NaN in floats
+    if np.dtype(dtype).kind == "f":
+        wide = rng.normal(size=shape).astype(dtype)
+        wide[rng.random(shape) < 0.05] = np.nan
+        ties = np.round(3 * rng.normal(size=shape)).astype(dtype)
+    else:
+        info = np.iinfo(dtype)
+        wide = rng.integers(info.min, info.max, size=shape, endpoint=True, dtype=dtype)
+        ties = rng.integers(0, 3, size=shape).astype(dtype)
+    for a in (wide, ties):
+        before = a.copy()
+        want, got = np.median(a, axis=axis), laser._median(a, axis=axis)
+        assert np.asarray(got).dtype == np.asarray(want).dtype
+        assert np.shape(got) == np.shape(want)
+        np.testing.assert_array_equal(got, want)   # NaN where numpy's is NaN, else equal
+        np.testing.assert_array_equal(a, before)   # the input is not modified
+
+
 def test_lost_line_is_nan_not_filled(rng):
     xc = _wavy(rng, nt=10, ny=60)
     da = _line_frames(xc)
@@ -110,6 +137,122 @@ def test_speckle_outlier_is_rejected(rng):
     assert np.isfinite(xl.values[3, 32]) and np.isfinite(xl.values[3, 34])
     # far from the line it is outside the searched band: the centre is unharmed
     assert abs(xl.values[2, 20] / MPP - xc[2, 20]) <= 0.1
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape, axis", [((7,), None), ((8,), 0), ((300, 64), 0),
+                                         ((40, 65), 1), ((700, 6), 0), ((3, 4, 601), 2)])
+def test_nanmedian_is_numpys_nanmedian_bit_for_bit(rng, dtype, shape, axis):
+    # laser._nanmedian (one sort) must give np.nanmedian's values exactly, through both of
+    # numpy's paths (fewer than 600 values along the axis: a masked array; more: a loop of
+    # 1-D medians): odd and even counts of finite values, ties, all-NaN slices
+    for frac, ties in ((0.0, False), (0.3, True), (0.9, False)):
+        a = rng.normal(size=shape)
+        a = (np.round(3 * a) if ties else a).astype(dtype)
+        a[rng.random(shape) < frac] = np.nan
+        if a.ndim == 2:
+            a[:, 1] = np.nan
+            a[2, :] = np.nan
+        before = a.copy()
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)   # numpy's all-NaN slices
+            want = np.nanmedian(a, axis=axis)
+        got = laser._nanmedian(a, axis=axis)
+        assert np.asarray(got).dtype == np.asarray(want).dtype
+        assert np.shape(got) == np.shape(want)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(a, before)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_quantile_is_numpys_quantile_bit_for_bit(rng, dtype):
+    # laser._quantile (one selection) must give np.quantile's linear value exactly: every
+    # branch of numpy's interpolation (gamma below and above 1/2, the last value), sizes
+    # 1-40 and larger, ties; the empty array is NaN (np.nanquantile of an all-NaN row)
+    for size in [*range(1, 41), 99, 100, 101, 4097]:
+        for q in (0.99, 0.5, 0.02, 0.0, 1.0, 0.37):
+            for v in (rng.normal(size=size), np.round(2 * rng.normal(size=size))):
+                v = v.astype(dtype)
+                want, got = np.quantile(v, q), laser._quantile(v, q)
+                assert got == want and np.asarray(got).dtype == np.asarray(want).dtype, (size, q)
+    assert np.isnan(laser._quantile(np.zeros(0, dtype), 0.99))
+
+
+def _centroid_by_samples(r, start, *, half):
+    """laser._centroid as it was written first (b9109b6): each stencil sample gathered
+    with its index clipped to the profile and masked outside it, every iteration over
+    all columns at once; the reference for the windowed gather and the skipped mask."""
+    nx = r.shape[2]
+    bw = max(2.0, laser._CEN_B * half / laser._CEN_W)
+    K = math.ceil(half + bw + 1.0)
+    k = np.arange(-K, K + 1, dtype=np.float32)
+    rr = r.reshape(-1, nx)
+    rows = np.flatnonzero(np.isfinite(start))
+    c0 = start.ravel()[rows].astype(np.float32)
+    c = c0
+    for _ in range(laser._CEN_IT):
+        j = np.floor(c + 0.5)[:, None] + k
+        inside = (j >= 0) & (j <= nx - 1)
+        v = rr[rows[:, None], np.clip(j, 0, nx - 1).astype(np.intp)]
+        d = j - c[:, None]
+        ad = np.abs(d)
+        db = np.where(inside & (ad > half + 0.5) & (ad <= half + 0.5 + bw), d, np.float32(0))
+        bg = (db != 0).astype(np.float32)
+        s0, s1 = bg.sum(-1), db.sum(-1)
+        s2 = np.einsum("ij,ij->i", db, d)
+        t0, t1 = np.einsum("ij,ij->i", bg, v), np.einsum("ij,ij->i", db, v)
+        det = s0 * s2 - s1 * s1
+        good = det > 1e-6
+        b = np.where(good, (s0 * t1 - s1 * t0) / np.where(good, det, 1.0), 0.0)
+        a = np.where(s0 > 0, (t0 - b * s1) / np.where(s0 > 0, s0, 1.0), 0.0)
+        w = np.clip(np.minimum(j + 0.5, c[:, None] + half)
+                    - np.maximum(j - 0.5, c[:, None] - half), 0, 1) * inside
+        val = np.clip(v - (a[:, None] + b[:, None] * d), 0, None) * w
+        tot = val.sum(-1)
+        new = np.where(tot > 0, np.einsum("ij,ij->i", val, j) / np.where(tot > 0, tot, 1), c)
+        c = np.where(np.abs(new - c0) <= half, new, c)
+    out = np.full(start.size, np.nan)
+    out[rows] = c
+    return out.reshape(start.shape)
+
+
+@pytest.mark.parametrize("where", ["middle", "left edge", "right edge"])
+def test_centroid_is_the_sample_by_sample_centroid(rng, where):
+    # laser._centroid reads each stencil as one window of the edge-padded profile and
+    # skips the inside mask when every stencil is inside: the same numbers as gathering
+    # sample by sample, also where stencils pass the profile's ends (a line at its edge)
+    nx, sigma = 40, 1.6
+    xc = {"middle": 20.0, "left edge": 2.0, "right edge": 37.5}[where] \
+        + rng.uniform(-0.8, 0.8, (6, 50))
+    f = _line_frames(xc, nx=nx, sigma=sigma, noise=4.0, speckle=0.3, seed=2)
+    r = f.values.astype(np.float32) - 12.0
+    start = xc + rng.normal(0, 0.3, xc.shape)
+    start[0, :5] = np.nan                                  # columns without a peak
+    half = laser._CEN_W * sigma
+    got = laser._centroid(r, start, half=half)
+    np.testing.assert_array_equal(got, _centroid_by_samples(r, start, half=half))
+    assert np.isnan(got[0, :5]).all() and np.isfinite(got[1:]).all()
+
+
+@pytest.mark.parametrize("per_part", [1, 3])
+def test_centres_block_in_parts_is_the_whole_block(rng, monkeypatch, per_part):
+    # _centres_block takes the frames a few at a time (cache-sized parts): every step but
+    # the band's bounds is frame by frame, so the parts must give the whole block's
+    # numbers exactly: peaks and centroids, with columns followed from their neighbours
+    # (a textured surface), a steep flank (no smoothing across y there) and a frame
+    # without the line
+    xc = _wavy(rng, nt=7, ny=120)
+    xc[:, 60:] += np.linspace(0, 12, 60)[None, :] * (np.arange(7)[:, None] > 2)
+    f = _line_frames(xc, nx=160, texture=0.15 * 180.0, noise=3.0, speckle=0.3, seed=4)
+    data = f.values.copy()
+    data[5] = data[5, :, ::-1].min()  # the laser off for a frame
+    whole = laser._centres_block(data, 1.4, 1.0, 5.0)
+    monkeypatch.setattr(laser, "_SUB_VALUES", per_part * 120 * 160)
+    assert len(laser._sub_blocks(7, 120 * 160)) == math.ceil(7 / per_part)
+    parts = laser._centres_block(data, 1.4, 1.0, 5.0)
+    for a, b in zip(whole, parts):
+        np.testing.assert_array_equal(a, b)
+    assert np.isnan(whole[0][5]).all() and np.isfinite(whole[0][:5]).mean() > 0.9
 
 
 def _bump_case(sign: int, *, noise=0.0, speckle=0.0):
