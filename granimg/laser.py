@@ -945,7 +945,8 @@ def _tail_offset(frames: np.ndarray, pos: np.ndarray, sigma: float) -> tuple[flo
         sel = grp != g
         if sel.sum() < 4:
             continue
-        qg, m0g, _ = _tail_fit(w, _median_spectrum(spec[sel]), wt, tau_min=tau_min)
+        # each replicate from the whole fit (the jackknife's local spread)
+        qg, m0g, _ = _tail_fit(w, _median_spectrum(spec[sel]), wt, tau_min=tau_min, start=q)
         part.append(qg[0] - m0g)
     if len(part) < 3:
         return 0.0, none
