@@ -66,6 +66,10 @@ _SLOW_FRAMES = 65
 drift or an avalanche's pull (linear over the window: exactly), and leaves of a fast shake
 1.25 / sqrt(65) = 0.16 of its rms."""
 
+_BLUR_QUANTILE = 95.0
+"""Percentile of the frames' blurs (against the reference) every frame is blurred up to
+(:func:`_blur_deficit`): nearly the blurriest, but not one outlier's."""
+
 _MAX_SHIFT_PX = 3.0
 """Largest shift [px] taken for camera shake; a larger estimate is a frame the static
 field does not dominate (an avalanche over most of it, a scene change), left unshifted."""
@@ -86,8 +90,11 @@ class _Reference:
         self.window = cv2.createHanningWindow((tx, ty), cv2.CV_32F)
         self.spectra = np.fft.rfft2(_tile_stack(coarse, self.tile_shape) * self.window)
         m = _MARGIN
-        gy, gx = _gradients(r)
+        gy, gx, gyy, gxx = _gradients(r, second=True)
         self.gx, self.gy = gx[m:-m, m:-m], gy[m:-m, m:-m]
+        # half the second derivatives: a small extra blur of variance (vy, vx) [px2] adds
+        # (vx R_xx + vy R_yy) / 2 to the frame (heat equation)
+        self.hxx, self.hyy = 0.5 * gxx[m:-m, m:-m], 0.5 * gyy[m:-m, m:-m]
 
     def _phase_peak(self, coarse: np.ndarray) -> np.ndarray:
         """``(dx, dy)`` [coarse px] of the static field's phase-correlation peak.
@@ -121,27 +128,60 @@ class _Reference:
     def shift(self, frame: np.ndarray) -> np.ndarray:
         """The shift ``(dy, dx)`` [px] of `frame` relative to the reference; NaN when the
         static field does not decide it (larger than :data:`_MAX_SHIFT_PX`)."""
+        return self.align(frame)[0]
+
+    def align(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The shift ``(dy, dx)`` [px] of `frame` relative to the reference and its blur.
+
+        Returns
+        -------
+        shift : array (2,)
+            ``(dy, dx)`` [px]; NaN when the static field does not decide it (larger than
+            :data:`_MAX_SHIFT_PX`).
+        blur : array (2,)
+            ``(vy, vx)`` [px2]: the variance of the extra blur along each axis that the
+            frame's static field shows against the reference's (negative: sharper),
+            fitted with the shift (Lucas–Kanade on the first and half the second
+            derivatives of the reference); NaN with the shift.
+        """
         f = np.asarray(frame, dtype=np.float32)
         d = 2.0 * self._phase_peak(_half(f))
+        v = np.zeros(2)
         m = _MARGIN
+        basis = (self.gx, self.gy, self.hxx, self.hyy)
         for _ in range(_LK_STEPS):
-            r = (_shifted(f, d) - self.image)[m:-m, m:-m]
+            # the residual against the blur found so far (the blurrier of the two is
+            # matched by blurring the other: F - B(v) R for v > 0, B(-v) F - R for v < 0,
+            # both ~ (v_true - v) R''/2), so that the fit is not held to the linear term
+            r = _shifted(f, d, blur=(max(-v[0], 0.0), max(-v[1], 0.0)))
+            if v[0] > 0 or v[1] > 0:
+                r -= _blurred(self.image, max(v[0], 0.0), max(v[1], 0.0))
+            else:
+                r -= self.image
+            r = r[m:-m, m:-m]
             # the biweight's scale from the best-aligned quarter of the residuals (their
             # 25th percentile is 0.3186 sigma for Gaussian noise), not their median: an
             # avalanche may cover half of the field
             s = max(float(np.percentile(np.abs(r[::4, ::4]), 25.0)) / 0.3186, 1e-6)
             q = np.minimum(np.abs(r) / np.float32(3.0 * s), 1.0)
             w = (1.0 - q * q) ** 2  # Tukey's biweight: moving grains weigh nothing
-            wx, wy = w * self.gx, w * self.gy
-            a = np.array([[np.vdot(wx, self.gx), np.vdot(wx, self.gy)],
-                          [np.vdot(wx, self.gy), np.vdot(wy, self.gy)]], dtype=np.float64)
-            b = np.array([np.vdot(wx, r), np.vdot(wy, r)], dtype=np.float64)
-            if abs(np.linalg.det(a)) <= 1e-12 * max(np.trace(a) ** 2, 1e-30):
+            wb = [w * g for g in basis]
+            a = np.array([[np.vdot(wi, g) for g in basis] for wi in wb], dtype=np.float64)
+            b = np.array([np.vdot(wi, r) for wi in wb], dtype=np.float64)
+            a2 = a[:2, :2]
+            if abs(np.linalg.det(a2)) <= 1e-12 * max(np.trace(a2) ** 2, 1e-30):
                 break  # no texture to align on: keep the phase-correlation estimate
-            d = d - np.linalg.solve(a, b)
+            # the blur is even, the shift odd: nearly orthogonal, fitted together (a
+            # blurred frame does not bias the shift)
+            try:
+                p = np.linalg.solve(a, b)
+            except np.linalg.LinAlgError:
+                p = np.concatenate([np.linalg.solve(a2, b[:2]), [0.0, 0.0]])
+            d = d - p[:2]
+            v = np.clip(v + p[2:], -0.5, 0.5)
         if not np.all(np.abs(d) <= _MAX_SHIFT_PX):
-            return np.full(2, np.nan)
-        return d[::-1].copy()
+            return np.full(2, np.nan), np.full(2, np.nan)
+        return d[::-1].copy(), v[::-1].copy()
 
 
 def _tile_grid(shape: tuple[int, int], size: int) -> tuple[int, int, int, int]:
@@ -174,10 +214,11 @@ def _mode(v: np.ndarray, h: float, steps: int = 30) -> np.ndarray:
     return c
 
 
-def _gradients(f: np.ndarray, pad: int = 16) -> tuple[np.ndarray, np.ndarray]:
+def _gradients(f: np.ndarray, pad: int = 16, *, second: bool = False) -> tuple[np.ndarray, ...]:
     """d/dy and d/dx of `f` [counts px-1], spectrally (mirror-padded): exact up to the
     sampling limit, where grain textures have much of their detail and finite
-    differences fall short (a Lucas–Kanade step on them converges slowly)."""
+    differences fall short (a Lucas–Kanade step on them converges slowly). With
+    `second`, also d2/dy2 and d2/dx2 [counts px-2]."""
     big = np.pad(f, pad, mode="reflect")
     spec = np.fft.rfft2(big)
     ky = 2j * np.pi * np.fft.fftfreq(big.shape[0])[:, None]
@@ -189,7 +230,13 @@ def _gradients(f: np.ndarray, pad: int = 16) -> tuple[np.ndarray, np.ndarray]:
     crop = (slice(pad, -pad), slice(pad, -pad))
     gy = np.fft.irfft2(spec * ky, s=big.shape)[crop].astype(np.float32)
     gx = np.fft.irfft2(spec * kx, s=big.shape)[crop].astype(np.float32)
-    return gy, gx
+    if not second:
+        return gy, gx
+    ky2 = -(2 * np.pi * np.fft.fftfreq(big.shape[0])[:, None]) ** 2
+    kx2 = -(2 * np.pi * np.fft.rfftfreq(big.shape[1])[None, :]) ** 2
+    gyy = np.fft.irfft2(spec * ky2, s=big.shape)[crop].astype(np.float32)
+    gxx = np.fft.irfft2(spec * kx2, s=big.shape)[crop].astype(np.float32)
+    return gy, gx, gyy, gxx
 
 
 def _half(f: np.ndarray) -> np.ndarray:
@@ -198,8 +245,12 @@ def _half(f: np.ndarray) -> np.ndarray:
     return cv2.resize(f, (f.shape[1] // 2, f.shape[0] // 2), interpolation=cv2.INTER_AREA)
 
 
-def _shifted(f: np.ndarray, d: np.ndarray) -> np.ndarray:
+def _shifted(f: np.ndarray, d: np.ndarray, *, blur: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """``f`` (float32) sampled at ``x + d``, ``d = (dx, dy)`` [px]: separable Lanczos-4.
+
+    `blur` ``(vx, vy)`` [px2, each in 0..0.5] adds a blur of that variance along each
+    axis, the 3-tap kernel ``[v/2, 1 - v, v/2]`` convolved with the Lanczos taps (one
+    filter pass).
 
     A translation is separable: the fractional part is an 8-tap windowed-sinc filter
     along each axis (:func:`cv2.sepFilter2D`, reflected at the edges), the whole-pixel part
@@ -209,8 +260,13 @@ def _shifted(f: np.ndarray, d: np.ndarray) -> np.ndarray:
     """
     n = np.floor(d).astype(int)
     u = d - n
-    tmp = cv2.sepFilter2D(f, cv2.CV_32F, _lanczos(u[0]), _lanczos(u[1]), anchor=(3, 3),
-                          borderType=cv2.BORDER_REFLECT)
+    kx, ky = _lanczos(u[0]), _lanczos(u[1])
+    if blur[0] > 0 or blur[1] > 0:
+        kx, ky = _widened(kx, blur[0]), _widened(ky, blur[1])
+        anchor = (4, 4)
+    else:
+        anchor = (3, 3)
+    tmp = cv2.sepFilter2D(f, cv2.CV_32F, kx, ky, anchor=anchor, borderType=cv2.BORDER_REFLECT)
     if not n.any():
         return tmp
     p = int(np.abs(n).max())
@@ -219,6 +275,21 @@ def _shifted(f: np.ndarray, d: np.ndarray) -> np.ndarray:
         raise MeasurementError(f"stabilize: a shift of {d} px is larger than the frame")
     big = cv2.copyMakeBorder(tmp, p, p, p, p, cv2.BORDER_REFLECT)
     return np.ascontiguousarray(big[p + n[1]:p + n[1] + ny, p + n[0]:p + n[0] + nx])
+
+
+def _widened(taps: np.ndarray, var: float) -> np.ndarray:
+    """`taps` convolved with ``[var/2, 1 - var, var/2]`` (variance `var` [px2] <= 0.5):
+    two taps longer, the anchor one further on."""
+    h = 0.5 * min(max(float(var), 0.0), 0.5)
+    return np.convolve(taps, np.array([h, 1.0 - 2.0 * h, h], dtype=np.float32)).astype(np.float32)
+
+
+def _blurred(f: np.ndarray, vx: float, vy: float) -> np.ndarray:
+    """`f` (float32) blurred by ``[v/2, 1 - v, v/2]`` along each axis (variances `vx`,
+    `vy` [px2], each in 0..0.5), reflected at the edges."""
+    one = np.ones(1, dtype=np.float32)
+    return cv2.sepFilter2D(f, cv2.CV_32F, _widened(one, vx), _widened(one, vy), anchor=(1, 1),
+                           borderType=cv2.BORDER_REFLECT)
 
 
 def _lanczos(u: float, a: int = 4) -> np.ndarray:
@@ -259,11 +330,19 @@ def frame_shifts(frames: xr.DataArray, *, reference: np.ndarray | None = None) -
         Not (t, y, x) frames, no frames, or frames too small to align.
     """
     _check(frames)
-    ref = _Reference(np.asarray(frames.isel(t=0).values) if reference is None else reference)
-    shifts = np.concatenate([[ref.shift(f) for f in block] for block in time_chunks(frames)])
+    shifts, _ = _alignments(frames, reference)
     return xr.DataArray(shifts, dims=("t", "axis"),
                         coords={"t": frames["t"], "axis": ["y", "x"]}, name="shift",
                         attrs={"units": "px", "long_name": "whole-image shift relative to the reference"})
+
+
+def _alignments(frames: xr.DataArray, reference: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Every frame's shift ``(dy, dx)`` [px] and extra blur ``(vy, vx)`` [px2] against the
+    reference (default: the first frame), each (n, 2) (:meth:`_Reference.align`)."""
+    ref = _Reference(np.asarray(frames.isel(t=0).values) if reference is None else reference)
+    out = [ref.align(f) for block in time_chunks(frames) for f in block]
+    return np.array([o[0] for o in out]).reshape(-1, 2), np.array([o[1] for o in out]).reshape(-1, 2)
 
 
 def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.05, n_probe: int = 48) -> xr.DataArray:
@@ -331,12 +410,15 @@ def steadied(frames: xr.DataArray, *, min_shake_px: float = 0.05, n_probe: int =
         out = frames.copy()
         out.attrs.update(shake_rms_px=rms, steadied=0)
         return out
-    moves = _fast_part(frame_shifts(frames).values)
+    shifts, blurs = _alignments(frames)
+    moves = _fast_part(shifts)
+    extra = _blur_deficit(blurs)
     data = frames.data
     if hasattr(data, "map_blocks"):
-        steady = data.map_blocks(_steady_block, moves=moves, dtype=frames.dtype)
+        steady = data.map_blocks(_steady_block, moves=moves, extra=extra, dtype=frames.dtype)
     else:
-        steady = _steady_block(np.asarray(data), moves=moves, block_info={0: {"array-location": [(0, n)]}})
+        steady = _steady_block(np.asarray(data), moves=moves, extra=extra,
+                               block_info={0: {"array-location": [(0, n)]}})
     out = frames.copy(data=steady)
     out.attrs.update(shake_rms_px=rms, steadied=1)
     return out
@@ -356,6 +438,28 @@ def _fast_part(shifts: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(fast), fast, 0.0)
 
 
+def _blur_deficit(blurs: np.ndarray) -> np.ndarray:
+    """The blur variance (n, 2) [px2] that brings every frame to the common sharpness.
+
+    `blurs` are the frames' extra blurs against the reference (:meth:`_Reference.align`).
+    A shaken frame's texture can be softer or sharper than its neighbours' by a
+    different amount each frame (motion blur of the shake within the exposure, a camera
+    or renderer that resamples by the fraction of a pixel: linear interpolation at half a
+    pixel has a variance of 0.25 px2), and a difference of two registered frames then
+    shows the texture's edges everywhere, a noise the lateral threshold rises to. Every
+    frame is blurred up to the :data:`_BLUR_QUANTILE` quantile of the frames' blurs (a
+    few outliers do not blur the video), by at most 0.5 px2 (a 3-tap kernel); frames
+    without an estimate are not blurred.
+    """
+    v = np.asarray(blurs, dtype=np.float64)
+    ok = np.isfinite(v).all(axis=1)
+    if not ok.any():
+        return np.zeros_like(v)
+    target = np.percentile(v[ok], _BLUR_QUANTILE, axis=0)
+    extra = np.clip(target - v, 0.0, 0.5)
+    return np.where(np.isfinite(extra), extra, 0.0)
+
+
 def _probe_runs(n: int, n_probe: int, n_runs: int = 4) -> list[slice]:
     """`n_runs` runs of consecutive frames, ``n_probe`` frames in all, spread over ``0..n-1``."""
     per = max(2, -(-n_probe // n_runs))
@@ -363,14 +467,18 @@ def _probe_runs(n: int, n_probe: int, n_runs: int = 4) -> list[slice]:
     return [slice(int(a), int(min(a + per, n))) for a in starts]
 
 
-def _steady_block(block: np.ndarray, *, moves: np.ndarray, block_info=None) -> np.ndarray:
-    """Every frame of a block moved back by its shake, in the block's dtype."""
+def _steady_block(block: np.ndarray, *, moves: np.ndarray, extra: np.ndarray | None = None,
+                  block_info=None) -> np.ndarray:
+    """Every frame of a block moved back by its shake (and blurred by `extra` [px2],
+    ``(vy, vx)`` per frame: :func:`_blur_deficit`), in the block's dtype."""
     start = block_info[0]["array-location"][0][0] if block_info else 0
     out = np.empty(block.shape, dtype=block.dtype)
     info = np.iinfo(block.dtype) if np.issubdtype(block.dtype, np.integer) else None
     for k in range(block.shape[0]):
         dy, dx = moves[start + k]
-        w = _shifted(np.asarray(block[k], dtype=np.float32), np.array([dx, dy]))
+        vy, vx = extra[start + k] if extra is not None else (0.0, 0.0)
+        w = _shifted(np.asarray(block[k], dtype=np.float32), np.array([dx, dy]),
+                     blur=(float(vx), float(vy)))
         if info is not None:
             np.clip(np.rint(w, out=w), info.min, info.max, out=w)
         out[k] = w

@@ -188,3 +188,69 @@ def test_bad_input(rng):
         stabilize.steadied(frames, min_shake_px=float("nan"))
     with pytest.raises(MeasurementError, match="no frames"):
         stabilize.steadied(frames.isel(t=slice(0, 0)))
+
+
+def _bilinear(f, dy, dx):
+    """`f` sampled at ``(y + dy, x + dx)`` by linear interpolation (what a renderer or a
+    camera's own processing may do): a fraction ``u`` of a pixel blurs by ``u (1 - u)`` px2."""
+    import cv2
+
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(f.astype(np.float32), m, (f.shape[1], f.shape[0]),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REFLECT)
+
+
+def test_issue_a_blur_that_changes_with_the_shake_is_evened_out(rng):
+    # footage shaken 0.4 px rms and resampled by linear interpolation: each frame's texture
+    # is blurred by u (1 - u) px2 for its fraction u of a pixel (0 to 0.25 px2 per axis),
+    # so two registered frames still differ at every edge. Steadied, the static field of
+    # a lag-8 difference must be as quiet as that of the same footage with a still camera
+    # (the noise of two frames, sqrt(2) x 2 counts, and rounding) to 15 % (the frames are
+    # brought to the blurriest's sharpness, which smooths their noise too: measured 0.91x
+    # on a texture of 0.7 px correlation; 1.85x when only the shift was undone)
+    n, shape = 40, (96, 160)
+    base = _texture(rng, shape, corr=0.7)
+    shifts = rng.normal(0.0, 0.4, (n, 2))
+    shifts[0] = 0.0
+
+    def video(sh):
+        fr = [_bilinear(base, dy, dx) + 2.0 * rng.standard_normal(shape) for dy, dx in sh]
+        return _shaken(rng, np.zeros((n, 2)), shape=shape).copy(
+            data=np.clip(np.rint(fr), 0, 255).astype(np.uint8))
+
+    still, shaken = video(np.zeros((n, 2))), stabilize.steadied(video(shifts))
+    assert shaken.attrs["steadied"] == 1
+    inner = (slice(None), slice(12, -12), slice(12, -12))
+
+    def quiet(v):
+        d = v.values[8:].astype(float) - v.values[:-8].astype(float)
+        return d[inner].std()
+
+    assert quiet(shaken) <= 1.15 * quiet(still), (quiet(shaken), quiet(still))
+
+
+def test_the_extra_blur_of_a_frame_is_measured(rng):
+    # the blur is fitted beside the shift as the variance of the kernel [v/2, 1 - v, v/2]
+    # along each axis: frames blurred by that kernel, shifted or not, or sharper than the
+    # reference (negative), read their variances to 0.03 px2 under 2 counts of read noise
+    # on a contrast of 30 (measured within 0.025: the noise of the second derivatives).
+    # The reference is noise-free here: its own noise would sit in both the residual and
+    # the derivatives the fit is made on (a bias common to every frame of a video, which
+    # the evening out of the blur, relative, does not see)
+    shape = (96, 160)
+    base = _texture(rng, shape, corr=1.0).astype(np.float32)
+    def noisy(f):
+        return (f + 2.0 * rng.standard_normal(shape)).astype(np.float32)
+
+    def moved(f, dy, dx):
+        return np.real(np.fft.ifft2(ndimage.fourier_shift(np.fft.fft2(f), (dy, dx)))).astype(np.float32)
+
+    ref = stabilize._Reference(base)
+    for (vy, vx), (dy, dx) in [((0.4, 0.1), (0.0, 0.0)), ((0.2, 0.3), (0.3, -0.4)),
+                               ((0.0, 0.0), (-1.2, 0.7))]:
+        d, v = ref.align(noisy(moved(stabilize._blurred(base, vx, vy), dy, dx)))
+        np.testing.assert_allclose(d, [dy, dx], atol=0.05)
+        np.testing.assert_allclose(v, [vy, vx], atol=0.03)
+    d, v = stabilize._Reference(stabilize._blurred(base, 0.2, 0.3)).align(noisy(base))
+    np.testing.assert_allclose(v, [-0.3, -0.2], atol=0.03)
