@@ -14,7 +14,11 @@ and not the one an avalanche over much of the field makes at its own displacemen
 ``_Reference._phase_peak``), then refined by Lucas–Kanade steps at full resolution:
 ``F`` is resampled at the estimate (separable Lanczos-4), and the least-squares
 translation of the residual ``F(x + d) - R(x)`` on the reference's spectral gradients is
-solved with Tukey's biweight at 3 robust sigmas (moving grains weigh nothing). On shaken
+solved with Tukey's biweight at 3 robust sigmas (moving grains weigh nothing), together
+with the frame's extra blur: the variances ``(vy, vx)`` [px2] of a kernel
+``[v/2, 1 - v, v/2]`` per axis, on half the reference's second derivatives (the residual
+is taken against the blurrier of the two blurred to the other's sharpness, so the fit
+is not held to its linear term). On shaken
 synthetic footage (0.3 px rms) this recovers the shifts to 0.02-0.04 px rms under heavy
 noise; an avalanche that covers most of the field and creeps pulls the estimate (on the
 independent renderer's bead case 0.05-0.06 px rms, 0.2 px at worst; 0.08-0.10 and 0.45
@@ -23,7 +27,15 @@ at once (one batched FFT): a 256 x 256 px frame aligns in ~2.5 ms.
 
 Correction: only the fast part of the shifts is undone (the shifts less their running
 median over 65 frames). Shake is fast; a drift of the camera is harmless to differences
-over a few frames, and the pull of a large avalanche on the estimate is slow.
+over a few frames, and the pull of a large avalanche on the estimate is slow. And every
+frame is blurred up to the 95th percentile of the frames' blurs: a shaken frame's
+texture can be softer or sharper than its neighbours' by a different amount each frame
+(linear interpolation by a fraction ``u`` of a pixel, in a renderer or a camera's own
+processing, blurs by ``u (1 - u)``, up to 0.25 px2; motion blur of the shake within the
+exposure), and two registered frames then still differ at every edge of the texture:
+a noise the lateral stage's threshold rises to, under which slowly creeping margins
+fall (the blind renderer's case 3, shaken 0.25 px: area -7.5 % of its 10 % region with
+the shifts undone, -7.4 % with its true shifts; -2.9 % with the blur evened out).
 
 :func:`steadied` probes a few frames spread over the video first and returns the frames
 unchanged when they do not shake (frame-to-frame steps below ``min_shake_px``), so steady
@@ -91,10 +103,12 @@ class _Reference:
         self.spectra = np.fft.rfft2(_tile_stack(coarse, self.tile_shape) * self.window)
         m = _MARGIN
         gy, gx, gyy, gxx = _gradients(r, second=True)
-        self.gx, self.gy = gx[m:-m, m:-m], gy[m:-m, m:-m]
-        # half the second derivatives: a small extra blur of variance (vy, vx) [px2] adds
-        # (vx R_xx + vy R_yy) / 2 to the frame (heat equation)
-        self.hxx, self.hyy = 0.5 * gxx[m:-m, m:-m], 0.5 * gyy[m:-m, m:-m]
+        # the least squares' basis, one row each, flat: d/dx, d/dy and half the second
+        # derivatives (a small extra blur of variance (vy, vx) [px2] adds
+        # (vx R_xx + vy R_yy) / 2 to the frame: the heat equation)
+        inner = (slice(m, -m), slice(m, -m))
+        self.basis = np.stack([gx[inner], gy[inner], 0.5 * gxx[inner], 0.5 * gyy[inner]]
+                              ).reshape(4, -1)
 
     def _phase_peak(self, coarse: np.ndarray) -> np.ndarray:
         """``(dx, dy)`` [coarse px] of the static field's phase-correlation peak.
@@ -148,7 +162,7 @@ class _Reference:
         d = 2.0 * self._phase_peak(_half(f))
         v = np.zeros(2)
         m = _MARGIN
-        basis = (self.gx, self.gy, self.hxx, self.hyy)
+        basis = self.basis
         for _ in range(_LK_STEPS):
             # the residual against the blur found so far (the blurrier of the two is
             # matched by blurring the other: F - B(v) R for v > 0, B(-v) F - R for v < 0,
@@ -163,11 +177,12 @@ class _Reference:
             # 25th percentile is 0.3186 sigma for Gaussian noise), not their median: an
             # avalanche may cover half of the field
             s = max(float(np.percentile(np.abs(r[::4, ::4]), 25.0)) / 0.3186, 1e-6)
+            r = np.ascontiguousarray(r).reshape(-1)
             q = np.minimum(np.abs(r) / np.float32(3.0 * s), 1.0)
             w = (1.0 - q * q) ** 2  # Tukey's biweight: moving grains weigh nothing
-            wb = [w * g for g in basis]
-            a = np.array([[np.vdot(wi, g) for g in basis] for wi in wb], dtype=np.float64)
-            b = np.array([np.vdot(wi, r) for wi in wb], dtype=np.float64)
+            wb = basis * w
+            a = (wb @ basis.T).astype(np.float64)
+            b = (wb @ r).astype(np.float64)
             a2 = a[:2, :2]
             if abs(np.linalg.det(a2)) <= 1e-12 * max(np.trace(a2) ** 2, 1e-30):
                 break  # no texture to align on: keep the phase-correlation estimate
