@@ -35,7 +35,7 @@ processing, blurs by ``u (1 - u)``, up to 0.25 px2; motion blur of the shake wit
 exposure), and two registered frames then still differ at every edge of the texture:
 a noise the lateral stage's threshold rises to, under which slowly creeping margins
 fall (the blind renderer's case 3, shaken 0.25 px: area -7.5 % of its 10 % region with
-the shifts undone, -7.4 % with its true shifts; -2.9 % with the blur evened out).
+the shifts undone, -7.4 % with its true shifts; +0.5 % with the blur evened out).
 
 :func:`steadied` probes a few frames spread over the video first and returns the frames
 unchanged when they do not shake (frame-to-frame steps below ``min_shake_px``), so steady
