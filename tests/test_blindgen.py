@@ -152,8 +152,9 @@ def test_blind_front_speed(case3):
     assert (float(res["u_p_over_u_f"]) < 1) == (tr["u_p_over_u_f"] < 1)
 
 
-@pytest.mark.xfail(strict=True, reason="camera shake (0.25 px rms): area -7.5 %, width "
-                   "-7.5 % of the u >= 10 % region; with jitter=0 +2.9 / -3.8 %")
+@pytest.mark.xfail(strict=True, reason="camera shake (0.25 px rms): width -5.0 % of the "
+                   "u >= 10 % region (area +0.5 % since stabilize evens out the frames' blur, "
+                   "-7.5 % before); with jitter=0 +2.9 / -3.8 %")
 def test_issue_blind_sizes_under_camera_shake(case3):
     res, tr = case3
     assert all(_sizes_ok(res, tr).values()), _sizes_ok(res, tr)
