@@ -80,7 +80,7 @@ from scipy import ndimage
 from granimg._robust import MAD_TO_SIGMA
 from granimg.errors import FootageWarning, MeasurementError
 
-__all__ = ["measure", "robust_threshold", "texture_scale"]
+__all__ = ["join", "measure", "robust_threshold", "texture_scale"]
 
 #: threads that analyse blocks (OpenCV and large numpy operations release the GIL)
 _WORKERS = min(2, os.cpu_count() or 1)
@@ -2757,3 +2757,131 @@ def _to_dataset(tracks: list[_Track], frames: xr.DataArray, mpp: float, *,
         method += " and a rolling static background"
     ds.attrs.update(m_per_px=mpp, method=method, **meta)
     return ds
+
+
+# ---------------------------------------------------------------------------- pieces
+def join(tracks: xr.Dataset, groups) -> xr.Dataset:
+    """Tracks that are pieces of one avalanche, joined into one.
+
+    A tracker can cut one avalanche into pieces: an avalanche released inside the view
+    first shows as separate spots that later grow into one footprint (each spot opens its
+    own track), or a faint body is lost and found again. The space-time stage finds the
+    pieces that are one avalanche (``track_ids`` of :func:`granimg.spacetime.measure`);
+    here their footprints are joined frame by frame, as the tracker joins the footprints
+    that one track claims in a frame: areas summed, boxes united (length and width are
+    the united box's extents), centroids weighted by area, in view where every piece seen
+    is; and the maxima are those of the joined series (the same 9-frame running median
+    over the frames in view as :func:`measure`'s), ``t_start`` and ``t_end`` the first
+    and last frame of any piece.
+
+    Parameters
+    ----------
+    tracks : Dataset
+        Output of :func:`measure` (dims ``avalanche``, ``t``; coord ``avalanche_id``).
+    groups : iterable of iterables of int
+        The ids of the pieces of each avalanche (a DataArray (avalanche, piece) padded
+        with negative values, such as :func:`granimg.spacetime.measure`'s ``track_ids``,
+        or lists). Ids not in `tracks` are ignored, so that joining twice changes nothing;
+        a track in no group stays on its own.
+
+    Returns
+    -------
+    Dataset
+        As `tracks`, one entry per avalanche under the smallest id of its pieces (a track
+        on its own unchanged), in the order of the ids, with ``track_ids`` (avalanche,
+        piece): the ids of the pieces joined into each, -1 past the last.
+
+    Examples
+    --------
+    >>> tracks = granimg.lateral.measure(frames)               # doctest: +SKIP
+    >>> speeds = granimg.spacetime.measure(frames, tracks=tracks)  # doctest: +SKIP
+    >>> whole = join(tracks, speeds["track_ids"])              # doctest: +SKIP
+    """
+    n = tracks.sizes.get("avalanche", 0)
+    ids = (np.asarray(tracks["avalanche_id"].values, dtype=int) if "avalanche_id" in tracks.coords
+           else np.arange(n))
+    pos = {int(a): i for i, a in enumerate(ids)}
+    own = _pieces_of(tracks, ids)
+    rows = np.asarray(groups.values if isinstance(groups, xr.DataArray) else
+                      [list(g) for g in groups] if groups is not None else [], dtype=object)
+    members: list[list[int]] = []    # per joined avalanche, positions in `tracks`
+    taken: set[int] = set()
+    for g in rows:
+        at = sorted({pos[int(a)] for a in np.ravel(g) if int(a) >= 0 and int(a) in pos} - taken)
+        if at:
+            members.append(at)
+            taken.update(at)
+    members += [[i] for i in range(n) if i not in taken]
+    members.sort(key=lambda m: ids[m].min())
+    keep = [min(m, key=lambda i: ids[i]) for m in members]
+    pieces = [sorted({q for i in m for q in own[i]}) for m in members]
+    out = tracks.isel(avalanche=keep)
+    width = max([len(q) for q in pieces] + [1])
+    tid = np.full((len(members), width), -1, dtype=np.int64)
+    for k, q in enumerate(pieces):
+        tid[k, :len(q)] = q
+    joined = [k for k, m in enumerate(members) if len(m) > 1]
+    if joined:
+        out = out.copy(deep=True)
+        for k in joined:
+            _join_into(out, k, tracks.isel(avalanche=members[k]))
+    out["track_ids"] = (("avalanche", "piece"), tid,
+                        {"units": "1", "long_name": "ids of the track pieces joined into the "
+                         "avalanche (-1: none)"})
+    return out
+
+
+def _pieces_of(tracks: xr.Dataset, ids: np.ndarray) -> list[list[int]]:
+    """Per track, the ids of the pieces already joined into it (its own id alone when the
+    tracks were never joined)."""
+    if "track_ids" not in tracks:
+        return [[int(a)] for a in ids]
+    tid = np.asarray(tracks["track_ids"].values, dtype=int).reshape(len(ids), -1)
+    return [[int(q) for q in row if q >= 0] or [int(a)] for row, a in zip(tid, ids)]
+
+
+def _join_into(out: xr.Dataset, k: int, parts: xr.Dataset) -> None:
+    """Entry `k` of `out` (in place) becomes the frame-by-frame union of `parts`' tracks
+    (see :func:`join`)."""
+    mpp = float(parts.attrs.get("m_per_px", np.nan))
+    if not np.isfinite(mpp):
+        raise MeasurementError("join: tracks lack attrs['m_per_px']; pass lateral.measure(...)")
+    x0, x1, y0, y1 = (np.asarray(parts[v].values, dtype=float)
+                      for v in ("x_min", "x_max", "y_min", "y_max"))
+    seen = np.isfinite(x0)
+    any_seen = seen.any(axis=0)
+    area = np.where(seen, np.asarray(parts["area"].values, dtype=float), 0.0)
+    total = area.sum(axis=0)
+    united = {"x_min": np.fmin.reduce(x0, axis=0), "x_max": np.fmax.reduce(x1, axis=0),
+              "y_min": np.fmin.reduce(y0, axis=0), "y_max": np.fmax.reduce(y1, axis=0)}
+    data = {"area": total,
+            "length": np.where(any_seen, united["x_max"] - united["x_min"] + mpp, 0.0),
+            "width": np.where(any_seen, united["y_max"] - united["y_min"] + mpp, 0.0),
+            **united}
+    for c in ("centroid_x", "centroid_y"):
+        v = np.where(seen, np.asarray(parts[c].values, dtype=float), 0.0)
+        w = np.where(seen, area, 0.0)
+        mean = np.where(seen, v, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            weighted = (v * w).sum(axis=0) / w.sum(axis=0)
+        data[c] = np.where(any_seen, np.where(w.sum(axis=0) > 0, weighted, mean), np.nan)
+    view = np.asarray(parts["in_view"].values, dtype=bool) if "in_view" in parts else seen
+    data["in_view"] = any_seen & np.all(view | ~seen, axis=0)
+    for v, series in data.items():
+        if v in out:
+            out[v][k] = series
+    n_t = total.size
+    inner = slice(1, -1) if n_t > 2 else slice(None)
+    at_end = False
+    for v in ("area", "length", "width"):
+        top, end = _maxima(data[v][None, inner], data["in_view"][None, inner])
+        at_end |= bool(end[0])
+        if f"{v}_max" in out:
+            out[f"{v}_max"][k] = top[0]
+    if "max_at_clip_end" in out:
+        out["max_at_clip_end"][k] = at_end
+    if "A_max" in out and "h_s" in out.attrs:
+        out["A_max"][k] = float(out["area_max"][k]) / float(out.attrs["h_s"]) ** 2
+    for v, pick in (("t_start", np.min), ("t_end", np.max)):
+        if v in out:
+            out[v][k] = float(pick(np.asarray(parts[v].values, dtype=float)))

@@ -140,6 +140,10 @@ def analyze(
     elif setup is not None and setup.h_s is not None:
         heights = xr.Dataset({"h_s": setup.h_s})
 
+    # the pieces of a track the space-time stage joined into one avalanche (a release
+    # inside the view seen first as separate spots) joined in the lateral series too, so
+    # that the table, results.nc and the figures read the whole avalanche
+    tracks = _joined(tracks, speeds)
     tab = table(tracks, speeds, heights, theta_deg=calibration.theta_deg, rheology=rheology,
                 alpha=alpha, K=K, g=calibration.g)
     return _result_dataset(tab, tracks, speeds, heights, calibration, frames)
@@ -207,6 +211,16 @@ def _first(ds: xr.Dataset, name: str) -> float | None:
     return float(v[0]) if v.size else None
 
 
+def _joined(tracks: xr.Dataset, speeds: xr.Dataset) -> xr.Dataset:
+    """`tracks` with the pieces the space-time stage joined into one avalanche (its
+    ``track_ids``) joined by :func:`granimg.lateral.join`; unchanged without them (or when
+    already joined)."""
+    if (tracks is None or "track_ids" not in speeds or tracks.sizes.get("avalanche", 0) == 0
+            or "x_min" not in tracks):
+        return tracks
+    return lateral.join(tracks, speeds["track_ids"])
+
+
 def _per_avalanche(ds: xr.Dataset | None, names: list[str]) -> pd.DataFrame:
     """Per-avalanche scalars of a stage's Dataset as a frame indexed by avalanche_id."""
     if ds is None or ds.sizes.get("avalanche", 0) == 0:
@@ -230,9 +244,13 @@ def table(
     """The DESIGN.md table from the outputs of the lateral, space-time and laser stages.
 
     Rows are the avalanches the lateral stage tracked (or, without tracks, those the
-    space-time stage found), joined on ``avalanche_id``. ``h_s`` and ``h_m`` come from the
-    laser stage: its per-avalanche values when it has them, else its single value for all.
+    space-time stage found), joined on ``avalanche_id``. The track pieces the space-time
+    stage took for one avalanche (its ``track_ids``) are one row, under the id the
+    space-time stage gave it, with the sizes, times and series of all its pieces
+    (:func:`granimg.lateral.join`). ``h_s`` and ``h_m`` come from the laser stage: its
+    per-avalanche values when it has them, else its single value for all.
     """
+    tracks = _joined(tracks, speeds)
     lat = _per_avalanche(tracks, ["t_start", "t_end", "area_max", "length_max", "width_max"])
     vel = _per_avalanche(
         speeds, ["u_f", "u_f_low", "u_f_high", "u_p", "u_p_low", "u_p_high", "t_start", "t_end"]

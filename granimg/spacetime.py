@@ -4109,7 +4109,10 @@ def _merge_pieces(rows: list[tuple], dt: float, *, ends: list[tuple] | None = No
     its largest length [m]). A front only moves down-slope; the next avalanche down the
     same lane enters the view from up-slope, far behind where the previous one left it.
     A tracker that loses an avalanche under heavy noise would otherwise cut it into
-    windows too short to measure. The joined avalanche keeps the first piece's id.
+    windows too short to measure. The joined avalanche keeps the smallest id of its
+    pieces, and its row ends with the ids of all its pieces (ascending): the lateral
+    sizes, times and series of the avalanche are those of all of them
+    (:func:`granimg.lateral.join`), not of the piece whose id it keeps.
 
     The joined centre is the pieces' centres weighted by their space-time footprints
     (`weights`: per piece its area summed over its frames [m2 frame]; by default, or
@@ -4143,19 +4146,31 @@ def _merge_pieces(rows: list[tuple], dt: float, *, ends: list[tuple] | None = No
                 g[6] = lead1
             g[7] = float(np.fmax(g[7], ln))     # NaN where neither is known
             g[0], g[3], g[4] = min(g[0], r[0]), max(g[3], r[3]), np.nanmax([g[4], r[4], 0.0])
+            g[9].append(int(r[0]))
         else:
-            out.append(list(r) + [lead0, lead1, ln, w])
-    return [tuple(g[:5]) for g in sorted(out, key=lambda g: g[0])]
+            out.append(list(r[:5]) + [lead0, lead1, ln, w, [int(r[0])]])
+    return [tuple(g[:5]) + (tuple(sorted(g[9])),) for g in sorted(out, key=lambda g: g[0])]
 
 
 def _centreline_dataset(rows: list[tuple]) -> xr.Dataset:
-    arr = np.asarray(rows, dtype=float).reshape(-1, 5)
+    """Rows (id, centre y [m], t_start [s], t_end [s], width [m][, piece ids]) as the
+    centreline Dataset; ``track_ids`` (avalanche, piece) are the ids of the track pieces
+    joined into each avalanche (:func:`_merge_pieces`), -1 past the last (its own id
+    alone when a row does not list them)."""
+    arr = np.asarray([r[:5] for r in rows], dtype=float).reshape(-1, 5)
+    pieces = [tuple(r[5]) if len(r) > 5 else (int(r[0]),) for r in rows]
+    ids = np.full((len(rows), max([len(q) for q in pieces] + [1])), -1, dtype=np.int64)
+    for i, q in enumerate(pieces):
+        ids[i, :len(q)] = q
     ds = xr.Dataset(
         {
             "centreline_y": ("avalanche", arr[:, 1], _attrs("m", "centreline cross-slope position")),
             "t_start": ("avalanche", arr[:, 2], _attrs("s", "first frame of the avalanche")),
             "t_end": ("avalanche", arr[:, 3], _attrs("s", "last frame of the avalanche")),
             "width": ("avalanche", arr[:, 4], _attrs("m", "largest footprint width")),
+            "track_ids": (("avalanche", "piece"), ids,
+                          _attrs("1", "ids of the lateral track pieces joined into the "
+                                 "avalanche (-1: none)")),
         },
         coords={"avalanche_id": ("avalanche", arr[:, 0].astype(int))},
     )
@@ -4227,7 +4242,9 @@ def measure(
         ``u_f``, ``u_f_low``, ``u_f_high``, ``u_p``, ``u_p_low``, ``u_p_high`` [m s-1]
         (95 % intervals), ``u_p_over_u_f`` [1], ``u_f_fit`` [m s-1], ``centreline_y``
         [m], ``t_start``, ``t_end`` [s], the fitted front line ``front_x0`` [m] (at
-        ``t = 0``) with slope ``u_f``; ``kymograph`` (avalanche, t, x) [counts], NaN
+        ``t = 0``) with slope ``u_f``; ``track_ids`` (avalanche, piece): the ids of the
+        `tracks` pieces joined into each avalanche, -1 past the last (see
+        :func:`_merge_pieces`); ``kymograph`` (avalanche, t, x) [counts], NaN
         outside each avalanche's time window; ``front_x`` (avalanche, t) [m], the
         detected front points; ``front_status`` (avalanche): ``"ok"``, or why u_f is
         NaN (``"no front found"``, ``"window shorter than 16 frames"``);
@@ -4495,6 +4512,8 @@ def _result(frames, lines, kymos, ys, windows, per) -> xr.Dataset:
     )
     for k in ("centreline_y", "t_start", "t_end"):
         ds[k] = ("avalanche", lines[k].values.astype(float), dict(lines[k].attrs))
+    ds["track_ids"] = (("avalanche", "piece"), lines["track_ids"].values,
+                       dict(lines["track_ids"].attrs))
     ds["kymograph"] = (("avalanche", "t", "x"), _padded(kym_rows, n, t.size, x.size),
                        _attrs(str(frames.attrs.get("units", "counts")), "space-time plot along the centreline"))
     ds["front_x"] = (("avalanche", "t"), front_x, _attrs("m", "detected front position"))

@@ -333,3 +333,141 @@ def test_stage_arrays_follow_the_table_ids():
     np.testing.assert_array_equal(ds["flag"].values, [1, 0, 1, 1])
     np.testing.assert_array_equal(ds["avalanche_id"].values, [1, 2])
     assert list(ds.data_vars)[-3:] == ["area", "flag", "front_x"]
+
+
+def _released_inside(seed: int = 0, *, ny: int = 110, nx: int = 240, nt: int = 80,
+                     join: int = 20, v: float = 1.0, mpp: float = 2e-4, fps: float = 1000.0):
+    """Calibrated footage of an avalanche released inside the view: two spots of moving
+    texture (radius 12 px from frame 0, 16 px from frame 3, 52 px apart across) run
+    down-slope at `v` [px frame-1] and at frame `join` become one elliptical footprint
+    (semi-axes 30 x 38 px, grown from 0.6 of that by 0.03 a frame), all on a static
+    texture; the textures' correlation length ~1.5 px, the moving one brighter by 40
+    counts, noise 2 counts. Returns the frames and the true footprint (t, y, x)."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+
+    def texture(shape):
+        n = ndimage.gaussian_filter(rng.standard_normal(shape), 1.5)
+        return n / n.std()
+
+    pad = 400
+    bg = 100 + 25 * texture((ny, nx))
+    moving = 100 + 25 * texture((ny, nx + pad))
+    yy, xx = np.mgrid[0:ny, 0:nx]
+    out = np.empty((nt, ny, nx))
+    mask = np.zeros((nt, ny, nx), bool)
+    for k in range(nt):
+        xc = 40 + v * k
+        if k < join:
+            m = ((xx - xc) ** 2 + (yy - 26) ** 2 <= 12**2) | (
+                ((xx - xc) ** 2 + (yy - 78) ** 2 <= 16**2) & (k >= 3))
+        else:
+            g = min(1.0, 0.6 + 0.03 * (k - join))
+            m = ((xx - xc) / (30 * g)) ** 2 + ((yy - 54) / (38 * g)) ** 2 <= 1
+        shift = round(v * k)
+        tex = moving[:, pad - shift : pad - shift + nx]
+        f = bg.copy()
+        f[m] = tex[m] + 40
+        mask[k] = m
+        out[k] = f + 2.0 * rng.standard_normal((ny, nx))
+    da = xr.DataArray(np.clip(np.rint(out), 0, 255).astype(np.uint8), dims=("t", "y", "x"),
+                      coords={"t": np.arange(nt) / fps, "y": np.arange(ny) * mpp,
+                              "x": np.arange(nx) * mpp})
+    for c, u in (("t", "s"), ("x", "m"), ("y", "m")):
+        da[c].attrs["units"] = u
+    da.attrs.update(m_per_px=mpp, fps=fps, calibrated=1)
+    return da, mask
+
+
+def test_issue_avalanche_released_inside_the_view_keeps_its_whole_size():
+    # found on the blind renderer (blind_sweep case 12: area -99 %): an avalanche released
+    # inside the view shows first as two spots, tracked apart; the footprint they grow
+    # into is claimed by the second spot's track, the first one's track ends. The
+    # space-time stage joins the two pieces into one avalanche under the smaller id, and
+    # the table read that piece's sizes alone (0.13 of the area here)
+    from granimg import lateral
+
+    mpp = 2e-4
+    frames, mask = _released_inside()
+    tracks = lateral.measure(frames)
+    assert tracks.sizes["avalanche"] == 2  # the case: the first spot is a piece of its own
+    res = gi.analyze(frames, gi.Calibration(m_per_px=mpp, fps=1000.0, theta_deg=30.0))
+    assert res.sizes["avalanche"] == 1 and np.isfinite(float(res["u_f"][0]))
+    area = mask.sum((1, 2)) * mpp**2
+    length = np.array([np.ptp(np.flatnonzero(m.any(0))) + 1 for m in mask]) * mpp
+    width = np.array([np.ptp(np.flatnonzero(m.any(1))) + 1 for m in mask]) * mpp
+    b = float(res.attrs.get("lateral_bin_px", tracks.attrs["bin_px"]))
+    # binned detection (2 px bins): an edge to about a bin, so the extents to two bins
+    # + 1 px; the area to a bin's width around a ~220 px perimeter (~12 %), as
+    # test_lateral's test_default_binning_keeps_sizes_within_a_bin
+    assert abs(float(res["length_max"][0]) - length.max()) <= (2 * b + 1) * mpp
+    assert abs(float(res["width_max"][0]) - width.max()) <= (2 * b + 1) * mpp
+    assert float(res["area_max"][0]) == pytest.approx(area.max(), rel=0.12)
+    # the table's maxima are those of the joined series in results.nc; seen from the first
+    # spot's first frames (the motion difference needs a frame either side)
+    assert float(res["area_max"][0]) == pytest.approx(float(tracks["area_max"].max()))
+    assert float(res["t_start"][0]) <= 2e-3
+    assert float(res["area"][0].max()) >= float(res["area_max"][0])
+    # and results.nc says which tracks were joined
+    assert sorted(int(i) for i in res["track_ids"].values[0] if i >= 0) == [0, 1]
+
+
+def test_pieces_of_one_avalanche_join_into_one_row():
+    # known answer: two simultaneous pieces (a footprint parted across the slope) of 3 and
+    # 10 px over frames 2-17, boxes x 0-4 / 6-10 px, y 0-2 / 1-5 px, and a third track on
+    # its own. Joined: 13 px, a box x 0-10, y 0-5 (11 x 6 px), the centroid weighted by
+    # area, from frame 2 to 17; the lone track untouched; joining again changes nothing
+    from granimg import lateral
+    from granimg.pipeline import table
+
+    mpp, nt = 1e-3, 20
+    t = np.arange(nt) * 1e-3
+    on = (t >= 2e-3 - 1e-12) & (t <= 17e-3 + 1e-12)
+
+    def piece(area, x0, x1, y0, y1, cx, cy, frames=on):
+        def s(v, off=0.0):
+            return np.where(frames, v, off)
+        nan = np.nan
+        return {"area": s(area * mpp**2), "length": s((x1 - x0 + 1) * mpp),
+                "width": s((y1 - y0 + 1) * mpp), "centroid_x": s(cx * mpp, nan),
+                "centroid_y": s(cy * mpp, nan), "x_min": s(x0 * mpp, nan),
+                "x_max": s(x1 * mpp, nan), "y_min": s(y0 * mpp, nan),
+                "y_max": s(y1 * mpp, nan), "in_view": frames.copy()}
+
+    rows = [piece(3, 0, 4, 0, 2, 2, 1), piece(10, 6, 10, 1, 5, 8, 3),
+            piece(7, 20, 24, 8, 9, 22, 8.5)]
+    series = {k: (("avalanche", "t"), np.stack([r[k] for r in rows])) for k in rows[0]}
+    tracks = xr.Dataset(series, coords={"avalanche_id": ("avalanche", [4, 2, 9]), "t": t},
+                        attrs={"m_per_px": mpp})
+    for k in ("area", "length", "width"):
+        tracks[f"{k}_max"] = ("avalanche", tracks[k].max("t").values)
+    tracks["max_at_clip_end"] = ("avalanche", np.zeros(3, bool))
+    tracks["t_start"] = ("avalanche", np.full(3, 2e-3))
+    tracks["t_end"] = ("avalanche", np.full(3, 17e-3))
+    joined = lateral.join(tracks, [[2, 4]])
+    assert joined["avalanche_id"].values.tolist() == [2, 9]
+    assert joined["track_ids"].values.tolist() == [[2, 4], [9, -1]]
+    one = joined.isel(avalanche=0)
+    np.testing.assert_allclose(one["area"].values, np.where(on, 13 * mpp**2, 0.0), rtol=1e-12)
+    np.testing.assert_allclose(one["length"].values, np.where(on, 11 * mpp, 0.0), rtol=1e-12)
+    np.testing.assert_allclose(one["width"].values, np.where(on, 6 * mpp, 0.0), rtol=1e-12)
+    np.testing.assert_allclose(one["centroid_x"].values[on], (3 * 2 + 10 * 8) / 13 * mpp)
+    np.testing.assert_allclose(one["centroid_y"].values[on], (3 * 1 + 10 * 3) / 13 * mpp)
+    assert np.isnan(one["centroid_x"].values[~on]).all()
+    assert float(one["area_max"]) == pytest.approx(13 * mpp**2, rel=1e-12)
+    assert float(one["length_max"]) == pytest.approx(11 * mpp, rel=1e-12)
+    assert float(one["width_max"]) == pytest.approx(6 * mpp, rel=1e-12)
+    assert (float(one["t_start"]), float(one["t_end"])) == (2e-3, 17e-3)
+    xr.testing.assert_identical(joined.isel(avalanche=1).drop_vars("track_ids"),
+                                tracks.isel(avalanche=2))
+    xr.testing.assert_identical(lateral.join(joined, [[2, 4]]), joined)
+    # the table: one row per avalanche, the pieces' sizes together, under the space-time
+    # stage's id (the smaller)
+    speeds = xr.Dataset({"u_f": ("avalanche", [0.5, np.nan]),
+                         "track_ids": (("avalanche", "piece"), [[2, 4], [9, -1]])},
+                        coords={"avalanche_id": ("avalanche", [2, 9])})
+    tab = table(tracks, speeds, None, theta_deg=30.0)
+    assert tab["avalanche_id"].tolist() == [2]   # 9: not measured, during the passage
+    assert tab["area_max"].iloc[0] == pytest.approx(13 * mpp**2, rel=1e-12)
+    assert tab["length_max"].iloc[0] == pytest.approx(11 * mpp, rel=1e-12)

@@ -1069,6 +1069,22 @@ def test_merge_pieces_keeps_passages_apart():
     assert len(st._merge_pieces(same_lane, dt)) == 2
 
 
+def test_merge_pieces_lists_the_pieces_ids():
+    # a piece that opened first (id 3) and a later one (id 1) of the same avalanche: the
+    # row keeps the smaller id and lists both; a piece on its own lists itself, and the
+    # centreline Dataset carries them as track_ids (avalanche, piece), -1 past the last
+    dt = 1e-3
+    rows = [(3, 0.026, 0.10, 0.40, 0.03), (1, 0.027, 0.12, 0.70, 0.03),
+            (5, 0.080, 0.10, 0.40, 0.01)]
+    out = st._merge_pieces(rows, dt, ends=[(0.01, 0.065, 0.04)] * 3)
+    assert [(r[0], r[5]) for r in out] == [(1, (1, 3)), (5, (5,))]
+    assert (out[0][2], out[0][3]) == (0.10, 0.70)
+    lines = st._centreline_dataset(out)
+    assert lines["track_ids"].values.tolist() == [[1, 3], [5, -1]]
+    assert lines["track_ids"].dims == ("avalanche", "piece")
+    assert st._centreline_dataset([(0, 0.02, 0.0, 1.0, 0.01)])["track_ids"].values.tolist() == [[0]]
+
+
 # ------------------------------------------------------------ slow, coarse bead fronts
 @pytest.fixture(scope="module")
 def default_beads():
