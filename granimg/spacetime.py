@@ -4044,8 +4044,9 @@ def centreline(frames: xr.DataArray, *, tracks: xr.Dataset | None = None) -> xr.
     Dataset, dim ``avalanche``
         ``centreline_y`` [m] (the median of the track's cross-slope centroid, i.e. the
         symmetry axis of its footprint), ``t_start``, ``t_end`` [s] (first and last frame
-        with a footprint), ``width`` [m] (its largest width); coord ``avalanche_id``.
-        Length 0 when there is no avalanche.
+        with a footprint), ``width`` [m] (its largest width), ``track_ids`` (avalanche,
+        piece): the ids of the track pieces joined into it (:func:`_merge_pieces`), -1
+        past the last; coord ``avalanche_id``. Length 0 when there is no avalanche.
     """
     _check_frames(frames)
     if tracks is None:
