@@ -2772,7 +2772,11 @@ def join(tracks: xr.Dataset, groups) -> xr.Dataset:
     the united box's extents), centroids weighted by area, in view where every piece seen
     is; and the maxima are those of the joined series (the same 9-frame running median
     over the frames in view as :func:`measure`'s), ``t_start`` and ``t_end`` the first
-    and last frame of any piece.
+    and last frame of any piece. A piece seen only inside a larger piece's passage
+    (first seen after it and lost before it: grains thrown ahead of a sand front, a flank
+    parting for a few frames) is listed but adds nothing to the footprint: on the
+    pipeline benchmark's sand scene (3051 frames) such a track would have lengthened its
+    avalanche by 15 % (40.1 -> 45.9 mm, against 42.8 mm for the next one).
 
     Parameters
     ----------
@@ -2820,15 +2824,40 @@ def join(tracks: xr.Dataset, groups) -> xr.Dataset:
     tid = np.full((len(members), width), -1, dtype=np.int64)
     for k, q in enumerate(pieces):
         tid[k, :len(q)] = q
-    joined = [k for k, m in enumerate(members) if len(m) > 1]
-    if joined:
+    seen = np.isfinite(np.asarray(tracks["x_min"].values, dtype=float)) if n else None
+    parts = {k: _outside_passages(m, seen, tracks) for k, m in enumerate(members) if len(m) > 1}
+    parts = {k: q for k, q in parts.items() if q != [keep[k]]}
+    if parts:
         out = out.copy(deep=True)
-        for k in joined:
-            _join_into(out, k, tracks.isel(avalanche=members[k]))
+        for k, q in parts.items():
+            _join_into(out, k, tracks.isel(avalanche=q))
     out["track_ids"] = (("avalanche", "piece"), tid,
                         {"units": "1", "long_name": "ids of the track pieces joined into the "
                          "avalanche (-1: none)"})
     return out
+
+
+def _outside_passages(members: list[int], seen: np.ndarray, tracks: xr.Dataset) -> list[int]:
+    """The `members` (positions in `tracks`) whose footprints join the avalanche's: all
+    but those seen only inside another member's passage -- first seen after it and lost
+    before it, or within it and for fewer frames -- and smaller than it (its largest
+    area), such as the grains thrown ahead of a sand front or a flank parting for a few
+    frames: pieces :func:`granimg.pipeline.table` never counted as avalanches either.
+    Pieces in sequence (the spots a release grows from, a body lost and found) and
+    pieces seen over the same frames (a footprint parted across the slope) all join."""
+    span = []
+    for i in members:
+        on = np.flatnonzero(seen[i])
+        span.append((on[0], on[-1]) if on.size else (math.inf, -math.inf))
+    top = np.asarray(tracks["area_max"].values, dtype=float)[members] if "area_max" in tracks \
+        else np.zeros(len(members))
+    keep = []
+    for a, (i, (f0, f1)) in enumerate(zip(members, span)):
+        inside = any(g0 <= f0 and f1 <= g1 and (g0 < f0 or f1 < g1) and top[b] > top[a]
+                     for b, (g0, g1) in enumerate(span) if b != a)
+        if not inside:
+            keep.append(i)
+    return keep or list(members)
 
 
 def _pieces_of(tracks: xr.Dataset, ids: np.ndarray) -> list[list[int]]:

@@ -415,9 +415,11 @@ def test_issue_avalanche_released_inside_the_view_keeps_its_whole_size():
 
 def test_pieces_of_one_avalanche_join_into_one_row():
     # known answer: two simultaneous pieces (a footprint parted across the slope) of 3 and
-    # 10 px over frames 2-17, boxes x 0-4 / 6-10 px, y 0-2 / 1-5 px, and a third track on
-    # its own. Joined: 13 px, a box x 0-10, y 0-5 (11 x 6 px), the centroid weighted by
-    # area, from frame 2 to 17; the lone track untouched; joining again changes nothing
+    # 10 px over frames 2-17, boxes x 0-4 / 6-10 px, y 0-2 / 1-5 px, a third piece of 1 px
+    # seen only inside their passage (frames 5-9, 20 px ahead: thrown grains), and a track
+    # on its own. Joined: 13 px, a box x 0-10, y 0-5 (11 x 6 px), the centroid weighted by
+    # area, from frame 2 to 17, the thrown grains listed but not in the footprint; the
+    # lone track untouched; joining again changes nothing
     from granimg import lateral
     from granimg.pipeline import table
 
@@ -435,19 +437,20 @@ def test_pieces_of_one_avalanche_join_into_one_row():
                 "x_max": s(x1 * mpp, nan), "y_min": s(y0 * mpp, nan),
                 "y_max": s(y1 * mpp, nan), "in_view": frames.copy()}
 
+    grains = (t >= 5e-3 - 1e-12) & (t <= 9e-3 + 1e-12)
     rows = [piece(3, 0, 4, 0, 2, 2, 1), piece(10, 6, 10, 1, 5, 8, 3),
-            piece(7, 20, 24, 8, 9, 22, 8.5)]
+            piece(7, 20, 24, 8, 9, 22, 8.5), piece(1, 30, 30, 2, 2, 30, 2, frames=grains)]
     series = {k: (("avalanche", "t"), np.stack([r[k] for r in rows])) for k in rows[0]}
-    tracks = xr.Dataset(series, coords={"avalanche_id": ("avalanche", [4, 2, 9]), "t": t},
+    tracks = xr.Dataset(series, coords={"avalanche_id": ("avalanche", [4, 2, 9, 6]), "t": t},
                         attrs={"m_per_px": mpp})
     for k in ("area", "length", "width"):
         tracks[f"{k}_max"] = ("avalanche", tracks[k].max("t").values)
-    tracks["max_at_clip_end"] = ("avalanche", np.zeros(3, bool))
-    tracks["t_start"] = ("avalanche", np.full(3, 2e-3))
-    tracks["t_end"] = ("avalanche", np.full(3, 17e-3))
-    joined = lateral.join(tracks, [[2, 4]])
+    tracks["max_at_clip_end"] = ("avalanche", np.zeros(4, bool))
+    tracks["t_start"] = ("avalanche", [2e-3, 2e-3, 2e-3, 5e-3])
+    tracks["t_end"] = ("avalanche", [17e-3, 17e-3, 17e-3, 9e-3])
+    joined = lateral.join(tracks, [[2, 4, 6]])
     assert joined["avalanche_id"].values.tolist() == [2, 9]
-    assert joined["track_ids"].values.tolist() == [[2, 4], [9, -1]]
+    assert joined["track_ids"].values.tolist() == [[2, 4, 6], [9, -1, -1]]
     one = joined.isel(avalanche=0)
     np.testing.assert_allclose(one["area"].values, np.where(on, 13 * mpp**2, 0.0), rtol=1e-12)
     np.testing.assert_allclose(one["length"].values, np.where(on, 11 * mpp, 0.0), rtol=1e-12)
@@ -461,11 +464,14 @@ def test_pieces_of_one_avalanche_join_into_one_row():
     assert (float(one["t_start"]), float(one["t_end"])) == (2e-3, 17e-3)
     xr.testing.assert_identical(joined.isel(avalanche=1).drop_vars("track_ids"),
                                 tracks.isel(avalanche=2))
-    xr.testing.assert_identical(lateral.join(joined, [[2, 4]]), joined)
+    xr.testing.assert_identical(lateral.join(joined, [[2, 4, 6]]), joined)
+    # the thrown grains alone with the larger piece: that piece's row as it was
+    alone = lateral.join(tracks.isel(avalanche=[1, 3]), [[2, 6]])
+    xr.testing.assert_identical(alone.drop_vars("track_ids"), tracks.isel(avalanche=[1]))
     # the table: one row per avalanche, the pieces' sizes together, under the space-time
     # stage's id (the smaller)
     speeds = xr.Dataset({"u_f": ("avalanche", [0.5, np.nan]),
-                         "track_ids": (("avalanche", "piece"), [[2, 4], [9, -1]])},
+                         "track_ids": (("avalanche", "piece"), [[2, 4, 6], [9, -1, -1]])},
                         coords={"avalanche_id": ("avalanche", [2, 9])})
     tab = table(tracks, speeds, None, theta_deg=30.0)
     assert tab["avalanche_id"].tolist() == [2]   # 9: not measured, during the passage
