@@ -3453,8 +3453,12 @@ def particle_speed(
     close to a window as the fastest speeds' over one block; :func:`_joined_blocks`):
     short windows of a texture finer than the pixels lock onto whole px/frame; a
     bootstrap over the units (m time blocks, band row) gives its 95 % interval and the
-    standard errors, widened for few units (:func:`_few_units`). Sub-pixel throughout; no
-    threshold is tuned to a renderer.
+    standard errors, widened for few units (:func:`_few_units`). Where the surface speed
+    falls off across the band (the avalanche's margins creep), the band's speed reads
+    below the centreline's: with `slab`, each row's own speed is read too, and where
+    they fall off towards the band's edges beyond their noise u_p is the centre's, from
+    an even fit of the rows' speeds across (:func:`_centre_speed`). Sub-pixel
+    throughout; no threshold is tuned to a renderer.
 
     Parameters
     ----------
@@ -3466,7 +3470,8 @@ def particle_speed(
     slab : DataArray, dims ("t", "y", "x"), optional
         The rows of the band the plot averages; each row holds its own grains, so their
         coherences are added instead of averaging their intensities (which washes the
-        streaks out).
+        streaks out). Their ``y`` [m] against the plot's ``attrs["centreline_y"]`` (else
+        the rows' middle) places each row across the centreline.
     depth : float, optional
         Extent [m] of the region behind the front that is searched; by default half the
         moving region's length (``front.avalanche_length``), at least two windows.
@@ -3489,7 +3494,8 @@ def particle_speed(
         ``window_s`` [s] (the windows' duration), ``window_blocks`` (time blocks with a
         window) and ``window_fallback`` (1 when the front was too little in view for
         the default windows and shorter or later ones were used, see
-        :func:`_streak_grid`).
+        :func:`_streak_grid`) and ``centred`` (1 when u_p is the centreline's from the
+        rows' fit, :func:`_centre_speed`; 0 when it is the band's).
 
     Raises
     ------
@@ -3511,11 +3517,28 @@ def particle_speed(
     k, gain, shift = _steady(k)
     return _particle_from(k if raw is None else _steady_band(raw, gain, shift), kymo, front, dt, dx,
                           depth=depth, window_px=window_px, window_steps=window_steps,
-                          n_boot=n_boot, rng=_rng(rng))
+                          n_boot=n_boot, rng=_rng(rng),
+                          offsets=None if raw is None else _row_offsets(slab, kymo))
 
 
-def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_boot, rng):
-    """particle_speed on a steady plot (nt, nx) or on the band's rows (:class:`_Rows`)."""
+def _row_offsets(slab: xr.DataArray, kymo: xr.DataArray) -> np.ndarray | None:
+    """Distance [px] of each of the band's rows from the centreline (the plot's
+    ``centreline_y``, else the rows' middle), or None without a ``y`` coordinate."""
+    if "y" not in slab.coords or slab.sizes["y"] < 2:
+        return None
+    y = np.asarray(slab["y"].values, dtype=float)
+    dy = abs(float(y[1] - y[0]))
+    if not dy > 0:
+        return None
+    yc = float(kymo.attrs.get("centreline_y", 0.5 * (y[0] + y[-1])))
+    return (y - yc) / dy
+
+
+def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_boot, rng,
+                   offsets=None):
+    """particle_speed on a steady plot (nt, nx) or on the band's rows (:class:`_Rows`),
+    whose distances from the centreline [px] are `offsets` (n_rows,) when known (then
+    u_p is the centre's, :func:`_centre_speed`)."""
     u_f = float(front["u_f"])
     if not np.isfinite(u_f) or u_f == 0:
         return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)),
@@ -3531,12 +3554,14 @@ def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_
     r0 = max(0, int(round((float(front["front_t_first"]) - t0) / dt)))
     r1 = min(kymo.sizes["t"], int(round((float(front["front_t_last"]) - t0) / dt)) + 1)
     if isinstance(k, _Rows):  # the streak rows only, made steady over the front's frames
-        sub = np.stack([_steady_row(k, r, slice(r0, r1)) for r in _streak_rows(k.raw.shape[1])],
-                       axis=1)
+        pick = _streak_rows(k.raw.shape[1])
+        sub = np.stack([_steady_row(k, r, slice(r0, r1)) for r in pick], axis=1)
+        if offsets is not None:
+            offsets = np.asarray(offsets, dtype=float)[pick]
     else:
-        sub = k[r0:r1]
+        sub, offsets = k[r0:r1], None
     res = _particle_kernel(sub, a + b * r0, b, depth_px=depth_px, wx=window_px,
-                           wt=window_steps, n_boot=n_boot, rng=rng)
+                           wt=window_steps, n_boot=n_boot, rng=rng, offsets=offsets)
     if isinstance(res, str):
         return _particle_dataset(math.nan, math.nan, math.nan, u_f, np.empty((0, 5)), status=res)
     u, lo, hi, win, geo = res
@@ -3551,7 +3576,7 @@ def _particle_from(k, kymo, front, dt, dx, *, depth, window_px, window_steps, n_
     return ds
 
 
-def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
+def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng, offsets=None):
     """Streak speed in px/frame by sheared-window coherence.
 
     `k` is (nt, nx), or (nt, n_rows, nx) for the rows of a band (their coherences are
@@ -3560,12 +3585,17 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     from row 0], x [px], xi [px], u [px/frame], used) and geometry a dict of the
     windows' ``window_frames``, ``window_blocks`` (time blocks with a window) and
     ``window_fallback`` (1 where the front was too little in view for the default
-    windows, :func:`_streak_grid`); or, with no measurement, why (a str:
+    windows, :func:`_streak_grid`) and ``centred`` (1 where u is the centreline's from
+    the rows' speeds at `offsets` [px] (n_rows,) from it, :func:`_centre_speed`); or,
+    with no measurement, why (a str:
     :data:`_NO_PASSAGE`, :data:`_NO_BODY`, :data:`_NO_PEAK`).
     """
     if k.ndim == 2:
         k = k[:, None, :]
-    k = k[:, _streak_rows(k.shape[1])]  # neighbouring rows share grains (2-6 px)
+    pick = _streak_rows(k.shape[1])
+    k = k[:, pick]  # neighbouring rows share grains (2-6 px)
+    if offsets is not None:
+        offsets = np.asarray(offsets, dtype=float)[pick]
     nt, nr, nx = k.shape
     sgn = 1.0 if b > 0 else -1.0
     f = max(1, int(round(0.5 / abs(b))))                     # front moves ~0.5 px per step
@@ -3709,6 +3739,23 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     # to resample, no interval)
     lo, hi = (ratio + _few_units(n_u) * (np.percentile(rb, [2.5, 97.5]) - ratio) if n_u > 1
               else (math.nan, math.nan))
+    centred = 0
+    if offsets is not None:
+        # the band's speed is its rows' mean; the paper's u_p is the centreline's. Where
+        # the speed falls off across the band (the margins creep), the centre's value
+        # from an even fit of the rows' speeds, when the data tell the fall-off from noise
+        grid, cr = fine, cf
+        top = np.argmax(cr.sum(axis=0), axis=1)
+        if np.any((top == 0) | (top == fine.size - 1)):
+            # a row's peak beyond the band's grid (the grid is about the band's speed; a
+            # margin slower or a centre faster than that by more than its half-width):
+            # the rows again on a grid of the same steps three times as wide
+            grid = ratio * np.exp(np.linspace(-18.0, 18.0, 37) * dfl)
+            cr = joined(grid)
+        cen = _centre_speed(cr, offsets, lambda cur: peak(cur, grid, dfl), ratio, lo, hi)
+        if cen is not None:
+            ratio, lo, hi = cen
+            centred = 1
     # each window's own speed (the distribution): fine where it was searched, else coarse
     rw = np.full(jc.size, np.nan)
     rw[ic] = peak(c.sum(axis=1), ratios, dlog)
@@ -3719,8 +3766,78 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng):
     xw = a + b * tw - sgn * xc
     win = np.column_stack([tw, xw, xc, rw * b, sel.astype(float)])
     geo = {"window_frames": int(wt * f), "window_blocks": int(np.unique(block).size),
-           "window_fallback": int(off > 0 or wt < wt0)}
+           "window_fallback": int(off > 0 or wt < wt0), "centred": centred}
     return ratio * b, lo * b, hi * b, win, geo
+
+
+def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, hi: float):
+    """The streak speed on the centreline, from the band rows' own speeds, or None.
+
+    The band's speed (`band`, the peak of the coherence summed over its rows) stands for
+    its rows' speeds together; where the surface speed falls off across the avalanche
+    (its margins creep: ``u(c) ~ u_0 - k c^2`` near the centre) it reads low, by ``k
+    h^2 / 3`` for the mean of a band of half-width ``h`` and more where the rows' narrow
+    coherence peaks (long windows) sum to a curve whose highest peak is that of a pair
+    of outer rows. Each row's speed ``u_r`` is the peak of its own summed coherence; the
+    centre's ``u_0`` is the intercept of the least-squares line of ``u_r`` against
+    ``c_r^2`` (an even profile about the centreline; the rows see the same windows, and
+    equal weights keep the intercept's weights fixed by the rows' places). The fit's
+    difference from the rows' mean, ``d = -k mean(c^2)``, has a standard error ``se``
+    from the fit's residuals (``n_rows - 2`` degrees of freedom; an error common to
+    every row, such as the front's or a time block's, leaves ``k`` and the residuals
+    alone). ``u_0`` is taken only where the centre is faster than the rows' mean by
+    more than ``t se`` (``t`` Student's 97.5 % point with ``n_rows - 2`` degrees of
+    freedom: 2.78 for six rows): the speed really falls off towards the margins. A
+    speed uniform across keeps the band's speed but on the 2.5 % of plots whose rows'
+    noise alone passes that test (the intercept is ~1.5 times as noisy as the mean of
+    six rows evenly across the band, so a break-even of the mean squared error, ``d >
+    se``, took it on 3 of 12 uniform slow bead bands and their rms error went 0.12 ->
+    0.28 %). One-sided: the surface of a flow between creeping margins is fastest on
+    its centreline, and a centre slower than the margins is the rows' noise. Its
+    interval is the band's (`lo`, `hi`: what is common to the rows) about ``u_0``, each
+    side widened in quadrature by ``t se``.
+
+    Parameters
+    ----------
+    cf : ndarray, (n_windows, n_rows, n_speeds)
+        Coherences of the fine search's windows in each row, normalised per window.
+    c : ndarray, (n_rows,)
+        Distance of each row from the centreline [px].
+    peak : callable
+        Curves (..., n_speeds) -> the speed at their peak [u/u_f].
+    band, lo, hi : float
+        The band's speed and its 95 % interval [u/u_f].
+
+    Returns
+    -------
+    (u_0, low, high) [u/u_f], or None where the band's speed stands: fewer than 4 rows
+    (too few residuals to judge the fit by), the peak of some row at an end of the
+    speeds searched, or ``d <= t se``.
+    """
+    from scipy.stats import t as student_t
+
+    nr = cf.shape[1]
+    s = np.asarray(c, dtype=float) ** 2
+    if nr < 4 or np.ptp(s) <= 0:
+        return None
+    curves = cf.sum(axis=0)                                    # (n_rows, n_speeds)
+    top = np.argmax(curves, axis=1)
+    if np.any((top == 0) | (top == curves.shape[1] - 1)):
+        return None                                            # beyond the speeds searched
+    u_r = peak(curves)
+    x = np.column_stack([np.ones(nr), s - s.mean()])
+    coef, *_ = np.linalg.lstsq(x, u_r, rcond=None)
+    res = u_r - x @ coef
+    dof = nr - 2
+    var_k = float(res @ res) / dof / float(((s - s.mean()) ** 2).sum())
+    d = -coef[1] * s.mean()                                    # intercept - rows' mean
+    q = float(student_t.ppf(0.975, dof)) * math.sqrt(var_k) * s.mean()
+    if not d > q:
+        return None
+    u0 = float(coef[0] + d)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return u0, math.nan, math.nan
+    return u0, u0 - math.hypot(band - lo, q), u0 + math.hypot(hi - band, q)
 
 
 def _joined_blocks(blk: np.ndarray, xc: np.ndarray, m: int):
@@ -4279,6 +4396,7 @@ def measure(
             dt, dx = _check_kymo(kymo)
             k, gain, shift = _steady(np.asarray(kymo.values, dtype=np.float64))
             rows = _steady_band(np.asarray(slab.values), gain, shift)  # as read; steady row by row
+            offsets = _row_offsets(slab, kymo)
 
             def front_rows(plan):
                 # the rows of the front band's sub-bands to pool, read in one pass only
@@ -4305,7 +4423,8 @@ def measure(
                                   front_rows=front_rows)
             def particles(front: xr.Dataset) -> xr.Dataset:
                 return _particle_from(rows, kymo, front, dt, dx, depth=None, window_px=16,
-                                      window_steps=32, n_boot=400, rng=_rng(0))
+                                      window_steps=32, n_boot=400, rng=_rng(0),
+                                      offsets=offsets)
 
             median_level, arrival = False, None
             if front.attrs.get("front_found"):

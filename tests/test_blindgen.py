@@ -165,11 +165,11 @@ def test_blind_sizes_without_camera_shake():
     assert all(_sizes_ok(res, tr).values()), _sizes_ok(res, tr)
 
 
-@pytest.mark.xfail(strict=True, reason="u_p read as the mean over spacetime's default band "
-                   "(a quarter of the width) of a surface speed that falls off across "
-                   "((1 - (c/b)^2)^1.34): -3.8 %; with alpha=0 -0.9 %")
 def test_issue_blind_particle_speed_cross_profile():
-    # 3 %: the issue's tolerance for u_p
+    # 3 %: the issue's tolerance for u_p. The surface speed falls off across
+    # ((1 - (c/b)^2)^1.34); read over spacetime's default band (a quarter of the width)
+    # u_p was the band's, -3.8 % (with alpha=0 -0.9 %); now the centre's from the band
+    # rows' own speeds fitted across (spacetime._centre_speed): -0.6 %
     res, tr = _analyse(CASE8)
     assert float(res["u_p"]) == pytest.approx(tr["u_p"], rel=0.03)
 
