@@ -3752,7 +3752,8 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng, offsets=None):
             # the rows again on a grid of the same steps three times as wide
             grid = ratio * np.exp(np.linspace(-18.0, 18.0, 37) * dfl)
             cr = joined(grid)
-        cen = _centre_speed(cr, offsets, lambda cur: peak(cur, grid, dfl), ratio, lo, hi)
+        cen = _centre_speed(cr, offsets, lambda cur: peak(cur, grid, dfl), ratio, lo, hi,
+                            chunk=block[isel] // m, rng=rng, n_boot=n_boot)
         if cen is not None:
             ratio, lo, hi = cen
             centred = 1
@@ -3770,7 +3771,9 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng, offsets=None):
     return ratio * b, lo * b, hi * b, win, geo
 
 
-def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, hi: float):
+def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, hi: float, *,
+                  chunk: np.ndarray | None = None, rng: np.random.Generator | None = None,
+                  n_boot: int = 400):
     """The streak speed on the centreline, from the band rows' own speeds, or None.
 
     The band's speed (`band`, the peak of the coherence summed over its rows) stands for
@@ -3793,9 +3796,18 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
     six rows evenly across the band, so a break-even of the mean squared error, ``d >
     se``, took it on 3 of 12 uniform slow bead bands and their rms error went 0.12 ->
     0.28 %). One-sided: the surface of a flow between creeping margins is fastest on
-    its centreline, and a centre slower than the margins is the rows' noise. Its
-    interval is the band's (`lo`, `hi`: what is common to the rows) about ``u_0``, each
-    side widened in quadrature by ``t se``.
+    its centreline, and a centre slower than the margins is the rows' noise. The
+    residuals take the rows' errors as independent, but rows closer than a grain share
+    grains, and their errors vary smoothly across like a profile: with `chunk`, ``d``
+    must also exceed 1.96 robust standard deviations (1.4826
+    times the median absolute deviation: a replicate that draws one odd time chunk many
+    times, e.g. one whose rows all peak at the grid's end, is an outlier) of its values
+    over a bootstrap of the time chunks (the same draw for every row, so what the rows
+    share stays paired), widened for few chunks (:func:`_few_units`).
+    On the 400-case sweep of ``tests/altgen.py`` (uniform across) the residuals' test
+    alone took the fit on 15 of 390 clips (bead case 2 +0.31 -> +0.89 %), both on 2.
+    Its interval is the band's (`lo`, `hi`: what is common to the rows) about ``u_0``,
+    each side widened in quadrature by ``t se``.
 
     Parameters
     ----------
@@ -3807,12 +3819,20 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
         Curves (..., n_speeds) -> the speed at their peak [u/u_f].
     band, lo, hi : float
         The band's speed and its 95 % interval [u/u_f].
+    chunk : ndarray, (n_windows,), optional
+        Time chunk (the bootstrap's unit in time) of each window; without it, the
+        residuals' test alone.
+    rng : Generator, optional
+        Randomness of the chunks' bootstrap.
+    n_boot : int, default: 400
+        Its replicates.
 
     Returns
     -------
     (u_0, low, high) [u/u_f], or None where the band's speed stands: fewer than 4 rows
     (too few residuals to judge the fit by), the peak of some row at an end of the
-    speeds searched, or ``d <= t se``.
+    speeds searched, ``d <= t se``, or (with `chunk`) fewer than 2 chunks or ``d``
+    within the chunks' noise.
     """
     from scipy.stats import t as student_t
 
@@ -3834,6 +3854,25 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
     q = float(student_t.ppf(0.975, dof)) * math.sqrt(var_k) * s.mean()
     if not d > q:
         return None
+    if chunk is not None:
+        # rows closer than a grain share grains: their errors vary smoothly across and
+        # look like a profile to the residuals. The time chunks' bootstrap (the same
+        # draw for every row and for the band) keeps whatever the rows share; its scale
+        # robust (1.4826 MAD: a replicate of one chunk drawn many times, e.g. one whose
+        # windows peak at the grid's end, is an outlier), widened for few chunks
+        chunks, ic = np.unique(chunk, return_inverse=True)
+        n_c = chunks.size
+        if n_c < 2:
+            return None
+        per = np.zeros((n_c, nr, cf.shape[2]))
+        np.add.at(per, ic, cf)
+        counts = (rng or np.random.default_rng(0)).multinomial(
+            n_c, np.full(n_c, 1.0 / n_c), size=n_boot).astype(float)
+        cur = np.einsum("bc,crk->brk", counts, per)            # (n_boot, n_rows, n_speeds)
+        d_b = -s.mean() * np.linalg.lstsq(x, peak(cur).T, rcond=None)[0][1]   # (n_boot,)
+        mad = float(np.median(np.abs(d_b - np.median(d_b))))
+        if not d > 1.959963984540054 * _few_units(n_c) * 1.4826 * mad:
+            return None
     u0 = float(coef[0] + d)
     if not (np.isfinite(lo) and np.isfinite(hi)):
         return u0, math.nan, math.nan
