@@ -74,7 +74,7 @@ import warnings
 
 import numpy as np
 import xarray as xr
-from scipy import ndimage
+from scipy import ndimage, special
 
 from granimg._chunks import time_chunks
 from granimg._robust import MAD_TO_SIGMA, mad_sigma
@@ -157,8 +157,20 @@ def line_centres(
                                             and 0 <= centroid_weight <= 1):
         raise MeasurementError(
             f"laser: centroid_weight = {centroid_weight!r} must be a number in [0, 1]")
-    blocks = [_centres_block(np.asarray(b), s, float(smooth_y_px), k_sigma)
-              for b in time_chunks(frames)]
+    # the frames the line's shape is measured on (:func:`_tail_offset`), spread over the
+    # input and kept as the blocks stream by (computing them again would read the whole
+    # of a lazy video a second time)
+    n_all = int(frames.sizes["t"])
+    idx = (np.unique(np.linspace(0, n_all - 1, min(_TAIL_FRAMES, n_all)).round().astype(int))
+           if tail and n_all else np.empty(0, dtype=int))
+    blocks, shape_frames, start = [], [], 0
+    for b in time_chunks(frames):
+        b = np.asarray(b)
+        here = idx[(idx >= start) & (idx < start + len(b))] - start
+        if here.size:
+            shape_frames.append(b[here].copy())
+        start += len(b)
+        blocks.append(_centres_block(b, s, float(smooth_y_px), k_sigma))
     pos = np.concatenate([p for p, _ in blocks])
     w = 0.0
     if all(c is not None for _, c in blocks):
@@ -176,8 +188,7 @@ def line_centres(
     tail_off, tail_sd = 0.0, math.nan
     if tail and n_t:
         # the line's shape, once per input, from frames spread over it
-        idx = np.unique(np.linspace(0, n_t - 1, min(_TAIL_FRAMES, n_t)).round().astype(int))
-        tail_off, info = _tail_offset(np.asarray(frames.isel(t=idx).values), pos[idx],
+        tail_off, info = _tail_offset(np.concatenate(shape_frames), pos[idx],
                                       float(sigma_line))
         tail_sd = info["sd"]
         pos = pos + tail_off
@@ -953,9 +964,7 @@ def _tail_offset(frames: np.ndarray, pos: np.ndarray, sigma: float) -> tuple[flo
     part = np.asarray(part)
     m = part.size
     sd = math.sqrt((m - 1) / m * float(np.sum((part - part.mean()) ** 2)))
-    from scipy.stats import t as student_t
-
-    z = float(student_t.ppf(1.0 - 0.5 * _TAIL_P, m - 1))
+    z = float(special.stdtrit(m - 1, 1.0 - 0.5 * _TAIL_P))   # Student's t quantile
     detected = bool(abs(q[0] - mu0) > z * sd and not on_bound)
     info = {"mu": float(q[0]), "mu0": float(mu0), "sd": sd, "k": float(q[1]),
             "tau": float(q[2]), "detected": detected}
@@ -976,7 +985,7 @@ def _line_spectra(frames: np.ndarray, pos: np.ndarray,
     ok = np.isfinite(pos)
     if half < 4 or w.size < 6 or not ok.any():
         return np.zeros((0, w.size), complex), np.zeros(0, np.intp), w
-    r = (f - np.median(f, axis=-1, keepdims=True)).reshape(-1, nx)
+    r = (f - _median(f, axis=-1)[..., None]).reshape(-1, nx)
     flat = np.flatnonzero(ok.ravel())
     if flat.size > _TAIL_PROFILES:     # evenly over the frames and columns
         flat = flat[np.linspace(0, flat.size - 1, _TAIL_PROFILES).astype(np.intp)]
@@ -1001,7 +1010,7 @@ def _line_spectra(frames: np.ndarray, pos: np.ndarray,
 def _median_spectrum(spec: np.ndarray) -> np.ndarray:
     """Median over the columns of the real and the imaginary parts (robust to a minority
     of columns on an avalanche's flank or a glint)."""
-    return np.median(spec.real, axis=0) + 1j * np.median(spec.imag, axis=0)
+    return _median(spec.real, axis=0) + 1j * _median(spec.imag, axis=0)
 
 
 def _phase_weights(spec: np.ndarray, med: np.ndarray) -> np.ndarray:

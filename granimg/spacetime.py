@@ -39,7 +39,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 import xarray as xr
-from scipy import ndimage
+from scipy import ndimage, special
 
 from granimg._robust import MAD_TO_SIGMA, mad_sigma, parabola_vertex
 from granimg.errors import MeasurementError
@@ -2172,10 +2172,8 @@ def _sub_band_halfwidth(slopes: np.ndarray) -> float:
     detector's own smoothing time (:func:`_smoothing_tau`) overstates it. On the bead
     preset's default clip (32 seeds, u_f sd 0.68 %) this gives ~1.3 %, against 3.1-4.2 %
     from :func:`_correlated_slope_halfwidth`."""
-    from scipy.stats import t as student_t
-
     n = slopes.size
-    return float(student_t.ppf(0.975, n - 1) * np.std(slopes, ddof=1) / math.sqrt(n))
+    return float(special.stdtrit(n - 1, 0.975) * np.std(slopes, ddof=1) / math.sqrt(n))
 
 
 def _wls(t: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[float, float]:
@@ -3834,8 +3832,6 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
     speeds searched, ``d <= t se``, or (with `chunk`) fewer than 2 chunks or ``d``
     within the chunks' noise.
     """
-    from scipy.stats import t as student_t
-
     nr = cf.shape[1]
     s = np.asarray(c, dtype=float) ** 2
     if nr < 4 or np.ptp(s) <= 0:
@@ -3851,7 +3847,7 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
     dof = nr - 2
     var_k = float(res @ res) / dof / float(((s - s.mean()) ** 2).sum())
     d = -coef[1] * s.mean()                                    # intercept - rows' mean
-    q = float(student_t.ppf(0.975, dof)) * math.sqrt(var_k) * s.mean()
+    q = float(special.stdtrit(dof, 0.975)) * math.sqrt(var_k) * s.mean()
     if not d > q:
         return None
     if chunk is not None:
@@ -3902,9 +3898,7 @@ def _few_units(n: int) -> float:
     with n - 1 degrees of freedom over the normal's 1.96, times sqrt(n / (n - 1)) (the
     bootstrap's variance of a mean is (n - 1) / n of the unbiased one): 1.03 for 48
     units (8 time blocks x 6 band rows), 1.11 for 18, 1.44 for 6 (one block); n >= 2."""
-    from scipy.stats import t as student_t
-
-    return float(student_t.ppf(0.975, n - 1) / 1.959963984540054 * math.sqrt(n / (n - 1)))
+    return float(special.stdtrit(n - 1, 0.975) / 1.959963984540054 * math.sqrt(n / (n - 1)))
 
 
 def _window_fit(xf: np.ndarray, nx: int, sgn: float, vmax: float, *, wx: int, wt: int,
