@@ -216,7 +216,7 @@ def _joined(tracks: xr.Dataset, speeds: xr.Dataset) -> xr.Dataset:
     ``track_ids``) joined by :func:`granimg.lateral.join`; unchanged without them (or when
     already joined)."""
     if (tracks is None or "track_ids" not in speeds or tracks.sizes.get("avalanche", 0) == 0
-            or "x_min" not in tracks):
+            or "x_min" not in tracks or "track_ids" in tracks):   # none, or joined already
         return tracks
     return lateral.join(tracks, speeds["track_ids"])
 
