@@ -3866,8 +3866,7 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
             n_c, np.full(n_c, 1.0 / n_c), size=n_boot).astype(float)
         cur = np.einsum("bc,crk->brk", counts, per)            # (n_boot, n_rows, n_speeds)
         d_b = -s.mean() * np.linalg.lstsq(x, peak(cur).T, rcond=None)[0][1]   # (n_boot,)
-        mad = float(np.median(np.abs(d_b - np.median(d_b))))
-        if not d > 1.959963984540054 * _few_units(n_c) * 1.4826 * mad:
+        if not d > 1.959963984540054 * _few_units(n_c) * mad_sigma(d_b):
             return None
     u0 = float(coef[0] + d)
     if not (np.isfinite(lo) and np.isfinite(hi)):
