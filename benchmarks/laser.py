@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import importlib.util
 import json
 import os
 import pickle
@@ -49,6 +48,8 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(1, str(ROOT / "tests"))
 
+from benchmarks._common import module_at, peak_rss_mib
+
 
 def _laser_module(rev: str):
     """granimg/laser.py of this tree ("") or of git revision `rev`, as a module."""
@@ -56,14 +57,7 @@ def _laser_module(rev: str):
         from granimg import laser
 
         return laser
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:granimg/laser.py"],
-                         check=True, capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp()) / f"laser_{rev}.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location(f"laser_{rev}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return module_at(rev, "granimg/laser.py")
 
 
 def _digest(ds) -> str:
@@ -87,7 +81,7 @@ def _child(kind: str, folder: str, rev: str, inner: int) -> None:
     import granimg.io as gio
     from granimg.calibration import LaserSetup, read_experiment
 
-    rss0 = _peak_rss_mib()
+    rss0 = peak_rss_mib()
     mod = _laser_module(rev) if kind != "sum" else None
     if kind == "alt":
         with open(Path(folder) / "alt.pkl", "rb") as fh:
@@ -120,23 +114,10 @@ def _child(kind: str, folder: str, rev: str, inner: int) -> None:
         digest = _digest(res)
     print(json.dumps({"s": statistics.median(walls), "cpu_s": statistics.median(cpus),
                       "n": int(frames.sizes["t"]), "ny": int(frames.sizes["y"]),
-                      "nx": int(frames.sizes["x"]), "rss_mib": _peak_rss_mib(),
+                      "nx": int(frames.sizes["x"]), "rss_mib": peak_rss_mib(),
                       "rss_imports_mib": rss0, "digest": digest,
                       "chunk": int(frames.data.chunks[0][0]) if hasattr(frames.data, "chunks")
                       else int(frames.sizes["t"])}))
-
-
-def _peak_rss_mib() -> float:
-    """This process's peak resident set [MiB] (VmHWM: reset at exec)."""
-    import resource
-
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def _run(kind: str, folder: Path, rev: str, inner: int) -> dict:

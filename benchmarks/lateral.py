@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -46,6 +45,8 @@ _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
+from benchmarks._common import peak_rss_mib
+
 
 def _child(kind: str, folder: str, extra: str) -> None:
     """Run one timed measurement and print a JSON line (seconds, frames, peak RSS)."""
@@ -56,7 +57,7 @@ def _child(kind: str, folder: str, extra: str) -> None:
     from granimg.calibration import read_experiment
 
     global _RSS0
-    _RSS0 = _peak_rss_mib()  # after the imports
+    _RSS0 = peak_rss_mib()  # after the imports
     exp = read_experiment(Path(folder) / "experiment.toml")
     cal = exp.calibration
     name = "laser" if kind == "laser" else "frames"
@@ -79,24 +80,12 @@ def _child(kind: str, folder: str, extra: str) -> None:
         res = laser.line_centres(frames)
         total = int(np.isfinite(res.values).sum())
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-    rss = _peak_rss_mib()
+    rss = peak_rss_mib()
     rss_before = _RSS0
     print(json.dumps({"s": dt, "cpu_s": cpu, "n": int(raw.sizes["t"]), "rss_mib": rss,
                       "workers": lateral._WORKERS,
                       "rss_imports_mib": rss_before, "out": total,
                       "chunk": int(raw.data.chunks[0][0])}))
-
-
-def _peak_rss_mib() -> float:
-    """This process's peak resident set [MiB]: VmHWM (reset at exec, unlike ru_maxrss,
-    which a child inherits from the parent that rendered the video)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def _run(kind: str, folder: Path, extra: str = "") -> dict:

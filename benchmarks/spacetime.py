@@ -19,7 +19,6 @@ Run:  python benchmarks/spacetime.py [--frames 600]
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import statistics
 import subprocess
@@ -35,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import granimg.spacetime as st
+from benchmarks._common import module_at
 from granimg.io import open_frames
 
 
@@ -64,17 +64,10 @@ def load_revision(rev: str | None):
     if not rev or rev.lower() == "none":
         return None
     try:
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:granimg/spacetime.py"],
-                             check=True, capture_output=True, text=True).stdout
+        return module_at(rev, "granimg/spacetime.py")
     except (OSError, subprocess.CalledProcessError) as exc:
         print(f"(baseline {rev} unavailable: {exc})")
         return None
-    path = Path(tempfile.mkdtemp()) / f"spacetime_{rev}.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location(f"spacetime_{rev}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def analytic_plot(nt: int = 2000, nx: int = 512, u_f: float = 0.2, u_p: float = 0.28,
