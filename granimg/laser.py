@@ -814,6 +814,13 @@ _TAIL_P = 0.0027
 #: speckled altlaser reference)
 _TAIL_K_BOUND = 1e-3
 
+#: upper bound of the share ``k`` in the fits that give the uncertainty of a fit on the
+#: bound ``k = 1`` (:func:`_tail_offset`): above 1 the model ``(1 - k) + k / (1 + i w
+#: tau)`` subtracts an incident line, which no grain does, but its phase ``atan((1 - k)
+#: w tau) - atan(w tau)`` stays smooth, so there ``k = 1`` (all the light scattered) is
+#: inside the range and the jackknife holds
+_TAIL_K_MAX = 2.0
+
 #: the phase is read where the line's normalised spectrum stays above this fraction of
 #: its zero-frequency value (up to the first frequency below it): beyond, the phase of a
 #: Gaussian core is noise and a top-hat's spectrum nears its first zero
@@ -847,15 +854,22 @@ def _tail_offset(frames: np.ndarray, pos: np.ndarray, sigma: float) -> tuple[flo
     ``mu - mu0`` gets a standard error from a delete-one-block jackknife over
     :data:`_TAIL_GROUPS` blocks of columns, and ``mu`` is applied only when the tail's
     part exceeds the Student-t quantile of :data:`_TAIL_P` (two-sided) times that
-    standard error, and only when the fitted share ``k`` is inside its range (``k < 1 -``
-    :data:`_TAIL_K_BOUND`):
-    on the bound, all the light displaced and no incident line left, the fit is outside
-    the model's regular interior and its jackknife does not hold (on the speckled
-    bare-plane references of tests/altlaser.py such fits read 1.4-2.1 px with a
-    jackknife sd of 0.17-0.26 px, where the truth is no tail). A symmetric line, or
-    speckle whose own asymmetry from column to column is as large as the fitted tail's,
-    is left unchanged; so is a line with no unscattered light at all (``k = 1``: a
-    clean one with ``tau`` 1.5 px keeps its 1.30 px bias).
+    standard error, and only when the curved phase itself is significant out of sample:
+    each left-out block's own phase is projected on the tail fitted without it
+    (:func:`_tail_share`), and the mean of those shares must exceed the same quantile
+    times its standard error (:func:`_held_out_t`). A fit on the bound ``k = 1`` (all
+    the light displaced, no incident line left: an exponentially modified Gaussian,
+    which glass beads could draw) needs both changes: there the replicates stay on the
+    bound and ``mu - mu0`` goes as the cube root of the phase's curvature, so a
+    curvature that is only noise gave a large offset with a small jackknife sd
+    (speckled bare-plane references of tests/altlaser.py with no tail: 1.4-2.1 px at
+    7-10 sd, 2.7-3.3 held out; speckled tailed frames whose ``k`` is 0.26: 1.4-2.7 px
+    at 17-18 sd, 4.1-4.5 held out). Its replicates are fitted with ``k`` up to
+    :data:`_TAIL_K_MAX`, where ``k = 1`` is inside the range and their spread holds the
+    trade between ``k`` and ``tau`` (those frames: 1.2-2.8 px sd); the offset applied
+    is the bounded fit's. The share is linear in the phase at any ``k``, and held out it
+    is not the fit's own choice. A symmetric line, or speckle whose own asymmetry from
+    column to column is as large as the fitted tail's, is left unchanged.
 
     Parameters
     ----------
@@ -873,9 +887,11 @@ def _tail_offset(frames: np.ndarray, pos: np.ndarray, sigma: float) -> tuple[flo
     info : dict
         ``mu`` [px] (the fitted incident centre, applied or not), ``mu0`` [px] (the
         symmetric centre), ``sd`` [px] (standard error of ``mu - mu0``), ``k`` [1],
-        ``tau`` [px] (signed: + toward +x), ``detected`` (bool).
+        ``tau`` [px] (signed: + toward +x), ``t_held`` (the held-out blocks' t statistic of
+        the tail's curvature, :func:`_held_out_t`), ``detected`` (bool).
     """
-    none = {"mu": 0.0, "mu0": 0.0, "sd": math.nan, "k": 0.0, "tau": 0.0, "detected": False}
+    none = {"mu": 0.0, "mu0": 0.0, "sd": math.nan, "k": 0.0, "tau": 0.0, "t_held": math.nan,
+            "detected": False}
     spec, col, w = _line_spectra(frames, pos, sigma)
     if spec.shape[0] < 4 * _TAIL_GROUPS:
         return 0.0, none
@@ -887,25 +903,34 @@ def _tail_offset(frames: np.ndarray, pos: np.ndarray, sigma: float) -> tuple[flo
     w, med, spec = w[:nb], med[:nb], spec[:, :nb]
     tau_min = 1.0 / float(w[-1])
     wt = _phase_weights(spec, med)
-    q, mu0, on_bound = _tail_fit(w, med, wt, tau_min=tau_min)
+    q, mu0 = _tail_fit(w, med, wt, tau_min=tau_min)
+    # on the bound k = 1 the spread of the replicates is not the offset's uncertainty
+    # (they stay on it): they are fitted where k = 1 is inside the range
+    on_bound = bool(q[1] > 1.0 - _TAIL_K_BOUND)
+    k_max = _TAIL_K_MAX if on_bound else 1.0
+    qj = _tail_fit(w, med, wt, tau_min=tau_min, start=q, k_max=k_max)[0] if on_bound else q
     grp = np.minimum(((col - col.min()) * _TAIL_GROUPS) // (np.ptp(col) + 1), _TAIL_GROUPS - 1)
-    part = []
+    part, held = [], []
     for g in range(_TAIL_GROUPS):
         sel = grp != g
-        if sel.sum() < 4:
+        if sel.sum() < 4 or sel.all():
             continue
         # each replicate from the whole fit (the jackknife's local spread)
-        qg, m0g, _ = _tail_fit(w, _median_spectrum(spec[sel]), wt, tau_min=tau_min, start=q)
+        qg, m0g = _tail_fit(w, _median_spectrum(spec[sel]), wt, tau_min=tau_min, start=qj,
+                            k_max=k_max)
         part.append(qg[0] - m0g)
+        # the left-out block's own phase on the tail fitted without it (out of sample)
+        held.append(_tail_share(w, _median_spectrum(spec[~sel]), wt, qg))
     if len(part) < 3:
         return 0.0, none
     part = np.asarray(part)
     m = part.size
     sd = math.sqrt((m - 1) / m * float(np.sum((part - part.mean()) ** 2)))
     z = float(special.stdtrit(m - 1, 1.0 - 0.5 * _TAIL_P))   # Student's t quantile
-    detected = bool(abs(q[0] - mu0) > z * sd and not on_bound)
+    t_held = _held_out_t(np.asarray(held))
+    detected = bool(abs(q[0] - mu0) > z * sd and t_held > z)
     info = {"mu": float(q[0]), "mu0": float(mu0), "sd": sd, "k": float(q[1]),
-            "tau": float(q[2]), "detected": detected}
+            "tau": float(q[2]), "t_held": t_held, "detected": detected}
     return (float(q[0]) if detected else 0.0), info
 
 
@@ -963,12 +988,12 @@ def _phase_weights(spec: np.ndarray, med: np.ndarray) -> np.ndarray:
 
 
 def _tail_fit(w: np.ndarray, spec: np.ndarray, wt: np.ndarray, *, tau_min: float,
-              start: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
+              start: np.ndarray | None = None, k_max: float = 1.0) -> tuple[np.ndarray, float]:
     """Fit of the phase of `spec` at `w` [rad px-1], weighted by `wt` (the inverse of
     the phase's scatter, :func:`_phase_weights`): ``(mu, k, tau)`` of
-    ``-w mu + arg((1 - k) + k / (1 + i w tau))`` (``|tau|`` in [`tau_min`, 20
-    `tau_min`] px, either sign tried unless `start` is given), ``mu0``, the slope of a
-    purely linear phase, and whether the fitted ``k`` is on its upper bound (1)."""
+    ``-w mu + arg((1 - k) + k / (1 + i w tau))`` (``k`` in [0, `k_max`], ``|tau|`` in
+    [`tau_min`, 20 `tau_min`] px, either sign tried unless `start` is given) and ``mu0``, the slope of a
+    purely linear phase."""
     from scipy.optimize import least_squares
 
     mag = wt
@@ -977,8 +1002,7 @@ def _tail_fit(w: np.ndarray, spec: np.ndarray, wt: np.ndarray, *, tau_min: float
 
     def resid(q):
         mu, k, tau = q
-        # Re R = 1 - k + k / (1 + (w tau)^2) > 0: its argument needs no unwrapping
-        return mag * (ph + w * mu - np.angle((1.0 - k) + k / (1.0 + 1j * w * tau)))
+        return mag * (ph + w * mu - _tail_phase(w, k, tau))
 
     def jac(q):
         # d arg(z) / dq = Im(dz/dq / z), z = (1 - k) + k / (1 + i w tau)
@@ -995,12 +1019,60 @@ def _tail_fit(w: np.ndarray, spec: np.ndarray, wt: np.ndarray, *, tau_min: float
     for q0 in starts:
         sgn = 1.0 if q0[2] > 0 else -1.0
         lo = [-np.inf, 0.0, tau_min if sgn > 0 else -top]
-        hi = [np.inf, 1.0, top if sgn > 0 else -tau_min]
+        hi = [np.inf, k_max, top if sgn > 0 else -tau_min]
         q0 = np.clip(np.asarray(q0, float), np.add(lo, 1e-9 * top), np.subtract(hi, 1e-9 * top))
         fit = least_squares(resid, q0, jac=jac, bounds=(lo, hi))
         if best is None or fit.cost < best.cost:
             best = fit
-    return best.x, mu0, bool(best.x[1] > 1.0 - _TAIL_K_BOUND)
+    return best.x, mu0
+
+
+def _tail_phase(w: np.ndarray, k: float, tau: float) -> np.ndarray:
+    """Phase [rad] at `w` [rad px-1] of the grains' response ``(1 - k) + k / (1 + i w
+    tau)`` (`tau` [px]): it is ``(1 + i (1 - k) w tau) / (1 + i w tau)``, whose numerator
+    and denominator both have a real part of 1, so ``atan((1 - k) w tau) - atan(w tau)``
+    with no wrapping, for ``k`` above 1 too."""
+    x = w * tau
+    return np.arctan((1.0 - k) * x) - np.arctan(x)
+
+
+def _curvature(w: np.ndarray, ph: np.ndarray, wt2: np.ndarray) -> np.ndarray:
+    """`ph` [rad] at `w` [rad px-1] less its weighted (`wt2`) least-squares line through
+    the origin: the part of a phase that no shift makes."""
+    return ph - w * (np.sum(wt2 * w * ph) / np.sum(wt2 * w * w))
+
+
+def _tail_share(w: np.ndarray, spec: np.ndarray, wt: np.ndarray, q: np.ndarray) -> float:
+    """How much of the tail ``q = (mu, k, tau)``'s curved phase `spec`'s phase holds [1]:
+    the weighted least-squares coefficient of the model's curvature (its phase
+    ``arg((1 - k) + k / (1 + i w tau))`` less its own line, :func:`_curvature`) in
+    `spec`'s curvature, weights ``wt**2`` (:func:`_phase_weights`); 1 for a phase that is
+    the model's, 0 in the mean for a symmetric line. Linear in the phase, so its scatter
+    over blocks of columns is its uncertainty, whatever ``k`` is (the offset ``mu`` is
+    not: at ``k = 1`` it goes as the cube root of the curvature)."""
+    wt2 = wt * wt
+    g = _curvature(w, _tail_phase(w, q[1], q[2]), wt2)
+    gg = float(np.sum(wt2 * g * g))
+    if not gg > 0:
+        return 0.0
+    return float(np.sum(wt2 * _curvature(w, np.unwrap(np.angle(spec)), wt2) * g)) / gg
+
+
+def _held_out_t(share: np.ndarray) -> float:
+    """Student's t [1] of the mean of the held-out blocks' tail shares `share`
+    (:func:`_tail_share`, in the blocks' order along the line), its standard error
+    inflated by ``sqrt(1 + 2 rho)`` for a positive lag-one correlation ``rho`` between
+    neighbouring blocks (speckle grains and the smoothing across columns span block
+    edges: the effective number of independent blocks is smaller); 0 when they do not
+    scatter."""
+    m = share.size
+    d = share - share.mean()
+    ss = float(np.sum(d * d))
+    if m < 3 or not ss > 0:
+        return 0.0
+    rho = max(float(np.sum(d[1:] * d[:-1])) / ss, 0.0)
+    se = math.sqrt(ss / (m - 1) / m * (1.0 + 2.0 * rho))
+    return float(share.mean()) / se
 
 
 # ---------------------------------------------------------------------------- heights

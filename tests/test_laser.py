@@ -948,3 +948,105 @@ def test_symmetric_lines_have_no_tail_offset(name, noise):
     old = laser.line_centres(f, tail=False)
     assert np.nanmax(np.abs(new.values - old.values)) / MPP <= 0.02
     assert abs(new.attrs["line_tail_offset_px"]) <= 0.02
+
+
+@pytest.mark.parametrize(("sigma", "tau"), [(2.0, 1.5), (2.0, -3.0), (4.0, 3.0), (1.0, -1.0)])
+def test_incident_centre_of_a_line_that_is_all_tail(sigma, tau):
+    # known answer: no unscattered light at all (k = 1: the Gaussian core of `sigma` [px]
+    # convolved with a one-sided exponential of decay tau [px], an exponentially modified
+    # Gaussian, as translucent glass beads could draw it), clean, 20 frames x 120 columns.
+    # Left in, the centres sit 0.81-2.57 px toward the tail (as on main baef1d6: its rule
+    # that rejected fits at k = 1 rejected these with the speckle artefacts). Taken out,
+    # within the issue's 0.1 px (measured: mean 0.008-0.010 px, rms 0.009-0.011 px)
+    xc = 40 + np.linspace(0, 1, 20)[:, None] + 0.02 * (np.arange(120) - 60)[None, :]
+    f = _profile_frames(_tailed(1.0, tau, sigma=sigma), xc, nx=110)
+    old = laser.line_centres(f, tail=False).values / MPP - xc
+    new = laser.line_centres(f)
+    err = new.values / MPP - xc
+    assert abs(np.mean(old)) > 0.8               # the tail's bias, left in
+    assert np.isfinite(err).all()
+    assert abs(np.mean(err)) <= 0.1 and np.sqrt(np.mean(err**2)) <= 0.1
+    assert np.sign(new.attrs["line_tail_offset_px"]) == -np.sign(tau)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_h_s_with_a_line_that_is_all_tail_and_an_opaque_bare_plane(sign):
+    # known answer: the grains scatter all the light below the surface (k = 1, an
+    # exponential of 1.5 px toward -sign along x, Gaussian core of 2 px), the bare plane
+    # is opaque (a Gaussian line); clean, h_s a shift of 8.96 px. Left in, the frames'
+    # 1.30 px bias goes straight into h_s: -14.3 % (both signs; as on main baef1d6).
+    # Bound: the issue's 3 % for h_s, the tolerance the heights are scored on (measured:
+    # +0.14 % both signs, the offset applied 1.296 px)
+    _, _, h, h_s, _ = _bump_case(sign)
+    tp = math.tan(math.radians(PHI))
+    y = np.arange(h.shape[1])
+    xref = 45 + 0.02 * (y - 45)
+    xc = xref[None, :] + sign * h / tp / MPP
+    gauss = lambda d: np.exp(-0.5 * (d / 2.0) ** 2)
+    frames = _profile_frames(_tailed(1.0, -sign * 1.5), xc, nx=100)
+    ref = _profile_frames(gauss, np.repeat(xref[None], 8, 0), nx=100)
+    res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert res.attrs["shift_sign"] == sign
+    assert abs(float(res.h_s) / h_s - 1) <= 0.03
+    assert res.attrs["reference_tail_offset_px"] == 0.0
+    assert sign * res.attrs["line_tail_offset_px"] > 1.0
+    with pytest.MonkeyPatch.context() as mp:   # the tail left in: the bias the test is for
+        line_centres = laser.line_centres
+        mp.setattr(laser, "line_centres", lambda fr, **kw: line_centres(fr, tail=False, **kw))
+        old = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    assert abs(float(old.h_s) / h_s - 1) > 0.1
+
+
+def _speckled_frames(profile, xc, *, contrast: float, grain: float, seed: int, nx: int,
+                     noise: float = 1.0):
+    """uint8 calibrated frames of `profile` (distance [px] -> [0, 1]) at `xc` (t, y) [px],
+    integrated over each pixel (5 samples), under a static multiplicative speckle (a 2-D
+    circular-Gaussian field of correlation `grain` [px], exponential intensity mixed to
+    contrast `contrast`: a bare plane's, the same in every frame), peak 180 counts over a
+    20-count floor, read noise `noise` [counts]."""
+    rng = np.random.default_rng(seed)
+    nt, ny = np.shape(xc)
+    xs = (np.arange(nx * 5) + 0.5) / 5 - 0.5
+    img = profile(xs[None, None, :] - np.asarray(xc)[..., None]).reshape(nt, ny, nx, 5).mean(-1)
+    z = (ndimage.gaussian_filter(rng.standard_normal((ny, nx)), grain)
+         + 1j * ndimage.gaussian_filter(rng.standard_normal((ny, nx)), grain))
+    e = np.abs(z) ** 2
+    sp = (1 - contrast) + contrast * e / e.mean()
+    img = 20.0 + 180.0 * img / img.max() * sp[None] + noise * rng.standard_normal(img.shape)
+    return _calibrated(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+
+
+@pytest.mark.parametrize(("name", "contrast"), [("gaussian", 0.45), ("pseudo-voigt", 0.45),
+                                                ("top hat", 0.7)])
+def test_static_speckle_on_a_symmetric_line_is_not_an_all_tail_line(name, contrast):
+    # false-alarm guard: a symmetric line of sigma 5 px under a bare plane's static
+    # speckle (grain 2.5 px). The random asymmetry of its columns' speckle curves the
+    # phase, and the fit puts all the light in a tail (k = 1, tau 2.5-3.7 px) with an
+    # offset of 2.4-3.3 px, 7.6-21.6 jackknife sd from the symmetric centre (measured):
+    # at k = 1 that offset goes as the cube root of the curvature, so its sd is no test
+    # that there is a tail. The curvature held out block by block is under the threshold
+    # (measured t 1.7-2.4 against 3.63): no tail, the centres those of the estimator
+    # alone. On main baef1d6 these passed by its rule that no fit at k = 1 is a tail
+    sig = 5.0
+    profile = {
+        "gaussian": lambda d: np.exp(-0.5 * (d / sig) ** 2),
+        "pseudo-voigt": lambda d: (0.5 / (1 + (d / (1.18 * sig)) ** 2)
+                                   + 0.5 * np.exp(-0.5 * (d / sig) ** 2)),
+        "top hat": _top_hat(math.sqrt(12.0 * (sig**2 - (0.35 * sig) ** 2)), 0.35 * sig),
+    }[name]
+    xc = 55 + np.linspace(0, 1, 20)[:, None] + 0.02 * (np.arange(120) - 60)[None, :]
+    f = _speckled_frames(profile, xc, contrast=contrast, grain=2.5, seed=3, nx=120)
+    info = {}
+    tail_offset = laser._tail_offset
+
+    def spy(*a):
+        off, i = tail_offset(*a)
+        info.update(i)
+        return off, i
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(laser, "_tail_offset", spy)
+        new = laser.line_centres(f)
+    old = laser.line_centres(f, tail=False)
+    assert info["k"] > 0.99 and abs(info["mu"] - info["mu0"]) > 3.63 * info["sd"]  # the trap
+    assert new.attrs["line_tail_offset_px"] == 0.0
+    assert np.array_equal(new.values, old.values, equal_nan=True)
