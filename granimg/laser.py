@@ -863,8 +863,8 @@ def _tail_offset(frames: np.ndarray, pos: np.ndarray, sigma: float) -> tuple[flo
     bound and ``mu - mu0`` goes as the cube root of the phase's curvature, so a
     curvature that is only noise gave a large offset with a small jackknife sd
     (speckled bare-plane references of tests/altlaser.py with no tail: 1.4-2.1 px at
-    7-10 sd, 2.7-3.3 held out; speckled tailed frames whose ``k`` is 0.26: 1.4-2.7 px
-    at 17-18 sd, 4.1-4.5 held out). Its replicates are fitted with ``k`` up to
+    7-10 sd, 1.7-3.3 held out; speckled tailed frames whose ``k`` is 0.26: 1.4-2.7 px
+    at 17 sd, 4.1-4.5 held out). Its replicates are fitted with ``k`` up to
     :data:`_TAIL_K_MAX`, where ``k = 1`` is inside the range and their spread holds the
     trade between ``k`` and ``tau`` (those frames: 1.2-2.8 px sd); the offset applied
     is the bounded fit's. The share is linear in the phase at any ``k``, and held out it

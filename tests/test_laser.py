@@ -1050,3 +1050,35 @@ def test_static_speckle_on_a_symmetric_line_is_not_an_all_tail_line(name, contra
     assert info["k"] > 0.99 and abs(info["mu"] - info["mu0"]) > 3.63 * info["sd"]  # the trap
     assert new.attrs["line_tail_offset_px"] == 0.0
     assert np.array_equal(new.values, old.values, equal_nan=True)
+
+
+def test_held_out_t_is_students_t_with_neighbours_correlation():
+    # exact: the mean over its standard error, the latter inflated by sqrt(1 + 2 rho) for
+    # a positive lag-one correlation rho of the blocks' shares, none for a negative one,
+    # 0 for shares that do not scatter
+    alt = np.array([1.2, 0.8] * 8)                        # rho < 0: plain Student t
+    assert laser._held_out_t(alt) == pytest.approx(1.0 / (np.std(alt, ddof=1) / 4.0), rel=1e-12)
+    ramp = np.linspace(0.5, 1.5, 16)                      # neighbours alike: rho > 0
+    d = ramp - ramp.mean()
+    rho = np.sum(d[1:] * d[:-1]) / np.sum(d * d)
+    assert rho > 0.5
+    se = np.std(ramp, ddof=1) / 4.0 * math.sqrt(1 + 2 * rho)
+    assert laser._held_out_t(ramp) == pytest.approx(1.0 / se, rel=1e-12)
+    assert laser._held_out_t(np.ones(16)) == 0.0
+
+
+def test_tail_share_is_one_on_the_models_own_phase_and_linear():
+    # exact: the phase of the model itself, shifted by any mu, holds a share 1 of its
+    # curvature; scaled by s its curvature holds s; a purely linear phase holds none
+    w = np.linspace(0.02, 1.2, 40)
+    wt = 1.0 / (0.05 + w)
+    q = np.array([0.3, 0.6, 1.7])
+    ph = laser._tail_phase(w, q[1], q[2])
+    for mu in (0.0, -1.3):
+        assert laser._tail_share(w, np.exp(1j * (ph - w * mu)), wt, q) == pytest.approx(1.0, abs=1e-12)
+    assert laser._tail_share(w, np.exp(1j * 0.5 * ph), wt, q) == pytest.approx(0.5, abs=1e-12)
+    assert laser._tail_share(w, np.exp(-1j * 0.8 * w), wt, q) == pytest.approx(0.0, abs=1e-12)
+    # and the model's phase is the argument of (1 - k) + k / (1 + i w tau), k above 1 too
+    for k in (0.3, 1.0, 1.7):
+        z = (1 - k) + k / (1 + 1j * w * 1.7)
+        assert np.allclose(laser._tail_phase(w, k, 1.7), np.unwrap(np.angle(z)), atol=1e-12)
