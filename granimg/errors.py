@@ -14,6 +14,7 @@ __all__ = [
     "GranimgError",
     "MeasurementError",
     "NoLaserLineError",
+    "OutputError",
     "SolverError",
     "UnknownFormatError",
 ]
@@ -45,6 +46,11 @@ class MeasurementError(GranimgError, ValueError):
 
 class NoLaserLineError(MeasurementError):
     """Laser frames in which no laser line can be found."""
+
+
+class OutputError(GranimgError, OSError):
+    """An output folder that cannot be written: a file stands at its path, it is read-only,
+    or the disk is full."""
 
 
 class SolverError(GranimgError, ValueError):

@@ -23,24 +23,80 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granimg.errors import GranimgError
+from granimg.errors import GranimgError, OutputError
 
-__all__ = ["SUMMARY", "atomic_path", "read_summary", "result_table", "versions", "write_results"]
+__all__ = ["SUMMARY", "atomic_path", "prepare_out_dir", "read_summary", "result_table", "versions", "write_results"]
 
 SUMMARY = "summary.json"
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+"""Mode of the files written: what ``open(path, "w")`` would give (mkstemp's are 0600)."""
+
+
+def prepare_out_dir(path: str | Path) -> Path:
+    """Create the output folder `path` if missing and check that files can be written in it.
+
+    Called before an analysis, so that a bad ``--out`` fails at once and not after the work.
+
+    Raises
+    ------
+    OutputError
+        A file (not a folder) stands at `path` or on its way, or the folder is read-only.
+    """
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"{out}: output folder is a file; give a folder") from None
+    except NotADirectoryError:
+        raise OutputError(f"{out}: output folder lies under a file; give a folder") from None
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create the output folder: {exc.strerror or exc}") from None
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".granimg-write-test.", suffix=".part", dir=out)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write in the output folder: {exc.strerror or exc}") from None
+    os.close(fd)
+    Path(probe).unlink(missing_ok=True)
+    return out
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """A temporary path beside `path` that replaces it only if the block succeeds."""
+    """A temporary path beside `path` that replaces it only if the block succeeds.
+
+    The file gets the mode a plain ``open(path, "w")`` would give it (0666 less the umask).
+
+    Raises
+    ------
+    OutputError
+        The folder cannot be created or written.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
-        os.replace(tmp_path, path)
+        try:
+            yield tmp_path
+            if tmp_path.exists():
+                os.chmod(tmp_path, _FILE_MODE)
+            os.replace(tmp_path, path)
+        except GranimgError:
+            raise
+        except OSError as exc:  # disk full, a folder standing at `path`...
+            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from exc
     finally:
         tmp_path.unlink(missing_ok=True)
 
@@ -155,6 +211,7 @@ def write_results(
     *,
     inputs: Mapping[str, Any] | None = None,
     figures: bool = True,
+    warnings: list[str] | None = None,
 ) -> dict[str, Path]:
     """Write an analysis into `out_dir`, atomically, file by file.
 
@@ -168,14 +225,20 @@ def write_results(
         What made the result (files, calibration, options), kept in summary.json.
     figures : bool, default: True
         Also draw the space-time, height-map and lateral figures (PNG).
+    warnings : list of str, optional
+        The warnings the analysis gave, kept in summary.json (``"warnings"``).
 
     Returns
     -------
     dict
         Name -> path of every file written.
+
+    Raises
+    ------
+    OutputError
+        `out_dir` is a file, read-only, or a file cannot be written in it.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out_dir(out_dir)
     written: dict[str, Path] = {}
     tab = result_table(result)
     with atomic_path(out / "avalanches.csv") as tmp:
@@ -202,6 +265,7 @@ def write_results(
         # avalanches whose size maxima stand at the clip's first or last frames (lower bounds)
         "sizes_lower_bound": [int(i) for i in _lower_bound_ids(result)],
         "table": _jsonable(tab.to_dict(orient="records")),
+        "warnings": list(warnings or []),
         "files": sorted(written),
     }
     with atomic_path(out / SUMMARY) as tmp:
