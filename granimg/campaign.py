@@ -25,11 +25,14 @@ Relative paths are relative to the campaign file.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
+import logging
 import os
 import tomllib
 import traceback
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +40,7 @@ from typing import Any
 
 import pandas as pd
 
-from granimg.errors import ExperimentError, GranimgError
+from granimg.errors import ExperimentError, FootageError, GranimgError, NoLaserLineError
 
 __all__ = ["CampaignResult", "Video", "analyze_file", "fingerprint", "read_campaign", "run_campaign"]
 
@@ -62,7 +65,8 @@ def read_campaign(path: str | Path) -> list[Video]:
     Raises
     ------
     ExperimentError
-        Missing or bad file, a glob that matches nothing, a video without an experiment.
+        Missing or bad file, a glob that matches nothing, a video without an experiment,
+        a footage, experiment, laser or reference file that does not exist.
     """
     path = Path(path)
     try:
@@ -100,6 +104,14 @@ def read_campaign(path: str | Path) -> list[Video]:
                              entry.get("name"), source=path, root=root))
     if not videos:
         raise ExperimentError(f"{path}: lists no footage (give footage = [...] or [[video]] tables)")
+    # a file that is not there is a slip in the campaign: say so now, not after a cluster
+    # has started and the other videos have run
+    missing = list(dict.fromkeys(
+        str(p) for v in videos for p in (v.footage, v.experiment, v.laser, v.reference)
+        if p is not None and not p.exists()))
+    if missing:
+        more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+        raise ExperimentError(f"{path}: no such file: {', '.join(missing[:3])}{more}")
     seen: dict[str, int] = {}
     out = []
     for v in videos:
@@ -161,20 +173,46 @@ def analyze_file(
     Returns
     -------
     DataFrame
-        The per-avalanche table (DESIGN.md columns).
+        The per-avalanche table (DESIGN.md columns); empty (no row) when no avalanche is
+        found.
+
+    Raises
+    ------
+    ExperimentError
+        A missing or bad experiment.toml.
+    OutputError
+        `out_dir` cannot be written (checked before the analysis).
+    FootageError
+        Footage that cannot be read, or of fewer than 2 frames.
+    NoLaserLineError
+        No laser line in the laser (or reference) footage; the message names the file.
     """
     from granimg.calibration import read_experiment
     from granimg.io import open_frames
-    from granimg.output import result_table, write_results
+    from granimg.output import prepare_out_dir, result_table, write_results
     from granimg.pipeline import analyze
 
     exp = read_experiment(experiment)
+    prepare_out_dir(out_dir)  # a bad --out fails now, not after the analysis
     cal = exp.calibration
     frames = open_frames(footage, fps=cal.fps)
+    if frames.sizes["t"] < 2:
+        raise FootageError(f"{footage}: {frames.sizes['t']} frame; an avalanche is found by "
+                           "differencing frames, so at least 2 are needed")
     lcal = exp.laser.calibration if exp.laser and exp.laser.calibration else cal
     lz = open_frames(laser, fps=lcal.fps) if laser else None
     ref = open_frames(reference, fps=lcal.fps) if reference else None
-    result = analyze(frames, exp, laser=lz, reference=ref, method=method)
+    try:
+        # the warnings (FootageWarning: footage measured less well than it should) are kept
+        # in summary.json beside the numbers they qualify, then shown as usual
+        with warnings.catch_warnings(record=True) as caught:
+            result = analyze(frames, exp, laser=lz, reference=ref, method=method)
+    except NoLaserLineError as exc:  # the stage names its argument; name the file
+        msg = str(exc)
+        for arg, path in (("laser_frames: ", laser), ("reference: ", reference)):
+            if path is not None and msg.startswith(arg):
+                raise type(exc)(f"{path}: {msg[len(arg):]}") from None
+        raise
     inputs = {
         "footage": fingerprint(Path(footage)),
         "experiment": fingerprint(Path(experiment)),
@@ -186,7 +224,10 @@ def analyze_file(
         "method": method,
         "footage_attrs": {k: v for k, v in frames.attrs.items()},
     }
-    write_results(result, out_dir, inputs=inputs, figures=figures)
+    write_results(result, out_dir, inputs=inputs, figures=figures,
+                  warnings=[f"{w.category.__name__}: {w.message}" for w in caught])
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
     return result_table(result)
 
 
@@ -207,11 +248,13 @@ def _task(video: Video, out: str, method: str, figures: bool) -> dict[str, Any]:
 
     for stale in Path(out).glob(".*.part"):  # left by a run that was killed mid-write
         stale.unlink(missing_ok=True)
-    with dask.config.set(scheduler="synchronous"):  # the worker is the parallelism
+    # the worker is the parallelism; its warnings go back to the client, which shows them
+    with dask.config.set(scheduler="synchronous"), warnings.catch_warnings(record=True) as caught:
         try:
             tab = analyze_file(video.footage, video.experiment, out, laser=video.laser,
                                reference=video.reference, method=method, figures=figures)
-            return {"name": video.name, "ok": True, "table": tab.to_dict(orient="list")}
+            return {"name": video.name, "ok": True, "table": tab.to_dict(orient="list"),
+                    "warnings": list(dict.fromkeys(str(w.message) for w in caught))}
         except GranimgError as exc:
             return {"name": video.name, "ok": False, "error": f"{type(exc).__name__}: {exc}"}
         except Exception as exc:  # a bug, not bad input: keep the traceback for the report
@@ -262,10 +305,15 @@ def run_campaign(
     -------
     CampaignResult
     """
-    from distributed import Client, LocalCluster, as_completed
+    from granimg.output import prepare_out_dir
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise GranimgError("granimg batch needs dask.distributed, which is not installed: "
+                           "python -m pip install 'dask[distributed]'") from None
+
+    out = prepare_out_dir(out_dir)
     videos = list(videos)
     todo = [v for v in videos if not _is_done(v, out / v.name)]
     skipped = [v.name for v in videos if v not in todo]
@@ -274,26 +322,36 @@ def run_campaign(
     if todo:
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+            # silence_logs: the workers' own log lines (a cancelled task on Ctrl-C...) are
+            # no news to the user; a video that fails is reported from its result
+            with _workers_ignore_sigint():
+                cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(scheduler or cluster)
         try:
             futures = [client.submit(_task, v, str(out / v.name), method, figures, pure=False,
                                      key=f"granimg-{v.name}") for v in todo]
             bar = _bar(len(futures), progress)
-            for fut in as_completed(futures):
-                res = fut.result()
-                bar.update(1)
-                if res["ok"]:
-                    ran.append(res["name"])
-                else:
-                    failures.append({k: res[k] for k in ("name", "error", "traceback") if k in res})
-                    bar.write(f"granimg batch: {res['name']} failed: {res['error']}")
-            bar.close()
+            try:
+                for fut in as_completed(futures):
+                    res = fut.result()
+                    bar.update(1)
+                    for w in res.get("warnings", []) if progress else []:
+                        bar.write(f"granimg batch: {res['name']}: warning: {w}")
+                    if res["ok"]:
+                        ran.append(res["name"])
+                    else:
+                        failures.append({k: res[k] for k in ("name", "error", "traceback") if k in res})
+                        bar.write(f"granimg batch: {res['name']} failed: {res['error']}")
+            finally:  # before any message of a Ctrl-C, not after it
+                bar.close()
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            # a stopped batch (Ctrl-C) cancels the running videos: distributed logs each
+            # cancelled task and each worker it has to kill; the user was told already
+            with _quiet_logs("distributed"):
+                client.close()
+                if cluster is not None:
+                    cluster.close()
     table = collect(videos, out)
     from granimg.output import atomic_path
 
@@ -336,6 +394,38 @@ def _campaign_figures(table: pd.DataFrame, out: Path) -> None:
     for name, fig in campaign_figures(table).items():
         with atomic_path(out / f"{name}.png") as tmp:
             fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Start worker processes with Ctrl-C ignored (an ignored signal stays ignored in a child).
+
+    Ctrl-C in a terminal goes to the whole process group: without this each worker dies of
+    it on its own, with a traceback, while this process stops the cluster in order.
+    """
+    import signal
+
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: signals are not ours to set
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _quiet_logs(name: str):
+    """Only errors from the logger `name` (and its children) inside the block."""
+    log = logging.getLogger(name)
+    level = log.level
+    log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
 
 
 def _bar(total: int, enabled: bool):

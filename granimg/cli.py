@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import json
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -92,6 +93,8 @@ def _version() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``granimg`` command; returns the exit status."""
     args = _parser().parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _warning_line if not getattr(args, "quiet", False) else _no_warning
     try:
         return int(_COMMANDS[args.command](args) or 0)
     except GranimgError as exc:
@@ -100,6 +103,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("granimg: interrupted; finished outputs are kept, rerun to resume", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line (granimg's own name the file and the problem), no source line."""
+    from granimg.errors import FootageWarning
+
+    kind = "" if issubclass(category, FootageWarning) else f"{category.__name__}: "
+    print(f"granimg: warning: {kind}{message}", file=sys.stderr if file is None else file)
+
+
+def _no_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """--quiet: errors only (an analysis keeps its warnings in summary.json)."""
 
 
 def _info(args) -> int:

@@ -86,3 +86,26 @@ def test_batch_reports_a_failing_video_and_finishes_the_others(campaign, tmp_pat
     assert "broken" in proc.stdout and "failed" in proc.stdout
     assert (out / "v0-sand" / "summary.json").exists()
     assert "broken.tif" in (out / "failures.json").read_text()
+
+
+def test_batch_ctrl_c_is_one_line_and_resumes(campaign, tmp_path):
+    # Ctrl-C in a terminal: SIGINT to the whole process group, workers included. On main each
+    # worker died of it with its own traceback, and distributed logged every cancelled task
+    out = tmp_path / "out"
+    proc = _batch(campaign, out)
+    deadline = time.monotonic() + 240
+    while not _done(out) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, f"batch ended before Ctrl-C: {proc.communicate()[1].decode()[-2000:]}"
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err.decode()[-3000:]
+    assert stdout.decode() == ""
+    assert err.decode() == "granimg: interrupted; finished outputs are kept, rerun to resume\n"
+    before = _done(out)
+    assert 1 <= len(before) < N_VIDEOS
+    rerun = _batch(campaign, out)
+    _, err = rerun.communicate(timeout=300)
+    assert rerun.returncode == 0 and err.decode() == "", err.decode()[-3000:]
+    after = _done(out)
+    assert len(after) == N_VIDEOS and {k: after[k] for k in before} == before

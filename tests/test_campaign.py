@@ -22,8 +22,10 @@ def test_read_campaign_globs_and_tables(tmp_path):
         _touch(tmp_path / "runs" / name)
     _touch(tmp_path / "experiment.toml")
     _touch(tmp_path / "beads" / "exp.toml")
+    for name in ("runs/b01_laser.tif", "runs/b02_laser.tif", "b01_laser.tif"):
+        _touch(tmp_path / name)  # the files a campaign names must exist
     (tmp_path / "c.toml").write_text(
-        'experiment = "experiment.toml"\nfootage = ["runs/b*.tif"]\nlaser = "{stem}_laser.tif"\n'
+        'experiment = "experiment.toml"\nfootage = ["runs/b0?.tif"]\nlaser = "{stem}_laser.tif"\n'
         '[[video]]\nfootage = "runs/a01.tif"\nexperiment = "beads/exp.toml"\nname = "beads-1"\n'
         '[[video]]\nfootage = "runs/b01.tif"\n'
     )
@@ -54,6 +56,20 @@ def test_bad_campaign(tmp_path, text, match):
         read_campaign(p)
 
 
+@pytest.mark.parametrize("key", ["footage", "experiment", "laser", "reference"])
+def test_campaign_naming_a_missing_file_fails_before_running(tmp_path, key):
+    # on main: accepted; the batch started a cluster, then reported the video as failed
+    for name in ("a.tif", "e.toml", "a_laser.tif", "bare.tif"):
+        _touch(tmp_path / name)
+    entry = {"footage": "a.tif", "experiment": "e.toml", "laser": "a_laser.tif",
+             "reference": "bare.tif"}
+    entry[key] = "gone/missing.tif"
+    p = tmp_path / "c.toml"
+    p.write_text("[[video]]\n" + "".join(f'{k} = "{v}"\n' for k, v in entry.items()))
+    with pytest.raises(ExperimentError, match=rf"^{p}: no such file: {tmp_path / 'gone' / 'missing.tif'}$"):
+        read_campaign(p)
+
+
 def test_missing_campaign(tmp_path):
     with pytest.raises(ExperimentError, match="no such campaign file"):
         read_campaign(tmp_path / "nope.toml")
@@ -61,10 +77,9 @@ def test_missing_campaign(tmp_path):
 
 def test_atomic_path_leaves_nothing_on_failure(tmp_path):
     target = tmp_path / "out" / "table.csv"
-    with pytest.raises(RuntimeError):
-        with atomic_path(target) as tmp:
-            tmp.write_text("half")
-            raise RuntimeError("stopped half way")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("stopped half way")
     assert not target.exists()
     assert list(target.parent.iterdir()) == []  # the temporary file is gone too
     with atomic_path(target) as tmp:
