@@ -188,31 +188,19 @@ def analyze_file(
         No laser line in the laser (or reference) footage; the message names the file.
     """
     from granimg.calibration import read_experiment
-    from granimg.io import open_frames
     from granimg.output import prepare_out_dir, result_table, write_results
-    from granimg.pipeline import analyze
 
     exp = read_experiment(experiment)
     prepare_out_dir(out_dir)  # a bad --out fails now, not after the analysis
     cal = exp.calibration
-    frames = open_frames(footage, fps=cal.fps)
-    if frames.sizes["t"] < 2:
-        raise FootageError(f"{footage}: {frames.sizes['t']} frame; an avalanche is found by "
-                           "differencing frames, so at least 2 are needed")
-    lcal = exp.laser.calibration if exp.laser and exp.laser.calibration else cal
-    lz = open_frames(laser, fps=lcal.fps) if laser else None
-    ref = open_frames(reference, fps=lcal.fps) if reference else None
+    # the warnings (FootageWarning: footage read or measured less well than it should be)
+    # are kept in summary.json beside the numbers they qualify, and shown as usual
     try:
-        # the warnings (FootageWarning: footage measured less well than it should) are kept
-        # in summary.json beside the numbers they qualify, then shown as usual
         with warnings.catch_warnings(record=True) as caught:
-            result = analyze(frames, exp, laser=lz, reference=ref, method=method)
-    except NoLaserLineError as exc:  # the stage names its argument; name the file
-        msg = str(exc)
-        for arg, path in (("laser_frames: ", laser), ("reference: ", reference)):
-            if path is not None and msg.startswith(arg):
-                raise type(exc)(f"{path}: {msg[len(arg):]}") from None
-        raise
+            frames, result = _open_and_analyze(footage, exp, laser, reference, method)
+    finally:
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
     inputs = {
         "footage": fingerprint(Path(footage)),
         "experiment": fingerprint(Path(experiment)),
@@ -225,10 +213,30 @@ def analyze_file(
         "footage_attrs": {k: v for k, v in frames.attrs.items()},
     }
     write_results(result, out_dir, inputs=inputs, figures=figures,
-                  warnings=[f"{w.category.__name__}: {w.message}" for w in caught])
-    for w in caught:
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+                  warnings=list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught)))
     return result_table(result)
+
+
+def _open_and_analyze(footage, exp, laser, reference, method):
+    from granimg.io import open_frames
+    from granimg.pipeline import analyze
+
+    cal = exp.calibration
+    frames = open_frames(footage, fps=cal.fps)
+    if frames.sizes["t"] < 2:
+        raise FootageError(f"{footage}: {frames.sizes['t']} frame; an avalanche is found by "
+                           "differencing frames, so at least 2 are needed")
+    lcal = exp.laser.calibration if exp.laser and exp.laser.calibration else cal
+    lz = open_frames(laser, fps=lcal.fps) if laser else None
+    ref = open_frames(reference, fps=lcal.fps) if reference else None
+    try:
+        return frames, analyze(frames, exp, laser=lz, reference=ref, method=method)
+    except NoLaserLineError as exc:  # the stage names its argument; name the file
+        msg = str(exc)
+        for arg, path in (("laser_frames: ", laser), ("reference: ", reference)):
+            if path is not None and msg.startswith(arg):
+                raise type(exc)(f"{path}: {msg[len(arg):]}") from None
+        raise
 
 
 def _is_done(video: Video, out: Path) -> bool:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import granimg.io as gio
-from granimg.errors import FootageError
+from granimg.errors import FootageError, FootageWarning
 from synthetic import writers
 
 
@@ -128,3 +128,22 @@ def test_cihx_without_xml(tmp_path, rng):
     p.with_suffix(".cihx").write_bytes(b"!!! no xml here")
     with pytest.raises(FootageError, match=r"x\.cihx: no <cih> XML document"):
         gio.open_frames(p)
+
+
+def test_header_size_that_does_not_match_the_mraw(mraw_file):
+    # on main: read without a word, every frame sheared by the wrong row count (4 frames of
+    # 8x5 taken from a file of 4 frames of 8x6)
+    _edit_cih(mraw_file, "Image Height : 6", "Image Height : 5")
+    with pytest.raises(FootageError, match=r"m\.mraw: 384 bytes is not a whole number of the frames "
+                                           r"of m\.cih \(8x5 at 16 bits, 80 bytes each\): the header "
+                                           r"does not match this \.mraw$"):
+        gio.open_frames(mraw_file)
+
+
+def test_mraw_longer_than_its_header_says(mraw_file):
+    # on main: the fourth frame was dropped silently
+    _edit_cih(mraw_file, "Total Frame : 4", "Total Frame : 3")
+    with pytest.warns(FootageWarning, match=r"m\.mraw: holds 4 frames but m\.cih gives Total Frame 3; "
+                                            r"only the first 3 are read"):
+        f = gio.open_frames(mraw_file)
+    assert f.sizes["t"] == 3

@@ -16,6 +16,7 @@ readers handle mono only), and a guessed layout would give wrong pixels silently
 from __future__ import annotations
 
 import functools
+import warnings
 import xml.etree.ElementTree as ET
 from fractions import Fraction
 from pathlib import Path
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from granimg.errors import FootageError
+from granimg.errors import FootageError, FootageWarning
 from granimg.io._common import MappedFrames, check_span, decode_plain, to_dataarray, unpack_12bit
 from granimg.io._registry import register
 
@@ -168,7 +169,18 @@ class MrawReader:
         else:
             raise FootageError(f"{header}: Color Bit = {bit}; supported: 8, 12 (packed), 16")
         size = mraw.stat().st_size
-        check_span(mraw, 0, n * frame_bytes, size, f"{n} frames of {nx}x{ny} at {bit} bits")
+        what = f"{n} frames of {nx}x{ny} at {bit} bits"
+        check_span(mraw, 0, n * frame_bytes, size, what)
+        extra = size - n * frame_bytes
+        if extra % frame_bytes:  # the .mraw is whole frames, no padding: the size is wrong
+            raise FootageError(
+                f"{mraw}: {size} bytes is not a whole number of the frames of {header.name} "
+                f"({nx}x{ny} at {bit} bits, {frame_bytes} bytes each): the header does not "
+                "match this .mraw")
+        if extra:
+            warnings.warn(
+                f"{mraw}: holds {size // frame_bytes} frames but {header.name} gives Total Frame "
+                f"{n}; only the first {n} are read", FootageWarning, stacklevel=3)
         effective = int(h["effective_bit"]) if h["effective_bit"] else bit
         side = (h["effective_side"] or "Lower").strip()
         bit_depth = effective if side.lower() == "lower" or effective == bit else bit
