@@ -542,4 +542,7 @@ def _calibration(camera: Mapping[str, Any], incline: Mapping[str, Any], *, sourc
         msg = str(exc)
         if not msg.startswith(source):
             msg = f"{source}: {msg}"
+        # Calibration names its fields; the file's reader wants the table they are in
+        for key, table in (("fps", "camera"), ("m_per_px", "camera"), ("g", "incline")):
+            msg = msg.replace(f"{source}: {key} = ", f"{source}: [{table}] {key} = ", 1)
         raise ExperimentError(msg) from None

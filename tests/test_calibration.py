@@ -151,6 +151,10 @@ def test_read_experiment(tmp_path):
     [
         (("m_per_px = 2.0e-4", "m_per_px = -2.0e-4"), r"m_per_px = -0.0002 must be a finite number > 0"),
         (("theta_deg = 36.8", "theta_deg = 120"), "theta_deg = 120 is outside 0-90"),
+        # the table is named with the key (on baef1d6: "fps = -1000 ..." alone)
+        (("fps = 1000", "fps = -1000"), r": \[camera\] fps = -1000 must be a finite number > 0$"),
+        (("fps = 1000", 'fps = "1 kHz"'), r": \[camera\] fps = '1 kHz' is not a number$"),
+        (("m_per_px = 2.0e-4", 'm_per_px = "0.2 mm"'), r": \[camera\] m_per_px = '0.2 mm' is not a number$"),
         (('downslope = "-y"', 'downslope = "left"'), "downslope = 'left' is not one of"),
         (("m_per_px = 2.0e-4\n", ""), r"\[camera\] m_per_px is missing"),
         (("theta_deg = 36.8\n", ""), r"\[incline\] theta_deg is missing"),
