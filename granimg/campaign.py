@@ -226,6 +226,14 @@ def _open_and_analyze(footage, exp, laser, reference, method):
     if frames.sizes["t"] < 2:
         raise FootageError(f"{footage}: {frames.sizes['t']} frame; an avalanche is found by "
                            "differencing frames, so at least 2 are needed")
+    row = exp.centreline_row
+    if row is not None and cal.homography is None:
+        across = "y" if cal.downslope in ("+x", "-x") else "x"  # raw rows or columns
+        n = frames.sizes[across]
+        if not 0 <= row < n:
+            kind = "rows" if across == "y" else "columns"
+            raise ExperimentError(f"{exp.source}: [centreline] row = {row} is outside the frames of "
+                                  f"{footage} ({kind} 0..{n - 1} across the slope)")
     lcal = exp.laser.calibration if exp.laser and exp.laser.calibration else cal
     lz = open_frames(laser, fps=lcal.fps) if laser else None
     ref = open_frames(reference, fps=lcal.fps) if reference else None

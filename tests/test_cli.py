@@ -166,3 +166,14 @@ def test_missing_file_in_analyze_is_one_line(case, tmp_path, capsys):
                            "--out", tmp_path / "out")
     assert rc == 2 and stdout == ""
     assert err == f"granimg: error: {tmp_path / 'nope.cine'}: no such file or folder\n"
+
+
+def test_centreline_row_outside_the_frames_names_the_experiment(case, tmp_path, capsys, monkeypatch):
+    # on main: "centreline y = 0.27 m is outside the frame (...)": neither file named
+    _no_analysis(monkeypatch)
+    exp = tmp_path / "exp.toml"
+    exp.write_text((case / "experiment.toml").read_text() + "\n[centreline]\nrow = 500\n")
+    rc, stdout, err = _run(capsys, "analyze", case / "frames.tif", "-e", exp, "--out", tmp_path / "out")
+    assert rc == 2 and stdout == ""
+    assert err == (f"granimg: error: {exp}: [centreline] row = 500 is outside the frames of "
+                   f"{case / 'frames.tif'} (rows 0..127 across the slope)\n")
