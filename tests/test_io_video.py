@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import granimg.io as gio
-from granimg.errors import FootageError
+from granimg.errors import FootageError, FootageWarning
 from synthetic import writers
 
 
@@ -84,6 +84,16 @@ def test_garbage_avi(tmp_path, rng):
         gio.open_frames(tmp_path / "g.avi", fps=10.0)
 
 
+def test_unreadable_video_message_is_ffmpegs_words_once(tmp_path):
+    # on main: "not a readable video ([Errno 1094995529] Invalid data found when processing
+    # input: '.../t.avi')": FFmpeg's error number and the path a second time
+    p = tmp_path / "t.avi"
+    p.write_text("x")
+    with pytest.raises(FootageError) as info:
+        gio.open_frames(p, fps=10.0)
+    assert str(info.value) == f"{p}: not a readable video (Invalid data found when processing input)"
+
+
 def test_avi_with_no_frames(tmp_path):
     """A valid AVI header whose 'movi' list (the frames) was cut off."""
     data = writers.write_video(tmp_path / "full.avi", np.zeros((3, 6, 8), np.uint8), fps=25.0).read_bytes()
@@ -153,3 +163,11 @@ def test_inter_frame_streams_are_decoded_to_index(tmp_path, rng, monkeypatch):
     monkeypatch.setattr(video, "_decoded_index", lambda *a: calls.append(1) or real(*a))
     assert gio.open_frames(p, fps=1000.0).sizes["t"] == 9
     assert calls  # H.264 has inter frames: the packets do not tell the frames
+
+
+
+def test_video_warnings_are_footage_warnings(tmp_path, rng):
+    # on main: plain UserWarnings, which `granimg analyze` could not tell from a library's
+    p = writers.write_video(tmp_path / "v.avi", rng.integers(0, 255, (3, 4, 6), dtype=np.uint8), fps=25.0)
+    with pytest.warns(FootageWarning, match=r"v\.avi: using the container's rate 25\.0 fps"):
+        gio.open_frames(p)

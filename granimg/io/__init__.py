@@ -78,8 +78,9 @@ def open_frames(
 
     Warns
     -----
-    UserWarning
-        Videos without ``fps=``: the container's rate is a playback rate.
+    FootageWarning
+        Videos without ``fps=`` (the container's rate is a playback rate), a container
+        that claims more frames than it holds, a ``.mraw`` longer than its header says.
     """
     p = Path(path)
     if fps is not None and not (float(fps) > 0 and float(fps) < float("inf")):

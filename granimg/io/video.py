@@ -24,7 +24,7 @@ import av
 import numpy as np
 import xarray as xr
 
-from granimg.errors import FootageError
+from granimg.errors import FootageError, FootageWarning
 from granimg.io._common import FrameSource, MappedFrames, decode_plain, to_dataarray
 from granimg.io._registry import register
 
@@ -118,7 +118,9 @@ def _index(path: Path) -> dict:
     except FootageError:
         raise
     except _AV_ERRORS as exc:
-        raise FootageError(f"{path}: not a readable video ({exc})") from None
+        # FFmpeg's own words, without its error number and a repeat of the path
+        why = getattr(exc, "strerror", None) or str(exc)
+        raise FootageError(f"{path}: not a readable video ({why})") from None
     if not info["pts"]:
         raise FootageError(f"{path}: the video holds no readable frames")
     if any(p is None for p in info["pts"]):
@@ -241,14 +243,14 @@ class VideoReader:
             warnings.warn(
                 f"{path}: the container claims {info['claimed']} frames but decoding found {len(pts)}; "
                 f"using the {len(pts)} decoded frames",
-                UserWarning,
+                FootageWarning,
                 stacklevel=3,
             )
         if fps is None:
             warnings.warn(
                 f"{path}: using the container's rate {rate} fps, which is a playback rate, not "
                 "necessarily the capture rate; pass fps= (or [camera] fps) to be sure",
-                UserWarning,
+                FootageWarning,
                 stacklevel=3,  # the caller of granimg.io.open_frames
             )
         source = _mapped(path, info) or VideoFrames(path, pts, info["size"], dtype)
