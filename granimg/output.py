@@ -182,6 +182,8 @@ def _netcdf_ready(ds: xr.Dataset) -> xr.Dataset:
     empty = [n for n, v in out.data_vars.items() if 0 in v.shape]
     out = out.drop_vars(empty)
     out = out.drop_vars([c for c in out.coords if 0 in out[c].shape])
+    if "frame" in out.coords and "units" not in out["frame"].attrs:  # the reader's frame numbers
+        out["frame"].attrs.update(units="1", long_name="frame number in the footage file")
     out.attrs["empty_variables_omitted"] = " ".join(empty)
     out.attrs["n_avalanches"] = int(ds.sizes.get("avalanche", 0))
     for name in list(out.variables):

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tifffile
+import xarray as xr
 
 import granimg.pipeline
 from granimg import cli
@@ -150,6 +151,13 @@ def test_quiet_prints_nothing_but_errors(case, tmp_path, capsys, monkeypatch):
     for name in ("avalanches.csv", "results.nc", "summary.json", "spacetime.png", "lateral.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0, name
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["warnings"]
+    # results.nc: physical coordinates, and units and a long name on everything (on main the
+    # reader's frame numbers had neither)
+    with xr.open_dataset(tmp_path / "out" / "results.nc", engine="scipy") as ds:
+        assert ds["x"].attrs["units"] == "m" and ds["t"].attrs["units"] == "s"
+        assert float(ds["x"][1] - ds["x"][0]) == pytest.approx(0.000546875, rel=1e-9)  # m_per_px
+        bare = [n for n in ds.variables if not {"units", "long_name"} <= set(ds[n].attrs)]
+        assert bare == [], bare
     # and the warning filter and display are the caller's again
     assert warnings.showwarning is not cli._no_warning
 
