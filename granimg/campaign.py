@@ -247,7 +247,8 @@ def _open_and_analyze(footage, exp, laser, reference, method):
         raise
 
 
-def _is_done(video: Video, out: Path) -> bool:
+def _is_done(video: Video, out: Path, method: str = "radon") -> bool:
+    """True if `out` holds a finished analysis of these very files by this method."""
     from granimg.output import read_summary
 
     summary = read_summary(out)
@@ -255,7 +256,10 @@ def _is_done(video: Video, out: Path) -> bool:
         return False
     inputs = summary.get("inputs", {})
     return (inputs.get("footage") == fingerprint(video.footage)
-            and inputs.get("experiment") == fingerprint(video.experiment))
+            and inputs.get("experiment") == fingerprint(video.experiment)
+            and inputs.get("laser") == fingerprint(video.laser)
+            and inputs.get("reference") == fingerprint(video.reference)
+            and inputs.get("method", "radon") == method)
 
 
 def _task(video: Video, out: str, method: str, figures: bool) -> dict[str, Any]:
@@ -331,7 +335,7 @@ def run_campaign(
 
     out = prepare_out_dir(out_dir)
     videos = list(videos)
-    todo = [v for v in videos if not _is_done(v, out / v.name)]
+    todo = [v for v in videos if not _is_done(v, out / v.name, method)]
     skipped = [v.name for v in videos if v not in todo]
     failures: list[dict[str, Any]] = []
     ran: list[str] = []

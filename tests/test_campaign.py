@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -117,3 +118,23 @@ def test_split_per_avalanche_keeps_each_maps_own_frames(lazy):
         np.testing.assert_array_equal(got.values, m[k, rows])
         np.testing.assert_array_equal(got[f"t_kymograph_{aid}"].values, ds["t"].values[rows])
     assert out["kymograph_9"].shape == (0, nx)
+
+
+def test_a_video_is_done_only_for_the_same_files_and_method(tmp_path):
+    # on main: only footage and experiment were compared, so a rerun with --method hough, or
+    # with a new laser or reference file, skipped the video as done
+    import json
+
+    from granimg.campaign import Video, _is_done, fingerprint
+
+    files = {k: _touch(tmp_path / f"{k}.tif") for k in ("footage", "experiment", "laser", "reference")}
+    video = Video(**files, name="v")
+    out = tmp_path / "out" / "v"
+    out.mkdir(parents=True)
+    inputs = {k: fingerprint(p) for k, p in files.items()} | {"method": "radon"}
+    (out / "summary.json").write_text(json.dumps({"inputs": inputs}))
+    assert _is_done(video, out, "radon")
+    assert not _is_done(video, out, "hough")
+    os.utime(files["laser"], ns=(0, 10**9))  # a new laser file
+    assert not _is_done(video, out, "radon")
+    assert not _is_done(Video(files["footage"], files["experiment"], name="v"), out, "radon")
