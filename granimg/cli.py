@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -96,13 +97,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     shown = warnings.showwarning
     warnings.showwarning = _warning_line if not getattr(args, "quiet", False) else _no_warning
     try:
-        return int(_COMMANDS[args.command](args) or 0)
+        status = int(_COMMANDS[args.command](args) or 0)
+        sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
+        return status
     except GranimgError as exc:
         print(f"granimg: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("granimg: interrupted; finished outputs are kept, rerun to resume", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `granimg theory ... | head`: the reader left; not an error of ours
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so that the exit's flush does not raise again
+        return 141
     finally:
         warnings.showwarning = shown
 
@@ -209,7 +216,7 @@ def _demo(args) -> int:
 def _theory(args) -> int:
     from granimg import theory
 
-    rheology = theory.Rheology.preset(args.material)
+    rheology = _preset(args.material)
     print(theory.report(rheology, theta_deg=args.theta, alpha=args.alpha, K=args.K))
     return 0
 
@@ -217,15 +224,25 @@ def _theory(args) -> int:
 def _simulate(args) -> int:
     from granimg.output import atomic_path
     from granimg.solver import avalanche_on_layer
-    from granimg.theory import Rheology
 
-    ds = avalanche_on_layer(Rheology.preset(args.material), theta_deg=args.theta, h_s=args.h_s,
+    ds = avalanche_on_layer(_preset(args.material), theta_deg=args.theta, h_s=args.h_s,
                             hump_height=args.hump * args.h_s, length=args.length, dx=args.dx,
                             t_end=args.t_end, progress=not args.quiet)
     with atomic_path(args.out) as tmp:
         ds.to_netcdf(tmp, engine="scipy")
     print(f"wrote {args.out}")
     return 0
+
+
+def _preset(material: str):
+    """The rheology preset `material`; an unknown name is the user's error, in one line."""
+    from granimg.errors import ExperimentError
+    from granimg.theory import Rheology
+
+    try:
+        return Rheology.preset(material)
+    except KeyError as exc:
+        raise ExperimentError(f"--material {material!r}: {exc.args[0]}") from None
 
 
 def _format_table(tab) -> str:

@@ -185,3 +185,29 @@ def test_centreline_row_outside_the_frames_names_the_experiment(case, tmp_path, 
     assert rc == 2 and stdout == ""
     assert err == (f"granimg: error: {exp}: [centreline] row = 500 is outside the frames of "
                    f"{case / 'frames.tif'} (rows 0..127 across the slope)\n")
+
+
+@pytest.mark.parametrize("command", [["theory", "--theta", "36.8"],
+                                     ["simulate", "--theta", "36.8", "--h-s", "1e-3", "--out", "x.nc"]])
+def test_unknown_material_is_one_line(capsys, command):
+    # on main: KeyError traceback from Rheology.preset
+    rc, stdout, err = _run(capsys, *command, "--material", "snad")
+    assert rc == 2 and stdout == ""
+    assert err == ("granimg: error: --material 'snad': unknown material preset 'snad'; expected "
+                   "one of beads, glass_bead, glass_beads, sand\n")
+
+
+def test_output_into_a_closed_pipe_is_quiet():
+    # `granimg theory ... | head -1`: on main a BrokenPipeError traceback. The pipe's reading
+    # end is closed before the command starts, so the first write fails every time
+    import subprocess
+
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "granimg.cli", "theory", "--material", "sand",
+                               "--theta", "36.8"], stdout=w, stderr=subprocess.PIPE, timeout=120,
+                              check=False)
+    finally:
+        os.close(w)
+    assert proc.stderr.decode() == "" and proc.returncode == 141
