@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -92,14 +94,36 @@ def _version() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``granimg`` command; returns the exit status."""
     args = _parser().parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _warning_line if not getattr(args, "quiet", False) else _no_warning
     try:
-        return int(_COMMANDS[args.command](args) or 0)
+        status = int(_COMMANDS[args.command](args) or 0)
+        sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
+        return status
     except GranimgError as exc:
         print(f"granimg: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("granimg: interrupted; finished outputs are kept, rerun to resume", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `granimg theory ... | head`: the reader left; not an error of ours
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so that the exit's flush does not raise again
+        return 141
+    finally:
+        warnings.showwarning = shown
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line (granimg's own name the file and the problem), no source line."""
+    from granimg.errors import FootageWarning
+
+    kind = "" if issubclass(category, FootageWarning) else f"{category.__name__}: "
+    print(f"granimg: warning: {kind}{message}", file=sys.stderr if file is None else file)
+
+
+def _no_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """--quiet: errors only (an analysis keeps its warnings in summary.json)."""
 
 
 def _info(args) -> int:
@@ -192,7 +216,7 @@ def _demo(args) -> int:
 def _theory(args) -> int:
     from granimg import theory
 
-    rheology = theory.Rheology.preset(args.material)
+    rheology = _preset(args.material)
     print(theory.report(rheology, theta_deg=args.theta, alpha=args.alpha, K=args.K))
     return 0
 
@@ -200,15 +224,25 @@ def _theory(args) -> int:
 def _simulate(args) -> int:
     from granimg.output import atomic_path
     from granimg.solver import avalanche_on_layer
-    from granimg.theory import Rheology
 
-    ds = avalanche_on_layer(Rheology.preset(args.material), theta_deg=args.theta, h_s=args.h_s,
+    ds = avalanche_on_layer(_preset(args.material), theta_deg=args.theta, h_s=args.h_s,
                             hump_height=args.hump * args.h_s, length=args.length, dx=args.dx,
                             t_end=args.t_end, progress=not args.quiet)
     with atomic_path(args.out) as tmp:
         ds.to_netcdf(tmp, engine="scipy")
     print(f"wrote {args.out}")
     return 0
+
+
+def _preset(material: str):
+    """The rheology preset `material`; an unknown name is the user's error, in one line."""
+    from granimg.errors import ExperimentError
+    from granimg.theory import Rheology
+
+    try:
+        return Rheology.preset(material)
+    except KeyError as exc:
+        raise ExperimentError(f"--material {material!r}: {exc.args[0]}") from None
 
 
 def _format_table(tab) -> str:

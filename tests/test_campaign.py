@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -22,8 +23,10 @@ def test_read_campaign_globs_and_tables(tmp_path):
         _touch(tmp_path / "runs" / name)
     _touch(tmp_path / "experiment.toml")
     _touch(tmp_path / "beads" / "exp.toml")
+    for name in ("runs/b01_laser.tif", "runs/b02_laser.tif", "b01_laser.tif"):
+        _touch(tmp_path / name)  # the files a campaign names must exist
     (tmp_path / "c.toml").write_text(
-        'experiment = "experiment.toml"\nfootage = ["runs/b*.tif"]\nlaser = "{stem}_laser.tif"\n'
+        'experiment = "experiment.toml"\nfootage = ["runs/b0?.tif"]\nlaser = "{stem}_laser.tif"\n'
         '[[video]]\nfootage = "runs/a01.tif"\nexperiment = "beads/exp.toml"\nname = "beads-1"\n'
         '[[video]]\nfootage = "runs/b01.tif"\n'
     )
@@ -54,6 +57,20 @@ def test_bad_campaign(tmp_path, text, match):
         read_campaign(p)
 
 
+@pytest.mark.parametrize("key", ["footage", "experiment", "laser", "reference"])
+def test_campaign_naming_a_missing_file_fails_before_running(tmp_path, key):
+    # on main: accepted; the batch started a cluster, then reported the video as failed
+    for name in ("a.tif", "e.toml", "a_laser.tif", "bare.tif"):
+        _touch(tmp_path / name)
+    entry = {"footage": "a.tif", "experiment": "e.toml", "laser": "a_laser.tif",
+             "reference": "bare.tif"}
+    entry[key] = "gone/missing.tif"
+    p = tmp_path / "c.toml"
+    p.write_text("[[video]]\n" + "".join(f'{k} = "{v}"\n' for k, v in entry.items()))
+    with pytest.raises(ExperimentError, match=rf"^{p}: no such file: {tmp_path / 'gone' / 'missing.tif'}$"):
+        read_campaign(p)
+
+
 def test_missing_campaign(tmp_path):
     with pytest.raises(ExperimentError, match="no such campaign file"):
         read_campaign(tmp_path / "nope.toml")
@@ -61,10 +78,9 @@ def test_missing_campaign(tmp_path):
 
 def test_atomic_path_leaves_nothing_on_failure(tmp_path):
     target = tmp_path / "out" / "table.csv"
-    with pytest.raises(RuntimeError):
-        with atomic_path(target) as tmp:
-            tmp.write_text("half")
-            raise RuntimeError("stopped half way")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("stopped half way")
     assert not target.exists()
     assert list(target.parent.iterdir()) == []  # the temporary file is gone too
     with atomic_path(target) as tmp:
@@ -102,3 +118,23 @@ def test_split_per_avalanche_keeps_each_maps_own_frames(lazy):
         np.testing.assert_array_equal(got.values, m[k, rows])
         np.testing.assert_array_equal(got[f"t_kymograph_{aid}"].values, ds["t"].values[rows])
     assert out["kymograph_9"].shape == (0, nx)
+
+
+def test_a_video_is_done_only_for_the_same_files_and_method(tmp_path):
+    # on main: only footage and experiment were compared, so a rerun with --method hough, or
+    # with a new laser or reference file, skipped the video as done
+    import json
+
+    from granimg.campaign import Video, _is_done, fingerprint
+
+    files = {k: _touch(tmp_path / f"{k}.tif") for k in ("footage", "experiment", "laser", "reference")}
+    video = Video(**files, name="v")
+    out = tmp_path / "out" / "v"
+    out.mkdir(parents=True)
+    inputs = {k: fingerprint(p) for k, p in files.items()} | {"method": "radon"}
+    (out / "summary.json").write_text(json.dumps({"inputs": inputs}))
+    assert _is_done(video, out, "radon")
+    assert not _is_done(video, out, "hough")
+    os.utime(files["laser"], ns=(0, 10**9))  # a new laser file
+    assert not _is_done(video, out, "radon")
+    assert not _is_done(Video(files["footage"], files["experiment"], name="v"), out, "radon")
