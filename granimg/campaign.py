@@ -154,6 +154,7 @@ def analyze_file(
     reference: str | Path | None = None,
     method: str = "radon",
     figures: bool = True,
+    progress: bool = False,
 ) -> pd.DataFrame:
     """Analyse one video from files and write its results into `out_dir`.
 
@@ -169,6 +170,8 @@ def analyze_file(
         Laser-sheet footage and bare-plane reference footage.
     method : {"radon", "hough"}
     figures : bool
+    progress : bool
+        A progress bar per stage on stderr (:func:`granimg.pipeline.analyze`).
 
     Returns
     -------
@@ -197,7 +200,7 @@ def analyze_file(
     # are kept in summary.json beside the numbers they qualify, and shown as usual
     try:
         with warnings.catch_warnings(record=True) as caught:
-            frames, result = _open_and_analyze(footage, exp, laser, reference, method)
+            frames, result = _open_and_analyze(footage, exp, laser, reference, method, progress)
     finally:
         for w in caught:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
@@ -217,7 +220,7 @@ def analyze_file(
     return result_table(result)
 
 
-def _open_and_analyze(footage, exp, laser, reference, method):
+def _open_and_analyze(footage, exp, laser, reference, method, progress=False):
     from granimg.io import open_frames
     from granimg.pipeline import analyze
 
@@ -238,7 +241,8 @@ def _open_and_analyze(footage, exp, laser, reference, method):
     lz = open_frames(laser, fps=lcal.fps) if laser else None
     ref = open_frames(reference, fps=lcal.fps) if reference else None
     try:
-        return frames, analyze(frames, exp, laser=lz, reference=ref, method=method)
+        return frames, analyze(frames, exp, laser=lz, reference=ref, method=method,
+                               progress=progress)
     except NoLaserLineError as exc:  # the stage names its argument; name the file
         msg = str(exc)
         for arg, path in (("laser_frames: ", laser), ("reference: ", reference)):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -144,23 +143,21 @@ def _info(args) -> int:
     return 0
 
 
-@contextlib.contextmanager
-def _dask_progress(enabled: bool):
-    if not enabled:
-        yield
-        return
-    from dask.diagnostics import ProgressBar
-
-    with ProgressBar(minimum=2.0, out=sys.stderr):
-        yield
+def _interactive(stream) -> bool:
+    """Whether `stream` is a terminal: progress bars are for people watching, not for a
+    log file or a pipe (where each redraw would be another line)."""
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or closed
+        return False
 
 
 def _analyze(args) -> int:
     from granimg.campaign import analyze_file
 
-    with _dask_progress(not args.quiet):
-        tab = analyze_file(args.footage, args.experiment, args.out, laser=args.laser,
-                           reference=args.reference, method=args.method, figures=not args.no_figures)
+    tab = analyze_file(args.footage, args.experiment, args.out, laser=args.laser,
+                       reference=args.reference, method=args.method, figures=not args.no_figures,
+                       progress=not args.quiet and _interactive(sys.stderr))
     if not args.quiet:
         from granimg.output import read_summary
 

@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from granimg import _progress, lateral, physics, spacetime, stabilize
 from granimg import laser as laser_stage
-from granimg import lateral, physics, spacetime, stabilize
 from granimg.calibration import Calibration, Experiment, LaserSetup
 from granimg.errors import MeasurementError
 
@@ -73,6 +73,7 @@ def analyze(
     method: Literal["radon", "hough"] = "radon",
     alpha: float = 4.0 / 3.0,
     K: float = 1.0,
+    progress: bool = False,
 ) -> xr.Dataset:
     """Measure every avalanche in a video.
 
@@ -98,6 +99,9 @@ def analyze(
         Line detector of the space-time stage.
     alpha, K : float
         Profile factor and earth-pressure coefficient of the theory (eq. 5).
+    progress : bool
+        Show a progress bar per stage on stderr (frames of the footage the stage has read:
+        :mod:`granimg._progress`).
 
     Returns
     -------
@@ -121,9 +125,12 @@ def analyze(
     if centreline_y is None and experiment is not None and experiment.centreline_row is not None:
         centreline_y = calibration.across_to_m(experiment.centreline_row)
 
-    tracks = lateral.measure(frames)
+    n_t = int(frames.sizes["t"])
+    with _progress.stage("lateral size", n_t, enabled=progress):
+        tracks = lateral.measure(frames)
     release_memory()
-    speeds = spacetime.measure(frames, row=centreline_y, tracks=tracks, method=method)
+    with _progress.stage("velocities", n_t, enabled=progress):
+        speeds = spacetime.measure(frames, row=centreline_y, tracks=tracks, method=method)
     release_memory()
 
     heights = None
@@ -135,8 +142,9 @@ def analyze(
         lcal = setup.calibration or calibration
         lframes = _calibrated(laser, lcal)
         ref = None if reference is None else _calibrated(reference, lcal)
-        heights = laser_stage.measure(lframes, setup, reference=ref, h_s=setup.h_s,
-                                      u_f=_first(speeds, "u_f"))
+        with _progress.stage("heights", int(lframes.sizes["t"]), enabled=progress):
+            heights = laser_stage.measure(lframes, setup, reference=ref, h_s=setup.h_s,
+                                          u_f=_first(speeds, "u_f"))
     elif setup is not None and setup.h_s is not None:
         heights = xr.Dataset({"h_s": setup.h_s})
 

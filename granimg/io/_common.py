@@ -22,6 +22,7 @@ import dask.array as da
 import numpy as np
 import xarray as xr
 
+from granimg import _progress
 from granimg.errors import FootageError
 
 __all__ = [
@@ -96,6 +97,7 @@ class FrameSource:
             rest = (rows,) + rest[1:]
             block = (self.read_rows(lo, hi, r0, r1) if r1 > r0 else
                      np.empty((hi - lo, 0, self.shape[2]), dtype=self.dtype))
+        _progress.advance(hi - lo)
         if one:
             return block[(0,) + rest]
         if idx.step != 1:
