@@ -211,3 +211,11 @@ def test_output_into_a_closed_pipe_is_quiet():
     finally:
         os.close(w)
     assert proc.stderr.decode() == "" and proc.returncode == 141
+
+
+def test_python_dash_m_granimg_is_the_command():
+    import subprocess
+
+    proc = subprocess.run([sys.executable, "-m", "granimg", "--version"], capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert proc.returncode == 0 and proc.stdout.startswith("granimg "), proc.stderr
