@@ -472,6 +472,9 @@ def make_case(
                 float(av0.front(0.8 * duration)) - crest - av0.h_m / tan_phi,
                 16 * mpp - p.h_s / tan_phi,  # the resting line at least 16 px into the view
             )
+            # and the crest's line at least 16 px inside the far edge (a long video's front
+            # has left the view by 80 % of it: the line would be drawn outside the frame)
+            x_plane = min(x_plane, (nd - 16) * mpp - av0.h_m / tan_phi)
         else:
             x_plane = 0.5 * nd * mpp - p.h_s / tan_phi
         lview = LaserView(

@@ -531,3 +531,15 @@ def test_passages_stream_one_avalanche_after_another(tmp_path):
 def _calibration_of(text: str, folder: Path):
     (folder / "experiment.toml").write_text(text)
     return read_experiment(folder / "experiment.toml").calibration
+
+
+@pytest.mark.parametrize("n_frames", [2000])
+def test_laser_line_stays_in_view_of_a_long_video(n_frames):
+    # on a long video the front has left the view by 80 % of it; the sheet was placed to
+    # meet the crest there, outside the frame (sand, 2000 frames: x_plane 1031 px of 1024,
+    # laser frames of the dark level only)
+    c = synthetic.make_case("sand", seed=0, n_frames=n_frames)
+    nd = c.laser.shape[-1]
+    lv = c.truth["laser"]
+    assert 16 <= lv["x_plane_px"] <= nd - 16
+    assert float(c.laser.max()) > 5 * float(np.median(c.laser.values[0]))  # the line is drawn
