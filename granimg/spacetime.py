@@ -3629,9 +3629,14 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng, offsets=None):
     # with every grain at exactly u_p). The rows' mean holds 1/nr of each row's grains
     # (a residual bias ~1/nr of that), and stationary features still cancel exactly
     prof = sum(s.sum(axis=0) for s in strips) / (nr * cnt)
-    coefs = []
+    # the body's samples behind the front, for the rows' texture correlation
+    # (_texture_corr): rows closer than a grain share grains
+    body = inside & ((xi >= wx // 2) & (xi <= n_wx * wx))[None, :]
+    coefs, tex = [], []
     for strip in strips:
         strip = np.where(inside, strip - prof[None, :], 0.0)
+        if offsets is not None:
+            tex.append(np.where(body, strip, 0.0))
         # float32 coefficients: the coherence is a ratio of sums of squares over a window
         # (<= 512 samples), good to ~1e-6 in float32, where the speeds searched differ by 2 %
         coefs.append(_spline_coefs(strip, mode="mirror").astype(np.float32))
@@ -3751,7 +3756,7 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng, offsets=None):
             grid = ratio * np.exp(np.linspace(-18.0, 18.0, 37) * dfl)
             cr = joined(grid)
         cen = _centre_speed(cr, offsets, lambda cur: peak(cur, grid, dfl), ratio, lo, hi,
-                            chunk=block[isel] // m, rng=rng, n_boot=n_boot)
+                            corr=_texture_corr(tex, body))
         if cen is not None:
             ratio, lo, hi = cen
             centred = 1
@@ -3769,9 +3774,26 @@ def _particle_kernel(k, a, b, *, depth_px, wx, wt, n_boot, rng, offsets=None):
     return ratio * b, lo * b, hi * b, win, geo
 
 
+def _texture_corr(tex: list, body: np.ndarray) -> np.ndarray:
+    """(n_rows, n_rows) correlation of the band rows' textures `tex` (each (n_steps,
+    n_xi), zero outside `body`), each sample about its row's mean over time at its
+    distance behind the front and then about its row's mean over that step's body (a
+    row's own stationary shading and what a step holds in common are left out)."""
+    n_t = np.maximum(body.sum(axis=0), 1)
+    n_x = np.maximum(body.sum(axis=1), 1)
+    flat = []
+    for v in tex:
+        v = np.where(body, v - (v.sum(axis=0) / n_t)[None, :], 0.0)
+        v = np.where(body, v - (v.sum(axis=1) / n_x)[:, None], 0.0)
+        flat.append(v.ravel())
+    g = np.stack(flat)
+    g = g @ g.T
+    dg = np.sqrt(np.maximum(np.diag(g), 1e-300))
+    return g / np.outer(dg, dg)
+
+
 def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, hi: float, *,
-                  chunk: np.ndarray | None = None, rng: np.random.Generator | None = None,
-                  n_boot: int = 400):
+                  corr: np.ndarray | None = None):
     """The streak speed on the centreline, from the band rows' own speeds, or None.
 
     The band's speed (`band`, the peak of the coherence summed over its rows) stands for
@@ -3784,26 +3806,31 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
     ``c_r^2`` (an even profile about the centreline; the rows see the same windows, and
     equal weights keep the intercept's weights fixed by the rows' places). The fit's
     difference from the rows' mean, ``d = -k mean(c^2)``, has a standard error ``se``
-    from the fit's residuals (``n_rows - 2`` degrees of freedom; an error common to
-    every row, such as the front's or a time block's, leaves ``k`` and the residuals
-    alone). ``u_0`` is taken only where the centre is faster than the rows' mean by
-    more than ``t se`` (``t`` Student's 97.5 % point with ``n_rows - 2`` degrees of
-    freedom: 2.78 for six rows): the speed really falls off towards the margins. A
-    speed uniform across keeps the band's speed but on the 2.5 % of plots whose rows'
-    noise alone passes that test (the intercept is ~1.5 times as noisy as the mean of
-    six rows evenly across the band, so a break-even of the mean squared error, ``d >
-    se``, took it on 3 of 12 uniform slow bead bands and their rms error went 0.12 ->
-    0.28 %). One-sided: the surface of a flow between creeping margins is fastest on
-    its centreline, and a centre slower than the margins is the rows' noise. The
-    residuals take the rows' errors as independent, but rows closer than a grain share
-    grains, and their errors vary smoothly across like a profile: with `chunk`, ``d``
-    must also exceed 1.96 robust standard deviations (1.4826
-    times the median absolute deviation: a replicate that draws one odd time chunk many
-    times, e.g. one whose rows all peak at the grid's end, is an outlier) of its values
-    over a bootstrap of the time chunks (the same draw for every row, so what the rows
-    share stays paired), widened for few chunks (:func:`_few_units`).
-    On the 400-case sweep of ``tests/altgen.py`` (uniform across) the residuals' test
-    alone took the fit on 15 of 390 clips (bead case 2 +0.31 -> +0.89 %), both on 2.
+    from the fit's residuals (an error common to every row, such as the front's or a
+    time block's, leaves ``k`` and the residuals alone). ``u_0`` is taken only where
+    the centre is faster than the rows' mean by more than ``t se`` (``t`` Student's
+    97.5 % point): the speed really falls off towards the margins. A speed uniform
+    across keeps the band's speed but on the 2.5 % of plots whose rows' noise alone
+    passes that test (the intercept is ~1.5 times as noisy as the mean of six rows
+    evenly across the band, so a break-even of the mean squared error, ``d > se``, took
+    it on 3 of 12 uniform slow bead bands and their rms error went 0.12 -> 0.28 %).
+    One-sided: the surface of a flow between creeping margins is fastest on its
+    centreline, and a centre slower than the margins is the rows' noise.
+
+    Rows closer than a grain share grains, and their errors vary smoothly across like a
+    profile: on the 400-case sweep of ``tests/altgen.py`` (uniform across) the residuals
+    taken as independent passed the fit on 15 of 390 clips (bead case 2 +0.31 -> +0.89
+    %). With `corr`, the rows' errors are taken as correlated as their textures are
+    (:func:`_texture_corr`, R): the residuals' sum of squares has expectation ``sigma^2
+    tr(M R)`` (M the projection on the residuals) and ``d = a' u`` a variance ``sigma^2
+    a' R a``, with Satterthwaite's ``tr(M R)^2 / tr((M R)^2)`` degrees of freedom
+    (``n_rows - 2`` and the independent rows' ``se`` when R = I); ``se`` is the larger
+    of that and the independent rows' (a texture correlation measured near zero is no
+    evidence of rows more independent than independent). This replaces a bootstrap over
+    the plot's time chunks, which stood in for the shared grains but with the 1-3
+    chunks of a short clip (92-157 frames of blind sweep cases 42, 55, 57) could not
+    tell a profile from noise (Student's 97.5 % point of 4.3 for three; one chunk, no
+    test at all): those kept the band's speed, u_p -3.6, -3.6, -3.2 %.
     Its interval is the band's (`lo`, `hi`: what is common to the rows) about ``u_0``,
     each side widened in quadrature by ``t se``.
 
@@ -3817,20 +3844,15 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
         Curves (..., n_speeds) -> the speed at their peak [u/u_f].
     band, lo, hi : float
         The band's speed and its 95 % interval [u/u_f].
-    chunk : ndarray, (n_windows,), optional
-        Time chunk (the bootstrap's unit in time) of each window; without it, the
-        residuals' test alone.
-    rng : Generator, optional
-        Randomness of the chunks' bootstrap.
-    n_boot : int, default: 400
-        Its replicates.
+    corr : ndarray, (n_rows, n_rows), optional
+        Correlation of the rows' textures [1]; without it, the rows' errors are taken
+        as independent.
 
     Returns
     -------
     (u_0, low, high) [u/u_f], or None where the band's speed stands: fewer than 4 rows
     (too few residuals to judge the fit by), the peak of some row at an end of the
-    speeds searched, ``d <= t se``, or (with `chunk`) fewer than 2 chunks or ``d``
-    within the chunks' noise.
+    speeds searched, or ``d <= t se``.
     """
     nr = cf.shape[1]
     s = np.asarray(c, dtype=float) ** 2
@@ -3848,26 +3870,18 @@ def _centre_speed(cf: np.ndarray, c: np.ndarray, peak, band: float, lo: float, h
     var_k = float(res @ res) / dof / float(((s - s.mean()) ** 2).sum())
     d = -coef[1] * s.mean()                                    # intercept - rows' mean
     q = float(special.stdtrit(dof, 0.975)) * math.sqrt(var_k) * s.mean()
+    if corr is not None:
+        pinv = np.linalg.pinv(x)
+        a_d = -s.mean() * pinv[1]                              # d = a_d @ u_r
+        mr = (np.eye(nr) - x @ pinv) @ np.asarray(corr, dtype=float)
+        tr = float(np.trace(mr))
+        if not tr > 0:
+            return None                                        # rows all alike
+        nu = tr * tr / float(np.trace(mr @ mr))
+        q = max(q, float(special.stdtrit(nu, 0.975))
+                * math.sqrt(float(res @ res) / tr * float(a_d @ corr @ a_d)))
     if not d > q:
         return None
-    if chunk is not None:
-        # rows closer than a grain share grains: their errors vary smoothly across and
-        # look like a profile to the residuals. The time chunks' bootstrap (the same
-        # draw for every row and for the band) keeps whatever the rows share; its scale
-        # robust (1.4826 MAD: a replicate of one chunk drawn many times, e.g. one whose
-        # windows peak at the grid's end, is an outlier), widened for few chunks
-        chunks, ic = np.unique(chunk, return_inverse=True)
-        n_c = chunks.size
-        if n_c < 2:
-            return None
-        per = np.zeros((n_c, nr, cf.shape[2]))
-        np.add.at(per, ic, cf)
-        counts = (rng or np.random.default_rng(0)).multinomial(
-            n_c, np.full(n_c, 1.0 / n_c), size=n_boot).astype(float)
-        cur = np.einsum("bc,crk->brk", counts, per)            # (n_boot, n_rows, n_speeds)
-        d_b = -s.mean() * np.linalg.lstsq(x, peak(cur).T, rcond=None)[0][1]   # (n_boot,)
-        if not d > 1.959963984540054 * _few_units(n_c) * mad_sigma(d_b):
-            return None
     u0 = float(coef[0] + d)
     if not (np.isfinite(lo) and np.isfinite(hi)):
         return u0, math.nan, math.nan

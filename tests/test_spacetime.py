@@ -230,15 +230,82 @@ def test_issue_particle_speed_at_the_centreline_of_a_cross_slope_profile(b, rati
     assert centred.all() and held.all(), (err, centred, held)
 
 
+def test_issue_particle_speed_at_the_centreline_of_a_short_clip():
+    # a short clip (80 frames, a bead front at 1.35 px/frame: 8-frame windows joined 3
+    # at a time, so the plateau's windows span 1-2 time chunks) of a band whose speed
+    # falls off across, 1 - (c/45)^2 (the band's rows -5.2 % of the centre's). The
+    # centre's fit was taken only where a bootstrap over the time chunks also told the
+    # fall-off from noise: with one chunk it was refused, seeds 3 and 7 read u_p -4.6 /
+    # -4.8 % (the band's), the like of blind sweep cases 42, 55, 57 (92-157 frames, -3.2
+    # to -3.6 %). The rows' errors now correlated as their textures
+    # (spacetime._texture_corr) instead: the fit on every plot, within 0.25 % of the
+    # centre's speed. Bound: 1 % on each (the issue's, as for the long plots above), the
+    # interval holding the truth
+    err, centred, held = _centred_errors(range(8), b=1.35, ratio=0.7, nt=80, x0=20.0,
+                                         noise=0.05, row_px=6.0,
+                                         across=lambda c: 1.0 - (c / 45.0) ** 2)
+    assert np.abs(err).max() < 1.0, err
+    assert centred.all() and held.all(), (err, centred, held)
+
+
+def test_texture_corr_of_shared_and_own_grains():
+    # rows that hold the same grains correlate 1, rows of their own grains ~0 (1 / sqrt
+    # of the samples: 0.01 here), whatever brightness each row adds that does not move
+    # (a column profile per row) or that every row shares in a step (flicker)
+    rng = np.random.default_rng(0)
+    body = np.ones((60, 150), bool)
+    body[:, :10] = False
+    own = [rng.normal(size=body.shape) for _ in range(3)]
+    tex = [own[0], own[0].copy(), own[1], own[2]]
+    flicker = rng.normal(size=(60, 1))
+    tex = [np.where(body, t + 5.0 * rng.normal(size=(1, 150)) + flicker, 0.0) for t in tex]
+    r = st._texture_corr(tex, body)
+    assert r.shape == (4, 4)
+    np.testing.assert_allclose(np.diag(r), 1.0, rtol=1e-12)
+    assert r[0, 1] == pytest.approx(1.0, abs=1e-12)
+    off = r[np.triu_indices(4, 1)][1:]              # every pair but (0, 1)
+    assert np.abs(off).max() < 0.05, r
+
+
+def test_centre_speed_counts_rows_that_share_grains():
+    # rows peaked at exactly 0.7 (1 - (c/120)^2) (a gentle fall-off: d = 0.0051) plus
+    # alternating +-0.0025 (residuals, 4 degrees of freedom): with independent rows t
+    # se = 0.0041 and the fit is taken, its intercept 0.7 within 2e-3 (the residuals'
+    # projection on it, ~1e-3). Rows whose errors correlate 0.9 ** |i - j| (neighbours
+    # sharing grains) leave residuals that are a small part of their noise (tr(M R) 0.86
+    # of 4): t se = 0.0068 and the same rows keep the band's speed. A correlation below
+    # independence (-0.3 between neighbours) never narrows the test: the fit as with
+    # independent rows
+    grid = np.linspace(0.55, 0.85, 61)
+    c = np.array([-15.0, -9.0, -3.0, 3.0, 9.0, 15.0])
+    u = 0.7 * (1 - (c / 120.0) ** 2) + 0.0025 * np.array([1, -1, 1, -1, 1, -1])
+    cf = np.exp(-0.5 * ((grid[None, :] - u[:, None]) / 0.02) ** 2)[None]
+
+    def peak(curves):
+        jm = np.argmax(curves, axis=-1)
+        return grid[jm] + st._parabolic_peaks(curves, jm) * (grid[1] - grid[0])
+
+    free = st._centre_speed(cf, c, peak, 0.695, 0.69, 0.70)
+    assert free is not None and free[0] == pytest.approx(0.7, abs=2e-3)
+    same = st._centre_speed(cf, c, peak, 0.695, 0.69, 0.70, corr=np.eye(6))
+    np.testing.assert_allclose(same, free, rtol=1e-12)
+    lag = np.abs(np.arange(6)[:, None] - np.arange(6)[None, :])
+    assert st._centre_speed(cf, c, peak, 0.695, 0.69, 0.70, corr=0.9 ** lag) is None
+    anti = np.where(lag == 1, -0.3, np.where(lag == 0, 1.0, 0.0))
+    np.testing.assert_allclose(st._centre_speed(cf, c, peak, 0.695, 0.69, 0.70, corr=anti),
+                               free, rtol=1e-12)
+
+
 @pytest.mark.parametrize("b, ratio", [(0.117, 0.7), (1.35, 0.7), (0.3, 1.4)])
 def test_particle_speed_uniform_across_stays_the_bands(b, ratio):
     # the same bands with every row at the same speed: the rows' fit is taken only
     # where the centre is faster than their mean beyond Student's 97.5 % point of the
-    # residuals' noise and 1.96 robust sd of the time chunks' (on seeds 0-11 of each
-    # band: none of 36; the residuals' test alone took 1 fast bead band, -0.10 ->
-    # +0.00 %). Elsewhere u_p is the band's own, bit for bit; at most one plot of six
-    # takes the fit, and no error grows by more than 0.05 point (a tenth of the issue's
-    # 0.5 % for clean footage)
+    # residuals' noise, the rows' errors correlated as their textures (before: and 1.96
+    # robust sd of a bootstrap over the time chunks; on seeds 0-11 of each band none of
+    # 36 took it; the residuals' test alone took 1 fast bead band, -0.10 -> +0.00 %).
+    # Elsewhere u_p is the band's own, bit for bit; at most one plot of six takes the
+    # fit, and no error grows by more than 0.05 point (a tenth of the issue's 0.5 % for
+    # clean footage)
     seeds = range(6)
     err, centred, _ = _centred_errors(seeds, b=b, ratio=ratio, row_px=6.0)
     monkey = pytest.MonkeyPatch()
@@ -1862,3 +1929,54 @@ def test_persistent_line_replaces_a_line_inside_the_body(case_id):
     # test_generalisation.py. u_f within 5 % (the sweep's "u_f off" mark), the truth
     # inside the interval
     _assert_sweep_front(case_id, 0.05)
+
+
+#: blind sweep case 40 (``benchmarks/blind_sweep.py``, its draw(40)): beads released
+#: inside the view, 97 frames at 2000 fps, the footprint's half-width growing 0.4 -> 1 of
+#: its start over the first half of its length and then by 75 % over the view
+BLIND40 = {"kind": "beads", "seed": 729898, "n_s": 320, "n_c": 201, "n_frames": 97,
+           "fps": 2000.0, "m_per_px": 6.344492352201605e-05,
+           "look": {"growth_w": 0.7535368137876661, "growth_l": 0.035791236026864515,
+                    "alpha": 1.128625164870784, "tail": False, "release": "inside",
+                    "grain_px": 4.427049532562924, "poly": 0.0, "irregular": False,
+                    "specular": True, "body_packing": 0.6845976727465308, "flow_gain": 1.15,
+                    "exposure": 0.6, "rolling": 0.5, "vignette": 0.04490503778620343,
+                    "gradient": 0.04345131190328982, "prnu": 0.02, "hot": 10,
+                    "full_well": 4000.0, "read_noise": 0.003, "bit_depth": 8, "black": 0,
+                    "h264_crf": 0, "wall": 12, "ruler": True, "jitter": 0.0, "downslope": "+y"}}
+
+
+def _blind_front(case: dict, **change) -> tuple[float, float]:
+    """u_f measured by granimg.analyze on a blind-renderer case and its truth [m s-1]."""
+    import dataclasses
+    import warnings
+
+    import blindgen as bg
+
+    import granimg
+    look = dataclasses.replace(bg.Blind(**case["look"]), **change)
+    raw, cal, tr = bg.render_blind(case["kind"], seed=case["seed"], n_s=case["n_s"],
+                                   n_c=case["n_c"], n_frames=case["n_frames"],
+                                   fps=case["fps"], m_per_px=case["m_per_px"], look=look)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = granimg.analyze(raw, cal)
+    i = int(np.nanargmax(np.nan_to_num(res["area_max"].values)))
+    return float(res["u_f"].values[i]), tr["u_f"]
+
+
+@pytest.mark.xfail(strict=True, reason="a widening footprint: the front band's sub-bands "
+                   "off the centreline (spacetime._pooled_edges, each aligned on the centre's "
+                   "line by a constant offset) see the nose's outline catch up with its tip; "
+                   "their slopes 4.86-5.15 px/frame against the tip's 4.82, u_f +2.3 % "
+                   "(the centre band alone +0.7 %)")
+def test_issue_blind_front_of_a_widening_footprint():
+    # 2 %: the issue's tolerance for u_f
+    u_f, truth = _blind_front(BLIND40)
+    assert u_f == pytest.approx(truth, rel=0.02)
+
+
+def test_blind_front_of_a_footprint_that_keeps_its_width():
+    # the control of the xfail above: the same case with no growth (+0.4 %)
+    u_f, truth = _blind_front(BLIND40, growth_w=0.0, growth_l=0.0)
+    assert u_f == pytest.approx(truth, rel=0.02)
