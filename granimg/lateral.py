@@ -77,6 +77,7 @@ import numpy as np
 import xarray as xr
 from scipy import ndimage
 
+from granimg import _lossy
 from granimg._robust import MAD_TO_SIGMA
 from granimg.errors import FootageWarning, MeasurementError
 
@@ -249,8 +250,9 @@ def measure(
                     ("n_background", n_background)):
         if int(v) != v or v < 1:
             raise MeasurementError(f"lateral.measure: {name} = {v!r} must be an integer >= 1")
+    lossy = _interframe_lossy(frames)
     if lag_factors is None:  # see the parameter's notes
-        lag_factors = () if _interframe_lossy(frames.attrs.get("codec")) else _LAG_FACTORS
+        lag_factors = () if lossy else _LAG_FACTORS
     lag_factors = tuple(lag_factors)
     if any(int(f) != f or f < 2 for f in lag_factors):
         raise MeasurementError(
@@ -275,7 +277,7 @@ def measure(
     opts = dict(cue=cue, k_sigma=float(k_sigma), lag=int(lag), lag_factors=lag_factors,
                 n_integrate=int(n_integrate),
                 min_frames=int(min_frames), max_gap=int(max_gap), block=int(block),
-                n_background=int(n_background))
+                n_background=int(n_background), lossy=lossy)
     for attempt in range(1 + _MORE_SCALES):
         # the texture's scale first; a larger one while the avalanches' bodies stand
         # too little above the noise threshold (see _BODY_MIN): the video is measured
@@ -288,7 +290,7 @@ def measure(
         smooth_px = larger
     noise_free = found.noise_free
     codec_floor = 0.5
-    if _interframe_lossy(frames.attrs.get("codec")) and math.isfinite(found.body_counts):
+    if lossy and math.isfinite(found.body_counts):
         # the codec's residual changes are not noise the MAD can see (see _PEAK_MIN): the
         # video is measured again with nothing fainter than the fraction of the bodies
         codec_floor = max(0.5, _PEAK_MIN * found.body_counts)
@@ -303,7 +305,8 @@ def measure(
             "codec_floor": float(codec_floor)}
     if noise_free > 0.5 and codec_floor > 0.5:
         warnings.warn(
-            f"{frames.attrs.get('source', 'footage')}: the {frames.attrs['codec']} codec removed "
+            f"{frames.attrs.get('source', 'footage')}: the "
+            f"{frames.attrs.get('codec', 'lossy inter-frame')} codec removed "
             f"the sensor noise in {noise_free:.0%} of the frames, so the lateral threshold was "
             f"set from the avalanches' own level ({codec_floor:.3g} counts) instead: sizes may "
             "read up to ~8 % large (velocities are unaffected); record with less compression "
@@ -312,11 +315,21 @@ def measure(
     return _to_dataset(tracks, frames, mpp, h_s=h_s, shape=shape, meta=meta)
 
 
-def _interframe_lossy(codec: str | None) -> bool:
-    """Whether `codec` (an FFmpeg decoder name, as ``open_frames`` records it) is lossy
-    and codes frames from other frames (H.264, HEVC, MPEG-4, VP9...)."""
+def _interframe_lossy(frames: xr.DataArray) -> bool:
+    """Whether `frames` come from a lossy codec that codes frames from other frames (H.264,
+    HEVC, MPEG-4, VP9...): ``attrs["codec"]`` (an FFmpeg decoder name, as ``open_frames``
+    records it) decides; without it, the pixels (:mod:`granimg._lossy`; a FootageWarning
+    says so when they show one)."""
+    codec = frames.attrs.get("codec")
     if not codec:
-        return False
+        ev = _lossy.interframe_evidence(frames)
+        if ev.lossy:
+            warnings.warn(
+                f"{frames.attrs.get('source', 'footage')}: no codec recorded, but the frames "
+                f"show a lossy inter-frame codec's block copies ({ev.share:.0%} of the "
+                f"unchanged runs' ends on a 4-px grid): measured as coded footage "
+                "(set attrs['codec'] to decide)", FootageWarning, stacklevel=3)
+        return ev.lossy
     try:
         import av
 
@@ -399,7 +412,8 @@ class _Pass(NamedTuple):
 def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px: int | None,
           *, cue: str, k_sigma: float, lag: int, lag_factors: tuple[int, ...],
           n_integrate: int, min_frames: int,
-          max_gap: int, block: int, n_background: int, min_gap: float = 0.5) -> _Pass:
+          max_gap: int, block: int, n_background: int, min_gap: float = 0.5,
+          lossy: bool = False) -> _Pass:
     """One streaming pass of :func:`measure` at one scale, the maps' threshold at least
     `min_gap` [counts] above their static level."""
     n_t = frames.sizes["t"]
@@ -413,7 +427,7 @@ def _pass(frames: xr.DataArray, smooth_px: int, bin_px: int | None, min_area_px:
                                               smooth=smooth_px, k_sigma=k_sigma), b)
     long = tuple(lag * f for f in lag_factors)
     det = _Detector(bin=b, smooth=s_b, k_sigma=k_sigma, lag=lag, n_int=n_integrate, long=long,
-                    lossy=_interframe_lossy(frames.attrs.get("codec")), n_frames=n_t,
+                    lossy=lossy, n_frames=n_t,
                     min_area=max(1, round(min_area_px / b**2)), background=background,
                     min_gap=min_gap)
     ctx = max((lag,) + long) + n_integrate  # frames each block's maps need on either side
