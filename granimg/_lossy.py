@@ -21,20 +21,29 @@ ends on one phase of a 4-px grid (the best of the four phases, along each axis a
 divides every codec's block sizes). Ends on the same column in consecutive rows (one
 vertical edge) count once: an edge is one piece of evidence, however long.
 
-Measured (2026-12-25, 12 pairs; /work/scratch/lossy): raw footage reads 0.25-0.31 (noise-free
-renders of the three generators, the camera files in ``shared/footage``, 8-16 bit, binned,
-clipped, black bands; noisy footage has almost no such runs), coded footage 0.34-0.80
-(libx264 crf 17-28 and cv2's mp4v and XVID, with and without sensor noise).
+Measured (2026-12-25, 12 pairs, 133 clips: 68 raw, 65 coded): raw footage reads
+0.25-0.31 where it has enough such ends to tell (noise-free renders of the three
+generators: the project's, ``tests/altgen.py``, ``tests/blindgen.py``; 8-16 bit, binned,
+clipped, black and white bands), up to 0.34 on a few tens of ends (which :data:`_Z_MIN`
+rejects: the camera file ``beam.mraw`` in ``shared/footage``, 61 ends), and noisy
+footage has almost none; coded footage reads 0.37-0.69 (libx264 crf 17-28, with and
+without sensor noise) and 0.68-0.82 (FFmpeg's MPEG-4 encoder through cv2's mp4v and
+XVID). That encoder, at cv2's quality, keeps the sensor noise of noisy footage (no
+unchanged runs at all): then nothing is found, and the noise is there for the threshold
+to measure.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import numpy as np
 import xarray as xr
 
-__all__ = ["Evidence", "interframe_evidence", "looks_interframe_lossy"]
+from granimg.errors import FootageWarning
+
+__all__ = ["Evidence", "inferred", "interframe_evidence", "looks_interframe_lossy", "marked"]
 
 #: the block grid's period [px] tested: every inter-frame codec's blocks (H.264 4x4 and
 #: 8x8 transforms and 16x16 macroblocks, MPEG-4's 8x8 and 16x16, HEVC's and VP9's 4-64)
@@ -44,7 +53,7 @@ _PERIOD = 4
 #: shortest unchanged run counted [px]: a whole 16-px macroblock. In noisy coded footage
 #: the blocks that are coded keep some pixels unchanged by chance, in short runs at any
 #: phase; at 8 px they dilute the share (libx264 crf 28, blind case 10: 0.30 at 8 px,
-#: 0.42 at 16 px, while noise-free raw renders read 0.27-0.31 either way)
+#: 0.42 at 16 px, while noise-free raw renders read 0.26-0.31 either way)
 _MIN_RUN = 16
 
 #: consecutive frame pairs sampled, evenly over the clip
@@ -52,9 +61,9 @@ _N_PAIRS = 12
 
 #: the share of the runs' ends on the grid's best phase above which the footage is taken
 #: for coded (chance: 1 / _PERIOD = 0.25). Measured (2026-12-25, see the module notes): raw
-#: footage at most 0.31 (a noise-free blind render, whose texture has a weak 4-px
-#: pattern of its own), coded footage at least 0.39 but for one clip at 0.34 (blind case
-#: 34, libx264 crf 23: 80 frames, camera shake)
+#: footage at most 0.31 (noise-free blind renders, whose texture has a weak 4-px pattern
+#: of its own), coded footage at least 0.37 (blind case 34 through libx264 crf 17: 80
+#: frames, camera shake)
 _SHARE_MIN = 0.35
 
 #: and the share's excess must stand this many binomial standard deviations above chance,
@@ -127,6 +136,36 @@ def looks_interframe_lossy(frames: xr.DataArray | np.ndarray) -> bool:
     """Whether the pixels of `frames` show a lossy inter-frame codec's block copies (see
     :func:`interframe_evidence`)."""
     return interframe_evidence(frames).lossy
+
+
+def inferred(frames: xr.DataArray, *, stacklevel: int = 2) -> bool:
+    """Whether footage without ``attrs["codec"]`` went through a lossy inter-frame codec:
+    ``attrs["interframe_lossy"]`` (0 or 1, set by :func:`marked`) when present, else its
+    pixels (:func:`interframe_evidence`), with a one-line FootageWarning naming the source
+    when they show one (`stacklevel` as :func:`warnings.warn`'s, from the caller)."""
+    if "interframe_lossy" in frames.attrs:
+        return bool(frames.attrs["interframe_lossy"])
+    ev = interframe_evidence(frames)
+    if ev.lossy:
+        warnings.warn(
+            f"{frames.attrs.get('source', 'footage')}: no codec recorded, but the frames show a "
+            f"lossy inter-frame codec's block copies ({ev.share:.0%} of the unchanged runs' "
+            "ends on a 4-px grid): measured as coded footage (set attrs['codec'] to decide)",
+            FootageWarning, stacklevel=stacklevel + 1)
+    return ev.lossy
+
+
+def marked(frames: xr.DataArray, *, stacklevel: int = 2) -> xr.DataArray:
+    """`frames` with ``attrs["interframe_lossy"]`` (1 or 0: :func:`inferred`) when they
+    carry no ``attrs["codec"]``, else `frames` themselves.
+
+    For the pipeline to call before anything resamples the frames (``stabilize.steadied``
+    takes out camera shake by interpolation, which leaves no pixel exactly unchanged and so
+    erases the evidence), so that the lateral stage still knows.
+    """
+    if frames.attrs.get("codec") or "interframe_lossy" in frames.attrs:
+        return frames
+    return frames.assign_attrs(interframe_lossy=int(inferred(frames, stacklevel=stacklevel + 1)))
 
 
 def _run_ends(a0: np.ndarray, a1: np.ndarray) -> np.ndarray:

@@ -318,18 +318,11 @@ def measure(
 def _interframe_lossy(frames: xr.DataArray) -> bool:
     """Whether `frames` come from a lossy codec that codes frames from other frames (H.264,
     HEVC, MPEG-4, VP9...): ``attrs["codec"]`` (an FFmpeg decoder name, as ``open_frames``
-    records it) decides; without it, the pixels (:mod:`granimg._lossy`; a FootageWarning
-    says so when they show one)."""
+    records it) decides; without it, the pixels (:func:`granimg._lossy.inferred`; a
+    FootageWarning says so when they show one)."""
     codec = frames.attrs.get("codec")
     if not codec:
-        ev = _lossy.interframe_evidence(frames)
-        if ev.lossy:
-            warnings.warn(
-                f"{frames.attrs.get('source', 'footage')}: no codec recorded, but the frames "
-                f"show a lossy inter-frame codec's block copies ({ev.share:.0%} of the "
-                f"unchanged runs' ends on a 4-px grid): measured as coded footage "
-                "(set attrs['codec'] to decide)", FootageWarning, stacklevel=3)
-        return ev.lossy
+        return _lossy.inferred(frames, stacklevel=3)
     try:
         import av
 

@@ -21,7 +21,7 @@ import pandas as pd
 import xarray as xr
 
 from granimg import laser as laser_stage
-from granimg import lateral, physics, spacetime, stabilize
+from granimg import _lossy, lateral, physics, spacetime, stabilize
 from granimg.calibration import Calibration, Experiment, LaserSetup
 from granimg.errors import MeasurementError
 
@@ -114,7 +114,8 @@ def analyze(
     if not isinstance(calibration, Calibration):
         raise TypeError(f"cal must be a Calibration or an Experiment, got {type(cal).__name__}")
     limit_malloc_arenas()
-    frames = stabilize.steadied(_calibrated(frames, calibration))
+    # a codec told from the pixels before steadying resamples them (see granimg._lossy)
+    frames = stabilize.steadied(_lossy.marked(_calibrated(frames, calibration), stacklevel=2))
     if rheology is None and experiment is not None:
         rheology = experiment.rheology()
     setup = laser_setup or (experiment.laser if experiment else None)

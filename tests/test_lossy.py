@@ -211,3 +211,38 @@ def test_issue_h264_footage_without_codec_name_sizes(kind):
         value = float(got[name].isel(avalanche=0))
         assert value == float(named[name].isel(avalanche=0)), name
         assert abs(value / truth[name] - 1) < TOL_CODED, f"{name} {value:.4g} vs {truth[name]:.4g}"
+
+
+def test_marked_records_the_verdict_once():
+    a, _, _ = _raw()
+    raw = xr.DataArray(a, dims=("t", "y", "x"))
+    assert raw.attrs == {}
+    assert _lossy.marked(raw).attrs["interframe_lossy"] == 0
+    named = raw.assign_attrs(codec="h264")
+    assert _lossy.marked(named) is named                 # the name decides: nothing added
+    coded = xr.DataArray(blindgen._h264(a, 23), dims=("t", "y", "x"))
+    with pytest.warns(granimg.FootageWarning, match="no codec recorded"):
+        once = _lossy.marked(coded)
+    assert once.attrs["interframe_lossy"] == 1 and "interframe_lossy" not in coded.attrs
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                    # told once, not again
+        assert lateral._interframe_lossy(once)
+
+
+def test_issue_h264_shaken_footage_without_codec_name_analyze():
+    # a shaken camera: analyze steadies the frames first, by interpolation, which leaves no
+    # pixel exactly unchanged; the codec is told from the frames as they came. Before
+    # 2026-12-25 (even with the detector inside the lateral stage) it went unseen here
+    raw, cal, truth = altgen.render_alt("sand", seed=SEED, shape=(128, 512), n_frames=200,
+                                        look="shaken", chunks=None)
+    coded = raw.copy(data=blindgen._h264(np.asarray(raw.values), 23))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = granimg.analyze(coded, cal)
+    assert sum("no codec recorded" in str(w.message) for w in caught) == 1
+    assert res.attrs["steadied"] == 1 and res.attrs["lateral_codec_floor"] > 0.5
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", granimg.FootageWarning)
+        named = granimg.analyze(coded.assign_attrs(codec="h264"), cal)
+    for name in ("area_max", "length_max", "width_max", "u_f", "u_p"):
+        assert float(res[name][0]) == float(named[name][0]), name
