@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from granimg import laser as laser_stage
 from granimg import _lossy, lateral, physics, spacetime, stabilize
+from granimg import laser as laser_stage
 from granimg.calibration import Calibration, Experiment, LaserSetup
 from granimg.errors import MeasurementError
 

@@ -233,8 +233,8 @@ def test_issue_h264_shaken_footage_without_codec_name_analyze():
     # a shaken camera: analyze steadies the frames first, by interpolation, which leaves no
     # pixel exactly unchanged; the codec is told from the frames as they came. Before
     # 2026-12-25 (even with the detector inside the lateral stage) it went unseen here
-    raw, cal, truth = altgen.render_alt("sand", seed=SEED, shape=(128, 512), n_frames=200,
-                                        look="shaken", chunks=None)
+    raw, cal, _ = altgen.render_alt("sand", seed=SEED, shape=(128, 512), n_frames=200,
+                                    look="shaken", chunks=None)
     coded = raw.copy(data=blindgen._h264(np.asarray(raw.values), 23))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
