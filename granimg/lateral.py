@@ -76,6 +76,7 @@ import dask.threaded
 import numpy as np
 import xarray as xr
 from scipy import ndimage
+from scipy.special import stdtrit
 
 from granimg._robust import MAD_TO_SIGMA
 from granimg.errors import FootageWarning, MeasurementError
@@ -2382,6 +2383,19 @@ def _edge_mask(norm: np.ndarray, kernel: np.ndarray, local: np.ndarray, *,
     return cv2.bitwise_and(keep, coarse)  # 0 or 1: coarse is
 
 
+#: exponents q of the chords' growth ``c**q ~ delta`` near a footprint's extreme that
+#: :func:`_edge_spans` tries: 2 a smooth extreme (first: kept unless another fits
+#: better), 1 a corner (a straight side meeting the extreme at an angle), and three
+#: between (a rounded nose into a straight flank, as in a teardrop's widest point)
+_EXTREME_POWERS = (2.0, 1.75, 1.5, 1.25, 1.0)  # (written out by square roots in _edge_spans)
+#: relative margin by which another exponent's squared correlation must beat 2's
+#: (round-off: on an exact or nearly straight fit every exponent ties)
+_EXTREME_TIE = 1e-9
+#: one-sided false-alarm rate of the squared chords' convexity test (Student's t of
+#: their parabola's quadratic term) that lets an exponent under 2 be tried: a smooth
+#: extreme's squared chords are straight but for the boundary's noise
+_EXTREME_P = 0.01
+
 #: columns of a component table: area [px], x0, x1, y0, y1 [px, inclusive], cx, cy [px],
 #: peak (the detection map's largest value on the footprint) [noise thresholds]
 _NO_COMPONENTS = np.zeros((0, 8))
@@ -2395,9 +2409,18 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     Each of `counts` holds a footprint's chords across each line; line i spans
     ``[i - 0.5, i + 0.5]``. Near a smooth extreme (an avalanche's flank or nose, of
     curvature radius R) a chord grows as ``c**2 = 8 R delta`` with the distance delta
-    from the extreme; a least-squares line through ``c**2`` over the lines whose chord is
-    under half the largest (and over a tenth of it: shorter chords are the boundary's
-    noise) gives the extreme where it reaches 0. The mask's own extreme line is set by
+    from the extreme; near a corner (a rounded nose meeting a straight flank at the
+    widest point of a teardrop, a pointed tail) it grows as ``c = k delta``. So a
+    least-squares line through ``c**q`` over the lines whose chord is under half the
+    largest (and over a tenth of it: shorter chords are the boundary's noise) gives the
+    extreme where it reaches 0, for the exponent q of :data:`_EXTREME_POWERS` (1: a
+    corner .. 2: smooth) whose ``c**q`` is the most linear in the line (the largest
+    squared correlation), tried only where the squared chords are convex beyond their
+    noise (Student's t of their parabola's quadratic term, one-sided, p =
+    :data:`_EXTREME_P`; 4 lines at least): otherwise 2, as the boundary's noise alone
+    makes a lower exponent look as straight on a smooth extreme and reads it out. With q = 2 alone the teardrop's flanks read ~3.5 % of the width in
+    (the squared chords of a corner grow quadratically, and the line through them reaches
+    0 inside the extreme). The mask's own extreme line is set by
     the noise (the boundary jitters by about a pixel along the whole edge and the
     bounding box takes its worst excursion: ~1 px out per side, more with a wider
     window); the fit averages over the lines near the extreme. Where that fails (a flat
@@ -2406,18 +2429,20 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     beyond it in units of that chord, so that the bumps out and the dents in of its
     jittering boundary cancel. The result is clipped to the mask's extent.
 
-    All projections are done at once, by numpy over their concatenation (prefix sums
-    of exact integer chords): no Python per footprint.
+    All projections are done at once, by numpy over their concatenation (the fits'
+    sums by segment over the flanks' lines alone): no Python per footprint.
     """
     lens = np.array([len(c) for c in counts])  # each >= 1
     start = np.concatenate([[0], np.cumsum(lens)[:-1]])
     end = start + lens
     c = np.concatenate(counts).astype(np.int64)
     lo, hi = np.zeros(len(counts)), np.zeros(len(counts))
-    half = np.repeat(0.5 * np.maximum.reduceat(c, start), lens)
+    largest = np.maximum.reduceat(c, start)
+    half = np.repeat(0.5 * largest, lens)
     some = np.maximum.reduceat(c != 0, start)
     if not some.any():
         return lo, hi
+    scale = np.maximum(largest[some], 1).astype(np.float64)
     start, end = start[some], end[some]
     def first_last(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         idx = np.flatnonzero(flags)
@@ -2427,19 +2452,61 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     # the fit leaves out the lines of the boundary's noise (chords under a tenth of the
     # largest): a flat end has only those beyond its first full line
     f0, f1 = first_last(c >= 0.2 * half)          # half: half the largest chord
-    y = c * c                                  # exact: chords are counts
-    p0 = np.concatenate([[0], np.cumsum(y)])
-    p1 = np.concatenate([[0], np.cumsum(np.arange(len(c)) * y)])
-    def zero(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Where the line through chords**2 of lines a .. b - 1 reaches 0 (NaN: none)."""
-        n = (b - a).astype(np.float64)
-        total = (p0[b] - p0[a]).astype(np.float64)
-        first = (p1[b] - p1[a] - a * (p0[b] - p0[a])).astype(np.float64)  # sum i y
-        mid = 0.5 * (n - 1)
+    def zero(a: np.ndarray, b: np.ndarray, base: np.ndarray, scale: np.ndarray
+             ) -> np.ndarray:
+        """Where the line through chords**q of lines a .. b - 1 reaches 0 (NaN: none), in
+        lines from `base`, q the exponent of :data:`_EXTREME_POWERS` whose line fits
+        best; `scale` the footprints' largest chords."""
+        n = b - a
+        best_e = np.full(len(a), np.nan)
+        fit = n >= 2
+        if not fit.any():
+            return best_e
+        a, n, sc, base = a[fit], n[fit], scale[fit], base[fit]
+        # the fits' lines, concatenated: index i - a within each, chords in units of
+        # their footprint's largest (near 1: the sums keep their precision)
+        first = np.cumsum(n) - n
+        x = np.arange(int(n.sum()), dtype=np.int64) - np.repeat(first, n)
+        cf = c[np.repeat(a, n) + x] / np.repeat(sc, n)
+        x = x.astype(np.float64)
+        nf = n.astype(np.float64)
+        mid = 0.5 * (nf - 1)
+        sxx = nf * (nf * nf - 1) / 12.0               # sum (i - mean)**2
+        root = np.sqrt(cf)
+        fourth = np.sqrt(root)
+        y = np.stack([cf * cf, cf * root * fourth, cf * root, cf * fourth, cf])  # c**q
+        sums = np.add.reduceat(np.concatenate([y, x * y, y * y]), first, axis=1)
+        total, sxy, syy = np.split(sums, 3)
         with np.errstate(divide="ignore", invalid="ignore"):
-            slope = (first - mid * total) / (n * (n * n - 1) / 12.0)
-            e = (a - start) + mid - total / n / slope
-        return np.where((n >= 2) & (slope != 0) & np.isfinite(e), e, np.nan)
+            sxy = sxy - mid * total
+            syy = syy - total * total / nf
+            slope = sxy / sxx
+            e = (a - base) + mid - total / nf / slope
+            r2 = np.where(syy > 0, sxy * sxy / (sxx * syy), 0.0)
+        # the squared chords' convexity (the quadratic term of their least-squares
+        # parabola, over its standard error): a corner's grow quadratically, a smooth
+        # extreme's linearly (slightly concave)
+        y2 = y[0]
+        p2 = nf * (nf * nf - 1) * (3 * nf * nf - 7) / 240.0 - sxx * sxx / nf  # sum P2**2
+        s_p2y = (np.add.reduceat(x * x * y2, first) - 2 * mid * (sxy[0] + mid * total[0])
+                 + mid * mid * total[0]) - sxx / nf * total[0]   # sum (xc**2 - sxx/n) y
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rss = syy[0] - sxy[0] * sxy[0] / sxx - s_p2y * s_p2y / p2
+            convex = s_p2y / np.sqrt(np.maximum(rss, 0.0) / (nf - 3) * p2)
+        cornered = (n >= 4) & (convex > 0)
+        if cornered.any():  # Student's quantile once per number of lines
+            dof, which = np.unique(n[cornered] - 3, return_inverse=True)
+            cornered[cornered] = convex[cornered] > stdtrit(dof, 1 - _EXTREME_P)[which]
+        ok = (slope != 0) & np.isfinite(e)
+        ok[1:] &= cornered
+        # 2 (the first) unless the squared chords are convex and another is more linear
+        r2 = np.where(ok, r2, -np.inf)
+        r2[0] *= 1.0 + _EXTREME_TIE
+        k = np.argmax(r2, axis=0)
+        cols = np.arange(len(a))
+        e_fit = np.where(ok[k, cols], e[k, cols], np.nan)
+        best_e[fit] = e_fit
+        return best_e
     j0, j1, l0, l1 = i0 - start, i1 - start, k0 - start, k1 - start  # within each
     # a flat end: the outer edge of the first line whose chord is over half the largest,
     # moved out by the area of the lines beyond it in units of its chord (the boundary's
@@ -2447,12 +2514,12 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     q = np.concatenate([[0], np.cumsum(c)])
     flat_lo = (l0 - 0.5) - (q[k0] - q[i0]) / c[k0]
     flat_hi = (l1 + 0.5) + (q[i1 + 1] - q[k1 + 1]) / c[k1]
-    e = zero(f0, k0)
-    lo_s = np.where(np.isnan(e), flat_lo,
-                    np.minimum(np.maximum(e, j0 - 0.5), np.maximum(l0 - 0.5, j0 - 0.5)))
-    e = zero(k1 + 1, f1 + 1)
-    hi_s = np.where(np.isnan(e), flat_hi,
-                    np.minimum(np.maximum(e, np.minimum(l1 + 0.5, j1 + 0.5)), j1 + 0.5))
+    e_lo, e_hi = np.split(zero(np.concatenate([f0, k1 + 1]), np.concatenate([k0, f1 + 1]),
+                            np.concatenate([start, start]), np.concatenate([scale, scale])), 2)
+    lo_s = np.where(np.isnan(e_lo), flat_lo,
+                    np.minimum(np.maximum(e_lo, j0 - 0.5), np.maximum(l0 - 0.5, j0 - 0.5)))
+    hi_s = np.where(np.isnan(e_hi), flat_hi,
+                    np.minimum(np.maximum(e_hi, np.minimum(l1 + 0.5, j1 + 0.5)), j1 + 0.5))
     lo[some], hi[some] = lo_s, hi_s
     return lo, hi
 

@@ -207,6 +207,77 @@ def test_flat_sides_are_not_widened_by_their_noise(seed):
     assert abs(float(res.length_max[0]) - 180 * MPP) <= 1 * MPP
 
 
+def _teardrop(xx, yy, x_front, y_c, half_width, length):
+    """Pixels inside a teardrop (bool): an elliptic nose over the first 30 % of its
+    `length` behind `x_front` [px] (widest, 2 `half_width`, where it ends), a straight
+    taper to 0.35 of that at 85 %, and a rounded tail end; so its widest point is a
+    corner, where the nose meets the straight flank."""
+    eta = (x_front - xx) / length
+    q = np.clip(eta / 0.3, 0, 1)
+    taper = 1 - 0.65 * np.clip((eta - 0.3) / 0.7, 0, 1)
+    r = np.clip((eta - 0.85) / 0.15, 0, 1)
+    g = np.sqrt(q * (2 - q)) * taper * np.sqrt(np.clip(1 - r * r, 0, None))
+    return (eta > 0) & (eta < 1) & (np.abs(yy - y_c) < half_width * g)
+
+
+@pytest.mark.parametrize("shape", ["teardrop", "ellipse"])
+def test_extreme_of_a_cornered_footprint_known_answer(shape):
+    # known answer: the width of a pixel-centre mask from its projection (the chords
+    # along x of each row), for a footprint whose widest point is a corner (a teardrop's
+    # rounded nose meeting its straight flank) and, as the control, an ellipse (smooth).
+    # The old fit of the squared chords assumed a smooth extreme; the corner's squared
+    # chords grow quadratically, and their line reached 0 inside: the 80 px teardrop
+    # read 2.9-3.0 px narrow (half width 40 px at 8 sub-pixel centres), the 180 px one of
+    # the blind renderer's case 25 6.5 px (median per frame of its exact footprint).
+    # Tolerance 0.5 px: the pixel-centre rasterising moves each flank's extreme by up to
+    # half a pixel (the ellipse reads -0.34..0 px, as before; the teardrop now -0.34..0)
+    yy, xx = np.mgrid[0:120, 0:220].astype(float)
+    errors = []
+    for f in (np.arange(8) + 0.5) / 8:
+        y_c = 59.5 + f
+        if shape == "teardrop":
+            m = _teardrop(xx, yy, 190.3 + f, y_c, 40.0, 150.0)
+        else:
+            m = ((xx - 110.3 - f) / 75.0) ** 2 + ((yy - y_c) / 40.0) ** 2 < 1
+        rows = m.sum(1)
+        lo, hi = lateral._edge_spans([rows])
+        errors.append(hi[0] - lo[0] - 80.0)
+    assert np.max(np.abs(errors)) <= 0.5, errors
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_issue_teardrop_width_is_not_read_inside_its_corners(seed):
+    # known answer: a rigid teardrop (80 px wide, 150 px long, its widest point a corner
+    # where the elliptic nose meets the straight flank) whose texture moves with it at
+    # 2 px/frame, in view all along, at the narrowest window (smooth_px 3, bin 1), as on
+    # the blind renderer (tests/blindgen.py: its widths read ~5 % narrow, cases 25, 29, 3
+    # -5.0..-5.1 %). The width's extreme fit assumed a smooth flank: per frame (median)
+    # -2.9..-3.3 px, width_max -2.4..-3.0 px on the old code (seeds 0-3); now -0.78..+0.15
+    # and -0.14..+0.95 px (frames whose flanks are too noisy for the convexity test keep
+    # the smooth fit). Tolerances: the issue's 1 px per frame; 1.5 px at the maximum (the
+    # issue's 1 px and the running median's upward pick of the frames' jitter)
+    rng = np.random.default_rng(seed)
+    ny, nx, nt, v = 110, 320, 70, 2.0
+    bg = 100 + 25 * _texture(rng, (ny, nx))
+    mov = 100 + 25 * _texture(rng, (ny, nx + 400))
+    yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
+    out = np.empty((nt, ny, nx))
+    for k in range(nt):
+        m = _teardrop(xx, yy, 165.0 + v * k - 0.25, 54.7, 40.0, 150.0)
+        sh = int(v * k)
+        f = bg.copy()
+        f[m] = mov[:, 400 - sh: 400 - sh + nx][m] + 30.0
+        out[k] = f + 2.0 * rng.standard_normal((ny, nx))
+    res = lateral.measure(_calibrated(np.clip(np.rint(out), 0, 255).astype(np.uint8)),
+                          smooth_px=3, bin_px=1)
+    assert res.sizes["avalanche"] == 1
+    view = res.in_view[0].values.copy()
+    view[:2] = view[-2:] = False  # the one-sided ends
+    assert view.sum() >= 50
+    per_frame = np.median(res.width[0].values[view]) / MPP - 80.0
+    assert abs(per_frame) <= 1.0, per_frame
+    assert abs(float(res.width_max[0]) / MPP - 80.0) <= 1.5, float(res.width_max[0]) / MPP
+
 def test_maxima_come_from_the_frames_in_view():
     # known answer: a width of 80 while the footprint is in view (frames 10-49), and 81-82
     # while the frame's edge cuts it (as the extreme fit reads a cut shape, see _maxima):
