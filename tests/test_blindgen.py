@@ -152,16 +152,18 @@ def test_blind_front_speed(case3):
     assert (float(res["u_p_over_u_f"]) < 1) == (tr["u_p_over_u_f"] < 1)
 
 
-@pytest.mark.xfail(strict=True, reason="camera shake (0.25 px rms): width -5.0 % of the "
-                   "u >= 10 % region (area +0.5 % since stabilize evens out the frames' blur, "
-                   "-7.5 % before); with jitter=0 +2.9 / -3.8 %")
 def test_issue_blind_sizes_under_camera_shake(case3):
+    # 5 %: the issue's tolerance for sizes, against the nearer truth (_sizes_ok). Was a
+    # strict xfail: area -7.5 % of the u >= 10 % region under the shake's changing blur
+    # (+0.5 % since stabilize evens it out), then width -5.0 %, of which the teardrop's
+    # cornered widest point made most (lateral._edge_spans fitted its flanks as smooth
+    # extremes: -3.6 % on the exact footprint); now width -1.8 %
     res, tr = case3
     assert all(_sizes_ok(res, tr).values()), _sizes_ok(res, tr)
 
 
 def test_blind_sizes_without_camera_shake():
-    # the control of the xfail above: the same case with a still camera
+    # the control of the test above (a strict xfail until 2026-12-25): a still camera
     res, tr = _analyse(CASE3, jitter=0.0)
     assert all(_sizes_ok(res, tr).values()), _sizes_ok(res, tr)
 

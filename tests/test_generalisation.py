@@ -644,7 +644,6 @@ def test_issue_front_line_ahead_of_all_change():
 
 _SAND_FRONT_LEFT = {
     # sweep case: (u_f of main 4acf013, what its arrivals' line reads, what was measured)
-    261: "-8.5 %; arrivals' line itself -6.4 %",
     294: "+5.1 % at 4acf013, +10.5 % since the plot's line replaces a rows' line with "
          "the body ahead (the true front's own line has moving grains ahead in its last "
          "third, 0.64: every line clean ahead is too fast); arrivals' line itself +12.6 % "
@@ -656,7 +655,7 @@ _SAND_FRONT_LEFT = {
 @pytest.mark.parametrize("case_id", [
     pytest.param(c, marks=[pytest.mark.xfail(strict=True, raises=AssertionError,
                                              reason=f"issue 5, sweep case {c}: u_f {r}")])
-    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101, 375, 196, 266, 213])
+    for c, r in _SAND_FRONT_LEFT.items()] + [291, 101, 375, 196, 266, 213, 261])
 def test_issue_sand_front_of_sweep_case(case_id):
     # the nine sand u_f failures left on the 400-case sweep of main 4acf013 (2026-12-24,
     # benchmarks/sweep.py --n 400): the band rows' or the plot's line, not at the grains'
@@ -687,7 +686,10 @@ def test_issue_sand_front_of_sweep_case(case_id):
     # sub-bands now pooled) since the verdicts are taken against the still background's
     # peak where the plot's statistics see no motion behind the line
     # (spacetime._blind: the body fills most of the plot); no longer an xfail.
-    # Of the three left, none has a line with as much motion ahead as behind: the
+    # 261 (-8.5 %: the arrivals' line -6.4 %) reads +0.8 % since the lateral stage reads
+    # a cornered flank's extreme (lateral._edge_spans, 2026-12-25), and the space-time
+    # band follows the track's extents; a side effect, no longer an xfail.
+    # Of the three left (now two), none has a line with as much motion ahead as behind: the
     # persistent line reads 261 -1.4 % and 356 +3.6 % (their intervals overlap the
     # taken lines': -8.5 % +-7.4, -7.5 % +-32), 294 +12.6 % (the blurred grains thrown
     # ahead keep their columns moving).
