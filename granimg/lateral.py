@@ -2418,9 +2418,10 @@ def _edge_spans(counts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     squared correlation), tried only where the squared chords are convex beyond their
     noise (Student's t of their parabola's quadratic term, one-sided, p =
     :data:`_EXTREME_P`; 4 lines at least): otherwise 2, as the boundary's noise alone
-    makes a lower exponent look as straight on a smooth extreme and reads it out. With q = 2 alone the teardrop's flanks read ~3.5 % of the width in
-    (the squared chords of a corner grow quadratically, and the line through them reaches
-    0 inside the extreme). The mask's own extreme line is set by
+    makes a lower exponent look as straight on a smooth extreme and reads it out. With
+    q = 2 alone the teardrop's flanks read ~3.5 % of the width in (the squared chords of
+    a corner grow quadratically, and the line through them reaches 0 inside the
+    extreme). The mask's own extreme line is set by
     the noise (the boundary jitters by about a pixel along the whole edge and the
     bounding box takes its worst excursion: ~1 px out per side, more with a wider
     window); the fit averages over the lines near the extreme. Where that fails (a flat
