@@ -137,7 +137,8 @@ def measure(
         Longer lags [multiples of `lag`, each >= 2] of a second motion map that sees the
         slow parts (see the module notes and :meth:`_Detector._add_long`); default ``()``:
         the short lag alone (``()`` always for footage from a lossy inter-frame codec,
-        H.264...: ``frames.attrs["codec"]``, whose refinements of static blocks
+        H.264...: ``frames.attrs["codec"]``, or told from the pixels without it:
+        :func:`_interframe_lossy`; whose refinements of static blocks
         accumulate over the lag). The avalanches' bodies' level (``attrs["body_level"]``,
         which sets the scale) is the short lag's either way. ``(4,)`` on the project's
         presets (2026-12-24, seeds 0, 1, 100, 101): the same scene at realistic camera
@@ -206,7 +207,8 @@ def measure(
         ``noise_free``: the fraction of frames whose maps show no noise (MAD 0), so that
         the threshold is its floor, and ``codec_floor``: that floor [counts above the
         static level]: half a count, or, for a lossy inter-frame codec (H.264, HEVC,
-        MPEG-4, VP9: ``frames.attrs["codec"]``), ``_PEAK_MIN`` (0.3) of the bodies' level:
+        MPEG-4, VP9: ``frames.attrs["codec"]``, or the pixels: :func:`_interframe_lossy`),
+        ``_PEAK_MIN`` (0.3) of the bodies' level:
         the video is then measured a second time with it, since the codec's residual
         changes around the avalanche are not noise that the MAD sees.
 
@@ -220,8 +222,9 @@ def measure(
     FootageWarning
         Footage from a lossy inter-frame codec (H.264, ...) whose maps show no noise in
         most frames: the codec removed it, and the threshold comes from the avalanches'
-        own level (measured: sizes -0.4 to +8 % at H.264 crf 20-28; velocities
-        unaffected).
+        own level (measured: sizes -0.4 to +8 % at H.264 crf 20-28). Also (from
+        :mod:`granimg._lossy`) when no ``attrs["codec"]`` is recorded but the pixels show
+        a codec's block copies.
 
     Notes
     -----
@@ -310,7 +313,7 @@ def measure(
             f"{frames.attrs.get('codec', 'lossy inter-frame')} codec removed "
             f"the sensor noise in {noise_free:.0%} of the frames, so the lateral threshold was "
             f"set from the avalanches' own level ({codec_floor:.3g} counts) instead: sizes may "
-            "read up to ~8 % large (velocities are unaffected); record with less compression "
+            "read up to ~8 % large; record with less compression "
             "(e.g. H.264 crf <= 17 with tune=grain) or an intra-only codec",
             FootageWarning, stacklevel=2)
     return _to_dataset(tracks, frames, mpp, h_s=h_s, shape=shape, meta=meta)
