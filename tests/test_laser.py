@@ -905,24 +905,34 @@ def test_h_s_with_a_tail_on_the_grains_and_none_on_the_bare_plane(sign):
     # (the tailed line's 0.31 px bias on a 8.96 px shift), as on main b9109b6. Each
     # input's offset measured on its own line: h_s within 1 % (reads -0.05 / -0.06 %); the
     # reference's offset is 0 (a symmetric line)
+    res, old, h_s = _tailed_grains_on_an_opaque_plane(sign, 0.3)
+    assert res.attrs["shift_sign"] == sign
+    assert abs(float(res.h_s) / h_s - 1) <= 0.01
+    assert res.attrs["reference_tail_offset_px"] == 0.0
+    assert sign * res.attrs["line_tail_offset_px"] > 0.2
+    assert abs(float(old.h_s) / h_s - 1) > 0.02
+
+
+def _tailed_grains_on_an_opaque_plane(sign: int, k: float):
+    """``laser.measure`` of translucent grains (a share `k` of the light scattered below
+    the surface by an exponential of 1.5 px toward -`sign` along x, Gaussian core of 2
+    px, clean) with an opaque bare-plane reference (a Gaussian line); h_s a shift of
+    8.96 px. Returns the result, the result with the tail left in (``tail=False``), and
+    the true h_s [m]."""
     _, _, h, h_s, _ = _bump_case(sign)
     tp = math.tan(math.radians(PHI))
     y = np.arange(h.shape[1])
     xref = 45 + 0.02 * (y - 45)
     xc = xref[None, :] + sign * h / tp / MPP
     gauss = lambda d: np.exp(-0.5 * (d / 2.0) ** 2)
-    frames = _profile_frames(_tailed(0.3, -sign * 1.5), xc, nx=100)
+    frames = _profile_frames(_tailed(k, -sign * 1.5), xc, nx=100)
     ref = _profile_frames(gauss, np.repeat(xref[None], 8, 0), nx=100)
     res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
-    assert res.attrs["shift_sign"] == sign
-    assert abs(float(res.h_s) / h_s - 1) <= 0.01
-    assert res.attrs["reference_tail_offset_px"] == 0.0
-    assert sign * res.attrs["line_tail_offset_px"] > 0.2
-    with pytest.MonkeyPatch.context() as mp:   # the tail left in: the bias the test is for
+    with pytest.MonkeyPatch.context() as mp:   # the tail left in: the bias the tests are for
         line_centres = laser.line_centres
         mp.setattr(laser, "line_centres", lambda fr, **kw: line_centres(fr, tail=False, **kw))
         old = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
-    assert abs(float(old.h_s) / h_s - 1) > 0.02
+    return res, old, h_s
 
 
 @pytest.mark.parametrize("name", ["gaussian", "top hat", "saturated", "pseudo-voigt"])
@@ -977,23 +987,11 @@ def test_h_s_with_a_line_that_is_all_tail_and_an_opaque_bare_plane(sign):
     # 1.30 px bias goes straight into h_s: -14.3 % (both signs; as on main baef1d6).
     # Bound: the issue's 3 % for h_s, the tolerance the heights are scored on (measured:
     # +0.14 % both signs, the offset applied 1.296 px)
-    _, _, h, h_s, _ = _bump_case(sign)
-    tp = math.tan(math.radians(PHI))
-    y = np.arange(h.shape[1])
-    xref = 45 + 0.02 * (y - 45)
-    xc = xref[None, :] + sign * h / tp / MPP
-    gauss = lambda d: np.exp(-0.5 * (d / 2.0) ** 2)
-    frames = _profile_frames(_tailed(1.0, -sign * 1.5), xc, nx=100)
-    ref = _profile_frames(gauss, np.repeat(xref[None], 8, 0), nx=100)
-    res = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
+    res, old, h_s = _tailed_grains_on_an_opaque_plane(sign, 1.0)
     assert res.attrs["shift_sign"] == sign
     assert abs(float(res.h_s) / h_s - 1) <= 0.03
     assert res.attrs["reference_tail_offset_px"] == 0.0
     assert sign * res.attrs["line_tail_offset_px"] > 1.0
-    with pytest.MonkeyPatch.context() as mp:   # the tail left in: the bias the test is for
-        line_centres = laser.line_centres
-        mp.setattr(laser, "line_centres", lambda fr, **kw: line_centres(fr, tail=False, **kw))
-        old = laser.measure(frames, LaserSetup(phi_deg=PHI), reference=ref)
     assert abs(float(old.h_s) / h_s - 1) > 0.1
 
 
