@@ -38,6 +38,7 @@ from __future__ import annotations
 import warnings
 from typing import NamedTuple
 
+import dask
 import numpy as np
 import xarray as xr
 
@@ -107,13 +108,13 @@ def interframe_evidence(frames: xr.DataArray | np.ndarray, *,
     if n < 2 or min(frames.shape[1:]) <= _MIN_RUN:
         return Evidence(0, 0.0, 0.0, (0, 0))
     first = np.unique(np.linspace(0, n - 2, min(int(n_pairs), n - 1)).round().astype(int))
-    need = np.unique(np.concatenate([first, first + 1]))
-    if isinstance(frames, xr.DataArray):
-        block = np.asarray(frames.isel(t=need).values)
-    else:
-        block = np.asarray(frames[need])
-    where = {int(k): i for i, k in enumerate(need)}
-    return _evidence((block[where[int(k)]], block[where[int(k) + 1]]) for k in first)
+    data = frames.data if isinstance(frames, xr.DataArray) else frames
+    # each pair by a slice: a lazy loader then reads those two frames (an index array
+    # would make dask read every chunk it touches whole: 12 chunks of ~48 MB)
+    pairs = [data[k:k + 2] for k in first]
+    if hasattr(data, "dask"):
+        pairs = dask.compute(*pairs)
+    return _evidence((p[0], p[1]) for p in map(np.asarray, pairs))
 
 
 def _evidence(pairs) -> Evidence:
