@@ -352,6 +352,7 @@ def run_campaign(
                 cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(scheduler or cluster)
+        stopped = False
         try:
             futures = [client.submit(_task, v, str(out / v.name), method, figures, pure=False,
                                      key=f"granimg-{v.name}") for v in todo]
@@ -369,10 +370,14 @@ def run_campaign(
                         bar.write(f"granimg batch: {res['name']} failed: {res['error']}")
             finally:  # before any message of a Ctrl-C, not after it
                 bar.close()
+        except KeyboardInterrupt:
+            stopped = True
+            raise
         finally:
             # a stopped batch (Ctrl-C) cancels the running videos: distributed logs each
-            # cancelled task and each worker it has to kill; the user was told already
-            with _quiet_logs("distributed"):
+            # cancelled task and each worker it has to kill, and as an error a gather of a
+            # video it was told to forget ("Couldn't gather keys"); the user was told already
+            with _quiet_logs("distributed", logging.CRITICAL if stopped else logging.ERROR):
                 client.close()
                 if cluster is not None:
                     cluster.close()
@@ -441,15 +446,16 @@ def _workers_ignore_sigint():
 
 
 @contextlib.contextmanager
-def _quiet_logs(name: str):
-    """Only errors from the logger `name` (and its children) inside the block."""
+def _quiet_logs(name: str, level: int = logging.ERROR):
+    """Only records of `level` and above from the logger `name` (and its children that
+    set no level of their own) inside the block."""
     log = logging.getLogger(name)
-    level = log.level
-    log.setLevel(logging.ERROR)
+    previous = log.level
+    log.setLevel(level)
     try:
         yield
     finally:
-        log.setLevel(level)
+        log.setLevel(previous)
 
 
 def _bar(total: int, enabled: bool):
