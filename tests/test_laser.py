@@ -896,21 +896,28 @@ def test_incident_centre_of_a_tail_not_exactly_exponential(tau):
 
 
 @pytest.mark.parametrize("sign", [1, -1])
-def test_h_s_with_a_tail_on_the_grains_and_none_on_the_bare_plane(sign):
-    # known answer: the grains are translucent (a share 0.3 of the light scattered below
+@pytest.mark.parametrize(("k", "bound", "offset_min", "bias_min"),
+                         [(0.3, 0.01, 0.2, 0.02), (1.0, 0.03, 1.0, 0.1)],
+                         ids=["tailed share 0.3", "all tail"])
+def test_h_s_with_a_tail_on_the_grains_and_none_on_the_bare_plane(sign, k, bound, offset_min,
+                                                                  bias_min):
+    # known answer: the grains are translucent (a share k of the light scattered below
     # the surface by an exponential of 1.5 px, toward the sheet's far side, -sign along
     # x), the bare plane opaque (no tail: a Gaussian line); Gaussian core of 2 px,
     # clean, h_s a shift of 8.96 px. The frames' centres then sit toward the tail and
-    # the reference's do not: h_s reads -3.50 % (both signs) without the tail's offset
-    # (the tailed line's 0.31 px bias on a 8.96 px shift), as on main b9109b6. Each
-    # input's offset measured on its own line: h_s within 1 % (reads -0.05 / -0.06 %); the
-    # reference's offset is 0 (a symmetric line)
-    res, old, h_s = _tailed_grains_on_an_opaque_plane(sign, 0.3)
+    # the reference's do not. k = 0.3: h_s reads -3.50 % (both signs) without the tail's
+    # offset (the tailed line's 0.31 px bias), as on main b9109b6; with it within 1 %
+    # (reads -0.05 / -0.06 %). k = 1 (all the light scattered, an exponentially modified
+    # Gaussian, as glass beads could draw it): the 1.30 px bias reads -14.3 % (as on main
+    # baef1d6, which rejected every fit at k = 1); bound the issue's 3 % for h_s
+    # (measured +0.14 % both signs, the offset applied 1.296 px). The reference's offset
+    # is 0 (a symmetric line)
+    res, old, h_s = _tailed_grains_on_an_opaque_plane(sign, k)
     assert res.attrs["shift_sign"] == sign
-    assert abs(float(res.h_s) / h_s - 1) <= 0.01
+    assert abs(float(res.h_s) / h_s - 1) <= bound
     assert res.attrs["reference_tail_offset_px"] == 0.0
-    assert sign * res.attrs["line_tail_offset_px"] > 0.2
-    assert abs(float(old.h_s) / h_s - 1) > 0.02
+    assert sign * res.attrs["line_tail_offset_px"] > offset_min
+    assert abs(float(old.h_s) / h_s - 1) > bias_min
 
 
 def _tailed_grains_on_an_opaque_plane(sign: int, k: float):
@@ -977,22 +984,6 @@ def test_incident_centre_of_a_line_that_is_all_tail(sigma, tau):
     assert np.isfinite(err).all()
     assert abs(np.mean(err)) <= 0.1 and np.sqrt(np.mean(err**2)) <= 0.1
     assert np.sign(new.attrs["line_tail_offset_px"]) == -np.sign(tau)
-
-
-@pytest.mark.parametrize("sign", [1, -1])
-def test_h_s_with_a_line_that_is_all_tail_and_an_opaque_bare_plane(sign):
-    # known answer: the grains scatter all the light below the surface (k = 1, an
-    # exponential of 1.5 px toward -sign along x, Gaussian core of 2 px), the bare plane
-    # is opaque (a Gaussian line); clean, h_s a shift of 8.96 px. Left in, the frames'
-    # 1.30 px bias goes straight into h_s: -14.3 % (both signs; as on main baef1d6).
-    # Bound: the issue's 3 % for h_s, the tolerance the heights are scored on (measured:
-    # +0.14 % both signs, the offset applied 1.296 px)
-    res, old, h_s = _tailed_grains_on_an_opaque_plane(sign, 1.0)
-    assert res.attrs["shift_sign"] == sign
-    assert abs(float(res.h_s) / h_s - 1) <= 0.03
-    assert res.attrs["reference_tail_offset_px"] == 0.0
-    assert sign * res.attrs["line_tail_offset_px"] > 1.0
-    assert abs(float(old.h_s) / h_s - 1) > 0.1
 
 
 def _speckled_frames(profile, xc, *, contrast: float, grain: float, seed: int, nx: int,
