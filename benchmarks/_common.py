@@ -25,6 +25,17 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+def stream_sum(data) -> int:
+    """Sum of every pixel of a dask-backed video's `data`, dask chunk by dask chunk: the
+    loader's bare streaming rate, the baseline the stages are measured against."""
+    import numpy as np
+
+    total = 0
+    for a, b in zip(np.cumsum((0,) + data.chunks[0])[:-1], np.cumsum(data.chunks[0])):
+        total += int(data[a:b].sum().compute())
+    return total
+
+
 def module_at(rev: str, relpath: str) -> ModuleType:
     """The file `relpath` (e.g. ``"granimg/laser.py"``) of git revision `rev`, imported as
     a module of its own (it imports the rest of granimg from this tree).

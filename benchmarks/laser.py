@@ -48,7 +48,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(1, str(ROOT / "tests"))
 
-from benchmarks._common import module_at, peak_rss_mib
+from benchmarks._common import module_at, peak_rss_mib, stream_sum
 
 
 def _laser_module(rev: str):
@@ -76,8 +76,6 @@ def _child(kind: str, folder: str, rev: str, inner: int) -> None:
     """Run one timed measurement and print a JSON line."""
     import warnings
 
-    import numpy as np
-
     import granimg.io as gio
     from granimg.calibration import LaserSetup, read_experiment
 
@@ -100,10 +98,7 @@ def _child(kind: str, folder: str, rev: str, inner: int) -> None:
     for _ in range(inner):
         t0, c0 = time.perf_counter(), time.process_time()
         if kind == "sum":
-            total = 0
-            data = raw.data
-            for a, b in zip(np.cumsum((0,) + data.chunks[0])[:-1], np.cumsum(data.chunks[0])):
-                total += int(data[a:b].sum().compute())
+            stream_sum(raw.data)
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

@@ -45,7 +45,7 @@ _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
-from benchmarks._common import peak_rss_mib
+from benchmarks._common import peak_rss_mib, stream_sum
 
 
 def _child(kind: str, folder: str, extra: str) -> None:
@@ -68,10 +68,7 @@ def _child(kind: str, folder: str, extra: str) -> None:
         raw.data[:1].compute()
     t0, c0 = time.perf_counter(), time.process_time()
     if kind == "sum":
-        total = 0
-        data = raw.data
-        for a, b in zip(np.cumsum((0,) + data.chunks[0])[:-1], np.cumsum(data.chunks[0])):
-            total += int(data[a:b].sum().compute())
+        total = stream_sum(raw.data)
     elif kind == "lateral":
         opts = json.loads(extra) if extra else {}
         res = lateral.measure(frames, **opts)
